@@ -31,7 +31,6 @@ def loud_warning(message: str) -> None:
     """A banner on stderr that a reader of the log cannot miss."""
     bar = "!" * 78
     print(f"\n{bar}\n!! WARNING: {message}\n{bar}\n", file=sys.stderr, flush=True)
-    log.warning(message)
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict[str, torch.Tensor]:
@@ -96,7 +95,7 @@ def load_state_into(vit: nn.Module, state: dict[str, torch.Tensor], source: str)
     log.info("loaded backbone weights from %s", source)
 
 
-def _hub_reachable(host: str = "huggingface.co", timeout: float = 3.0) -> bool:
+def hub_reachable(host: str = "huggingface.co", timeout: float = 3.0) -> bool:
     if os.environ.get("HF_HUB_OFFLINE", "0").lower() in ("1", "true", "yes"):
         return False
     try:
@@ -118,3 +117,17 @@ def cached_timm_file(pretrained_cfg: dict) -> str | None:
         if isinstance(found, str):
             return found
     return None
+
+
+def download_timm_file(pretrained_cfg: dict) -> str | None:
+    """Fetch a timm tag's weights into the hub cache (only called when the hub answers)."""
+    from huggingface_hub import hf_hub_download
+
+    repo = pretrained_cfg.get("hf_hub_id")
+    if not repo:
+        return None
+    try:
+        return hf_hub_download(repo, "model.safetensors")
+    except Exception as e:  # noqa: BLE001 - network/hub failures all mean "not available"
+        log.warning("download of %s failed: %s", repo, e)
+        return None

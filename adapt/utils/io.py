@@ -94,8 +94,9 @@ def load_object_npy(path: str | os.PathLike):
     path = Path(path)
     try:
         with open(path, "rb") as f:
-            version = np.lib.format.read_magic(f)
-            shape, fortran, dtype = np.lib.format._read_array_header(f, version)
+            major, _ = np.lib.format.read_magic(f)
+            read_header = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
+            shape, fortran, dtype = read_header(f)
             if dtype != object:
                 f.seek(0)
                 return np.load(f, allow_pickle=False)

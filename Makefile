@@ -1,0 +1,38 @@
+# Two commands set everything up: `make demo` and `make test` (see README.md).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+export PIP_DISABLE_PIP_VERSION_CHECK := 1
+
+.PHONY: install dev demo test bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(VENV)/.installed: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -e .
+	touch $@
+
+$(VENV)/.installed-dev: $(VENV)/.installed
+	$(BIN)/pip install -e ".[dev]"
+	touch $@
+
+install: $(VENV)/.installed
+
+dev: $(VENV)/.installed-dev
+
+data/synth/world.json: | $(VENV)/.installed
+	$(BIN)/adapt synth --out data/synth --montage reports/demo/montage.png
+
+demo: $(VENV)/.installed data/synth/world.json
+	$(BIN)/python experiments/offtheshelf.py configs/demo.yaml --out reports/demo/offtheshelf
+	@echo "demo tables: reports/demo/offtheshelf.md reports/demo/offtheshelf.csv"
+
+test: $(VENV)/.installed-dev
+	$(BIN)/python -m pytest -q
+
+bench: $(VENV)/.installed-dev
+	for f in benchmarks/*.py; do $(BIN)/python $$f || exit 1; done
+
+clean:
+	rm -rf runs cache data/synth

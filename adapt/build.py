@@ -1,0 +1,104 @@
+"""The one place that maps configuration to constructor arguments.
+
+Modules (heads, backbones, datasets, losses) take plain arguments and never see a config
+object; everything that reads ``cfg`` fields to build something lives here.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from pathlib import Path
+
+from torch import nn
+
+from adapt.config import Config, DataConfig, HeadConfig, ModelConfig
+from adapt.data.formats import FORMATS
+from adapt.data.splits import split_blocks
+from adapt.data.traversal import Route, Traversal
+from adapt.errors import ConfigError, DataError
+from adapt.models.backbone import ViTBackbone
+from adapt.models.heads import HEADS
+from adapt.models.vpr import VPRModel
+from adapt.models.weights import cached_timm_file, download_timm_file, hub_reachable, load_state_into, loud_warning, read_checkpoint
+
+log = logging.getLogger(__name__)
+
+
+def lookup(registry: Mapping, name: str, key: str):
+    """``registry[name]``, or a ConfigError naming the key and listing the valid names."""
+    if name not in registry:
+        raise ConfigError(f"{key}: unknown name '{name}'; valid: {', '.join(sorted(registry))}")
+    return registry[name]
+
+
+def build_head(h: HeadConfig, dim: int) -> nn.Module:
+    """Aggregation head for a backbone of width ``dim``."""
+    cls = lookup(HEADS, h.name, "head.name")
+    if h.name == "gem":
+        return cls(dim, p=h.gem_p, learn_p=h.gem_learn_p)
+    return cls(dim)
+
+
+def build_route(d: DataConfig) -> Route:
+    """Read the dataset at ``data.root`` with the reader ``data.format``."""
+    reader = lookup(FORMATS, d.format, "data.format")
+    if d.window < 0:
+        raise ConfigError(f"data.window: must be >= 0, got {d.window}")
+    return reader(Path(d.root), match=d.match, window=d.window, radius_m=d.radius_m)
+
+
+def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversal, list[Traversal]]:
+    """The database and query traversals of ``data.*``, cut to the temporal block ``split``."""
+    names = [d.database, *d.queries]
+    if not d.queries:
+        raise ConfigError("data.queries: at least one query traversal is needed")
+    if d.database in d.queries:
+        raise ConfigError(f"data.queries: '{d.database}' is also data.database")
+    guard = d.window if d.guard < 0 else d.guard
+    cut = []
+    for name in names:
+        t = route.traversal(name)
+        cut.append(t.subset(split_blocks(len(t), d.splits, guard)[split]))
+    for t in cut:
+        if len(t) == 0:
+            raise ConfigError(f"eval.split: the '{split}' block of traversal '{t.name}' is empty (data.splits={list(d.splits)})")
+    return cut[0], cut[1:]
+
+
+def build_backbone(m: ModelConfig) -> tuple[ViTBackbone, str]:
+    """The ViT and a label saying where its weights came from (for tables and run metadata)."""
+    import timm
+
+    kwargs = dict(pretrained=False, num_classes=0, dynamic_img_size=True)
+    if m.depth:
+        kwargs["depth"] = m.depth
+    try:
+        vit = timm.create_model(m.backbone, **kwargs)
+    except RuntimeError as e:
+        raise ConfigError(f"model.backbone: {e}") from None
+    if not hasattr(vit, "patch_embed") or not hasattr(vit, "blocks"):
+        raise ConfigError(f"model.backbone: '{m.backbone}' is not a ViT with patch tokens")
+    if m.weights == "none":
+        loud_warning(f"model.weights=none: {m.backbone} is RANDOMLY INITIALISED")
+        return ViTBackbone(vit), "random init"
+    if m.weights in ("auto", "timm"):
+        path = cached_timm_file(vit.pretrained_cfg)
+        if path is None and hub_reachable():
+            path = download_timm_file(vit.pretrained_cfg)
+        if path is None:
+            why = f"no pretrained weights for '{m.backbone}' in the hub cache and the hub is unreachable"
+            if m.weights == "timm":
+                raise DataError(f"model.weights=timm: {why}")
+            loud_warning(f"{why}; the backbone is RANDOMLY INITIALISED (results are not those of a pretrained model)")
+            return ViTBackbone(vit), "random init"
+        load_state_into(vit, read_checkpoint(path), f"timm:{m.backbone}")
+        return ViTBackbone(vit), f"timm:{vit.pretrained_cfg.get('tag') or m.backbone}"
+    load_state_into(vit, read_checkpoint(m.weights), m.weights)
+    return ViTBackbone(vit), Path(m.weights).name
+
+
+def build_model(cfg: Config) -> tuple[VPRModel, str]:
+    backbone, source = build_backbone(cfg.model)
+    head = build_head(cfg.head, backbone.embed_dim)
+    return VPRModel(backbone, head), source

@@ -1,0 +1,76 @@
+"""Image files: listing in natural order, decoding with clear errors, and the eval transform."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image, UnidentifiedImageError
+
+from adapt.errors import BadImageError, DataError
+
+IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def natural_key(path: Path) -> list:
+    """Sort key that puts Image2 before Image10."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
+
+
+def list_images(folder: Path) -> list[Path]:
+    """Image files directly in ``folder``, in natural order; a missing folder is an error."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataError(f"folder not found: {folder}")
+    return sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_EXTS and p.is_file()), key=natural_key)
+
+
+def load_rgb(path: Path, size: tuple[int, int] | None = None) -> Image.Image:
+    """Decode ``path`` fully (truncated files fail here, not later) as RGB, optionally resized
+    to (height, width). JPEG draft mode lets libjpeg decode at a reduced scale first, which is
+    several times faster for 960x540 frames going to 224 px."""
+    try:
+        with Image.open(path) as im:
+            if size is not None and im.format == "JPEG":
+                im.draft("RGB", (size[1], size[0]))
+            im = im.convert("RGB")
+            im.load()
+    except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
+        raise BadImageError(path, str(e) or type(e).__name__) from None
+    if size is not None and im.size != (size[1], size[0]):
+        im = im.resize((size[1], size[0]), Image.BILINEAR)
+    return im
+
+
+def to_tensor(im: Image.Image) -> torch.Tensor:
+    """uint8 HWC PIL image -> normalised float CHW tensor (ImageNet statistics)."""
+    x = torch.from_numpy(np.asarray(im, dtype=np.uint8).copy()).permute(2, 0, 1).float().div_(255)
+    mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+    return x.sub_(mean).div_(std)
+
+
+class FrameDataset(torch.utils.data.Dataset):
+    """Frames resized to a fixed size for descriptor extraction. With ``skip_bad`` an
+    undecodable file yields a zero image and ``ok=False`` so the caller can drop and count it;
+    otherwise it raises naming the file."""
+
+    def __init__(self, frames: list[Path], size: tuple[int, int], skip_bad: bool = False):
+        self.frames = list(frames)
+        self.size = tuple(size)
+        self.skip_bad = skip_bad
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, i: int):
+        try:
+            return to_tensor(load_rgb(self.frames[i], self.size)), i, True
+        except BadImageError:
+            if not self.skip_bad:
+                raise
+            return torch.zeros(3, *self.size), i, False

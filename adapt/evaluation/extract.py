@@ -1,0 +1,77 @@
+"""Batched descriptor extraction with an on-disk cache.
+
+The cache key covers everything that determines a descriptor: the model's weights
+fingerprint, the input size, the precision and the exact frame files (path, size, mtime),
+so re-evaluating an unchanged model reads the descriptors back instead of running the ViT.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from adapt.data.images import FrameDataset
+from adapt.utils.device import autocast
+from adapt.utils.io import atomic_path
+
+log = logging.getLogger(__name__)
+
+
+def cache_key(fingerprint: str, frames, size, precision: str) -> str:
+    h = hashlib.sha1()
+    h.update(json.dumps({"model": fingerprint, "size": list(size), "precision": precision}).encode())
+    for f in frames:
+        st = Path(f).stat()
+        h.update(f"{Path(f).resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()
+
+
+@torch.no_grad()
+def extract_descriptors(
+    model: torch.nn.Module,
+    frames,
+    size: tuple[int, int],
+    *,
+    batch_size: int = 32,
+    device: torch.device = torch.device("cpu"),
+    precision: str = "bf16",
+    num_workers: int = 0,
+    skip_bad: bool = False,
+    cache_dir: str | Path | None = None,
+    fingerprint: str | None = None,
+    desc: str = "extract",
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N, D) float32 descriptors and an (N,) bool mask of frames that decoded."""
+    cache_file = None
+    if cache_dir:
+        fingerprint = fingerprint or model.fingerprint()
+        cache_file = Path(cache_dir) / f"{cache_key(fingerprint, frames, size, precision)}.npz"
+        if cache_file.is_file():
+            with np.load(cache_file, allow_pickle=False) as z:
+                log.info("%s: %d descriptors from cache %s", desc, len(z["desc"]), cache_file.name)
+                return z["desc"], z["ok"]
+    model.eval().to(device)
+    loader = torch.utils.data.DataLoader(
+        FrameDataset(frames, size, skip_bad=skip_bad),
+        batch_size=batch_size,
+        num_workers=num_workers,
+        pin_memory=device.type == "cuda",
+    )
+    chunks, oks = [], []
+    for images, _, ok in tqdm(loader, desc=desc, unit="batch", leave=False):
+        with autocast(device, precision):
+            d = model(images.to(device, non_blocking=True))
+        chunks.append(d.float().cpu().numpy())
+        oks.append(ok.numpy())
+    desc_arr, ok_arr = np.concatenate(chunks), np.concatenate(oks).astype(bool)
+    if cache_file is not None:
+        with atomic_path(cache_file) as tmp:
+            with open(tmp, "wb") as f:
+                np.savez(f, desc=desc_arr, ok=ok_arr)
+    return desc_arr, ok_arr

@@ -1,0 +1,74 @@
+"""``adapt eval``: evaluate the configured model on the configured route and save the run."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from adapt.build import build_model, build_route, select_traversals
+from adapt.config import Config
+from adapt.evaluation.evaluate import EvalResult, ExtractOptions, SearchOptions, evaluate
+from adapt.runs import prepare_run_dir, seed_everything
+from adapt.utils.device import resolve_device
+from adapt.utils.io import atomic_path, atomic_write_json
+
+log = logging.getLogger(__name__)
+
+
+def eval_options(cfg: Config) -> tuple[ExtractOptions, SearchOptions]:
+    e = cfg.eval
+    device = resolve_device(e.device)
+    precision = "bf16" if e.precision == "auto" else e.precision
+    extract = ExtractOptions(
+        size=cfg.data.image_size,
+        batch_size=e.batch_size,
+        device=device,
+        precision=precision,
+        num_workers=e.num_workers,
+        skip_bad=cfg.data.on_bad_image == "skip",
+        cache_dir=e.cache_dir or None,
+    )
+    search = SearchOptions(
+        ks=e.recall_ks,
+        save_top_k=e.save_top_k,
+        index=e.index,
+        index_kwargs={"ivf_lists": e.ivf_lists, "ivf_probe": e.ivf_probe, "pq_m": e.pq_m},
+    )
+    return extract, search
+
+
+def save_result(run_dir: Path, result: EvalResult, extra: dict) -> None:
+    """per_query.jsonl first, metrics.json last: a complete metrics.json means a finished run."""
+    with atomic_path(run_dir / "per_query.jsonl") as tmp:
+        result.per_query.to_json(tmp, orient="records", lines=True)
+    atomic_write_json(
+        run_dir / "metrics.json",
+        {**extra, "queries": result.metrics, "skipped_images": result.skipped, "seconds": result.seconds},
+    )
+
+
+def run_eval(cfg: Config, argv: list[str] | None = None) -> tuple[Path, EvalResult]:
+    seed_everything(cfg.seed)
+    route = build_route(cfg.data)
+    database, queries = select_traversals(route, cfg.data, cfg.eval.split)
+    extract, search = eval_options(cfg)
+    model, weights = build_model(cfg)
+    run_dir = prepare_run_dir(cfg, argv)
+    result = evaluate(model, route, database, queries, extract, search)
+    save_result(
+        run_dir,
+        result,
+        {
+            "name": cfg.name,
+            "dataset": route.name,
+            "backbone": cfg.model.backbone,
+            "weights": weights,
+            "head": cfg.head.name,
+            "database": database.name,
+            "split": cfg.eval.split,
+        },
+    )
+    for qname, m in result.metrics.items():
+        recalls = "  ".join(f"R@{k} {m[f'R@{k}']:.3f}" for k in cfg.eval.recall_ks)
+        print(f"{qname} -> {database.name}: {recalls}  ({m['queries']} queries)")
+    return run_dir, result
