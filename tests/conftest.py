@@ -1,0 +1,68 @@
+"""Fixtures that write small real-format datasets into tmp folders."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from adapt.utils.paths import shared_data
+
+# a 2-block ViT-S at 32 px: the real architecture, fast enough for unit tests
+TINY_MODEL = ["model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none", "data.image_size=[32,32]", "eval.batch_size=8"]
+
+
+def place_image(index: int, size=(40, 48), seed: int = 0, noise: float = 8.0) -> np.ndarray:
+    """A smooth pattern unique to place ``index``; other seeds add pixel noise (another pass)."""
+    h, w = size
+    yy, xx = np.mgrid[0:h, 0:w] / max(h, w)
+    rng = np.random.default_rng(1000 + index)
+    f = rng.uniform(1, 4, size=(3, 2))
+    ph = rng.uniform(0, 6.3, size=3)
+    img = np.stack([np.sin(6.3 * (f[c, 0] * xx + f[c, 1] * yy) + ph[c]) for c in range(3)], -1)
+    img = (img * 0.5 + 0.5) * 255
+    img += np.random.default_rng(seed * 7919 + index).normal(0, noise, img.shape) * (seed > 0)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def write_image(path: Path, array: np.ndarray) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(array).save(path)
+    return path
+
+
+def write_generic_traversal(folder: Path, n: int, seed: int, condition: str = "day", poses: bool = True, spacing: float = 1.0):
+    for i in range(n):
+        write_image(folder / "frames" / f"{i:06d}.jpg", place_image(i, seed=seed))
+    if poses:
+        rows = ["frame,t,x,y,yaw"] + [f"{i:06d}.jpg,{i * 0.1:.3f},{i * spacing:.3f},{0.5 * seed:.3f},0.0" for i in range(n)]
+        (folder / "poses.csv").write_text("\n".join(rows) + "\n")
+    (folder / "meta.json").write_text(json.dumps({"name": folder.name, "condition": condition}))
+
+
+@pytest.fixture
+def generic_route(tmp_path) -> Path:
+    """Three 30-frame traversals of one route in the generic format, 1 m between frames."""
+    root = tmp_path / "route"
+    for seed, name in enumerate(["day", "day_offset", "night"]):
+        write_generic_traversal(root / name, 30, seed, condition="night" if name == "night" else "day")
+    return root
+
+
+@pytest.fixture
+def gardens_point_root():
+    root = shared_data("gardens_point_walking")
+    if root is None:
+        pytest.skip("../shared/data/gardens_point_walking not present (set ADAPT_SHARED_DATA)")
+    return root
+
+
+@pytest.fixture
+def corridor_root():
+    root = shared_data("corridor")
+    if root is None:
+        pytest.skip("../shared/data/corridor not present (set ADAPT_SHARED_DATA)")
+    return root

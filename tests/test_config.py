@@ -1,0 +1,86 @@
+import pytest
+import yaml
+
+from adapt.cli import main
+from adapt.config import Config, load_config, to_yaml
+from adapt.errors import ConfigError
+
+
+def test_defaults_are_frozen():
+    cfg = load_config()
+    assert cfg == Config()
+    with pytest.raises(Exception):
+        cfg.seed = 3
+
+
+def test_base_inheritance_and_overrides(tmp_path):
+    (tmp_path / "base.yaml").write_text("seed: 5\ndata:\n  window: 2\n  root: base_root\n")
+    (tmp_path / "child.yaml").write_text("_base_: base.yaml\ndata:\n  window: 4\n")
+    cfg = load_config(tmp_path / "child.yaml", ["data.queries=a,b", "eval.recall_ks=[1,20]", "data.image_size=[64,96]"])
+    assert cfg.seed == 5 and cfg.data.root == "base_root" and cfg.data.window == 4
+    assert cfg.data.queries == ("a", "b")
+    assert cfg.eval.recall_ks == (1, 20)
+    assert cfg.data.image_size == (64, 96)
+
+
+def test_string_overrides_stay_strings():
+    cfg = load_config(None, ["model.weights=none", "name=123"])
+    assert cfg.model.weights == "none" and cfg.name == "123"
+
+
+def test_unknown_key_lists_valid_keys(tmp_path):
+    (tmp_path / "c.yaml").write_text("data:\n  windw: 2\n")
+    with pytest.raises(ConfigError, match=r"unknown key 'data.windw'.*valid keys of data: format, root"):
+        load_config(tmp_path / "c.yaml")
+    with pytest.raises(ConfigError, match="unknown key 'nope'"):
+        load_config(None, ["nope=1"])
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("data.window=two", "data.window: expected int, got 'two'"),
+        ("data.window=1.5", "data.window: expected int, got 1.5"),
+        ("data.radius_m=far", "data.radius_m: expected float"),
+        ("data.match=nearest", "data.match: expected one of auto | index | radius | gt, got 'nearest'"),
+        ("data.image_size=[1,2,3]", "data.image_size: expected list"),
+        ("head.gem_learn_p=3", "head.gem_learn_p: expected bool, got 3"),
+        ("data=3", "data: expected a section"),
+    ],
+)
+def test_wrong_types_name_key_type_and_value(override, message):
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("|", r"\|")):
+        load_config(None, [override])
+
+
+def test_base_cycle_and_missing_file(tmp_path):
+    (tmp_path / "a.yaml").write_text("_base_: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("_base_: a.yaml\n")
+    with pytest.raises(ConfigError, match="cycle"):
+        load_config(tmp_path / "a.yaml")
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_yaml_round_trip():
+    cfg = load_config(None, ["data.queries=x", "seed=7"])
+    assert yaml.safe_load(to_yaml(cfg))["data"]["queries"] == ["x"]
+
+
+def test_config_show_cli(tmp_path, capsys):
+    (tmp_path / "c.yaml").write_text("name: shown\n")
+    assert main(["config", "show", str(tmp_path / "c.yaml"), "data.window=9"]) == 0
+    shown = yaml.safe_load(capsys.readouterr().out)
+    assert shown["name"] == "shown" and shown["data"]["window"] == 9
+    assert main(["config", "show", "data.bogus=1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown key 'data.bogus'" in err[0]
+
+
+def test_every_shipped_config_resolves():
+    from pathlib import Path
+
+    configs = sorted(Path(__file__).resolve().parents[1].joinpath("configs").rglob("*.yaml"))
+    assert configs
+    for path in configs:
+        load_config(path)

@@ -1,0 +1,64 @@
+import pickle
+
+import numpy as np
+import pytest
+
+from adapt.errors import DataError
+from adapt.utils.io import atomic_path, atomic_write_text, load_object_npy
+
+
+def test_atomic_write_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "out.txt"
+    atomic_write_text(target, "old")
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("crash mid-write")
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
+
+
+def test_loads_vprbench_object_array(tmp_path):
+    gt = np.empty((2, 2), dtype=object)
+    gt[0] = [0, [0, 1]]
+    gt[1] = [1, np.array([1, 2])]
+    np.save(tmp_path / "gt.npy", gt, allow_pickle=True)
+    loaded = load_object_npy(tmp_path / "gt.npy")
+    assert loaded[0][1] == [0, 1] and list(loaded[1][1]) == [1, 2]
+
+
+def test_plain_numeric_npy(tmp_path):
+    np.save(tmp_path / "a.npy", np.arange(4))
+    assert load_object_npy(tmp_path / "a.npy").tolist() == [0, 1, 2, 3]
+
+
+class _Evil:
+    def __reduce__(self):
+        return (print, ("pwned",))
+
+
+def test_rejects_code_in_pickle(tmp_path, capsys):
+    arr = np.empty(1, dtype=object)
+    arr[0] = _Evil()
+    np.save(tmp_path / "evil.npy", arr, allow_pickle=True)
+    with pytest.raises(DataError, match="evil.npy: not a safe ground-truth .npy.*builtins.print"):
+        load_object_npy(tmp_path / "evil.npy")
+    assert "pwned" not in capsys.readouterr().out
+
+
+def test_rejects_strings_and_floats(tmp_path):
+    arr = np.empty(1, dtype=object)
+    arr[0] = ["a string"]
+    np.save(tmp_path / "s.npy", arr, allow_pickle=True)
+    with pytest.raises(DataError, match="unexpected str"):
+        load_object_npy(tmp_path / "s.npy")
+
+
+def test_truncated_file(tmp_path):
+    arr = np.empty(1, dtype=object)
+    arr[0] = [1, 2, 3]
+    np.save(tmp_path / "t.npy", arr, allow_pickle=True)
+    data = (tmp_path / "t.npy").read_bytes()
+    (tmp_path / "t.npy").write_bytes(data[:-5])
+    with pytest.raises(DataError, match="t.npy"):
+        load_object_npy(tmp_path / "t.npy")
