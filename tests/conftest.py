@@ -66,3 +66,9 @@ def corridor_root():
     if root is None:
         pytest.skip("../shared/data/corridor not present (set ADAPT_SHARED_DATA)")
     return root
+
+
+@pytest.fixture(autouse=True)
+def _offline(monkeypatch):
+    """No test may touch the network: the hub is 'unreachable' unless a test fakes its cache."""
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")

@@ -31,7 +31,6 @@ def build_index(db: np.ndarray, kind: str = "flat", *, ivf_lists: int = 64, ivf_
             index = faiss.IndexIVFPQ(quantizer, d, nlist, pq_m, 8, faiss.METRIC_INNER_PRODUCT)
         index.train(db)
         index.nprobe = min(ivf_probe, nlist)
-        index.quantizer_keep = quantizer  # keep the Python object alive with the index
     else:
         raise ConfigError(f"eval.index: unknown '{kind}'; valid: {', '.join(INDEXES)}")
     index.add(db)

@@ -1,0 +1,162 @@
+"""End-to-end evaluation through the CLI on small routes, the descriptor cache, and bad input."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from adapt.cli import main
+from adapt.evaluation.extract import extract_descriptors
+from adapt.evaluation.search import build_index, search
+from adapt.models.heads.pooling import MeanHead
+from adapt.models.vpr import VPRModel
+from tests.conftest import TINY_MODEL, place_image, write_generic_traversal
+
+
+def eval_args(root, tmp_path, *extra):
+    return ["eval", f"data.root={root}", f"out_dir={tmp_path / 'runs'}", f"eval.cache_dir={tmp_path / 'cache'}", *TINY_MODEL, *extra]
+
+
+def test_eval_writes_run_directory(generic_route, tmp_path, capsys):
+    assert main(eval_args(generic_route, tmp_path, "name=r1", "data.radius_m=1.5", "eval.split=all")) == 0
+    out = capsys.readouterr().out
+    assert "day_offset -> day: R@1" in out and "night -> day" in out
+    run = tmp_path / "runs" / "r1"
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["weights"] == "random init" and metrics["database"] == "day"
+    assert metrics["queries"]["night"]["queries"] == 30
+    for q in ("day_offset", "night"):
+        assert 0.0 <= metrics["queries"][q]["R@1"] <= metrics["queries"][q]["R@5"] <= metrics["queries"][q]["R@10"] <= 1.0
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["versions"]["torch"].startswith("2.") and "git_sha" in meta and "eval" in meta["command"]
+    assert "radius_m: 1.5" in (run / "config.yaml").read_text()
+    rows = pd.read_json(run / "per_query.jsonl", lines=True)
+    assert len(rows) == 60 and set(rows.query_traversal) == {"day_offset", "night"}
+    first = rows.iloc[0]
+    assert len(first.top_ids) == 10 and first.top_correct[0] == (first.top_ids[0] in first.positive_ids)
+    assert {"query_x", "query_y"} <= set(rows.columns)
+
+
+def test_test_split_only_sees_test_blocks(generic_route, tmp_path):
+    assert main(eval_args(generic_route, tmp_path, "name=r2", "eval.save_top_k=3", "eval.recall_ks=[1,2]")) == 0
+    rows = pd.read_json(tmp_path / "runs" / "r2" / "per_query.jsonl", lines=True)
+    # 30 frames: test block starts at 24 + guard 3 -> ids 27..29
+    assert sorted(set(rows.query_id)) == [27, 28, 29]
+    assert all(min(ids) >= 27 for ids in rows.top_ids)
+
+
+class CountingMean(MeanHead):
+    calls = 0
+
+    def forward(self, patches, cls, grid):
+        CountingMean.calls += 1
+        return super().forward(patches, cls, grid)
+
+
+def tiny_model():
+    import timm
+
+    from adapt.models.backbone import ViTBackbone
+
+    torch.manual_seed(0)
+    vit = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, depth=2, dynamic_img_size=True)
+    return VPRModel(ViTBackbone(vit), CountingMean(384))
+
+
+def test_descriptor_cache_skips_the_model(generic_route, tmp_path):
+    frames = sorted((generic_route / "day" / "frames").iterdir())[:6]
+    model = tiny_model()
+    first, ok = extract_descriptors(model, frames, (32, 32), batch_size=4, cache_dir=tmp_path / "c")
+    calls = CountingMean.calls
+    again, _ = extract_descriptors(model, frames, (32, 32), batch_size=4, cache_dir=tmp_path / "c")
+    assert CountingMean.calls == calls and np.array_equal(first, again) and ok.all()
+    with torch.no_grad():
+        model.backbone.vit.norm.bias.add_(torch.randn(384))
+    changed, _ = extract_descriptors(model, frames, (32, 32), batch_size=4, cache_dir=tmp_path / "c")
+    assert CountingMean.calls > calls and not np.allclose(first, changed)
+
+
+def test_bf16_descriptors_close_to_fp32(generic_route):
+    frames = sorted((generic_route / "day" / "frames").iterdir())[:4]
+    model = tiny_model()
+    a, _ = extract_descriptors(model, frames, (32, 32), precision="fp32")
+    b, _ = extract_descriptors(model, frames, (32, 32), precision="bf16")
+    assert np.abs((a * b).sum(1) - 1).max() < 0.01
+
+
+@pytest.mark.parametrize("kind", ["flat", "ivf", "hnsw", "ivfpq"])
+def test_faiss_indexes_find_exact_duplicates(kind):
+    rng = np.random.default_rng(0)
+    db = rng.normal(size=(400, 64)).astype(np.float32)
+    db /= np.linalg.norm(db, axis=1, keepdims=True)
+    index = build_index(db, kind, ivf_lists=8, ivf_probe=8, pq_m=16)
+    scores, ids = search(index, db[:20], 5)
+    assert ids.shape == (20, 5)
+    assert (ids[:, 0] == np.arange(20)).mean() >= 0.9
+
+
+def corrupt(path):
+    path.write_bytes(path.read_bytes()[:200])
+
+
+def test_corrupt_image_is_named_and_nothing_half_written(generic_route, tmp_path, capsys):
+    bad = generic_route / "night" / "frames" / "000028.jpg"
+    corrupt(bad)
+    assert main(eval_args(generic_route, tmp_path, "name=bad")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("adapt: error: cannot read image") and "000028.jpg" in err[-1]
+    assert not (tmp_path / "runs" / "bad" / "metrics.json").exists()
+
+
+def test_corrupt_image_skipped_and_counted(generic_route, tmp_path):
+    bad = generic_route / "night" / "frames" / "000028.jpg"
+    corrupt(bad)
+    assert main(eval_args(generic_route, tmp_path, "name=skip", "data.on_bad_image=skip")) == 0
+    metrics = json.loads((tmp_path / "runs" / "skip" / "metrics.json").read_text())
+    assert metrics["skipped_images"] == [str(bad)]
+    rows = pd.read_json(tmp_path / "runs" / "skip" / "per_query.jsonl", lines=True)
+    assert 28 not in set(rows[rows.query_traversal == "night"].query_id)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["data.root=/nonexistent/route"], "data.root: folder not found: /nonexistent/route"),
+    (["data.queries=dusk"], "no traversal 'dusk'; available: day, day_offset, night"),
+    (["data.splits=[0.9,0.1,0.0]"], "the 'test' block of traversal 'day' is empty"),
+    (["head.name=salad2"], "head.name: unknown name 'salad2'"),
+])
+def test_bad_input_one_line_error(generic_route, tmp_path, capsys, extra, message):
+    assert main(eval_args(generic_route, tmp_path, "name=x", *extra)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message in err[-1] and err[-1].startswith("adapt: error:")
+    assert not (tmp_path / "runs" / "x").exists()
+
+
+def test_index_lengths_disagree(tmp_path, capsys):
+    write_generic_traversal(tmp_path / "r" / "day", 8, 0, poses=False)
+    write_generic_traversal(tmp_path / "r" / "night", 6, 1, poses=False)
+    assert main(eval_args(tmp_path / "r", tmp_path, "data.queries=night", "data.match=index")) == 2
+    assert "equal length, got day 8, night 6" in capsys.readouterr().err
+
+
+def test_report_table(generic_route, tmp_path, capsys):
+    for h in ("cls", "gem"):
+        assert main(eval_args(generic_route, tmp_path, f"name={h}", f"head.name={h}", "eval.split=all")) == 0
+    out = tmp_path / "rep" / "table"
+    assert main(["report", str(tmp_path / "runs" / "cls"), str(tmp_path / "runs" / "gem"), "--out", str(out)]) == 0
+    md = out.with_suffix(".md").read_text()
+    assert md.splitlines()[0].startswith("<!-- Generated by `") and "| gem" in md
+    table = pd.read_csv(out.with_suffix(".csv"))
+    assert len(table) == 4 and set(table["head"]) == {"cls", "gem"}
+    assert np.all(table["R@1"] <= table["R@10"])
+
+
+def test_synthetic_places_are_retrievable(tmp_path):
+    # same-place frames (seed noise only) must beat different places even for a random ViT
+    for seed, name in enumerate(["day", "again"]):
+        write_generic_traversal(tmp_path / "r" / name, 20, seed, poses=False)
+    assert main(eval_args(tmp_path / "r", tmp_path, "name=s", "data.queries=again", "data.window=0", "eval.split=all", "head.name=mean")) == 0
+    m = json.loads((tmp_path / "runs" / "s" / "metrics.json").read_text())
+    assert m["queries"]["again"]["R@1"] >= 0.8
+    _ = place_image
