@@ -110,7 +110,9 @@ def evaluate(
 
 def _per_query(q: Traversal, db: Traversal, scores, ranked, positives, result, top_k: int) -> pd.DataFrame:
     """Rows that ``adapt inspect`` reads back: ids are original frame ids of each traversal."""
-    ranked, scores = ranked[:, :top_k], scores[:, :top_k]
+    ranked = ranked[:, :top_k]
+    # FAISS pads with id -1 and score -FLT_MAX when the database has fewer than top_k frames
+    scores = np.where(ranked >= 0, scores[:, :top_k].astype(np.float64), np.nan)
     top_ids = np.where(ranked >= 0, db.ids[np.clip(ranked, 0, None)], -1)
     rows = {
         "query_traversal": q.name,
