@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import shlex
 import sys
 from pathlib import Path
 
@@ -35,7 +36,7 @@ def cmd_eval(args) -> int:
     from adapt.evaluation.run import run_eval
 
     path, overrides = _split_config(args)
-    run_dir, _ = run_eval(load_config(path, overrides))
+    run_dir, _ = run_eval(load_config(path, overrides), args.command_line)
     print(f"results in {run_dir}")
     return 0
 
@@ -54,10 +55,10 @@ def cmd_synth(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from adapt.reports.tables import command_line, recall_rows, write_table
+    from adapt.reports.tables import recall_rows, write_table
 
     df = recall_rows([Path(r) for r in args.runs])
-    md, csv = write_table(df, args.out, command_line(), args.title)
+    md, csv = write_table(df, args.out, shlex.join(args.command_line), args.title)
     print(md.read_text())
     print(f"tables in {md} and {csv}")
     return 0
@@ -96,7 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    # the command as a user would retype it, recorded in run metadata and table headers
+    args.command_line = ["adapt", *argv]
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(levelname)s %(name)s: %(message)s",

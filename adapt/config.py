@@ -45,6 +45,9 @@ class DataConfig:
     guard: int = -1
     # network input size (height, width); frames are resized to it
     image_size: tuple[int, int] = (224, 224)
+    # image_size / crop_ratio is the resize before a centre crop to image_size: 1.0 resizes
+    # straight to image_size (VPR-Bench); 0.875 is the paper's resize 256 + centre crop 224
+    crop_ratio: float = 1.0
     # what to do with an undecodable image: error (stop, naming it) or skip (drop and count)
     on_bad_image: Literal["error", "skip"] = "error"
 
@@ -69,6 +72,34 @@ class HeadConfig:
     gem_p: float = 3.0
     # whether the GeM exponent is a trainable parameter
     gem_learn_p: bool = True
+    # SALAD/CriSALAD optimal-transport clusters m (SALAD 64; the paper's runs use 256)
+    clusters: int = 64
+    # SALAD/CriSALAD local-feature width l per cluster; descriptor size is m * l + token_dim
+    cluster_dim: int = 128
+    # SALAD/CriSALAD global-token width g (an MLP on the CLS token)
+    token_dim: int = 256
+    # hidden width of the SALAD score, local-feature and token MLPs
+    hidden: int = 512
+    # dropout inside the SALAD score and local-feature MLPs (SALAD uses 0.3)
+    dropout: float = 0.3
+    # Sinkhorn iterations of the SALAD assignment (SALAD runs 3: balanced enough, cheap)
+    sinkhorn_iters: int = 3
+    # Sinkhorn entropy regularisation epsilon: scores are divided by it (smaller = harder)
+    sinkhorn_reg: float = 1.0
+    # initial value of the learnable SALAD dustbin score
+    dustbin_init: float = 1.0
+    # CriSALAD cross-image transformer encoder layers (CricaVPR uses 2)
+    cross_layers: int = 2
+    # CriSALAD attention heads; must divide cluster_dim
+    cross_heads: int = 4
+    # NetVLAD clusters K; descriptor size is K * backbone width
+    netvlad_clusters: int = 64
+    # NetVLAD assignment sharpness alpha for the k-means initialisation (large = near-hard)
+    netvlad_alpha: float = 100.0
+    # VLAD (AnyLoc) vocabulary size K; descriptor size is K * backbone width
+    vlad_clusters: int = 32
+    # L2-normalise each patch feature before (Net)VLAD assignment and residuals, as AnyLoc does
+    normalize_patches: bool = True
 
 
 @dataclass(frozen=True)
@@ -100,6 +131,99 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
+class TrainConfig:
+    # what trains: none | backbone (self-distillation) | head (InfoNCE, frozen backbone) |
+    # two_stage (backbone, then head) | joint (both, l_ret * InfoNCE + l_dist * distillation)
+    regime: Literal["none", "backbone", "head", "two_stage", "joint"] = "none"
+    # traversals trained on (their train blocks); empty means every traversal of the route
+    traversals: tuple[str, ...] = ()
+    # epochs of training (of the backbone stage in two_stage)
+    epochs: int = 20
+    # linear learning-rate warm-up epochs
+    warmup_epochs: int = 10
+    # epochs of the head stage in two_stage
+    head_epochs: int = 20
+    # optimiser steps per epoch; 0 means one pass over the train blocks
+    steps_per_epoch: int = 0
+    # anchor/positive pairs per step in the retrieval branch
+    batch_ret: int = 64
+    # frames (image variant) or clips (video variant) per step in the distillation branch
+    batch_dist: int = 16
+    # peak learning rate per 256 samples; scaled by the step's batch (batch_ret when the
+    # retrieval branch runs, else batch_dist)
+    lr: float = 5e-4
+    # final learning rate of the cosine decay
+    min_lr: float = 1e-6
+    # weight decay at the start and the end of its cosine schedule (none on biases and norms)
+    weight_decay: float = 0.04
+    weight_decay_end: float = 0.4
+    # EMA teacher momentum, cosine from the first to the second value over training
+    ema_momentum: float = 0.996
+    ema_momentum_end: float = 1.0
+    # per-parameter gradient-norm clip (0 disables)
+    clip_grad: float = 3.0
+    # epochs during which the DINO head's last layer gets no gradient
+    freeze_last_layer_epochs: int = 1
+    # loss weights of L = l_ret * InfoNCE + l_dist * DINO
+    l_ret: float = 1.0
+    l_dist: float = 1.0
+    # transformer blocks trained, counted from the last; -1 trains the whole backbone
+    trainable_blocks: int = -1
+    # +-k frames of the same traversal that count as the anchor's positive
+    pos_window: int = 3
+    # anchors of one traversal in a batch are at least this many frames apart; 0 means 2k + 1
+    exclusion: int = 0
+    # InfoNCE temperature and whether to average both directions
+    infonce_temp: float = 0.07
+    symmetric_infonce: bool = False
+    # distillation on video clips (DoRA: teacher and student see different frames) instead
+    # of multi-crop of single frames (DINO)
+    video: bool = True
+    # frames per clip and the frame stride inside a clip
+    clip_len: int = 8
+    clip_stride: int = 1
+    # multi-crop: global crops (teacher and student) and local crops (student only)
+    global_crops: int = 2
+    local_crops: int = 8
+    global_size: int = 224
+    local_size: int = 112
+    global_scale: tuple[float, float] = (0.4, 1.0)
+    local_scale: tuple[float, float] = (0.05, 0.4)
+    # DINO projection head: output prototypes (65536 as in DINO; 4096 is the CPU option,
+    # see reports/bench/heads.md), hidden and bottleneck widths, weight-normalised last layer
+    dino_out_dim: int = 65536
+    dino_hidden: int = 2048
+    dino_bottleneck: int = 256
+    norm_last_layer: bool = True
+    # DINO temperatures: the teacher's warms up linearly over warmup_teacher_temp_epochs
+    student_temp: float = 0.1
+    teacher_temp: float = 0.04
+    warmup_teacher_temp: float = 0.04
+    warmup_teacher_temp_epochs: int = 0
+    # teacher-centre EMA momentum
+    center_momentum: float = 0.9
+    # low-light augmentation of the retrieval branch: probability, gamma range (> 1 darkens),
+    # brightness gain range and Gaussian noise std (on [0, 1] pixels)
+    lowlight_aug: bool = False
+    lowlight_prob: float = 0.5
+    lowlight_gamma: tuple[float, float] = (1.5, 3.0)
+    lowlight_gain: tuple[float, float] = (0.2, 0.6)
+    lowlight_noise: float = 0.03
+    # frozen-backbone patch-token cache for head training: memory | disk | off
+    feature_cache: Literal["memory", "disk", "off"] = "memory"
+    # folder of the disk feature cache
+    feature_cache_dir: str = "cache/features"
+    # checkpoint every N optimiser steps (and always at the end of each epoch); 0: epochs only
+    checkpoint_every: int = 0
+    # auto (bf16 autocast on CPU and CUDA), bf16, fp16 (CUDA, with a grad scaler) or fp32
+    precision: Literal["auto", "bf16", "fp16", "fp32"] = "auto"
+    # auto | cpu | cuda
+    device: str = "auto"
+    # data-loading worker processes (each prepares whole batches)
+    num_workers: int = 0
+
+
+@dataclass(frozen=True)
 class Config:
     # run name: results go to <out_dir>/<name>/
     name: str = "run"
@@ -111,6 +235,7 @@ class Config:
     model: ModelConfig = field(default_factory=ModelConfig)
     head: HeadConfig = field(default_factory=HeadConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
 
 
 class _CliValue(str):

@@ -6,9 +6,13 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
+from pathlib import Path
 
 from adapt.cli import main as adapt_main
+from adapt.config import load_config
+from adapt.reports.tables import recall_rows, write_table
 
 
 def main() -> int:
@@ -18,18 +22,19 @@ def main() -> int:
     p.add_argument("--heads", default="cls,mean,gem")
     p.add_argument("--out", default="reports/demo/offtheshelf")
     args = p.parse_args()
+    out_dir = Path(load_config(args.config, args.overrides).out_dir)
     runs = []
     for head in args.heads.split(","):
         name = f"offtheshelf_{head}"
         rc = adapt_main(["eval", args.config, *args.overrides, f"head.name={head}", f"name={name}"])
         if rc:
             return rc
-        runs.append(name)
-    from adapt.config import load_config
-
-    out_dir = load_config(args.config, args.overrides).out_dir
-    sys.argv = ["python", "experiments/offtheshelf.py", *sys.argv[1:]]
-    return adapt_main(["report", *(f"{out_dir}/{r}" for r in runs), "--out", args.out, "--title", "Off-the-shelf Recall@K (procedural world)"])
+        runs.append(out_dir / name)
+    command = shlex.join(["python", "experiments/offtheshelf.py", *sys.argv[1:]])
+    md, csv = write_table(recall_rows(runs), args.out, command, "Off-the-shelf Recall@K")
+    print(md.read_text())
+    print(f"tables in {md} and {csv}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -29,20 +29,28 @@ def list_images(folder: Path) -> list[Path]:
     return sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_EXTS and p.is_file()), key=natural_key)
 
 
-def load_rgb(path: Path, size: tuple[int, int] | None = None) -> Image.Image:
+def load_rgb(path: Path, size: tuple[int, int] | None = None, crop_ratio: float = 1.0) -> Image.Image:
     """Decode ``path`` fully (truncated files fail here, not later) as RGB, optionally resized
-    to (height, width). JPEG draft mode lets libjpeg decode at a reduced scale first, which is
-    several times faster for 960x540 frames going to 224 px."""
+    to (height, width) = ``size``; with ``crop_ratio`` < 1 resized to size / crop_ratio first
+    and centre-cropped to ``size``. JPEG draft mode lets libjpeg decode at a reduced scale
+    first, which is several times faster for 960x540 frames going to 224 px."""
     try:
         with Image.open(path) as im:
             if size is not None and im.format == "JPEG":
-                im.draft("RGB", (size[1], size[0]))
+                im.draft("RGB", (int(size[1] / crop_ratio), int(size[0] / crop_ratio)))
             im = im.convert("RGB")
             im.load()
     except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
         raise BadImageError(path, str(e) or type(e).__name__) from None
-    if size is not None and im.size != (size[1], size[0]):
-        im = im.resize((size[1], size[0]), Image.BILINEAR)
+    if size is None:
+        return im
+    h, w = size
+    big = (round(w / crop_ratio), round(h / crop_ratio))
+    if im.size != big:
+        im = im.resize(big, Image.BILINEAR)
+    if big != (w, h):
+        left, top = (big[0] - w) // 2, (big[1] - h) // 2
+        im = im.crop((left, top, left + w, top + h))
     return im
 
 
@@ -59,17 +67,18 @@ class FrameDataset(torch.utils.data.Dataset):
     undecodable file yields a zero image and ``ok=False`` so the caller can drop and count it;
     otherwise it raises naming the file."""
 
-    def __init__(self, frames: list[Path], size: tuple[int, int], skip_bad: bool = False):
+    def __init__(self, frames: list[Path], size: tuple[int, int], skip_bad: bool = False, crop_ratio: float = 1.0):
         self.frames = list(frames)
         self.size = tuple(size)
         self.skip_bad = skip_bad
+        self.crop_ratio = crop_ratio
 
     def __len__(self) -> int:
         return len(self.frames)
 
     def __getitem__(self, i: int):
         try:
-            return to_tensor(load_rgb(self.frames[i], self.size)), i, True
+            return to_tensor(load_rgb(self.frames[i], self.size, self.crop_ratio)), i, True
         except BadImageError:
             if not self.skip_bad:
                 raise

@@ -28,6 +28,7 @@ class ExtractOptions:
     precision: str = "bf16"
     num_workers: int = 0
     skip_bad: bool = False
+    crop_ratio: float = 1.0
     cache_dir: str | None = None
 
 
@@ -57,6 +58,7 @@ def _describe(model, traversal: Traversal, opts: ExtractOptions, fingerprint: st
         precision=opts.precision,
         num_workers=opts.num_workers,
         skip_bad=opts.skip_bad,
+        crop_ratio=opts.crop_ratio,
         cache_dir=opts.cache_dir,
         fingerprint=fingerprint,
         desc=traversal.name,

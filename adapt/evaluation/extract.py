@@ -23,9 +23,9 @@ from adapt.utils.io import atomic_path
 log = logging.getLogger(__name__)
 
 
-def cache_key(fingerprint: str, frames, size, precision: str) -> str:
+def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0) -> str:
     h = hashlib.sha1()
-    h.update(json.dumps({"model": fingerprint, "size": list(size), "precision": precision}).encode())
+    h.update(json.dumps({"model": fingerprint, "size": list(size), "crop": crop_ratio, "precision": precision}).encode())
     for f in frames:
         st = Path(f).stat()
         h.update(f"{Path(f).resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
@@ -43,6 +43,7 @@ def extract_descriptors(
     precision: str = "bf16",
     num_workers: int = 0,
     skip_bad: bool = False,
+    crop_ratio: float = 1.0,
     cache_dir: str | Path | None = None,
     fingerprint: str | None = None,
     desc: str = "extract",
@@ -51,14 +52,14 @@ def extract_descriptors(
     cache_file = None
     if cache_dir:
         fingerprint = fingerprint or model.fingerprint()
-        cache_file = Path(cache_dir) / f"{cache_key(fingerprint, frames, size, precision)}.npz"
+        cache_file = Path(cache_dir) / f"{cache_key(fingerprint, frames, size, precision, crop_ratio)}.npz"
         if cache_file.is_file():
             with np.load(cache_file, allow_pickle=False) as z:
                 log.info("%s: %d descriptors from cache %s", desc, len(z["desc"]), cache_file.name)
                 return z["desc"], z["ok"]
     model.eval().to(device)
     loader = torch.utils.data.DataLoader(
-        FrameDataset(frames, size, skip_bad=skip_bad),
+        FrameDataset(frames, size, skip_bad=skip_bad, crop_ratio=crop_ratio),
         batch_size=batch_size,
         num_workers=num_workers,
         pin_memory=device.type == "cuda",

@@ -26,6 +26,7 @@ def eval_options(cfg: Config) -> tuple[ExtractOptions, SearchOptions]:
         precision=precision,
         num_workers=e.num_workers,
         skip_bad=cfg.data.on_bad_image == "skip",
+        crop_ratio=cfg.data.crop_ratio,
         cache_dir=e.cache_dir or None,
     )
     search = SearchOptions(

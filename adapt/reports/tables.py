@@ -2,20 +2,12 @@
 
 from __future__ import annotations
 
-import shlex
-import sys
 from pathlib import Path
 
 import pandas as pd
 
 from adapt.runs import read_json
 from adapt.utils.io import atomic_write_text
-
-
-def command_line(argv: list[str] | None = None) -> str:
-    argv = sys.argv if argv is None else argv
-    prog = Path(argv[0]).name
-    return shlex.join(["adapt" if prog in ("adapt", "__main__.py") else argv[0], *argv[1:]])
 
 
 def write_table(df: pd.DataFrame, out_stem: str | Path, command: str, title: str, floatfmt: str = ".3f") -> tuple[Path, Path]:
