@@ -8,7 +8,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from adapt.errors import AdaptError
+from adapt.errors import AdaptError, ConfigError
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -41,6 +41,20 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from adapt.config import load_config
+    from adapt.training.fit import fit, resume_config
+
+    path, overrides = _split_config(args)
+    if args.resume:
+        if path or overrides:
+            raise ConfigError("--resume RUN_DIR continues a run with its saved config; give no CONFIG or overrides")
+        path = resume_config(Path(args.resume))
+    run_dir = fit(load_config(path, overrides), args.command_line)
+    print(f"results in {run_dir}")
+    return 0
+
+
 def cmd_synth(args) -> int:
     from adapt.data.synth import montage, render_route
 
@@ -64,6 +78,38 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_grid(args) -> int:
+    from adapt.grid import describe, load_grid, run_grid, select_cells
+    from adapt.reports.paper_tables import write_reports
+
+    def run_cell(cfg, argv):
+        # the grid runs evaluation until it is handed adapt.training.fit (same signature)
+        from adapt.evaluation.run import run_eval
+
+        return run_eval(cfg, argv)[0]
+
+    grid = load_grid(args.grid)
+    if args.dry_run:
+        cells = select_cells(grid, args.only)
+        print(describe(cells), end="")
+        print(f"{len(cells)} of {len(grid.cells)} cells; runs in {grid.out_dir}/, reports in {grid.report_dir}/")
+        return 0
+    command = shlex.join(["adapt", "grid", args.grid])
+    outcomes = []
+    if not args.report_only:
+        try:
+            outcomes = run_grid(grid, run_cell, only=args.only)
+        except KeyboardInterrupt:
+            write_reports(grid, command)  # what finished so far stays reported
+            raise
+    paths = write_reports(grid, command)
+    print(f"reports in {grid.report_dir}/ ({len(paths)} files)")
+    failed = [o.cell.id for o in outcomes if o.status == "failed"]
+    if failed:
+        print(f"{len(failed)} cell(s) failed (see error.json in their run dirs): {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="adapt", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -72,6 +118,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("eval", help="evaluate a model on a route (Recall@K)")
     _config_args(p)
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("train", help="train one regime (none|backbone|head|two_stage|joint), then evaluate")
+    _config_args(p)
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("config", help="configuration tools")
     csub = p.add_subparsers(dest="config_command", required=True)
@@ -93,6 +144,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output path without extension")
     p.add_argument("--title", default="Off-the-shelf Recall@K")
     p.set_defaults(func=cmd_report)
+    p = sub.add_parser("grid", help="run an ablation grid (configs/grids/*.yaml), then write its reports")
+    p.add_argument("grid", help="grid YAML")
+    p.add_argument("--only", default=None, metavar="PATTERNS", help="comma-separated globs on cell ids")
+    p.add_argument("--dry-run", action="store_true", help="list the cells and their overrides; run nothing")
+    p.add_argument("--report-only", action="store_true", help="only (re)write the reports from the run dirs")
+    p.set_defaults(func=cmd_grid)
     return parser
 
 
@@ -106,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
+    # faiss logs every SIMD variant it tries to load at INFO
+    logging.getLogger("faiss").setLevel(logging.WARNING)
     try:
         return args.func(args)
     except AdaptError as e:

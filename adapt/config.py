@@ -182,6 +182,9 @@ class TrainConfig:
     # frames per clip and the frame stride inside a clip
     clip_len: int = 8
     clip_stride: int = 1
+    # frames between the starts of two clips in the clip pool (DoRA takes one every 60 frames
+    # of an hours-long video; a few-hundred-frame route needs every start)
+    clip_spacing: int = 1
     # multi-crop: global crops (teacher and student) and local crops (student only)
     global_crops: int = 2
     local_crops: int = 8
@@ -209,8 +212,8 @@ class TrainConfig:
     lowlight_gamma: tuple[float, float] = (1.5, 3.0)
     lowlight_gain: tuple[float, float] = (0.2, 0.6)
     lowlight_noise: float = 0.03
-    # frozen-backbone patch-token cache for head training: memory | disk | off
-    feature_cache: Literal["memory", "disk", "off"] = "memory"
+    # frozen-backbone patch-token cache for head training: memory | disk | none
+    feature_cache: Literal["memory", "disk", "none"] = "memory"
     # folder of the disk feature cache
     feature_cache_dir: str = "cache/features"
     # checkpoint every N optimiser steps (and always at the end of each epoch); 0: epochs only
@@ -313,15 +316,17 @@ def _coerce(tp, value, key: str):
     def fail():
         raise ConfigError(f"{key}: expected {_type_name(tp)}, got {value!r}")
 
-    if isinstance(value, _CliValue) and tp is not str:
-        if typing.get_origin(tp) is tuple and "," in value and not value.lstrip().startswith("["):
+    origin = typing.get_origin(tp)
+    if isinstance(value, _CliValue) and origin is Literal and all(isinstance(a, str) for a in typing.get_args(tp)):
+        value = str(value)
+    elif isinstance(value, _CliValue) and tp is not str:
+        if origin is tuple and "," in value and not value.lstrip().startswith("["):
             value = [v.strip() for v in value.split(",") if v.strip()]
         else:
             try:
                 value = yaml.safe_load(value)
             except yaml.YAMLError:
                 fail()
-    origin = typing.get_origin(tp)
     if origin is Literal:
         if value not in typing.get_args(tp):
             raise ConfigError(f"{key}: expected one of {_type_name(tp)}, got {value!r}")

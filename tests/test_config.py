@@ -80,7 +80,8 @@ def test_config_show_cli(tmp_path, capsys):
 def test_every_shipped_config_resolves():
     from pathlib import Path
 
-    configs = sorted(Path(__file__).resolve().parents[1].joinpath("configs").rglob("*.yaml"))
+    root = Path(__file__).resolve().parents[1] / "configs"
+    configs = sorted(p for p in root.rglob("*.yaml") if "grids" not in p.parts)  # grids: tests/test_grid.py
     assert configs
     for path in configs:
         load_config(path)

@@ -1,0 +1,136 @@
+"""What each optimiser step sees, decided up front and reproducible from (seed, stage, epoch, step).
+
+A ``StepPlan`` lists, for every step of an epoch, the retrieval pairs and the distillation
+frames or clips of this rank. ``StepBatches`` turns step ``s`` of a plan into tensors, seeding
+every random augmentation from the step itself, so a run resumed at step ``s`` (or prepared by
+any data-loader worker) sees exactly the images an uninterrupted run would have seen.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD, load_rgb
+
+
+@dataclass(frozen=True)
+class LowLight:
+    """Night-like photometric change for the retrieval branch: ``gain * x ** gamma + noise``
+    on [0, 1] pixels, applied with probability ``prob``."""
+
+    prob: float = 0.5
+    gamma: tuple[float, float] = (1.5, 3.0)
+    gain: tuple[float, float] = (0.2, 0.6)
+    noise: float = 0.03
+
+    def __call__(self, x: torch.Tensor, g: torch.Generator) -> torch.Tensor:
+        if torch.rand((), generator=g) >= self.prob:
+            return x
+        gamma = self.gamma[0] + (self.gamma[1] - self.gamma[0]) * torch.rand((), generator=g)
+        gain = self.gain[0] + (self.gain[1] - self.gain[0]) * torch.rand((), generator=g)
+        x = gain * x.clamp(0, 1) ** gamma + self.noise * torch.randn(x.shape, generator=g)
+        return x.clamp(0, 1)
+
+
+def normalize(x: torch.Tensor) -> torch.Tensor:
+    mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+    return (x - mean) / std
+
+
+def unit_tensor(im: Image.Image) -> torch.Tensor:
+    return torch.from_numpy(np.asarray(im, dtype=np.uint8).copy()).permute(2, 0, 1).float().div_(255)
+
+
+@dataclass(frozen=True)
+class StepPlan:
+    retrieval: list[list[tuple[int, int]]] | None  # per step: (anchor, positive) frame indices
+    distill: list[np.ndarray] | None  # per step: (B,) frame indices or (B, clip_len) clips
+    seed: int  # mixes into every augmentation seed, with stage, epoch, step and rank
+    stage: int
+    epoch: int
+    rank: int
+
+    def __len__(self) -> int:
+        return len(self.retrieval if self.retrieval is not None else self.distill)
+
+    def step_seed(self, step: int) -> int:
+        return int(np.random.SeedSequence([self.seed, self.stage, self.epoch, step, self.rank]).generate_state(1)[0])
+
+
+class StepBatches(torch.utils.data.Dataset):
+    """Item ``s`` is the whole batch of step ``s`` of ``plan`` (use with ``batch_size=None``).
+
+    ``frames`` are the training frames (all traversals' train blocks, concatenated);
+    ``retrieval_size``/``crop_ratio`` give the deterministic retrieval transform (resize and
+    centre crop, as at evaluation); ``multicrop`` is a MultiCrop or ClipMultiCrop for the
+    distillation branch; ``load_retrieval_images=False`` skips the retrieval images when the
+    loop reads frozen backbone features from a cache instead.
+    """
+
+    def __init__(
+        self,
+        plan: StepPlan,
+        frames: Sequence[Path],
+        retrieval_size: tuple[int, int],
+        crop_ratio: float = 1.0,
+        multicrop: Callable | None = None,
+        lowlight: LowLight | None = None,
+        load_retrieval_images: bool = True,
+        crop_source_side: int = 448,
+        start: int = 0,
+    ):
+        self.plan, self.frames = plan, list(frames)
+        self.size, self.crop_ratio = tuple(retrieval_size), crop_ratio
+        self.multicrop, self.lowlight = multicrop, lowlight
+        self.load_retrieval_images = load_retrieval_images
+        self.crop_source_side = crop_source_side
+        self.start = start
+
+    def __len__(self) -> int:
+        return len(self.plan) - self.start
+
+    def _retrieval_image(self, i: int, g: torch.Generator) -> torch.Tensor:
+        x = unit_tensor(load_rgb(self.frames[i], self.size, self.crop_ratio))
+        return normalize(self.lowlight(x, g) if self.lowlight else x)
+
+    def _crop_source(self, i: int) -> Image.Image:
+        # crops only need this much resolution; decoding 960x540 frames smaller is much cheaper
+        im = load_rgb(self.frames[i])
+        scale = self.crop_source_side / min(im.size)
+        if scale < 1:
+            im = im.resize((round(im.width * scale), round(im.height * scale)), Image.BILINEAR)
+        return im
+
+    def __getitem__(self, item: int) -> dict:
+        step = self.start + item
+        seed = self.plan.step_seed(step)
+        out: dict = {"step": step}
+        g = torch.Generator().manual_seed(seed)
+        if self.plan.retrieval is not None:
+            pairs = np.asarray(self.plan.retrieval[step], dtype=np.int64)
+            out["anchor_idx"], out["positive_idx"] = torch.from_numpy(pairs[:, 0]), torch.from_numpy(pairs[:, 1])
+            if self.load_retrieval_images:
+                out["anchor"] = torch.stack([self._retrieval_image(i, g) for i in pairs[:, 0]])
+                out["positive"] = torch.stack([self._retrieval_image(i, g) for i in pairs[:, 1]])
+        if self.plan.distill is not None:
+            # torchvision's random transforms draw from torch's global generator: fork it so
+            # the crops depend on this step's seed only, whichever process prepares them
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                views = [self.multicrop(self._sample(entry)) for entry in self.plan.distill[step]]
+            n_t, n_s = len(views[0][0]), len(views[0][1])
+            out["teacher"] = [torch.stack([v[0][j] for v in views]) for j in range(n_t)]
+            out["student"] = [torch.stack([v[1][j] for v in views]) for j in range(n_s)]
+        return out
+
+    def _sample(self, entry):
+        if np.ndim(entry) == 0:
+            return self._crop_source(int(entry))
+        return [self._crop_source(int(i)) for i in entry]

@@ -1,0 +1,51 @@
+"""Atomic training checkpoints that a resumed run continues from exactly.
+
+Everything that decides the rest of a run is saved: student, teacher, optimiser, grad scaler,
+DINO centre, the position (stage, step) and the python/numpy/torch RNG states. The data
+order needs no saving: it is a function of the seed and the position (``batches.StepPlan``).
+Files hold only tensors and plain containers, so they load with ``weights_only=True``.
+"""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from adapt.errors import DataError
+from adapt.utils.io import atomic_path
+
+
+def rng_state() -> dict:
+    version, mt, gauss = random.getstate()
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {
+        "python": [version, list(mt), gauss],
+        "numpy": {"keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos), "has_gauss": int(has_gauss), "cached": float(cached)},
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+    }
+
+
+def set_rng_state(state: dict) -> None:
+    version, mt, gauss = state["python"]
+    random.setstate((version, tuple(mt), gauss))
+    n = state["numpy"]
+    np.random.set_state(("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached"]))
+    torch.set_rng_state(state["torch"])
+    if state["cuda"] and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def load_checkpoint(path: Path) -> dict:
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - a damaged checkpoint is the user's to know about
+        raise DataError(f"cannot read checkpoint {path}: {str(e).splitlines()[0]}") from None

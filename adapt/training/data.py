@@ -1,0 +1,105 @@
+"""The training frames of a route (train blocks only) and the per-epoch step plans over them."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from adapt.data.clips import clip_frames
+from adapt.data.sampler import TemporalPairSampler
+from adapt.data.traversal import Traversal
+from adapt.errors import ConfigError
+from adapt.training.batches import StepPlan
+
+
+class TrainFrames:
+    """Train-block frames of several traversals, concatenated in order.
+
+    Positives and clips never cross traversals: the frames of one traversal are a video, the
+    correspondence between traversals is the ground truth that adaptation must not use.
+    """
+
+    def __init__(self, traversals: Sequence[Traversal]):
+        self.traversals = list(traversals)
+        self.frames: list[Path] = [f for t in self.traversals for f in t.frames]
+        self.offsets = np.cumsum([0] + [len(t) for t in self.traversals[:-1]])
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+class PlanMaker:
+    """Builds every rank's ``StepPlan`` for an epoch from ``seed`` and the epoch number alone.
+
+    The retrieval branch defines the epoch when it runs (one pass of the pair sampler); the
+    distillation branch then cycles through its own shuffled frames or clips. Alone, the
+    distillation branch makes one pass over its pool per epoch. ``steps_per_epoch`` caps both.
+    """
+
+    def __init__(
+        self,
+        data: TrainFrames,
+        *,
+        batch_ret: int,
+        batch_dist: int,
+        pos_window: int,
+        exclusion: int,
+        video: bool,
+        clip_len: int,
+        clip_stride: int,
+        clip_spacing: int,
+        steps_per_epoch: int,
+        seed: int,
+        world_size: int = 1,
+        rank: int = 0,
+    ):
+        self.data, self.seed = data, seed
+        self.batch_ret, self.batch_dist = batch_ret, batch_dist
+        self.world_size, self.rank = world_size, rank
+        self.steps_per_epoch = steps_per_epoch
+        try:
+            self.sampler = TemporalPairSampler(
+                [t.ids for t in data.traversals],
+                batch_ret,
+                k=pos_window,
+                exclusion=exclusion or None,
+                seed=seed,
+                num_replicas=world_size,
+                rank=rank,
+            )
+        except ValueError as e:
+            raise ConfigError(f"train.batch_ret/train.pos_window: {e}") from None
+        if video:
+            pools = [off + clip_frames(len(t), clip_len, clip_stride, clip_spacing) for t, off in zip(data.traversals, data.offsets)]
+            self.pool = np.concatenate([p for p in pools if len(p)]) if any(len(p) for p in pools) else np.empty((0, clip_len), int)
+        else:
+            self.pool = np.arange(len(data))
+        if len(self.pool) < batch_dist * world_size:
+            what = f"{clip_len}-frame clips" if video else "frames"
+            raise ConfigError(f"train.batch_dist: {batch_dist * world_size} {what} per step, only {len(self.pool)} in the train blocks")
+
+    def _distill_batches(self, stage: int, epoch: int, n_steps: int) -> list[np.ndarray]:
+        rng = np.random.default_rng([self.seed, stage, epoch, 7])
+        g = self.batch_dist * self.world_size
+        order = np.concatenate([rng.permutation(len(self.pool)) for _ in range(-(-n_steps * g // len(self.pool)))])
+        lo = self.rank * self.batch_dist
+        return [self.pool[order[s * g + lo : s * g + lo + self.batch_dist]] for s in range(n_steps)]
+
+    def steps(self, retrieval: bool, distill: bool) -> int:
+        if retrieval:
+            n = len(self.sampler)
+        else:
+            n = len(self.pool) // (self.batch_dist * self.world_size)
+        return min(n, self.steps_per_epoch) if self.steps_per_epoch else n
+
+    def plan(self, stage: int, epoch: int, retrieval: bool, distill: bool) -> StepPlan:
+        n = self.steps(retrieval, distill)
+        ret = None
+        if retrieval:
+            # a different pairing every epoch and stage, still a pure function of the seed
+            self.sampler.set_epoch(stage * 100_003 + epoch)
+            ret = list(self.sampler)[:n]
+        dist = self._distill_batches(stage, epoch, n) if distill else None
+        return StepPlan(ret, dist, self.seed, stage, epoch, self.rank)

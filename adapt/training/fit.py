@@ -1,0 +1,173 @@
+"""``fit(cfg)``: the one training loop behind every regime of the paper, then evaluation.
+
+| regime     | stages                                       | losses                      |
+| ---------- | -------------------------------------------- | --------------------------- |
+| none       | -                                            | - (evaluation only)         |
+| backbone   | backbone                                     | DINO (image or video crops) |
+| head       | head (frozen backbone, cached tokens)        | InfoNCE                     |
+| two_stage  | backbone, then head                          | DINO, then InfoNCE          |
+| joint      | joint                                        | l_ret InfoNCE + l_dist DINO |
+
+Training reads only the train blocks of the route's traversals; evaluation reads the
+``eval.split`` blocks. A run directory that already holds a checkpoint of the same config is
+resumed from it, so a killed run (or grid cell) continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from adapt import build
+from adapt.config import Config, to_yaml
+from adapt.data.splits import split_blocks
+from adapt.errors import ConfigError, DataError
+from adapt.evaluation.evaluate import evaluate
+from adapt.evaluation.run import eval_options, save_result
+from adapt.runs import prepare_run_dir, read_json, seed_everything
+from adapt.training import distributed
+from adapt.training.checkpoint import load_checkpoint
+from adapt.training.data import TrainFrames
+from adapt.training.loop import Stage, StageRunner
+from adapt.training.model import Student, Teacher
+from adapt.utils.device import resolve_device
+from adapt.utils.io import atomic_path
+
+log = logging.getLogger(__name__)
+
+
+def stages_for(cfg: Config) -> list[Stage]:
+    t = cfg.train
+    warm = min(t.warmup_epochs, t.epochs - 1)
+    head_epochs = t.head_epochs if t.regime == "two_stage" else t.epochs
+    backbone = Stage("backbone", t.epochs, warm, retrieval=False, distill=True, train_backbone=True)
+    head = Stage("head", head_epochs, min(t.warmup_epochs, head_epochs - 1), retrieval=True, distill=False, train_backbone=False)
+    return {
+        "none": [],
+        "backbone": [backbone],
+        "head": [head],
+        "two_stage": [backbone, head],
+        "joint": [Stage("joint", t.epochs, warm, retrieval=True, distill=True, train_backbone=True)],
+    }[t.regime]
+
+
+def _check(cfg: Config, stages: list[Stage], head: torch.nn.Module) -> None:
+    t = cfg.train
+    if any(s.epochs < 1 for s in stages):
+        raise ConfigError(f"train.epochs/train.head_epochs: every stage needs >= 1 epoch for regime '{t.regime}'")
+    if any(s.retrieval for s in stages) and not getattr(head, "trainable", True):
+        raise ConfigError(f"train.regime={t.regime}: head '{cfg.head.name}' has nothing to train (use salad, crisalad, netvlad or gem with gem_learn_p)")
+
+
+def train_traversals(route, cfg: Config):
+    names = cfg.train.traversals or tuple(route.traversals)
+    guard = cfg.data.window if cfg.data.guard < 0 else cfg.data.guard
+    cut = []
+    for name in names:
+        t = route.traversal(name)
+        cut.append(t.subset(split_blocks(len(t), cfg.data.splits, guard)["train"]))
+    return cut
+
+
+@torch.no_grad()
+def init_head_from_features(head, backbone, frames, size, crop_ratio, device, precision, max_frames: int = 256) -> None:
+    """Fit a VLAD vocabulary / NetVLAD centroids on patch tokens of (up to) ``max_frames``
+    evenly spaced training frames, as AnyLoc builds its map-specific vocabulary."""
+    from adapt.training.feature_cache import FeatureCache
+
+    pick = np.unique(np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round().astype(int))
+    cache = FeatureCache.build(backbone, [frames[i] for i in pick], size, crop_ratio=crop_ratio, device=device, precision=precision)
+    patches = torch.as_tensor(cache.tokens[:, 1:]).float().reshape(-1, cache.tokens.shape[-1])
+    (head.fit if hasattr(head, "fit") else head.init_from_features)(patches)
+
+
+def fit(cfg: Config, argv: list[str] | None = None) -> Path:
+    device = resolve_device(cfg.train.device if cfg.train.device != "auto" else cfg.eval.device)
+    world = distributed.init(device.type)
+    if world.size > 1 and device.type == "cuda":
+        device = torch.device("cuda", world.local_rank)
+    seed_everything(cfg.seed)
+    route = build.build_route(cfg.data)
+    database, queries = build.select_traversals(route, cfg.data, cfg.eval.split)
+    stages = stages_for(cfg)
+    model, weights = build.build_model(cfg)
+    _check(cfg, stages, model.head)
+    distill = any(s.distill for s in stages)
+    student = Student(model.backbone, model.head, build.build_dino_head(cfg.train, model.backbone.embed_dim) if distill else None).to(device)
+    teacher = Teacher(student).to(device) if distill else None
+    data = TrainFrames(train_traversals(route, cfg))
+    run_dir = Path(cfg.out_dir) / cfg.name
+    if world.main:
+        run_dir = prepare_run_dir(cfg, argv)
+    distributed.barrier(world)
+
+    ckpt_path = run_dir / "checkpoints" / "last.pt"
+    state = _resume_state(ckpt_path, cfg)
+    precision = "bf16" if cfg.train.precision == "auto" else cfg.train.precision
+    if state is None and (hasattr(model.head, "fit") or hasattr(model.head, "init_from_features")):
+        init_head_from_features(model.head, model.backbone, data.frames, cfg.data.image_size, cfg.data.crop_ratio, device, precision)
+
+    if stages:
+        planner = build.build_plan_maker(cfg, data, world)
+        runner = StageRunner(cfg, student, teacher, data, planner, device, precision, world, run_dir, ckpt_path)
+        runner.run(stages, state)
+
+    fingerprint = student.vpr().fingerprint()
+    fingerprints = distributed.all_gather_strings(fingerprint, world)
+    if len(set(fingerprints)) > 1:
+        raise DataError(f"ranks diverged after training: weight fingerprints {fingerprints}")
+    if world.main:
+        with atomic_path(run_dir / "model.pt") as tmp:
+            torch.save({k: v.cpu() for k, v in student.vpr().state_dict().items()}, tmp)
+        extract, search = eval_options(cfg)
+        result = evaluate(student.vpr(), route, database, queries, extract, search)
+        save_result(
+            run_dir,
+            result,
+            {
+                "name": cfg.name,
+                "dataset": route.name,
+                "backbone": cfg.model.backbone,
+                "weights": weights,
+                "head": cfg.head.name,
+                "regime": cfg.train.regime,
+                "database": database.name,
+                "split": cfg.eval.split,
+                "train_frames": len(data),
+                "rank_fingerprints": fingerprints,
+            },
+        )
+        for qname, m in result.metrics.items():
+            recalls = "  ".join(f"R@{k} {m[f'R@{k}']:.3f}" for k in cfg.eval.recall_ks)
+            print(f"{qname} -> {database.name}: {recalls}  ({m['queries']} queries)")
+    distributed.barrier(world)
+    distributed.shutdown(world)
+    return run_dir
+
+
+def _resume_state(path: Path, cfg: Config) -> dict | None:
+    """The checkpoint to continue from, if the run dir has one for this very config."""
+    if not path.is_file():
+        return None
+    state = load_checkpoint(path)
+    if state.get("config") != to_yaml(cfg):
+        raise ConfigError(
+            f"{path} belongs to a different config; resume with `adapt train --resume {path.parent.parent}` "
+            "or choose another name="
+        )
+    log.info("resuming %s from stage %d epoch %d step %d", cfg.name, state["stage"], state["epoch"], state["step"])
+    return state
+
+
+def resume_config(run_dir: Path) -> Path:
+    """The saved config of a run dir, for ``adapt train --resume RUN_DIR``."""
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise DataError(f"--resume: {run_dir} has no config.yaml (not a run directory)")
+    if (Path(run_dir) / "metrics.json").is_file():
+        log.info("%s already finished (metrics.json: %s)", run_dir, read_json(Path(run_dir) / "metrics.json").get("queries"))
+    return path
+

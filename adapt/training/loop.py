@@ -1,0 +1,245 @@
+"""The stage loop: schedules, optimiser steps, EMA teacher, centring, logging, checkpoints."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from adapt.config import Config, to_yaml
+from adapt.errors import AdaptError
+from adapt.losses import combine_losses, update_center
+from adapt.training import distributed
+from adapt.training.batches import LowLight, StepBatches
+from adapt.training.checkpoint import rng_state, save_checkpoint, set_rng_state
+from adapt.training.ema import cancel_last_layer_grads, clip_gradients, ema_update
+from adapt.training.feature_cache import FeatureCache
+from adapt.training.model import param_groups, set_trainable
+from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
+from adapt.training.step import LossParams, distill_loss, retrieval_loss
+from adapt.utils.device import autocast
+
+
+class TrainingDiverged(AdaptError):
+    """A non-finite loss: the run stops and keeps its last good checkpoint."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    epochs: int
+    warmup_epochs: int
+    retrieval: bool  # InfoNCE branch runs
+    distill: bool  # DINO branch runs
+    train_backbone: bool  # else the backbone is frozen (and its tokens may be cached)
+
+
+class StageRunner:
+    def __init__(self, cfg: Config, student, teacher, data, planner, device, precision, world, run_dir: Path, ckpt_path: Path):
+        self.cfg, self.t = cfg, cfg.train
+        self.student, self.teacher, self.data, self.planner = student, teacher, data, planner
+        self.device, self.precision, self.world = device, precision, world
+        self.run_dir, self.ckpt_path = run_dir, ckpt_path
+        self.log_path = run_dir / "train_log.jsonl"
+        self.scaler = torch.amp.GradScaler("cuda") if precision == "fp16" else None
+        self.center = None
+        self.global_step = 0
+        from adapt import build
+
+        self.multicrop = build.build_multicrop(cfg.train)
+        self.params = LossParams(
+            infonce_temp=self.t.infonce_temp,
+            symmetric=self.t.symmetric_infonce,
+            student_temp=self.t.student_temp,
+            skip_same_view=self.multicrop.skip_same_view,
+        )
+
+    # ------------------------------------------------------------------ stages
+
+    def run(self, stages: list[Stage], state: dict | None) -> None:
+        if self.teacher is not None:
+            self.center = torch.zeros(1, self.student.dino_head.out_dim, device=self.device)
+        start = (0, 0, 0)
+        if state is not None:
+            self._restore(state)
+            start = (state["stage"], state["epoch"], state["step"])
+        elif self.world.main:
+            self.log_path.unlink(missing_ok=True)
+        for i, stage in enumerate(stages):
+            if i < start[0]:
+                continue
+            resume = start if i == start[0] else (i, 0, 0)
+            self._run_stage(i, stage, resume[1], resume[2], state if i == start[0] else None)
+
+    def _schedules(self, stage: Stage, steps: int) -> dict[str, np.ndarray]:
+        t = self.t
+        batch = t.batch_ret if stage.retrieval else t.batch_dist
+        lr = t.lr * batch * self.world.size / 256
+        return {
+            "lr": cosine_schedule(lr, t.min_lr, stage.epochs, steps, stage.warmup_epochs),
+            "wd": cosine_schedule(t.weight_decay, t.weight_decay_end, stage.epochs, steps),
+            "momentum": cosine_schedule(t.ema_momentum, t.ema_momentum_end, stage.epochs, steps),
+            "teacher_temp": teacher_temp_schedule(t.warmup_teacher_temp, t.teacher_temp, t.warmup_teacher_temp_epochs, stage.epochs, steps),
+        }
+
+    def _feature_cache(self, stage: Stage) -> FeatureCache | None:
+        t = self.t
+        if not stage.retrieval or stage.train_backbone or t.feature_cache == "none" or t.lowlight_aug:
+            return None
+        return FeatureCache.build(
+            self.student.backbone,
+            self.data.frames,
+            self.cfg.data.image_size,
+            crop_ratio=self.cfg.data.crop_ratio,
+            device=self.device,
+            precision=self.precision,
+            batch_size=self.cfg.eval.batch_size,
+            disk_dir=t.feature_cache_dir if t.feature_cache == "disk" else None,
+            fingerprint=self.student.vpr().fingerprint() if t.feature_cache == "disk" else "",
+        )
+
+    def _run_stage(self, index: int, stage: Stage, epoch0: int, step0: int, state: dict | None) -> None:
+        t = self.t
+        set_trainable(
+            self.student,
+            backbone=stage.train_backbone,
+            head=stage.retrieval,
+            dino_head=stage.distill,
+            last_blocks=t.trainable_blocks,
+        )
+        params = [p for p in self.student.parameters() if p.requires_grad]
+        optimizer = torch.optim.AdamW(param_groups(self.student), lr=0.0)
+        if state is not None and state["optimizer"] is not None:
+            optimizer.load_state_dict(state["optimizer"])
+        steps = self.planner.steps(stage.retrieval, stage.distill)
+        sched = self._schedules(stage, steps)
+        cache = self._feature_cache(stage)
+        lowlight = LowLight(t.lowlight_prob, t.lowlight_gamma, t.lowlight_gain, t.lowlight_noise) if t.lowlight_aug else None
+        bar = tqdm(total=stage.epochs * steps, initial=epoch0 * steps + step0, desc=stage.name, disable=not self.world.main, leave=False)
+        for epoch in range(epoch0, stage.epochs):
+            plan = self.planner.plan(index, epoch, stage.retrieval, stage.distill)
+            batches = StepBatches(
+                plan,
+                self.data.frames,
+                self.cfg.data.image_size,
+                self.cfg.data.crop_ratio,
+                multicrop=self.multicrop if stage.distill else None,
+                lowlight=lowlight,
+                load_retrieval_images=cache is None,
+                crop_source_side=2 * t.global_size,
+                start=step0 if epoch == epoch0 else 0,
+            )
+            loader = torch.utils.data.DataLoader(
+                batches, batch_size=None, shuffle=False, num_workers=t.num_workers, generator=torch.Generator().manual_seed(0)
+            )
+            self.student.train()
+            for batch in loader:
+                step = batch["step"]
+                it = epoch * steps + step
+                logged = self._step(stage, batch, optimizer, params, sched, it, epoch, cache)
+                self.global_step += 1
+                bar.update(1)
+                bar.set_postfix({k: f"{v:.3f}" for k, v in logged.items() if k.startswith("loss")})
+                self._log({"stage": stage.name, "epoch": epoch, "step": step, "global_step": self.global_step, **logged})
+                if t.checkpoint_every and (step + 1) % t.checkpoint_every == 0 and step + 1 < steps:
+                    self._checkpoint(index, epoch, step + 1, optimizer)
+            last = epoch + 1 == stage.epochs
+            self._checkpoint(index + 1 if last else index, 0 if last else epoch + 1, 0, None if last else optimizer)
+        bar.close()
+
+    # ------------------------------------------------------------------ one step
+
+    def _step(self, stage, batch, optimizer, params, sched, it, epoch, cache) -> dict:
+        t = self.t
+        for group in optimizer.param_groups:
+            group["lr"] = float(sched["lr"][it])
+            if group["apply_wd"]:
+                group["weight_decay"] = float(sched["wd"][it])
+        terms, weights = {}, {}
+        teacher_mean = None
+        with autocast(self.device, self.precision):
+            if stage.retrieval:
+                terms["loss_ret"] = retrieval_loss(self.student, batch, self.params, cache, self.device)
+                weights["loss_ret"] = t.l_ret if stage.distill else 1.0
+            if stage.distill:
+                terms["loss_dist"], teacher_mean = distill_loss(
+                    self.student, self.teacher, batch, self.center, float(sched["teacher_temp"][it]), self.params, self.device
+                )
+                weights["loss_dist"] = t.l_dist if stage.retrieval else 1.0
+        total, logged = combine_losses(terms, weights)
+        if not all(math.isfinite(v) for v in logged.values()):
+            values = ", ".join(f"{k}={v}" for k, v in logged.items())
+            raise TrainingDiverged(
+                f"non-finite loss in stage {stage.name}, epoch {epoch}, step {batch['step']} ({values}); "
+                f"last good checkpoint: {self.ckpt_path if self.ckpt_path.exists() else 'none yet'}"
+            )
+        optimizer.zero_grad(set_to_none=True)
+        if self.scaler is not None:
+            self.scaler.scale(total).backward()
+            self.scaler.unscale_(optimizer)
+        else:
+            total.backward()
+        distributed.average_gradients(params, self.world)
+        if t.clip_grad:
+            clip_gradients(self.student, t.clip_grad)
+        if stage.distill:
+            cancel_last_layer_grads(self.student.dino_head, epoch, t.freeze_last_layer_epochs)
+        if self.scaler is not None:
+            self.scaler.step(optimizer)
+            self.scaler.update()
+        else:
+            optimizer.step()
+        if stage.distill:
+            ema_update(self.teacher, self.student, float(sched["momentum"][it]))
+            self.center = update_center(self.center, distributed.mean(teacher_mean, self.world), t.center_momentum)
+        logged["loss"] = logged.pop("total")
+        logged["lr"] = float(sched["lr"][it])
+        return logged
+
+    # ------------------------------------------------------------------ state
+
+    def _log(self, row: dict) -> None:
+        if self.world.main:
+            with open(self.log_path, "a") as f:
+                f.write(json.dumps({**row, "time": time.time()}) + "\n")
+
+    def _checkpoint(self, stage: int, epoch: int, step: int, optimizer) -> None:
+        """Position (stage, epoch, step) is the next step to run."""
+        if not self.world.main:
+            return
+        save_checkpoint(
+            self.ckpt_path,
+            {
+                "config": to_yaml(self.cfg),
+                "stage": stage,
+                "epoch": epoch,
+                "step": step,
+                "global_step": self.global_step,
+                "student": self.student.state_dict(),
+                "teacher": self.teacher.state_dict() if self.teacher is not None else {},
+                "center": self.center,
+                "optimizer": optimizer.state_dict() if optimizer is not None else None,
+                "scaler": self.scaler.state_dict() if self.scaler is not None else None,
+                "rng": rng_state(),
+            },
+        )
+
+    def _restore(self, state: dict) -> None:
+        self.student.load_state_dict(state["student"])
+        if self.teacher is not None:
+            self.teacher.load_state_dict(state["teacher"])
+            self.center = state["center"].to(self.device)
+        if self.scaler is not None and state["scaler"]:
+            self.scaler.load_state_dict(state["scaler"])
+        self.global_step = state["global_step"]
+        set_rng_state(state["rng"])
+        if self.world.main and self.log_path.is_file():
+            # drop log rows of steps after the checkpoint: the resumed run logs them again
+            rows = [r for r in self.log_path.read_text().splitlines() if r and json.loads(r)["global_step"] <= self.global_step]
+            self.log_path.write_text("".join(r + "\n" for r in rows))

@@ -1,0 +1,136 @@
+"""Every regime through the one loop, exact resume after SIGKILL, the feature cache, NaN stops."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from adapt.cli import main
+from adapt.config import load_config
+from adapt.errors import ConfigError
+from adapt.training import loop
+from adapt.training.fit import fit
+from adapt.utils.paths import REPO_ROOT
+from tests.training.conftest import train_args
+
+
+def weights(run_dir):
+    return torch.load(run_dir / "model.pt", weights_only=True)
+
+
+def assert_same_weights(a, b, atol=1e-5):
+    assert a.keys() == b.keys()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], atol=atol, rtol=1e-4, msg=k)
+
+
+@pytest.mark.parametrize("regime, head, extra", [
+    ("joint", "salad", []),
+    ("two_stage", "crisalad", ["train.head_epochs=2", "train.video=false"]),
+    ("backbone", "gem", []),
+    ("head", "netvlad", ["head.netvlad_clusters=4"]),
+    ("none", "vlad", ["head.vlad_clusters=4"]),
+])
+def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, extra):
+    args = train_args(train_route, tmp_path, regime, f"train.regime={regime}", f"head.name={head}", *extra)
+    run_dir = fit(load_config(None, args))
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["regime"] == regime and set(metrics["queries"]) == {"day_offset", "night"}
+    assert all(0 <= q["R@1"] <= q["R@10"] <= 1 for q in metrics["queries"].values())
+    assert metrics["train_frames"] == 3 * 24  # train blocks only: 60 % of 40 frames per traversal
+    if regime == "none":
+        assert not (run_dir / "train_log.jsonl").exists()
+        return
+    rows = [json.loads(r) for r in (run_dir / "train_log.jsonl").read_text().splitlines()]
+    stages = {"joint": 1, "two_stage": 2, "backbone": 1, "head": 1}[regime]
+    assert len(rows) == stages * 2 * 3 and rows[-1]["global_step"] == len(rows)
+    keys = set(rows[0])
+    assert ("loss_ret" in keys) == (regime in ("joint", "head")) or regime == "two_stage"
+    assert all(torch.isfinite(torch.tensor(r["loss"])) for r in rows)
+
+
+def test_head_regime_needs_a_trainable_head(train_route, tmp_path):
+    with pytest.raises(ConfigError, match="head 'cls' has nothing to train"):
+        fit(load_config(None, train_args(train_route, tmp_path, "x", "train.regime=head", "head.name=cls")))
+
+
+def test_joint_moves_backbone_and_head(train_route, tmp_path):
+    base = fit(load_config(None, train_args(train_route, tmp_path, "base", "train.regime=none", "head.name=salad")))
+    joint = fit(load_config(None, train_args(train_route, tmp_path, "joint", "train.regime=joint", "head.name=salad")))
+    a, b = weights(base), weights(joint)
+    assert not torch.allclose(a["backbone.vit.blocks.0.attn.qkv.weight"], b["backbone.vit.blocks.0.attn.qkv.weight"])
+    assert not torch.allclose(a["head.score.0.weight"], b["head.score.0.weight"])
+    torch.testing.assert_close(a["backbone.vit.patch_embed.proj.weight"].shape, b["backbone.vit.patch_embed.proj.weight"].shape)
+
+
+def test_trainable_blocks_freeze_the_rest(train_route, tmp_path):
+    base = fit(load_config(None, train_args(train_route, tmp_path, "b0", "train.regime=none", "head.name=salad")))
+    last = fit(load_config(None, train_args(train_route, tmp_path, "b1", "train.regime=joint", "head.name=salad", "train.trainable_blocks=1")))
+    a, b = weights(base), weights(last)
+    torch.testing.assert_close(a["backbone.vit.blocks.0.attn.qkv.weight"], b["backbone.vit.blocks.0.attn.qkv.weight"])
+    torch.testing.assert_close(a["backbone.vit.pos_embed"], b["backbone.vit.pos_embed"])
+    assert not torch.allclose(a["backbone.vit.blocks.1.attn.qkv.weight"], b["backbone.vit.blocks.1.attn.qkv.weight"])
+
+
+def test_feature_cache_matches_uncached_training(train_route, tmp_path):
+    common = ["train.regime=head", "head.name=salad", "head.dropout=0.0"]
+    cached = fit(load_config(None, train_args(train_route, tmp_path, "cached", *common, "train.feature_cache=memory")))
+    disk = fit(load_config(None, train_args(train_route, tmp_path, "disk", *common, "train.feature_cache=disk", f"train.feature_cache_dir={tmp_path / 'fc'}")))
+    plain = fit(load_config(None, train_args(train_route, tmp_path, "plain", *common, "train.feature_cache=none")))
+    assert list((tmp_path / "fc").glob("*.f16"))
+    # tokens are stored in fp16: the heads agree to fp16 precision, not bit for bit
+    assert_same_weights(weights(cached), weights(plain), atol=2e-3)
+    assert_same_weights(weights(cached), weights(disk), atol=1e-6)
+
+
+def test_nan_loss_stops_with_step_and_terms_and_keeps_checkpoint(train_route, tmp_path, monkeypatch, capsys):
+    calls = {"n": 0}
+    real = loop.retrieval_loss
+
+    def poisoned(*a, **k):
+        calls["n"] += 1
+        out = real(*a, **k)
+        return out * float("nan") if calls["n"] == 3 else out
+
+    monkeypatch.setattr(loop, "retrieval_loss", poisoned)
+    args = train_args(train_route, tmp_path, "nan", "train.regime=joint", "head.name=salad", "train.checkpoint_every=1")
+    assert main(["train", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "non-finite loss in stage joint, epoch 0, step 2" in err and "loss_ret=nan" in err and "loss_dist=" in err
+    state = torch.load(tmp_path / "nan" / "checkpoints" / "last.pt", weights_only=True)
+    assert (state["epoch"], state["step"]) == (0, 2)
+    assert not (tmp_path / "nan" / "metrics.json").exists()
+
+
+def test_sigkill_mid_epoch_then_resume_equals_uninterrupted(train_route, tmp_path):
+    args = train_args(train_route, tmp_path, "", "train.regime=joint", "head.name=salad", "train.checkpoint_every=1", "train.steps_per_epoch=5")
+    full = fit(load_config(None, [*args, "name=full"]))
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "adapt", "train", *args, "name=killed"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = tmp_path / "killed" / "checkpoints" / "last.pt"
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if ckpt.exists() and torch.load(ckpt, weights_only=True)["global_step"] >= 3:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    state = torch.load(ckpt, weights_only=True)
+    assert 3 <= state["global_step"] < 10 and not (tmp_path / "killed" / "metrics.json").exists()
+    assert main(["train", "--resume", str(tmp_path / "killed")]) == 0
+    assert_same_weights(weights(full), weights(tmp_path / "killed"))
+    log = [json.loads(r) for r in (tmp_path / "killed" / "train_log.jsonl").read_text().splitlines()]
+    assert [r["global_step"] for r in log] == list(range(1, 11))
+
+
+def test_resume_refuses_a_different_config(train_route, tmp_path):
+    args = train_args(train_route, tmp_path, "r", "train.regime=joint", "head.name=salad", "train.steps_per_epoch=1")
+    fit(load_config(None, args))
+    with pytest.raises(ConfigError, match="belongs to a different config"):
+        fit(load_config(None, [*args, "train.l_ret=0.5"]))
