@@ -1,0 +1,26 @@
+# A short CPU schedule with the paper's structure at a fraction of its cost: 112 px frames
+# (7 x 7 patches), 4 local crops of 48 px, a 4096-prototype DINO head (see
+# reports/bench/heads.md for why 65536 is too heavy here), 16-cluster SALAD, 2 epochs.
+data:
+  image_size: [112, 112]
+head:
+  clusters: 16
+  cluster_dim: 32
+  token_dim: 128
+train:
+  epochs: 2
+  warmup_epochs: 1
+  head_epochs: 2
+  steps_per_epoch: 12
+  batch_ret: 16
+  batch_dist: 8
+  global_crops: 1
+  local_crops: 4
+  global_size: 112
+  local_size: 48
+  clip_len: 4
+  dino_out_dim: 4096
+  dino_hidden: 1024
+  pos_window: 3
+eval:
+  batch_size: 64

@@ -1,0 +1,133 @@
+"""The procedural route world: file format, determinism and that it is a real VPR testbed."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from adapt.data.synth import TRAVERSALS, build_world, montage, render_frame, render_route
+from adapt.errors import ConfigError
+
+FRAMES, SIZE, SEED = 60, (64, 64), 3
+NAMES = ("day", "day_offset", "night")
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    out = tmp_path_factory.mktemp("synth")
+    dirs = render_route(out, seed=SEED, frames=FRAMES, traversals=NAMES, image_size=SIZE, progress=False)
+    return out, dirs
+
+
+def _frames(d):
+    return [np.asarray(Image.open(d / "frames" / f"{i:06d}.jpg")) for i in range(FRAMES)]
+
+
+def _descriptor(img):
+    g = np.asarray(Image.fromarray(img).convert("L").resize((16, 16), Image.BILINEAR), np.float32).ravel()
+    g -= g.mean()
+    return g / (np.linalg.norm(g) + 1e-8)
+
+
+def test_output_format(rendered):
+    out, dirs = rendered
+    assert [d.name for d in dirs] == list(NAMES)
+    for d in dirs:
+        assert sorted(p.name for p in (d / "frames").iterdir()) == [f"{i:06d}.jpg" for i in range(FRAMES)]
+        with Image.open(d / "frames" / "000000.jpg") as im:
+            assert im.format == "JPEG" and im.size == (SIZE[1], SIZE[0])
+        with open(d / "poses.csv", newline="") as f:
+            rows = list(csv.reader(f))
+        assert rows[0] == ["frame", "t", "x", "y", "yaw"]
+        assert len(rows) == FRAMES + 1 and rows[1][0] == "000000.jpg" and rows[-1][0] == f"{FRAMES - 1:06d}.jpg"
+        t = np.array([float(r[1]) for r in rows[1:]])
+        assert np.allclose(np.diff(t), 0.1)
+        yaw = np.array([float(r[4]) for r in rows[1:]])
+        assert np.all(np.abs(yaw) <= np.pi)
+        meta = json.loads((d / "meta.json").read_text())
+        assert meta["name"] == d.name and meta["condition"] == TRAVERSALS[d.name].condition
+        assert meta["source"] == "adapt synth" and meta["seed"] == SEED and meta["frames"] == FRAMES
+        assert meta["image_size"] == list(SIZE) and meta["fps"] == 10 and meta["frame_spacing_m"] == 1.0
+    world = json.loads((out / "world.json").read_text())
+    assert world["seed"] == SEED and world["traversals"] == list(NAMES) and world["frames"] == FRAMES
+    assert "params" in world["world"] and world["world"]["facades"]
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_same_arc_length_positions(rendered):
+    """Frame i of every traversal is at the same place; day_offset is ~1.5 m to the side."""
+    _, dirs = rendered
+    xy = {d.name: np.loadtxt(d / "poses.csv", delimiter=",", skiprows=1, usecols=(2, 3)) for d in dirs}
+    step = np.linalg.norm(np.diff(xy["day"], axis=0), axis=1)
+    assert np.allclose(step, 1.0, atol=0.05)
+    side = np.linalg.norm(xy["day_offset"] - xy["day"], axis=1)
+    assert np.all(np.abs(side - 1.5) < 0.35)
+
+
+def test_deterministic(rendered, tmp_path):
+    out, _ = rendered
+    render_route(tmp_path, seed=SEED, frames=FRAMES, traversals=NAMES, image_size=SIZE, progress=False)
+    files = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
+    for rel in files:
+        assert (out / rel).read_bytes() == (tmp_path / rel).read_bytes(), rel
+
+
+def test_same_place_looks_alike(rendered):
+    """Frame i of day vs day_offset is more similar than frame i vs frame i + 30."""
+    _, dirs = rendered
+    day, off = ([_descriptor(f) for f in _frames(d)] for d in dirs[:2])
+    same = np.mean([day[i] @ off[i] for i in range(FRAMES - 30)])
+    other = np.mean([day[i] @ off[i + 30] for i in range(FRAMES - 30)])
+    assert same > other + 0.1, (same, other)
+
+
+def test_night_is_darker(rendered):
+    _, dirs = rendered
+    day, night = (np.mean([f.mean() for f in _frames(d)]) for d in (dirs[0], dirs[2]))
+    assert night < 0.6 * day, (day, night)
+
+
+def test_aliasing_repeats_facades(rendered):
+    out, _ = rendered
+    tex = [f["texture"] for f in json.loads((out / "world.json").read_text())["world"]["facades"]]
+    assert len(set(tex)) < len(tex)
+    world = build_world(SEED, 300)
+    _, counts = np.unique(world.walls["tex"], return_counts=True)
+    assert (counts > 1).sum() >= 3
+
+
+def test_render_frame_in_memory():
+    world = build_world(SEED, 40)
+    img = render_frame(world, "day", 5, (48, 80))
+    assert img.shape == (48, 80, 3) and img.dtype == np.uint8
+    assert img.std() > 10  # a structured scene, not a flat colour
+    with pytest.raises(IndexError):
+        render_frame(world, "day", 40, (48, 80))
+
+
+def test_unknown_traversal_lists_valid_names(tmp_path):
+    with pytest.raises(ConfigError) as e:
+        render_route(tmp_path, frames=10, traversals=("day", "sunset"), image_size=SIZE, progress=False)
+    assert "sunset" in str(e.value)
+    assert all(name in str(e.value) for name in TRAVERSALS)
+    assert not any(tmp_path.iterdir())
+
+
+def test_montage(rendered, tmp_path):
+    out, _ = rendered
+    png = montage(out, tmp_path / "sheet.png", places=4)
+    with Image.open(png) as im:
+        assert im.format == "PNG"
+        assert im.width >= 4 * SIZE[1] and im.height >= len(NAMES) * SIZE[0]
+
+
+def test_rerender_shorter_drops_stale_frames(tmp_path):
+    render_route(tmp_path, frames=12, traversals=("day",), image_size=(16, 16), progress=False)
+    render_route(tmp_path, frames=10, traversals=("day",), image_size=(16, 16), progress=False)
+    assert len(list((tmp_path / "day" / "frames").iterdir())) == 10
+    assert len((tmp_path / "day" / "poses.csv").read_text().splitlines()) == 11
