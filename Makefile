@@ -26,7 +26,8 @@ data/synth/world.json: | $(VENV)/.installed
 
 demo: $(VENV)/.installed data/synth/world.json
 	$(BIN)/python experiments/offtheshelf.py configs/demo.yaml --out reports/demo/offtheshelf
-	@echo "demo tables: reports/demo/offtheshelf.md reports/demo/offtheshelf.csv"
+	$(BIN)/adapt grid configs/grids/demo.yaml
+	@echo "demo reports: reports/demo/ (table1.md, table2.md, results.csv, offtheshelf.md, plots)"
 
 test: $(VENV)/.installed-dev
 	$(BIN)/python -m pytest -q

@@ -80,13 +80,8 @@ def cmd_report(args) -> int:
 
 def cmd_grid(args) -> int:
     from adapt.grid import describe, load_grid, run_grid, select_cells
+    from adapt.training.fit import fit
     from adapt.reports.paper_tables import write_reports
-
-    def run_cell(cfg, argv):
-        # the grid runs evaluation until it is handed adapt.training.fit (same signature)
-        from adapt.evaluation.run import run_eval
-
-        return run_eval(cfg, argv)[0]
 
     grid = load_grid(args.grid)
     if args.dry_run:
@@ -98,7 +93,7 @@ def cmd_grid(args) -> int:
     outcomes = []
     if not args.report_only:
         try:
-            outcomes = run_grid(grid, run_cell, only=args.only)
+            outcomes = run_grid(grid, fit, only=args.only)
         except KeyboardInterrupt:
             write_reports(grid, command)  # what finished so far stays reported
             raise

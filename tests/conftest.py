@@ -53,6 +53,15 @@ def generic_route(tmp_path) -> Path:
 
 
 @pytest.fixture
+def train_route(tmp_path) -> Path:
+    """Three 40-frame traversals: 24-frame train blocks, enough for tiny training runs."""
+    root = tmp_path / "route"
+    for seed, name in enumerate(["day", "day_offset", "night"]):
+        write_generic_traversal(root / name, 40, seed)
+    return root
+
+
+@pytest.fixture
 def gardens_point_root():
     root = shared_data("gardens_point_walking")
     if root is None:

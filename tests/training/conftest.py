@@ -1,7 +1,3 @@
-import pytest
-
-from tests.conftest import write_generic_traversal
-
 # the real pieces at toy sizes: 2-block ViT-S at 32 px, 4-cluster SALAD, 64-prototype DINO head
 TINY_TRAIN = [
     "model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none",
@@ -12,14 +8,6 @@ TINY_TRAIN = [
     "train.local_size=16", "train.dino_out_dim=64", "train.dino_hidden=64", "train.dino_bottleneck=32",
     "train.steps_per_epoch=3", "train.precision=fp32",
 ]
-
-
-@pytest.fixture
-def train_route(tmp_path):
-    root = tmp_path / "route"
-    for seed, name in enumerate(["day", "day_offset", "night"]):
-        write_generic_traversal(root / name, 40, seed)
-    return root
 
 
 def train_args(root, out, name, *extra):

@@ -1,0 +1,395 @@
+"""Ablation grids: the cartesian product of labelled settings, run cell by cell, resumably.
+
+A grid file (``configs/grids/NAME.yaml``); paths in it are relative to the file, except
+``out_dir``/``report_dir`` and paths inside overrides, which (like every config path) resolve
+from the working directory::
+
+    base: ../backbones/dora_vits16.yaml   # required: the config every cell starts from
+    name: table1                          # default: the file's stem
+    out_dir: runs/table1                  # default runs/<name>; cell C runs in <out_dir>/<C>/
+    report_dir: reports/table1            # default reports/<name>
+    overrides: {eval.split: test}         # dotted overrides for every cell (applied first)
+    axes:                                 # required, ordered; cells = product of all axes
+      dataset:                            # an axis of labelled settings
+        st_lucia:                         # setting name = its part of the cell id
+          dataset: UQ St Lucia            # any other scalar key is a label
+          configs: [../datasets/st_lucia.yaml]   # config files, applied as overrides in order
+          overrides: {data.root: data/st_lucia}  # dotted overrides, after ``configs``
+      seed: {key: seed, values: [0, 1, 2]}   # a value axis: one cell per value of ``key``
+    tables:                               # paper-layout tables <report_dir>/<table>.md/.tex
+      table1:
+        title: Table I                    # default: the table's name
+        rows: [features, adaptation]      # label keys that make a row (required)
+        columns: [dataset]                # label keys that make a column group (default none)
+        metrics: [R@1, R@5, R@10]         # default R@1 R@5 R@10
+    plots: {by: [dataset], lines: [features, adaptation]}
+
+Names of axes, settings and tables match ``[A-Za-z0-9][A-Za-z0-9_.-]*`` without ``__``; a
+cell id joins one part per axis with ``__`` (a value axis contributes ``<axis><value>``, e.g.
+``st_lucia__dino_none__seed0``). Every setting of an axis has the same label keys, a value axis
+has one label named after the axis, no two axes share a label, and no label takes the name of
+a results.csv column (``seed`` only as a value axis over ``seed``). A cell's overrides are the
+grid's, then each axis's in order, then ``name=<cell id>`` and ``out_dir=<out_dir>`` (which
+settings may not set). Tables pool the cells that share a row and a column group (typically
+the seeds: mean +- sample std). ``plots`` defaults to one Recall@K figure per value of the
+first axis's labels with one line per value of the other labelled axes' labels.
+
+Running: a cell is done when its metrics.json covers every query of its config and its
+cell.json (written by the grid after each attempt) records the same config hash; done cells
+are skipped. A failing cell gets an error.json (one-line message, traceback) and the grid goes
+on; Ctrl-C records the cell in flight as interrupted and stops the grid.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import hashlib
+import itertools
+import json
+import re
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import yaml
+
+from adapt.config import Config, _read_yaml, load_config, to_yaml
+from adapt.errors import ConfigError
+from adapt.utils.io import atomic_write_json
+
+_GRID_KEYS = ("base", "name", "out_dir", "report_dir", "overrides", "axes", "tables", "plots")
+_TABLE_KEYS = ("title", "rows", "columns", "metrics")
+_PLOT_KEYS = ("by", "lines")
+# results.csv columns that a label of the same name would shadow
+_RESERVED_LABELS = {"cell", "status", "route", "query", "database", "queries", "config_hash", "git_sha", "wall_s", "error"}
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+_METRIC = re.compile(r"^R@\d+$")
+
+RunCell = Callable[[Config, list[str]], Path]
+
+
+@dataclass(frozen=True)
+class Cell:
+    id: str
+    labels: dict[str, Any]
+    sources: tuple[str, ...]  # as written in the grid: '@file' for a config file, else key=value
+    overrides: tuple[str, ...]  # what load_config received
+    cfg: Config
+    config_hash: str
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.cfg.out_dir) / self.cfg.name
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    name: str
+    title: str
+    rows: tuple[str, ...]
+    columns: tuple[str, ...]
+    metrics: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Grid:
+    path: Path
+    name: str
+    out_dir: str
+    report_dir: str
+    cells: tuple[Cell, ...]
+    tables: tuple[TableSpec, ...]
+    plot_by: tuple[str, ...]
+    plot_lines: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Outcome:
+    cell: Cell
+    status: str  # planned | skipped | done | failed
+    seconds: float = 0.0
+    error: str = ""
+
+
+# ----------------------------------------------------------------------------- schema
+
+
+class _Where:
+    """Error messages that name the grid file and the offending key."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, key: str, msg: str):
+        raise ConfigError(f"{self.path}: {key}: {msg}")
+
+    def mapping(self, value, key: str, allowed: tuple[str, ...] | None = None) -> dict:
+        if not isinstance(value, dict):
+            self.fail(key, f"expected a mapping, got {value!r}")
+        for k in value if allowed else ():
+            if k not in allowed:
+                self.fail(f"{key}.{k}" if key else str(k), f"unknown key; valid: {', '.join(allowed)}")
+        return value
+
+    def names(self, value, key: str, known: set[str] | None = None, pattern: re.Pattern | None = None) -> tuple[str, ...]:
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            self.fail(key, f"expected a list of names, got {value!r}")
+        for v in value:
+            if known is not None and v not in known:
+                self.fail(key, f"unknown label '{v}'; labels: {', '.join(sorted(known))}")
+            if pattern is not None and not pattern.match(v):
+                self.fail(key, f"invalid name {v!r}")
+        return tuple(value)
+
+    def name(self, value, key: str) -> str:
+        if not isinstance(value, str) or not _NAME.match(value) or "__" in value:
+            self.fail(key, f"expected a name of letters, digits, '.', '-', '_' (no '__'), got {value!r}")
+        return value
+
+
+def _render(value) -> str:
+    # a str-typed config field takes override text verbatim; anything else is parsed as YAML
+    return value if isinstance(value, str) else json.dumps(value)
+
+
+def _flatten(tree: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k, v in tree.items():
+        if isinstance(v, dict):
+            out += _flatten(v, f"{prefix}{k}.")
+        else:
+            out.append(f"{prefix}{k}={_render(v)}")
+    return out
+
+
+def _setting(w: _Where, key: str, raw) -> tuple[dict, list[str], list[str]]:
+    """(labels, sources, overrides) of one labelled setting."""
+    raw = w.mapping(raw, key)
+    labels, sources, overrides = {}, [], []
+    files = raw.get("configs", [])
+    files = [files] if isinstance(files, str) else files
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        w.fail(f"{key}.configs", f"expected a list of config files, got {files!r}")
+    for f in files:
+        path = w.path.parent / f
+        if not path.is_file():
+            w.fail(f"{key}.configs", f"config file not found: {path}")
+        sources.append(f"@{f}")
+        overrides += _flatten(_read_yaml(path))
+    explicit = _flatten(w.mapping(raw.get("overrides", {}), f"{key}.overrides"))
+    sources += explicit
+    overrides += explicit
+    for k, v in raw.items():
+        if k in ("configs", "overrides"):
+            continue
+        if isinstance(v, (dict, list)) or v is None:
+            w.fail(f"{key}.{k}", f"a label must be a scalar, got {v!r} (reserved keys: configs, overrides)")
+        labels[k] = v
+    for o in overrides:
+        if o.partition("=")[0] in ("name", "out_dir"):
+            w.fail(f"{key}.overrides", f"'{o}': name and out_dir are set by the grid")
+    return labels, sources, overrides
+
+
+def _axis(w: _Where, axis: str, raw) -> list[tuple[str, dict, list[str], list[str]]]:
+    """[(id part, labels, sources, overrides)] of one axis."""
+    key = f"axes.{w.name(axis, 'axes')}"
+    raw = w.mapping(raw, key)
+    if not raw:
+        w.fail(key, "an axis needs at least one setting")
+    if "values" in raw:
+        w.mapping(raw, key, ("key", "values"))
+        target = raw.get("key")
+        if not isinstance(target, str) or not target:
+            w.fail(f"{key}.key", f"expected a dotted config key, got {target!r}")
+        values = raw["values"]
+        if not isinstance(values, list) or not values or any(isinstance(v, (dict, list)) for v in values):
+            w.fail(f"{key}.values", f"expected a non-empty list of scalars, got {values!r}")
+        if len(set(map(str, values))) < len(values):
+            w.fail(f"{key}.values", f"duplicate values in {values!r}")
+        out = []
+        for v in values:
+            o = f"{target}={_render(v)}"
+            out.append((axis + re.sub(r"[^A-Za-z0-9.-]+", "-", str(v)), {axis: v}, [o], [o]))
+        return out
+    out, label_keys = [], None
+    for name, setting in raw.items():
+        labels, sources, overrides = _setting(w, f"{key}.{w.name(name, key)}", setting)
+        if label_keys is None:
+            label_keys = set(labels)
+        elif set(labels) != label_keys:
+            odd = sorted(set(labels) ^ label_keys)[0]
+            w.fail(f"{key}.{name}", f"label '{odd}' is not on every setting of the axis ({', '.join(sorted(label_keys))})")
+        out.append((name, labels, sources, overrides))
+    return out
+
+
+def _table(w: _Where, name: str, raw, labels: set[str]) -> TableSpec:
+    key = f"tables.{w.name(name, 'tables')}"
+    raw = w.mapping(raw, key, _TABLE_KEYS)
+    if "rows" not in raw:
+        w.fail(f"{key}.rows", "missing: name the label keys that make a row")
+    rows = w.names(raw["rows"], f"{key}.rows", labels)
+    columns = w.names(raw.get("columns", []), f"{key}.columns", labels)
+    if not rows or set(rows) & set(columns):
+        w.fail(f"{key}.rows", f"needs at least one label, none shared with columns, got {list(rows)}")
+    metrics = w.names(raw.get("metrics", ["R@1", "R@5", "R@10"]), f"{key}.metrics", pattern=_METRIC)
+    title = raw.get("title", name)
+    if not isinstance(title, str):
+        w.fail(f"{key}.title", f"expected a string, got {title!r}")
+    return TableSpec(name, title, rows, columns, metrics)
+
+
+def load_grid(path: str | Path) -> Grid:
+    """Parse and validate a grid file and resolve every cell's config (so errors surface now)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"grid file not found: {path}")
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: invalid YAML ({str(e).splitlines()[0]})") from None
+    w = _Where(path)
+    raw = w.mapping(raw, "", _GRID_KEYS)
+    if "base" not in raw:
+        w.fail("base", "missing: name the config every cell starts from")
+    base = path.parent / str(raw["base"])
+    if not base.is_file():
+        w.fail("base", f"config file not found: {base}")
+    name = w.name(raw.get("name", path.stem), "name")
+    out_dir, report_dir = str(raw.get("out_dir", f"runs/{name}")), str(raw.get("report_dir", f"reports/{name}"))
+    common = _flatten(w.mapping(raw.get("overrides", {}), "overrides"))
+    axes_raw = w.mapping(raw.get("axes", {}), "axes")
+    if not axes_raw:
+        w.fail("axes", "missing or empty: a grid needs at least one axis")
+    axes = [(a, _axis(w, a, s)) for a, s in axes_raw.items()]
+    owner: dict[str, str] = {}
+    for a, settings in axes:
+        seed_axis = axes_raw[a].get("key") == "seed"
+        for label in settings[0][1]:
+            if label in _RESERVED_LABELS or _METRIC.match(str(label)) or (label == "seed" and not seed_axis):
+                w.fail(f"axes.{a}", f"label '{label}' is reserved (a results.csv column)")
+            if label in owner:
+                w.fail(f"axes.{a}", f"label '{label}' is already set by axis '{owner[label]}'")
+            owner[label] = a
+    cells = []
+    for combo in itertools.product(*(s for _, s in axes)):
+        cid = "__".join(part for part, *_ in combo)
+        labels = {k: v for _, lab, _, _ in combo for k, v in lab.items()}
+        sources = [*common, *(s for _, _, src, _ in combo for s in src)]
+        overrides = [*common, *(o for *_, ov in combo for o in ov), f"name={cid}", f"out_dir={out_dir}"]
+        try:
+            cfg = load_config(base, overrides)
+        except ConfigError as e:
+            raise ConfigError(f"{path}: cell {cid}: {e}") from None
+        digest = hashlib.sha1(to_yaml(cfg).encode()).hexdigest()
+        cells.append(Cell(cid, labels, tuple(sources), tuple(overrides), cfg, digest))
+    tables = tuple(_table(w, t, spec, set(owner)) for t, spec in w.mapping(raw.get("tables", {}), "tables").items())
+    plots = w.mapping(raw.get("plots", {}), "plots", _PLOT_KEYS)
+    first = tuple(axes[0][1][0][1])
+    others = tuple(k for a, s in axes[1:] if "values" not in axes_raw[a] for k in s[0][1])
+    by = w.names(plots.get("by", list(first)), "plots.by", set(owner))
+    lines = w.names(plots.get("lines", [k for k in others if k not in by]), "plots.lines", set(owner))
+    return Grid(path, name, out_dir, report_dir, tuple(cells), tables, by, lines)
+
+
+# ----------------------------------------------------------------------------- running
+
+
+def select_cells(grid: Grid, only: str | None = None) -> list[Cell]:
+    """The cells whose id matches one of the comma-separated globs ``only`` (all without)."""
+    patterns = [p.strip() for p in (only or "").split(",") if p.strip()]
+    if not patterns:
+        return list(grid.cells)
+    cells = [c for c in grid.cells if any(fnmatch.fnmatchcase(c.id, p) for p in patterns)]
+    if not cells:
+        raise ConfigError(f"--only {only!r}: matches no cell of {grid.path} (ids look like {grid.cells[0].id})")
+    return cells
+
+
+def _read(path: Path) -> dict:
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return obj if isinstance(obj, dict) else {}
+
+
+def _complete(cell: Cell) -> bool:
+    queries = _read(cell.run_dir / "metrics.json").get("queries")
+    return isinstance(queries, dict) and set(cell.cfg.data.queries) <= set(queries)
+
+
+def cell_state(cell: Cell) -> str:
+    """done | stale (finished under another config) | failed | interrupted | missing."""
+    error = _read(cell.run_dir / "error.json")
+    if error:
+        return error.get("status", "failed")
+    if not _complete(cell):
+        return "missing"
+    recorded = _read(cell.run_dir / "cell.json").get("config_hash", cell.config_hash)
+    return "done" if recorded == cell.config_hash else "stale"
+
+
+def _record(cell: Cell, status: str, seconds: float, error: BaseException | None = None) -> str:
+    info = {"cell": cell.id, "status": status, "wall_s": round(seconds, 3), "config_hash": cell.config_hash,
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "sources": list(cell.sources)}
+    atomic_write_json(cell.run_dir / "cell.json", info)
+    if error is None:
+        return ""
+    text = str(error).strip()
+    message = f"{type(error).__name__}: {text.splitlines()[0]}" if text else type(error).__name__
+    tb = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    atomic_write_json(cell.run_dir / "error.json", {**info, "error": message, "traceback": tb})
+    return message
+
+
+def _run_one(grid: Grid, cell: Cell, run_cell: RunCell) -> Outcome:
+    cell.run_dir.mkdir(parents=True, exist_ok=True)
+    (cell.run_dir / "error.json").unlink(missing_ok=True)
+    # meta.json records this as the run's command: it reruns exactly this cell
+    argv = ["adapt", "grid", str(grid.path), "--only", cell.id]
+    start = time.perf_counter()
+    try:
+        run_dir = Path(run_cell(cell.cfg, argv))
+        if run_dir.resolve() != cell.run_dir.resolve():
+            raise RuntimeError(f"run_cell wrote {run_dir}, the grid expects {cell.run_dir}")
+        if not _complete(cell):
+            raise RuntimeError(f"run_cell finished without a complete {cell.run_dir / 'metrics.json'}")
+    except KeyboardInterrupt as e:
+        _record(cell, "interrupted", time.perf_counter() - start, e)
+        raise
+    except Exception as e:  # one broken cell must not stop the grid
+        seconds = time.perf_counter() - start
+        return Outcome(cell, "failed", seconds, _record(cell, "failed", seconds, e))
+    seconds = time.perf_counter() - start
+    _record(cell, "done", seconds)
+    return Outcome(cell, "done", seconds)
+
+
+def run_grid(grid: Grid, run_cell: RunCell, only: str | None = None, dry_run: bool = False) -> list[Outcome]:
+    """Run the selected cells in order; finished cells are skipped, failures recorded and passed.
+
+    KeyboardInterrupt records the cell in flight as interrupted and propagates.
+    """
+    cells = select_cells(grid, only)
+    if dry_run:
+        return [Outcome(c, "planned") for c in cells]
+    outcomes = []
+    for i, cell in enumerate(cells, 1):
+        if cell_state(cell) == "done":
+            outcomes.append(Outcome(cell, "skipped"))
+        else:
+            print(f"[{i}/{len(cells)}] {cell.id}: running", flush=True)
+            outcomes.append(_run_one(grid, cell, run_cell))
+        o = outcomes[-1]
+        took = f" ({o.seconds:.1f} s)" if o.seconds else ""
+        print(f"[{i}/{len(cells)}] {cell.id}: {o.status}{took}" + (f": {o.error}" if o.error else ""), flush=True)
+    return outcomes
+
+
+def describe(cells: list[Cell]) -> str:
+    """One block per cell: its id and its overrides as written in the grid."""
+    return "\n".join(f"{c.id}\n" + "".join(f"    {s}\n" for s in c.sources) for c in cells)

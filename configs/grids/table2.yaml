@@ -1,0 +1,55 @@
+# Table II of "In-context adaptation of place recognition through self-supervised learning
+# from video": aggregation heads on the in-context DoRA, trained in two stages (DoRA first,
+# then the head on the frozen adapted DoRA) or jointly, on four datasets, three seeds each.
+# Needs the datasets where configs/datasets/ expects them (data/...) and the DoRA checkpoint
+# named in configs/backbones/dora_vits16.yaml; check every cell first with --dry-run.
+#   adapt grid configs/grids/table2.yaml [--only '*__salad_*'] [--dry-run]
+base: ../backbones/dora_vits16.yaml
+name: table2
+overrides:
+  head.clusters: 256  # the paper's SALAD/CriSALAD size
+  data.splits: [0.6, 0.0, 0.4]  # the paper holds out the last 40 % of every traversal
+axes:
+  dataset:
+    st_lucia: {dataset: UQ St Lucia, configs: [../datasets/st_lucia.yaml]}
+    gardens: {dataset: QUT Gardens, configs: [../datasets/gardens_point.yaml]}
+    oxford: {dataset: Oxford RobotCar, configs: [../datasets/oxford_robotcar.yaml]}
+    places17: {dataset: 17-Places, configs: [../datasets/seventeen_places.yaml]}
+  # +-1 positives except the "+-3 window" row and joint training, which the paper trains at +-3
+  aggregation:
+    # GeM has no head to train: the baseline is the in-context backbone itself (the paper
+    # prints the same numbers as Table I's "DoRA in-context video" row)
+    gem:
+      training: 1st DoRA, 2nd aggregation
+      aggregation: GeM (baseline)
+      overrides: {head.name: gem, train.regime: backbone, train.video: true, train.lowlight_aug: false, train.pos_window: 1}
+    salad_frozen:
+      training: 1st DoRA, 2nd aggregation
+      aggregation: SALAD (frozen)
+      overrides: {head.name: salad, train.regime: two_stage, train.video: true, train.lowlight_aug: false, train.pos_window: 1}
+    salad_lowlight:
+      training: 1st DoRA, 2nd aggregation
+      aggregation: SALAD + low-light aug.
+      overrides: {head.name: salad, train.regime: two_stage, train.video: true, train.lowlight_aug: true, train.pos_window: 1}
+    crisalad_frozen:
+      training: 1st DoRA, 2nd aggregation
+      aggregation: CriSALAD (frozen)
+      overrides: {head.name: crisalad, train.regime: two_stage, train.video: true, train.lowlight_aug: false, train.pos_window: 1}
+    crisalad_lowlight:
+      training: 1st DoRA, 2nd aggregation
+      aggregation: CriSALAD + aug.
+      overrides: {head.name: crisalad, train.regime: two_stage, train.video: true, train.lowlight_aug: true, train.pos_window: 1}
+    salad_window3:
+      training: 1st DoRA, 2nd aggregation
+      aggregation: SALAD (± 3 window)
+      overrides: {head.name: salad, train.regime: two_stage, train.video: true, train.lowlight_aug: false, train.pos_window: 3}
+    salad_joint:
+      training: joint DoRA + aggregation
+      aggregation: SALAD (joint)
+      overrides: {head.name: salad, train.regime: joint, train.video: true, train.lowlight_aug: false, train.pos_window: 3}
+  seed: {key: seed, values: [0, 1, 2]}
+tables:
+  table2:
+    title: "Table II: SALAD/CriSALAD variants with frozen DoRA and joint DoRA+SALAD"
+    rows: [dataset, training, aggregation]
+plots: {by: [dataset], lines: [aggregation]}

@@ -1,0 +1,261 @@
+"""Grid files: schema errors, cartesian expansion, resumable runs, failures, --only, --dry-run."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+import adapt.config
+from adapt.cli import main
+from adapt.errors import ConfigError
+from adapt.grid import cell_state, load_grid, run_grid
+from tests.conftest import TINY_MODEL
+
+GRIDS = Path(__file__).resolve().parents[1] / "configs" / "grids"
+
+
+def write_grid(tmp_path, **changes) -> Path:
+    (tmp_path / "base.yaml").write_text("data:\n  queries: [night]\n")
+    (tmp_path / "gem.yaml").write_text("head:\n  name: gem\n  gem_p: 4.0\n")
+    grid = {
+        "base": "base.yaml",
+        "name": "g",
+        "out_dir": str(tmp_path / "runs"),
+        "report_dir": str(tmp_path / "reports"),
+        "overrides": {"eval.split": "all"},
+        "axes": {
+            "dataset": {"a": {"dataset": "A"}, "b": {"dataset": "B", "overrides": {"data.queries": ["day_offset", "night"]}}},
+            "setting": {
+                "gem": {"features": "GeM", "configs": ["gem.yaml"], "overrides": {"head.gem_p": 2.5}},
+                "cls": {"features": "CLS", "overrides": {"head": {"name": "cls"}}},
+            },
+            "seed": {"key": "seed", "values": [0, 1]},
+        },
+        "tables": {"table1": {"rows": ["features"], "columns": ["dataset"]}},
+    }
+    grid.update(changes)
+    path = tmp_path / "g.yaml"
+    path.write_text(yaml.safe_dump(grid, sort_keys=False))
+    return path
+
+
+class FakeRun:
+    """A run_cell that writes a complete metrics.json, optionally failing on some cells."""
+
+    def __init__(self, fail=(), interrupt=()):
+        self.calls, self.fail, self.interrupt = [], fail, interrupt
+
+    def __call__(self, cfg, argv):
+        self.calls.append(cfg.name)
+        if cfg.name in self.interrupt:
+            raise KeyboardInterrupt
+        if cfg.name in self.fail:
+            raise ValueError(f"boom in {cfg.name}\nsecond line")
+        run_dir = Path(cfg.out_dir) / cfg.name
+        run_dir.mkdir(parents=True, exist_ok=True)
+        queries = {q: {"R@1": 0.5, "R@5": 0.7, "R@10": 0.9, "queries": 10} for q in cfg.data.queries}
+        (run_dir / "metrics.json").write_text(json.dumps({"dataset": "route", "queries": queries}))
+        return run_dir
+
+
+def test_expansion_is_the_cartesian_product(tmp_path):
+    grid = load_grid(write_grid(tmp_path))
+    ids = [c.id for c in grid.cells]
+    assert ids == [f"{d}__{s}__seed{k}" for d in "ab" for s in ("gem", "cls") for k in (0, 1)]
+    cell = grid.cells[1]
+    assert cell.labels == {"dataset": "A", "features": "GeM", "seed": 1}
+    assert cell.sources == ("eval.split=all", "@gem.yaml", "head.gem_p=2.5", "seed=1")
+    assert cell.overrides[-2:] == (f"name={cell.id}", f"out_dir={tmp_path / 'runs'}")
+    # the setting's explicit overrides win over its config files
+    assert cell.cfg.head.name == "gem" and cell.cfg.head.gem_p == 2.5 and cell.cfg.seed == 1
+    assert cell.run_dir == tmp_path / "runs" / "a__gem__seed1"
+    assert grid.cells[4].cfg.data.queries == ("day_offset", "night") and grid.cells[2].cfg.head.name == "cls"
+    assert len({c.config_hash for c in grid.cells}) == 8
+    assert grid.plot_by == ("dataset",) and grid.plot_lines == ("features",)
+
+
+def test_defaults_for_name_and_folders(tmp_path):
+    path = write_grid(tmp_path)
+    raw = yaml.safe_load(path.read_text())
+    for k in ("name", "out_dir", "report_dir"):
+        del raw[k]
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    grid = load_grid(path)
+    assert (grid.name, grid.out_dir, grid.report_dir) == ("g", "runs/g", "reports/g")
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"axis": 1}, "g.yaml: axis: unknown key; valid: base, name"),
+    ({"base": "nope.yaml"}, "g.yaml: base: config file not found"),
+    ({"axes": {}}, "g.yaml: axes: missing or empty"),
+    ({"axes": {"d": {"a": {"dataset": "A", "overides": {"seed": 1}}}}}, "g.yaml: axes.d.a.overides: a label must be a scalar"),
+    ({"axes": {"d": {"a": {"dataset": "A"}, "b": {"name": "B"}}}}, "g.yaml: axes.d.b: label 'dataset' is not on every setting"),
+    ({"axes": {"d": {"a": {"configs": ["missing.yaml"]}}}}, "g.yaml: axes.d.a.configs: config file not found"),
+    ({"axes": {"d": {"a": {"overrides": {"name": "x"}}}}}, "'name=x': name and out_dir are set by the grid"),
+    ({"axes": {"d": {"a__b": {}}}}, "g.yaml: axes.d: expected a name"),
+    ({"axes": {"s": {"key": "seed", "values": [1, 1]}}}, "g.yaml: axes.s.values: duplicate values"),
+    ({"axes": {"s": {"key": "seed", "values": [1], "label": "x"}}}, "g.yaml: axes.s.label: unknown key; valid: key, values"),
+    ({"axes": {"d": {"a": {"query": "x"}}}}, "label 'query' is reserved"),
+    ({"axes": {"d": {"a": {"overrides": {"head.nam": "gem"}}}}}, "g.yaml: cell a: unknown key 'head.nam'"),
+    ({"axes": {"d": {"a": {"overrides": {"eval.split": "tset"}}}}}, "g.yaml: cell a: eval.split: expected one of"),
+    ({"tables": {"t": {"rows": ["feature"]}}}, "g.yaml: tables.t.rows: unknown label 'feature'"),
+    ({"tables": {"t": {"rows": ["features"], "colums": []}}}, "g.yaml: tables.t.colums: unknown key"),
+    ({"tables": {"t": {"rows": ["features"], "metrics": ["mAP"]}}}, "g.yaml: tables.t.metrics: invalid name 'mAP'"),
+])
+def test_schema_errors_name_the_file_and_key(tmp_path, change, message):
+    with pytest.raises(ConfigError, match="^" + str(tmp_path / "g.yaml")) as e:
+        load_grid(write_grid(tmp_path, **change))
+    assert message in str(e.value)
+
+
+def test_missing_base_and_file(tmp_path):
+    path = write_grid(tmp_path)
+    raw = yaml.safe_load(path.read_text())
+    del raw["base"]
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    with pytest.raises(ConfigError, match="g.yaml: base: missing"):
+        load_grid(path)
+    with pytest.raises(ConfigError, match="grid file not found"):
+        load_grid(tmp_path / "absent.yaml")
+
+
+def test_dry_run_runs_nothing(tmp_path, capsys):
+    path = write_grid(tmp_path)
+    run = FakeRun()
+    outcomes = run_grid(load_grid(path), run, dry_run=True)
+    assert [o.status for o in outcomes] == ["planned"] * 8 and run.calls == []
+    assert main(["grid", str(path), "--dry-run", "--only", "b__*"]) == 0
+    out = capsys.readouterr().out
+    assert "b__cls__seed1\n    eval.split=all\n    data.queries=[\"day_offset\", \"night\"]\n    head.name=cls\n    seed=1\n" in out and "a__gem" not in out
+    assert "4 of 8 cells" in out and not (tmp_path / "runs").exists() and not (tmp_path / "reports").exists()
+
+
+def test_finished_cells_are_skipped(tmp_path):
+    grid = load_grid(write_grid(tmp_path))
+    run = FakeRun()
+    assert {o.status for o in run_grid(grid, run)} == {"done"} and len(run.calls) == 8
+    assert [o.status for o in run_grid(grid, run)] == ["skipped"] * 8 and len(run.calls) == 8
+    (tmp_path / "runs" / "b__cls__seed0" / "metrics.json").unlink()
+    (tmp_path / "runs" / "a__cls__seed0" / "metrics.json").write_text('{"queries": {"ni')
+    run_grid(grid, run)
+    assert run.calls[8:] == ["a__cls__seed0", "b__cls__seed0"]
+    info = json.loads((tmp_path / "runs" / "a__cls__seed0" / "cell.json").read_text())
+    assert info["status"] == "done" and info["config_hash"] == grid.cells[2].config_hash
+
+
+def test_changed_config_reruns_the_cell(tmp_path):
+    run = FakeRun()
+    run_grid(load_grid(write_grid(tmp_path)), run)
+    changed = load_grid(write_grid(tmp_path, overrides={"eval.split": "all", "eval.recall_ks": [1, 5]}))
+    assert cell_state(changed.cells[0]) == "stale"
+    run_grid(changed, run, only="a__gem__seed0")
+    assert run.calls[8:] == ["a__gem__seed0"] and cell_state(changed.cells[0]) == "done"
+
+
+def test_failing_cell_is_recorded_and_the_grid_goes_on(tmp_path, capsys):
+    grid = load_grid(write_grid(tmp_path))
+    run = FakeRun(fail={"a__cls__seed0"})
+    outcomes = run_grid(grid, run)
+    assert [o.status for o in outcomes].count("failed") == 1 and len(run.calls) == 8
+    error = json.loads((tmp_path / "runs" / "a__cls__seed0" / "error.json").read_text())
+    assert error["error"] == "ValueError: boom in a__cls__seed0" and "Traceback" in error["traceback"]
+    assert error["status"] == "failed" and cell_state(grid.cells[2]) == "failed"
+    assert "a__cls__seed0: failed" in capsys.readouterr().out
+    # the next run retries only the failed cell, and its success clears the error
+    run_grid(grid, FakeRun())
+    assert cell_state(grid.cells[2]) == "done" and not (tmp_path / "runs" / "a__cls__seed0" / "error.json").exists()
+
+
+def test_interrupt_stops_after_recording(tmp_path):
+    grid = load_grid(write_grid(tmp_path))
+    run = FakeRun(interrupt={"a__gem__seed1"})
+    with pytest.raises(KeyboardInterrupt):
+        run_grid(grid, run)
+    assert run.calls == ["a__gem__seed0", "a__gem__seed1"]
+    assert [cell_state(c) for c in grid.cells[:3]] == ["done", "interrupted", "missing"]
+
+
+def test_only_filters_by_globs(tmp_path):
+    grid = load_grid(write_grid(tmp_path))
+    run = FakeRun()
+    run_grid(grid, run, only="a__gem__*, *__cls__seed1")
+    assert run.calls == ["a__gem__seed0", "a__gem__seed1", "a__cls__seed1", "b__cls__seed1"]
+    with pytest.raises(ConfigError, match="--only 'c__\\*': matches no cell"):
+        run_grid(grid, run, only="c__*")
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    path = write_grid(tmp_path, axes={"d": {"a": {"overrides": {"data.windw": 2}}}})
+    assert main(["grid", str(path), "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("adapt: error: ") and "cell a: unknown key 'data.windw'" in err[0]
+
+
+def test_two_cell_grid_end_to_end(generic_route, tmp_path, capsys):
+    overrides = {o.partition("=")[0]: yaml.safe_load(o.partition("=")[2]) for o in TINY_MODEL}
+    overrides.update({"data.root": str(generic_route), "data.radius_m": 1.5, "eval.cache_dir": str(tmp_path / "cache")})
+    path = write_grid(tmp_path, overrides=overrides, axes={
+        "dataset": {"route": {"dataset": "Route"}},
+        "setting": {"gem": {"features": "GeM", "overrides": {"head.name": "gem"}},
+                    "mean": {"features": "Mean", "overrides": {"head.name": "mean"}}},
+    })
+    assert main(["grid", str(path)]) == 0
+    assert "[2/2] route__mean: done" in capsys.readouterr().out
+    meta = json.loads((tmp_path / "runs" / "route__gem" / "meta.json").read_text())
+    assert meta["command"].endswith("--only route__gem")
+    results = pd.read_csv(tmp_path / "reports" / "results.csv", skiprows=1)
+    assert list(results["cell"]) == ["route__gem", "route__mean"] and set(results["status"]) == {"done"}
+    assert results["R@1"].between(0, 1).all() and (results["route"] == "route").all()
+    md = (tmp_path / "reports" / "table1.md").read_text()
+    assert md.splitlines()[0] == f"<!-- Generated by `adapt grid {path}`; do not edit by hand. -->"
+    assert "| GeM |" in md and "| Mean |" in md
+    assert (tmp_path / "reports" / "plots" / "recall_route.png").stat().st_size > 1000
+    assert main(["grid", str(path)]) == 0 and "route__gem: skipped" in capsys.readouterr().out
+
+
+def test_cli_grid_trains_cells_with_fit(train_route, tmp_path, capsys):
+    from tests.training.conftest import TINY_TRAIN
+
+    base = dict(o.split("=", 1) for o in TINY_TRAIN)
+    base["data.root"] = str(train_route)
+    axes = {"r": {
+        "joint": {"features": "joint", "overrides": {"train.regime": "joint", "head.name": "salad"}},
+        "bad": {"features": "bad", "overrides": {"train.regime": "head", "head.name": "cls"}},
+    }}
+    path = write_grid(tmp_path, overrides=base, axes=axes, tables={"table1": {"rows": ["features"]}})
+    assert main(["grid", str(path)]) == 1
+    metrics = json.loads((tmp_path / "runs" / "joint" / "metrics.json").read_text())
+    assert metrics["regime"] == "joint" and (tmp_path / "runs" / "joint" / "train_log.jsonl").is_file()
+    error = json.loads((tmp_path / "runs" / "bad" / "error.json").read_text())
+    assert "has nothing to train" in error["error"] and "1 cell(s) failed" in capsys.readouterr().err
+    status = pd.read_csv(tmp_path / "reports" / "results.csv", skiprows=1).set_index("cell")["status"]
+    assert status["bad"] == "failed" and status["joint"] != "failed"
+
+
+def _has_training_keys() -> bool:
+    train = getattr(adapt.config, "TrainConfig", None)
+    return train is not None and "regime" in {f.name for f in dataclasses.fields(train)}
+
+
+@pytest.mark.skipif(not _has_training_keys(), reason="TrainConfig has no 'regime' field yet")
+@pytest.mark.parametrize("name, cells", [("table1", 72), ("table2", 84), ("gardens_point_day", 21)])
+def test_paper_grids_dry_run(name, cells, capsys):
+    grid = load_grid(GRIDS / f"{name}.yaml")
+    assert len(grid.cells) == cells and len({c.id for c in grid.cells}) == cells
+    assert main(["grid", str(GRIDS / f"{name}.yaml"), "--dry-run"]) == 0
+    assert f"{cells} of {cells} cells" in capsys.readouterr().out
+    by_id = {c.id: c.cfg for c in grid.cells}
+    if name == "table1":
+        assert by_id["st_lucia__dino_gem__seed0"].model.backbone == "vit_small_patch16_224.dino"
+        assert by_id["st_lucia__dino_gem__seed0"].data.format == "utm"
+        joint = by_id["places17__dora_salad_joint__seed2"]
+        assert (joint.train.regime, joint.head.name, joint.head.clusters, joint.data.format) == ("joint", "salad", 256, "vprbench")
+    if name == "table2":
+        assert by_id["oxford__crisalad_lowlight__seed1"].train.lowlight_aug is True
+        assert by_id["gardens__salad_window3__seed0"].train.pos_window == 3
+    if name == "gardens_point_day":
+        cfg = by_id["gardens_day__gem__seed0"]
+        assert (cfg.data.database, cfg.data.queries, cfg.data.format) == ("day_left", ("day_right",), "gardens_point")
