@@ -12,7 +12,7 @@ from pathlib import Path
 
 from torch import nn
 
-from adapt.config import Config, DataConfig, HeadConfig, ModelConfig
+from adapt.config import Config, DataConfig, HeadConfig, ModelConfig, TrainConfig
 from adapt.data.formats import FORMATS
 from adapt.data.splits import split_blocks
 from adapt.data.traversal import Route, Traversal
@@ -37,6 +37,26 @@ def build_head(h: HeadConfig, dim: int) -> nn.Module:
     cls = lookup(HEADS, h.name, "head.name")
     if h.name == "gem":
         return cls(dim, p=h.gem_p, learn_p=h.gem_learn_p)
+    if h.name in ("salad", "crisalad"):
+        salad = dict(
+            clusters=h.clusters,
+            cluster_dim=h.cluster_dim,
+            token_dim=h.token_dim,
+            hidden=h.hidden,
+            dropout=h.dropout,
+            sinkhorn_iters=h.sinkhorn_iters,
+            sinkhorn_reg=h.sinkhorn_reg,
+            dustbin_init=h.dustbin_init,
+        )
+        if h.name == "crisalad":
+            if h.cluster_dim % h.cross_heads:
+                raise ConfigError(f"head.cross_heads ({h.cross_heads}) must divide head.cluster_dim ({h.cluster_dim})")
+            return cls(dim, cross_layers=h.cross_layers, cross_heads=h.cross_heads, **salad)
+        return cls(dim, **salad)
+    if h.name == "netvlad":
+        return cls(dim, clusters=h.netvlad_clusters, alpha=h.netvlad_alpha, normalize_input=h.normalize_patches)
+    if h.name == "vlad":
+        return cls(dim, clusters=h.vlad_clusters, normalize_input=h.normalize_patches)
     return cls(dim)
 
 
@@ -102,3 +122,39 @@ def build_model(cfg: Config) -> tuple[VPRModel, str]:
     backbone, source = build_backbone(cfg.model)
     head = build_head(cfg.head, backbone.embed_dim)
     return VPRModel(backbone, head), source
+
+
+def build_dino_head(t: TrainConfig, dim: int) -> nn.Module:
+    from adapt.models.dino_head import DINOHead
+
+    return DINOHead(dim, t.dino_out_dim, t.dino_hidden, t.dino_bottleneck, norm_last_layer=t.norm_last_layer)
+
+
+def build_multicrop(t: TrainConfig):
+    """DINO multi-crop of single frames, or its video variant over clips (``train.video``)."""
+    from adapt.data.clips import ClipMultiCrop
+    from adapt.data.multicrop import MultiCrop
+
+    crops = MultiCrop(t.global_crops, t.local_crops, t.global_size, t.local_size, t.global_scale, t.local_scale)
+    return ClipMultiCrop(crops) if t.video else crops
+
+
+def build_plan_maker(cfg: Config, data, world):
+    from adapt.training.data import PlanMaker
+
+    t = cfg.train
+    return PlanMaker(
+        data,
+        batch_ret=t.batch_ret,
+        batch_dist=t.batch_dist,
+        pos_window=t.pos_window,
+        exclusion=t.exclusion,
+        video=t.video,
+        clip_len=t.clip_len,
+        clip_stride=t.clip_stride,
+        clip_spacing=t.clip_spacing,
+        steps_per_epoch=t.steps_per_epoch,
+        seed=cfg.seed,
+        world_size=world.size,
+        rank=world.rank,
+    )

@@ -1,0 +1,93 @@
+"""CriSALAD: SALAD whose per-image tokens attend across the images of a batch, in the spirit
+of CricaVPR's cross-image encoder."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from adapt.models.heads.salad import SALAD
+
+
+class CriSALAD(SALAD):
+    """SALAD plus a small transformer encoder over the images of a batch.
+
+    Each image contributes m + 1 tokens of width l: its m intra-normalised cluster descriptors
+    and its global token projected to l. As in CricaVPR the encoder runs along the batch axis,
+    one sequence per token slot, so cluster k of an image attends to cluster k of the other
+    images (and the global tokens to each other). Outputs are re-normalised per cluster; the
+    global token gets the encoder's update as a residual through a projection back to g.
+
+    Test-time rule: in eval mode every image is encoded with only itself as context (sequences
+    of length one), so a descriptor never depends on which other images share its batch; the
+    map and the queries are described by the same function. Cross-image attention, and with
+    it the coupling between images, exists only in train mode.
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        clusters: int = 64,
+        cluster_dim: int = 128,
+        token_dim: int = 256,
+        hidden: int = 512,
+        dropout: float = 0.3,
+        sinkhorn_iters: int = 3,
+        sinkhorn_reg: float = 1.0,
+        dustbin_init: float = 1.0,
+        dustbin_floor: float = 1e-3,
+        cross_layers: int = 2,
+        cross_heads: int = 4,
+        cross_dropout: float = 0.1,
+    ):
+        super().__init__(
+            dim,
+            clusters=clusters,
+            cluster_dim=cluster_dim,
+            token_dim=token_dim,
+            hidden=hidden,
+            dropout=dropout,
+            sinkhorn_iters=sinkhorn_iters,
+            sinkhorn_reg=sinkhorn_reg,
+            dustbin_init=dustbin_init,
+            dustbin_floor=dustbin_floor,
+        )
+        if cluster_dim % cross_heads:
+            raise ValueError(f"cross_heads ({cross_heads}) must divide cluster_dim ({cluster_dim})")
+        layer = nn.TransformerEncoderLayer(
+            d_model=cluster_dim,
+            nhead=cross_heads,
+            dim_feedforward=4 * cluster_dim,
+            dropout=cross_dropout,
+            activation="gelu",
+            batch_first=True,
+            norm_first=True,
+        )
+        self.cross = nn.TransformerEncoder(layer, num_layers=cross_layers, enable_nested_tensor=False)
+        self.token_in = nn.Linear(token_dim, cluster_dim)
+        self.token_out = nn.Linear(cluster_dim, token_dim)
+
+    def cross_encode(self, token: torch.Tensor, clusters: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, g), (B, m, l) -> the same shapes after attention across the batch (train mode)
+        or within each image alone (eval mode)."""
+        b, m, l = clusters.shape
+        tokens = torch.cat([self.token_in(token).unsqueeze(1).to(clusters.dtype), clusters], dim=1)
+        slots = tokens.transpose(0, 1)  # (m + 1, B, l): one sequence over images per slot
+        if not self.training:
+            slots = slots.reshape((m + 1) * b, 1, l)
+        out = self.cross(slots).reshape(m + 1, b, l).transpose(0, 1)
+        token = token.float() + self.token_out(out[:, 0]).float()
+        return token, F.normalize(out[:, 1:].float(), dim=-1)
+
+    def forward(
+        self,
+        patches: torch.Tensor,
+        cls: torch.Tensor,
+        grid: tuple[int, int],
+        return_plan: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        plan = self.transport_plan(patches)
+        token, clusters = self.cross_encode(self.token(cls), self.aggregate(patches, plan))
+        desc = self.combine(token, clusters)
+        return (desc, plan) if return_plan else desc

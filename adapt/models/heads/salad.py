@@ -1,0 +1,118 @@
+"""SALAD (Izquierdo & Civera, CVPR 2024): VLAD-style aggregation whose patch-to-cluster
+assignment is an optimal-transport plan with a dustbin, solved by a few Sinkhorn iterations."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from adapt.models.heads.sinkhorn import sinkhorn
+
+
+def _mlp(dim: int, hidden: int, out: int, dropout: float) -> nn.Sequential:
+    # the reference's 1x1 convolutions are per-patch linear layers on (B, N, C) tokens
+    return nn.Sequential(nn.Linear(dim, hidden), nn.Dropout(dropout), nn.ReLU(), nn.Linear(hidden, out))
+
+
+def salad_log_marginals(n: int, clusters: int, dustbin_floor: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Log-masses of the m clusters plus dustbin (m + 1,) and of the n patches (n,).
+
+    Every patch carries one unit of mass and must place all of it. The dustbin takes the
+    excess ``max(n - m, dustbin_floor)`` and the m clusters share the rest equally, so the two
+    sides always have the same total n. For n > m this is exactly SALAD (each cluster holds
+    one patch's worth, the dustbin n - m). The public reference uses n - m unconditionally,
+    which is log of zero or of a negative number once n <= m (e.g. 196 ViT-S/16 patches at
+    224 px with the paper's 256 clusters); here the clusters then hold (n - floor) / m each:
+    with no excess there is nothing to discard, and the floor keeps the dustbin's
+    log-marginal finite.
+    """
+    if not 0 < dustbin_floor < 1:
+        raise ValueError(f"dustbin_floor must lie in (0, 1) patch units, got {dustbin_floor}")
+    dustbin = max(n - clusters, dustbin_floor)
+    capacity = (n - dustbin) / clusters
+    log_bins = torch.full((clusters + 1,), math.log(capacity))
+    log_bins[-1] = math.log(dustbin)
+    return log_bins, torch.zeros(n)
+
+
+class SALAD(nn.Module):
+    """Score MLP (C -> hidden -> m), local-feature MLP (C -> hidden -> l) and global-token MLP
+    on the CLS token (C -> hidden -> g); a learnable dustbin score joins the m cluster scores.
+
+    The descriptor is [normalise(token); intra-normalised P-weighted sums of the local features
+    per cluster] with a final L2, of size m * l + g (SALAD: 64 * 128 + 256 = 8448). The sums
+    are one einsum over (B, n, m) and (B, n, l), so memory is O(B * n * (m + l)) rather than
+    the reference's broadcast (B, l, m, n) product.
+    """
+
+    trainable = True
+
+    def __init__(
+        self,
+        dim: int,
+        clusters: int = 64,
+        cluster_dim: int = 128,
+        token_dim: int = 256,
+        hidden: int = 512,
+        dropout: float = 0.3,
+        sinkhorn_iters: int = 3,
+        sinkhorn_reg: float = 1.0,
+        dustbin_init: float = 1.0,
+        dustbin_floor: float = 1e-3,
+    ):
+        super().__init__()
+        self.clusters = clusters
+        self.cluster_dim = cluster_dim
+        self.token_dim = token_dim
+        self.sinkhorn_iters = sinkhorn_iters
+        self.sinkhorn_reg = sinkhorn_reg
+        self.dustbin_floor = dustbin_floor
+        self.score = _mlp(dim, hidden, clusters, dropout)
+        self.local = _mlp(dim, hidden, cluster_dim, dropout)
+        self.token = nn.Sequential(nn.Linear(dim, hidden), nn.ReLU(), nn.Linear(hidden, token_dim))
+        self.dustbin = nn.Parameter(torch.tensor(float(dustbin_init)))
+
+    def out_dim(self) -> int:
+        return self.clusters * self.cluster_dim + self.token_dim
+
+    def transport_plan(self, patches: torch.Tensor) -> torch.Tensor:
+        """(B, n, m + 1) float32 plan: row i is how patch i's unit mass splits over the m
+        clusters and the dustbin (last column)."""
+        b, n, _ = patches.shape
+        scores = self.score(patches).float()
+        scores = torch.cat([scores, self.dustbin.float().expand(b, n, 1)], dim=-1)
+        log_bins, log_patches = salad_log_marginals(n, self.clusters, self.dustbin_floor)
+        # bins as rows and patches as columns: Sinkhorn ends on the column step, so every
+        # patch's mass is placed exactly while the bin capacities hold approximately
+        log_plan = sinkhorn(
+            scores.transpose(1, 2),
+            log_bins.to(scores.device),
+            log_patches.to(scores.device),
+            iters=self.sinkhorn_iters,
+            reg=self.sinkhorn_reg,
+        )
+        return log_plan.exp().transpose(1, 2)
+
+    def aggregate(self, patches: torch.Tensor, plan: torch.Tensor) -> torch.Tensor:
+        """(B, m, l) intra-normalised cluster descriptors; the dustbin's share is dropped."""
+        local = self.local(patches)
+        sums = torch.einsum("bnk,bnl->bkl", plan[..., :-1].to(local.dtype), local)
+        return F.normalize(sums.float(), dim=-1)
+
+    def combine(self, token: torch.Tensor, clusters: torch.Tensor) -> torch.Tensor:
+        desc = torch.cat([F.normalize(token.float(), dim=-1), clusters.flatten(1)], dim=-1)
+        return F.normalize(desc, dim=-1)
+
+    def forward(
+        self,
+        patches: torch.Tensor,
+        cls: torch.Tensor,
+        grid: tuple[int, int],
+        return_plan: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        plan = self.transport_plan(patches)
+        desc = self.combine(self.token(cls), self.aggregate(patches, plan))
+        return (desc, plan) if return_plan else desc

@@ -1,0 +1,1 @@
+"""Training machinery: precomputed schedules and the EMA teacher."""
