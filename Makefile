@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: install dev demo test bench clean
+.PHONY: install dev browser demo test bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,12 @@ install: $(VENV)/.installed
 
 dev: $(VENV)/.installed-dev
 
+# Debian's chromium for the headless-browser check of `adapt inspect`; where it cannot be
+# installed (no root, no Debian) that one test skips and says why
+browser:
+	@command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium) \
+		|| echo "chromium could not be installed: the browser test will skip"
+
 data/synth/world.json: | $(VENV)/.installed
 	$(BIN)/adapt synth --out data/synth --montage reports/demo/montage.png
 
@@ -29,7 +35,7 @@ demo: $(VENV)/.installed data/synth/world.json
 	$(BIN)/adapt grid configs/grids/demo.yaml
 	@echo "demo reports: reports/demo/ (table1.md, table2.md, results.csv, offtheshelf.md, plots)"
 
-test: $(VENV)/.installed-dev
+test: $(VENV)/.installed-dev browser
 	$(BIN)/python -m pytest -q
 
 bench: $(VENV)/.installed-dev

@@ -105,6 +105,14 @@ def cmd_grid(args) -> int:
     return 1 if failed else 0
 
 
+def cmd_inspect(args) -> int:
+    from adapt.visualization.record import inspect
+
+    web_port = args.web_port if args.serve else None
+    inspect(args.runs, args.queries, args.failures_only, args.top_k, args.out, web_port, args.traversal)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="adapt", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -145,6 +153,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="list the cells and their overrides; run nothing")
     p.add_argument("--report-only", action="store_true", help="only (re)write the reports from the run dirs")
     p.set_defaults(func=cmd_grid)
+
+    p = sub.add_parser("inspect", help="rerun recording of a run's retrievals and failures (two runs: where they disagree)")
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="an evaluated run directory, or two to compare")
+    p.add_argument("--failures-only", action="store_true", help="only queries whose top-1 is wrong")
+    p.add_argument("--queries", default=None, metavar="IDS", help="query frame ids, e.g. 3,17,40-60")
+    p.add_argument("--top-k", type=int, default=5, help="retrievals shown per query")
+    p.add_argument("--traversal", default=None, help="query traversal shown (default: the run's first)")
+    p.add_argument("--out", default=None, metavar="FILE.rrd", help="recording path (default: RUN_DIR/inspect.rrd)")
+    p.add_argument("--serve", action="store_true", help="then serve it in the web viewer on localhost (Ctrl-C stops)")
+    p.add_argument("--web-port", type=int, default=9090, help="web viewer port for --serve")
+    p.set_defaults(func=cmd_inspect)
+
+    from adapt.routes.cli import register as register_route_commands
+
+    register_route_commands(sub)
     return parser
 
 

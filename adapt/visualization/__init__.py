@@ -1,0 +1,1 @@
+"""Visual failure inspection of evaluated runs with rerun (``adapt inspect``)."""

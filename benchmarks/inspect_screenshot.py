@@ -1,0 +1,122 @@
+"""Open an ``adapt inspect`` recording in the web viewer bundled with rerun-sdk, in headless
+Chromium, and save a screenshot once the recording's views are drawn.
+
+    python benchmarks/inspect_screenshot.py RUN_DIR/inspect.rrd reports/inspect/inspect.png
+
+Needs Debian's chromium (``make browser``) and playwright (the ``dev`` extra). The viewer is
+served by ``rerun --serve-web`` on localhost; nothing leaves the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from adapt.visualization.rerun_views import free_port, viewer_command
+
+CHROMIUM = "/usr/bin/chromium"
+# software rendering (no GPU in a container), and no traffic to Google's services
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def unavailable() -> str | None:
+    """Why a screenshot cannot be taken here, or None when it can."""
+    if not Path(CHROMIUM).is_file():
+        return f"{CHROMIUM} not found (install it with `make browser`)"
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "playwright is not installed (pip install -e '.[dev]')"
+    return None
+
+
+def serve(rrd: Path) -> tuple[subprocess.Popen, str]:
+    """``rerun --serve-web FILE``: the viewer over HTTP plus a gRPC server holding the file."""
+    web = free_port()
+    cmd, url = viewer_command(rrd, web, free_port())
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for _ in range(100):
+        try:
+            urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=1).close()
+            return proc, url
+        except OSError:
+            if proc.poll() is not None:
+                break
+            time.sleep(0.2)
+    proc.kill()
+    raise RuntimeError(f"rerun --serve-web did not come up (exit code {proc.poll()})")
+
+
+def varied(png: Path) -> float:
+    """Fraction of 32-px tiles whose pixels vary: ~0 on the dark loading screen, large once
+    photos, maps and charts are drawn in the views."""
+    a = np.asarray(Image.open(png).convert("L"), dtype=np.float32)
+    h, w = (a.shape[0] // 32) * 32, (a.shape[1] // 32) * 32
+    tiles = a[:h, :w].reshape(h // 32, 32, w // 32, 32).std(axis=(1, 3))
+    return float((tiles > 12).mean())
+
+
+def screenshot(rrd: Path, out: Path, width: int = 1800, height: int = 1100, settle: float = 6.0, timeout: float = 70.0,
+               min_varied: float = 0.08) -> float:
+    """Serve, open, wait for the canvas and then for varied pixels; save ``out``. Returns the
+    varied-tile fraction; raises when the views never fill in within ``timeout`` seconds."""
+    from playwright.sync_api import sync_playwright
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    proc, url = serve(rrd)
+    try:
+        with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
+            ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True, args=FLAGS,
+                                                        viewport={"width": width, "height": height})
+            page = ctx.new_page()
+            page.goto(url, wait_until="load", timeout=timeout * 1000)
+            page.wait_for_selector("canvas", state="attached", timeout=timeout * 1000)
+            deadline = time.monotonic() + timeout
+            time.sleep(settle)  # the wasm viewer fetches the recording after its own start-up
+            score = 0.0
+            while time.monotonic() < deadline:
+                page.screenshot(path=str(out))
+                score = varied(out)
+                if score >= min_varied:
+                    # one more frame after the first full draw: late-decoded images land too
+                    time.sleep(2.0)
+                    page.screenshot(path=str(out))
+                    ctx.close()
+                    return varied(out)
+                time.sleep(2.0)
+            ctx.close()
+    finally:
+        proc.kill()
+        proc.wait()
+    raise RuntimeError(f"the viewer never drew the recording ({score:.0%} varied tiles); last screenshot in {out}")
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("rrd", type=Path, nargs="?", help="recording written by `adapt inspect`")
+    p.add_argument("out", type=Path, nargs="?", default=Path("reports/inspect/inspect.png"), help="screenshot PNG")
+    p.add_argument("--width", type=int, default=1800)
+    p.add_argument("--height", type=int, default=1100)
+    p.add_argument("--timeout", type=float, default=70.0, help="seconds to wait for the views")
+    args = p.parse_args()
+    # `make bench` runs every benchmark without arguments: nothing to show then
+    why = "no recording given" if args.rrd is None else unavailable()
+    if why:
+        print(f"inspect_screenshot: skipped: {why}")
+        return 0
+    score = screenshot(args.rrd, args.out, args.width, args.height, timeout=args.timeout)
+    print(f"screenshot in {args.out} ({score:.0%} of the window shows varied pixels)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
