@@ -38,8 +38,8 @@ demo: $(VENV)/.installed data/synth/world.json
 test: $(VENV)/.installed-dev browser
 	$(BIN)/python -m pytest -q
 
-bench: $(VENV)/.installed-dev
-	for f in benchmarks/*.py; do $(BIN)/python $$f || exit 1; done
+bench: $(VENV)/.installed-dev data/synth/world.json
+	$(BIN)/python benchmarks/run_all.py
 
 clean:
 	rm -rf runs cache data/synth

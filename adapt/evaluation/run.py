@@ -69,7 +69,11 @@ def run_eval(cfg: Config, argv: list[str] | None = None) -> tuple[Path, EvalResu
             "split": cfg.eval.split,
         },
     )
-    for qname, m in result.metrics.items():
-        recalls = "  ".join(f"R@{k} {m[f'R@{k}']:.3f}" for k in cfg.eval.recall_ks)
-        print(f"{qname} -> {database.name}: {recalls}  ({m['queries']} queries)")
+    print_recalls(result, database.name, cfg.eval.recall_ks)
     return run_dir, result
+
+
+def print_recalls(result: EvalResult, database: str, ks) -> None:
+    for qname, m in result.metrics.items():
+        recalls = "  ".join(f"R@{k} {m[f'R@{k}']:.3f}" for k in ks)
+        print(f"{qname} -> {database}: {recalls}  ({m['queries']} queries)")

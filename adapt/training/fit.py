@@ -26,7 +26,7 @@ from adapt.config import Config, to_yaml
 from adapt.data.splits import split_blocks
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.evaluate import evaluate
-from adapt.evaluation.run import eval_options, save_result
+from adapt.evaluation.run import eval_options, print_recalls, save_result
 from adapt.runs import prepare_run_dir, read_json, seed_everything
 from adapt.training import distributed
 from adapt.training.checkpoint import load_checkpoint
@@ -140,9 +140,7 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
                 "rank_fingerprints": fingerprints,
             },
         )
-        for qname, m in result.metrics.items():
-            recalls = "  ".join(f"R@{k} {m[f'R@{k}']:.3f}" for k in cfg.eval.recall_ks)
-            print(f"{qname} -> {database.name}: {recalls}  ({m['queries']} queries)")
+        print_recalls(result, database.name, cfg.eval.recall_ks)
     distributed.barrier(world)
     distributed.shutdown(world)
     return run_dir

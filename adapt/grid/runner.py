@@ -1,0 +1,110 @@
+"""Running a grid: cells in order, finished ones skipped, failures recorded and passed over."""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import time
+import traceback
+from pathlib import Path
+
+from adapt.errors import ConfigError
+from adapt.grid.spec import Cell, Grid, Outcome, RunCell
+from adapt.utils.io import atomic_write_json
+
+
+def select_cells(grid: Grid, only: str | None = None) -> list[Cell]:
+    """The cells whose id matches one of the comma-separated globs ``only`` (all without)."""
+    patterns = [p.strip() for p in (only or "").split(",") if p.strip()]
+    if not patterns:
+        return list(grid.cells)
+    cells = [c for c in grid.cells if any(fnmatch.fnmatchcase(c.id, p) for p in patterns)]
+    if not cells:
+        raise ConfigError(f"--only {only!r}: matches no cell of {grid.path} (ids look like {grid.cells[0].id})")
+    return cells
+
+
+def _read(path: Path) -> dict:
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return obj if isinstance(obj, dict) else {}
+
+
+def _complete(cell: Cell) -> bool:
+    queries = _read(cell.run_dir / "metrics.json").get("queries")
+    return isinstance(queries, dict) and set(cell.cfg.data.queries) <= set(queries)
+
+
+def cell_state(cell: Cell) -> str:
+    """done | stale (finished under another config) | failed | interrupted | missing."""
+    error = _read(cell.run_dir / "error.json")
+    if error:
+        return error.get("status", "failed")
+    if not _complete(cell):
+        return "missing"
+    recorded = _read(cell.run_dir / "cell.json").get("config_hash", cell.config_hash)
+    return "done" if recorded == cell.config_hash else "stale"
+
+
+def _record(cell: Cell, status: str, seconds: float, error: BaseException | None = None) -> str:
+    info = {"cell": cell.id, "status": status, "wall_s": round(seconds, 3), "config_hash": cell.config_hash,
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "sources": list(cell.sources)}
+    atomic_write_json(cell.run_dir / "cell.json", info)
+    if error is None:
+        return ""
+    text = str(error).strip()
+    message = f"{type(error).__name__}: {text.splitlines()[0]}" if text else type(error).__name__
+    tb = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    atomic_write_json(cell.run_dir / "error.json", {**info, "error": message, "traceback": tb})
+    return message
+
+
+def _run_one(grid: Grid, cell: Cell, run_cell: RunCell) -> Outcome:
+    cell.run_dir.mkdir(parents=True, exist_ok=True)
+    (cell.run_dir / "error.json").unlink(missing_ok=True)
+    # meta.json records this as the run's command: it reruns exactly this cell
+    argv = ["adapt", "grid", str(grid.path), "--only", cell.id]
+    start = time.perf_counter()
+    try:
+        run_dir = Path(run_cell(cell.cfg, argv))
+        if run_dir.resolve() != cell.run_dir.resolve():
+            raise RuntimeError(f"run_cell wrote {run_dir}, the grid expects {cell.run_dir}")
+        if not _complete(cell):
+            raise RuntimeError(f"run_cell finished without a complete {cell.run_dir / 'metrics.json'}")
+    except KeyboardInterrupt as e:
+        _record(cell, "interrupted", time.perf_counter() - start, e)
+        raise
+    except Exception as e:  # one broken cell must not stop the grid
+        seconds = time.perf_counter() - start
+        return Outcome(cell, "failed", seconds, _record(cell, "failed", seconds, e))
+    seconds = time.perf_counter() - start
+    _record(cell, "done", seconds)
+    return Outcome(cell, "done", seconds)
+
+
+def run_grid(grid: Grid, run_cell: RunCell, only: str | None = None, dry_run: bool = False) -> list[Outcome]:
+    """Run the selected cells in order; finished cells are skipped, failures recorded and passed.
+
+    KeyboardInterrupt records the cell in flight as interrupted and propagates.
+    """
+    cells = select_cells(grid, only)
+    if dry_run:
+        return [Outcome(c, "planned") for c in cells]
+    outcomes = []
+    for i, cell in enumerate(cells, 1):
+        if cell_state(cell) == "done":
+            outcomes.append(Outcome(cell, "skipped"))
+        else:
+            print(f"[{i}/{len(cells)}] {cell.id}: running", flush=True)
+            outcomes.append(_run_one(grid, cell, run_cell))
+        o = outcomes[-1]
+        took = f" ({o.seconds:.1f} s)" if o.seconds else ""
+        print(f"[{i}/{len(cells)}] {cell.id}: {o.status}{took}" + (f": {o.error}" if o.error else ""), flush=True)
+    return outcomes
+
+
+def describe(cells: list[Cell]) -> str:
+    """One block per cell: its id and its overrides as written in the grid."""
+    return "\n".join(f"{c.id}\n" + "".join(f"    {s}\n" for s in c.sources) for c in cells)

@@ -1,0 +1,146 @@
+"""Training-side figures on the demo config: head epoch with and without the frozen-feature
+cache, the data pipeline's sample rate against the training step's, and peak memory.
+
+    python benchmarks/training.py [--runs 3]
+
+Uses the procedural world in data/synth (rendered first when missing) and the config of
+``configs/demo_train.yaml``; every figure goes through the normal training code path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import subprocess
+import sys
+import time
+
+import torch
+
+from _common import ROOT, machine, timed, write
+
+from adapt import build
+from adapt.config import load_config
+from adapt.training.batches import StepBatches
+from adapt.training.distributed import World
+from adapt.training.feature_cache import FeatureCache
+from adapt.training.fit import train_traversals
+from adapt.training.data import TrainFrames
+from adapt.training.model import Student, Teacher, param_groups, set_trainable
+from adapt.training.step import LossParams, distill_loss, retrieval_loss
+from adapt.utils.device import autocast
+
+WORLD = ROOT / "data" / "synth"
+
+
+def ensure_world() -> None:
+    if not (WORLD / "world.json").is_file():
+        subprocess.run([sys.executable, "-m", "adapt", "synth", "--out", str(WORLD)], check=True)
+
+
+def setup(*overrides):
+    cfg = load_config(ROOT / "configs" / "demo_train.yaml", [f"data.root={WORLD}", "model.weights=none", *overrides])
+    route = build.build_route(cfg.data)
+    data = TrainFrames(train_traversals(route, cfg))
+    model, _ = build.build_model(cfg)
+    return cfg, data, model
+
+
+def head_epoch(runs: int) -> dict:
+    """One epoch of head training (SALAD, frozen backbone): tokens from the cache vs the ViT."""
+    cfg, data, model = setup("train.regime=head", "head.name=salad")
+    student = Student(model.backbone, model.head, None)
+    set_trainable(student, backbone=False, head=True, dino_head=False)
+    optimizer = torch.optim.AdamW(param_groups(student), lr=1e-4)
+    planner = build.build_plan_maker(cfg, data, World())
+    plan = planner.plan(0, 0, retrieval=True, distill=False)
+    device, params = torch.device("cpu"), LossParams()
+
+    def epoch(cache):
+        batches = StepBatches(plan, data.frames, cfg.data.image_size, load_retrieval_images=cache is None)
+        for i in range(len(batches)):
+            with autocast(device, "bf16"):
+                loss = retrieval_loss(student, batches[i], params, cache, device)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+
+    t0 = time.perf_counter()
+    cache = FeatureCache.build(model.backbone, data.frames, cfg.data.image_size, precision="bf16", batch_size=64)
+    build_s = time.perf_counter() - t0
+    cached = timed(lambda: epoch(cache), runs=runs, warmup=1)
+    plain = timed(lambda: epoch(None), runs=max(1, runs - 1), warmup=0)
+    return {"steps": len(plan), "cached": cached, "uncached": plain, "cache_build_s": build_s, "speedup": plain["median"] / cached["median"]}
+
+
+def pipeline_vs_step(runs: int) -> dict:
+    """Samples/s of preparing joint-training batches (decode, crops, augmentation, one
+    process) against samples/s of the joint step itself on prepared batches."""
+    cfg, data, model = setup("train.regime=joint", "head.name=salad")
+    student = Student(model.backbone, model.head, build.build_dino_head(cfg.train, model.backbone.embed_dim))
+    teacher = Teacher(student)
+    optimizer = torch.optim.AdamW(param_groups(student), lr=1e-4)
+    planner = build.build_plan_maker(cfg, data, World())
+    plan = planner.plan(0, 0, retrieval=True, distill=True)
+    multicrop = build.build_multicrop(cfg.train)
+    batches = StepBatches(plan, data.frames, cfg.data.image_size, multicrop=multicrop, crop_source_side=2 * cfg.train.global_size)
+    samples = 2 * cfg.train.batch_ret + cfg.train.batch_dist
+    steps = min(len(batches), 4)
+    prepared = [batches[i] for i in range(steps)]
+    data_t = timed(lambda: [batches[i] for i in range(steps)], runs=runs, warmup=0)
+    params = LossParams(skip_same_view=multicrop.skip_same_view)
+    center = torch.zeros(1, cfg.train.dino_out_dim)
+    device = torch.device("cpu")
+
+    def step_all():
+        for b in prepared:
+            with autocast(device, "bf16"):
+                loss = retrieval_loss(student, b, params, None, device) + distill_loss(student, teacher, b, center, 0.04, params, device)[0]
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+
+    step_t = timed(step_all, runs=runs, warmup=1)
+    data_rate, step_rate = steps * samples / data_t["median"], steps * samples / step_t["median"]
+    return {"samples_per_step": samples, "steps": steps, "data": data_t, "step": step_t, "data_samples_per_s": data_rate, "step_samples_per_s": step_rate, "ratio": data_rate / step_rate}
+
+
+def peak_rss_of_demo_training() -> dict:
+    """Peak resident memory of one joint demo cell, run as a child process."""
+    cmd = [sys.executable, "-m", "adapt", "train", str(ROOT / "configs" / "demo_train.yaml"), f"data.root={WORLD}",
+           "train.regime=joint", "head.name=salad", "model.weights=none", "name=bench_rss", "out_dir=/tmp/adapt_bench_runs", "eval.cache_dir="]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20
+    return {"peak_rss_gib": rss, "wall_s": wall}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--runs", type=int, default=3)
+    args = p.parse_args()
+    ensure_world()
+    torch.manual_seed(0)
+    head = head_epoch(args.runs)
+    pipe = pipeline_vs_step(args.runs)
+    rss = peak_rss_of_demo_training()
+    body = f"""| figure | value | target |
+| --- | --- | --- |
+| head epoch ({head['steps']} steps, SALAD, frozen ViT-S) with the feature cache | {head['cached']['median']:.2f} s ({head['cached']['min']:.2f}-{head['cached']['max']:.2f}) | - |
+| the same epoch running the backbone every step | {head['uncached']['median']:.2f} s ({head['uncached']['min']:.2f}-{head['uncached']['max']:.2f}) | - |
+| speed-up of the cache (one-off build: {head['cache_build_s']:.1f} s) | **{head['speedup']:.1f}x** | >= 20x |
+| data pipeline, joint batches (decode, crops, augmentation; 1 process) | {pipe['data_samples_per_s']:.1f} samples/s | - |
+| joint training step on prepared batches (bf16) | {pipe['step_samples_per_s']:.1f} samples/s | - |
+| pipeline / step sample rate | **{pipe['ratio']:.1f}x** | >= 3x |
+| peak RSS of a joint demo cell (`adapt train configs/demo_train.yaml train.regime=joint`) | {rss['peak_rss_gib']:.2f} GiB | <= 8 GB |
+
+Config: `configs/demo_train.yaml` on the procedural world (112 px, ViT-S/16, SALAD 16 clusters,
+DINO head 4096). A sample is one retrieval image or one distillation clip. Timings are medians
+(min-max) of {args.runs} runs after a warm-up.
+"""
+    write("training", "Training: feature cache, data pipeline and memory (demo config)", body, {"machine": machine(), "head_epoch": head, "pipeline": pipe, "memory": rss})
+
+
+if __name__ == "__main__":
+    main()
