@@ -90,6 +90,11 @@ class PlanMaker:
     def steps(self, retrieval: bool, distill: bool) -> int:
         if retrieval:
             n = len(self.sampler)
+            if n == 0:
+                raise ConfigError(
+                    f"train.batch_ret: {self.batch_ret * self.world_size} anchors per step fill no batch under the "
+                    f"exclusion rule on {len(self.data)} train frames; lower train.batch_ret or train.pos_window"
+                )
         else:
             n = len(self.pool) // (self.batch_dist * self.world_size)
         return min(n, self.steps_per_epoch) if self.steps_per_epoch else n

@@ -164,7 +164,7 @@ def test_empty_traversal(tmp_path):
 
 
 def test_unknown_format_lists_valid():
-    with pytest.raises(ConfigError, match="data.format: unknown name 'kitti'; valid: gardens_point, generic, robotcar, utm, vprbench"):
+    with pytest.raises(ConfigError, match="data.format: unknown name 'kitti'; valid: gardens_point, generic, robotcar, route, utm, vprbench"):
         route_of("kitti", "/tmp")
 
 

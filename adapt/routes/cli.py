@@ -1,0 +1,147 @@
+"""``adapt route ...``: from a robot's recordings to localisation on its route.
+
+    adapt route ingest SOURCE... --route NAME [--topic T] [--fps F | --every-metres D]
+    adapt route adapt NAME [CONFIG] [overrides]
+    adapt route map NAME --traversal T
+    adapt route localize NAME QUERY... [--map T] [--top-k K] [--json FILE] [--rerun FILE.rrd]
+    adapt route eval NAME --query T1 --database T2
+
+Only argparse is imported here; each command imports what it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from adapt.utils.io import atomic_write_text
+
+
+def _store(args):
+    from adapt.routes.store import RouteStore
+
+    return RouteStore(Path(args.root), args.name)
+
+
+def _write_json(path: str, obj) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2) + "\n")
+    print(f"JSON in {path}")
+
+
+def _sampling(args):
+    from adapt.routes.sampling import Sampling
+
+    return Sampling(fps=args.fps, every_metres=args.every_metres)
+
+
+def cmd_ingest(args) -> int:
+    from adapt.routes.ingest import ingest
+    from adapt.routes.store import RouteStore
+
+    store = RouteStore(Path(args.root), args.route)
+    done = ingest(store, [Path(s) for s in args.sources], topic=args.topic, pose_topic=args.pose_topic, sampling=_sampling(args), name=args.name)
+    for (name, new), src in zip(done, args.sources):
+        meta = store.meta(name)
+        state = f"{meta['frames']} frames" + (", positions" if meta.get("positions") else "") if new else "unchanged (already ingested)"
+        print(f"{src} -> {store.traversals_dir / name}: {state}")
+    return 0
+
+
+def cmd_adapt(args) -> int:
+    from adapt.routes.adaptation import adapt_route
+
+    config, overrides = args.config, list(args.overrides)
+    # ``adapt route adapt NAME a.b=c`` without a file: the first positional is then an override
+    if config and "=" in config and not Path(config).exists():
+        config, overrides = None, [config, *overrides]
+    model_dir, trained = adapt_route(_store(args), config, overrides, args.command_line)
+    print(f"adapted model in {model_dir}" if trained else f"model in {model_dir} is up to date")
+    return 0
+
+
+def cmd_map(args) -> int:
+    from adapt.routes.mapping import build_map
+
+    folder, built = build_map(_store(args), args.traversal)
+    print(f"map in {folder}" if built else f"map in {folder} is up to date")
+    return 0
+
+
+def cmd_localize(args) -> int:
+    from adapt.routes.localize import format_table, localize
+
+    result = localize(
+        _store(args), [Path(q) for q in args.queries], map_traversal=args.map, k=args.top_k,
+        topic=args.topic, pose_topic=args.pose_topic, sampling=_sampling(args), rerun=args.rerun and Path(args.rerun),
+    )
+    print(format_table(result))
+    if result["unreadable"]:
+        print(f"{len(result['unreadable'])} unreadable query image(s) left out, first: {result['unreadable'][0]}")
+    if args.json:
+        _write_json(args.json, result)
+    if args.rerun:
+        print(f"recording in {args.rerun}")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from adapt.routes.evaluate import evaluate_route, format_table
+
+    result = evaluate_route(_store(args), args.query, args.database, args.split)
+    print(format_table(result))
+    if args.json:
+        _write_json(args.json, result)
+    return 0
+
+
+def _sampling_args(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--topic", help="image topic of a bag (default: its only sensor_msgs/Image or CompressedImage topic)")
+    p.add_argument("--pose-topic", help="NavSatFix or Odometry topic of a bag (default: its only NavSatFix, else its only Odometry)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--fps", type=float, help=f"keep {what} at this rate (default: every frame)")
+    g.add_argument("--every-metres", type=float, metavar="D", help=f"keep {what} every D metres travelled (needs positions)")
+
+
+def register(sub) -> None:
+    """Add the ``route`` command group to the ``adapt`` subparsers ``sub``."""
+    root = argparse.ArgumentParser(add_help=False)
+    root.add_argument("--root", default="routes", help="folder that holds the routes (default: routes)")
+    p = sub.add_parser("route", help="adapt to a robot's recorded route: ingest, adapt, map, localize, eval")
+    rsub = p.add_subparsers(dest="route_command", required=True)
+
+    q = rsub.add_parser("ingest", parents=[root], help="add recordings (videos, frame folders, MCAP or ROS 1 bags) as traversals")
+    q.add_argument("sources", nargs="+", metavar="SOURCE", help="video file, folder of frames, .mcap (or rosbag2 folder) or .bag")
+    q.add_argument("--route", required=True, help="route name (a folder under --root)")
+    q.add_argument("--name", help="traversal name (default: the source's file name)")
+    _sampling_args(q, "frames")
+    q.set_defaults(func=cmd_ingest)
+
+    q = rsub.add_parser("adapt", parents=[root], help="joint in-context adaptation on all the route's traversals (no labels)")
+    q.add_argument("name", metavar="NAME", help="route name")
+    q.add_argument("config", nargs="?", help="YAML config (overrides of the defaults)")
+    q.add_argument("overrides", nargs="*", help="dotted overrides, e.g. train.epochs=5")
+    q.set_defaults(func=cmd_adapt)
+
+    q = rsub.add_parser("map", parents=[root], help="index a traversal's descriptors for localisation")
+    q.add_argument("name", metavar="NAME", help="route name")
+    q.add_argument("--traversal", required=True, help="traversal to map")
+    q.set_defaults(func=cmd_map)
+
+    q = rsub.add_parser("localize", parents=[root], help="top-K map frames for query images, a folder, a video or a bag")
+    q.add_argument("name", metavar="NAME", help="route name")
+    q.add_argument("queries", nargs="+", metavar="QUERY", help="image file, folder of frames, video or bag")
+    q.add_argument("--map", help="mapped traversal to search (default: the route's only map)")
+    q.add_argument("-k", "--top-k", type=int, default=5, help="matches per query (default: 5)")
+    q.add_argument("--json", metavar="FILE", help="also write the matches as JSON")
+    q.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording: each query beside its matches")
+    _sampling_args(q, "query frames")
+    q.set_defaults(func=cmd_localize)
+
+    q = rsub.add_parser("eval", parents=[root], help="Recall@K before and after adaptation")
+    q.add_argument("name", metavar="NAME", help="route name")
+    q.add_argument("--query", required=True, help="query traversal")
+    q.add_argument("--database", required=True, help="database traversal")
+    q.add_argument("--split", choices=("test", "val", "train", "all"), help="temporal block evaluated (default: the config's eval.split)")
+    q.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    q.set_defaults(func=cmd_eval)

@@ -1,0 +1,161 @@
+"""``adapt route ingest``: each recording becomes one traversal of the route.
+
+A traversal is written in the generic traversal format (``frames/``, ``poses.csv`` when the
+recording has positions, else ``timestamps.csv``, and ``meta.json``), built under the route's
+``.staging/`` folder and renamed into ``traversals/`` when complete. Its meta.json records a
+fingerprint of the source (path, size, mtime, topics, sampling): ingesting the same
+recording the same way again changes nothing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import shutil
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from tqdm import tqdm
+
+from adapt.errors import ConfigError, DataError
+from adapt.routes.sampling import Sampler, Sampling, Track
+from adapt.routes.sources import BAG_KINDS, CorruptFrame, Source, open_source, source_kind
+from adapt.routes.store import RouteStore
+
+log = logging.getLogger(__name__)
+
+JPEG_QUALITY = 95
+
+
+def fingerprint(source: Source, sampling: Sampling) -> str:
+    """What makes an ingest repeatable: the files (path, size, mtime), topics and sampling."""
+    path = source.path.resolve()
+    files = sorted(f for f in path.rglob("*") if f.is_file()) if path.is_dir() else [path]
+    stats = [f.stat() for f in files]
+    key = {
+        "path": str(path),
+        "size": sum(s.st_size for s in stats),
+        "mtime_ns": max((s.st_mtime_ns for s in stats), default=0),
+        "files": len(files),
+        "topic": source.topic,
+        "pose_topic": source.pose_topic,
+        "sampling": sampling.describe(),
+    }
+    return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()
+
+
+def _save(path: Path, image: np.ndarray, copy_from: Path | None) -> None:
+    if copy_from is not None:
+        shutil.copyfile(copy_from, path)  # the recorded JPEG, not a second lossy encoding
+    else:
+        Image.fromarray(image).save(path, format="JPEG", quality=JPEG_QUALITY)
+
+
+def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int | None = None, desc: str = "ingest") -> dict:
+    """Sample, decode and write ``source`` into ``folder``; returns the meta.json fields."""
+    samples = source.poses()
+    track = Track.from_samples(samples, source.path, zone) if samples is not None else None
+    if sampling.every_metres is not None and track is None:
+        raise ConfigError(f"--every-metres needs positions; {source.path} has no GPS (NavSatFix) or odometry topic")
+    if sampling.fps is not None and not source.clock:
+        raise ConfigError(f"--fps needs timestamps; the file names in {source.path} carry none")
+    frames_dir = folder / "frames"
+    frames_dir.mkdir(parents=True)
+    sampler = Sampler(sampling, track)
+    times: list[float] = []
+    size = None
+    outside = 0
+    with tqdm(total=source.image_count, desc=desc, unit="img", leave=False) as bar:
+        for item in source.images():
+            bar.update(1)
+            if track is not None and not track.covers(item.t):
+                outside += 1
+                continue
+            if not sampler.due(item.t):
+                continue
+            try:
+                image = item.decode()
+            except CorruptFrame:
+                source.count("corrupt_frames")
+                continue
+            if size is None:
+                size = image.shape[:2]
+            elif image.shape[:2] != size:
+                raise DataError(
+                    f"{source.path}: the image at t={item.t:.3f} s is {image.shape[1]}x{image.shape[0]}, earlier ones are "
+                    f"{size[1]}x{size[0]}; a traversal needs one image size (split or resize the recording)"
+                )
+            _save(frames_dir / f"{len(times):06d}.jpg", image, item.copy_from)
+            sampler.take(item.t)
+            times.append(item.t)
+    skipped = {k: v for k, v in {**source.stats, "outside_positions": outside}.items() if v}
+    if not times:
+        why = f" ({', '.join(f'{k} {v}' for k, v in skipped.items())})" if skipped else ""
+        raise DataError(f"{source.path}: no frame could be read{why}")
+    if skipped:
+        log.warning("%s: kept %d frames; skipped %s", source.path, len(times), ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in skipped.items()))
+    t = np.asarray(times)
+    names = [f"{i:06d}.jpg" for i in range(len(t))]
+    if track is not None:
+        xy = track.at(t)
+        rows = [f"{n},{ti:.6f},{x:.4f},{y:.4f}" for n, ti, (x, y) in zip(names, t, xy)]
+        (folder / "poses.csv").write_text("frame,t,x,y\n" + "\n".join(rows) + "\n")
+    else:
+        (folder / "timestamps.csv").write_text("frame,t\n" + "\n".join(f"{n},{ti:.6f}" for n, ti in zip(names, t)) + "\n")
+    steps = np.diff(t)
+    rate = 1.0 / float(np.median(steps)) if source.clock and len(t) > 1 and np.median(steps) > 0 else None
+    return {
+        "source": str(source.path.resolve()),
+        "kind": source.kind,
+        "topic": source.topic,
+        "positions": track.describe() if track is not None else None,
+        "clock": "source" if source.clock else "frame index",
+        "time_range": [float(t[0]), float(t[-1])],
+        "sampling": sampling.describe(),
+        "frames": len(t),
+        "image_size": [int(size[0]), int(size[1])],
+        "frame_rate_hz": rate,
+        "skipped": skipped,
+    }
+
+
+def ingest(
+    store: RouteStore,
+    paths: list[Path],
+    *,
+    topic: str | None = None,
+    pose_topic: str | None = None,
+    sampling: Sampling = Sampling(),
+    name: str | None = None,
+) -> list[tuple[str, bool]]:
+    """Ingest each source as a traversal; returns (traversal name, newly written) per source."""
+    if name is not None and len(paths) > 1:
+        raise ConfigError("--name names one traversal; give a single SOURCE with it")
+    for p in paths:  # every source must at least exist before the first one is written
+        source_kind(Path(p))
+    out = []
+    for p in paths:
+        source = open_source(Path(p), topic, pose_topic)
+        if topic is not None and source.kind not in BAG_KINDS:
+            log.info("%s is a %s: --topic does not apply", p, source.kind)
+        fp = fingerprint(source, sampling)
+        done = store.find_fingerprint(fp)
+        if done is not None:
+            out.append((done, False))
+            continue
+        if name is not None and name in store.traversal_names():
+            raise DataError(f"route '{store.name}' already has a traversal '{name}' from another source or sampling; choose another --name")
+        tname = name or store.free_name(Path(p).stem if Path(p).is_file() else Path(p).name)
+        staged = store.staging()
+        try:
+            meta = write_traversal(source, staged, sampling, zone=store.utm_zone(), desc=f"ingest {tname}")
+            meta = {"name": tname, "condition": "", **meta, "fingerprint": fp, "ingested": datetime.now(timezone.utc).isoformat()}
+            (staged / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+            store.publish(staged, store.traversals_dir / tname)
+        finally:
+            shutil.rmtree(staged, ignore_errors=True)
+        out.append((tname, True))
+    return out

@@ -1,0 +1,114 @@
+"""``adapt route map``: one traversal's descriptors in a saved FAISS index.
+
+``maps/<T>/`` holds ``index.faiss`` (row i = frames.csv row i), ``frames.csv`` (id, frame,
+t, x, y) and ``map.json``, which ties the map to the sha1 of the ``model.pt`` that made it:
+descriptors of another checkpoint live in another space, so a map whose checkpoint is not
+the route's current one is refused rather than searched.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import faiss
+import numpy as np
+import pandas as pd
+
+from adapt.errors import DataError
+from adapt.evaluation.extract import extract_descriptors
+from adapt.evaluation.run import eval_options
+from adapt.evaluation.search import build_index
+from adapt.routes.dataset import read_traversal
+from adapt.routes.model import load_adapted
+from adapt.routes.store import RouteStore
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Map:
+    traversal: str
+    index: faiss.Index
+    frames: pd.DataFrame  # id, frame, t, x, y (x, y empty without positions)
+    info: dict
+
+
+def build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
+    """Write ``maps/<traversal>/``; returns (its folder, whether it was (re)built now)."""
+    folder = store.require().traversal_dir(traversal)
+    out = store.maps_dir / traversal
+    cfg, model, sha = load_adapted(store)
+    fingerprint = store.meta(traversal).get("fingerprint")
+    if (out / "map.json").is_file():
+        old = json.loads((out / "map.json").read_text())
+        if old.get("checkpoint_sha1") == sha and old.get("traversal_fingerprint") == fingerprint:
+            return out, False
+    trav = read_traversal(folder)
+    extract, search = eval_options(cfg)
+    desc, ok = extract_descriptors(
+        model, trav.frames, extract.size, batch_size=extract.batch_size, device=extract.device, precision=extract.precision,
+        num_workers=extract.num_workers, skip_bad=extract.skip_bad, crop_ratio=extract.crop_ratio,
+        cache_dir=extract.cache_dir, desc=f"map {traversal}",
+    )
+    keep = np.flatnonzero(ok)
+    if len(keep) < len(ok):
+        log.warning("map %s: %d undecodable frames left out", traversal, len(ok) - len(keep))
+    if not len(keep):
+        raise DataError(f"traversal '{traversal}': no decodable frames to map")
+    trav = trav.subset(keep)
+    index = build_index(desc[keep], search.index, **search.index_kwargs)
+    pos = trav.positions if trav.positions is not None else np.full((len(trav), 2), np.nan)
+    frames = pd.DataFrame({"id": trav.ids, "frame": [f.name for f in trav.frames], "t": trav.timestamps, "x": pos[:, 0], "y": pos[:, 1]})
+    staged = store.staging()
+    try:
+        faiss.write_index(index, str(staged / "index.faiss"))
+        frames.to_csv(staged / "frames.csv", index=False)
+        info = {
+            "route": store.name,
+            "traversal": traversal,
+            "checkpoint_sha1": sha,
+            "traversal_fingerprint": fingerprint,
+            "frames": len(frames),
+            "dim": int(desc.shape[1]),
+            "index": search.index,
+            "image_size": list(cfg.data.image_size),
+            "built": datetime.now(timezone.utc).isoformat(),
+        }
+        (staged / "map.json").write_text(json.dumps(info, indent=2) + "\n")
+        store.publish(staged, out, replace=True)
+    finally:
+        shutil.rmtree(staged, ignore_errors=True)
+    return out, True
+
+
+def map_names(store: RouteStore) -> list[str]:
+    return sorted(p.parent.name for p in store.maps_dir.glob("*/map.json")) if store.maps_dir.is_dir() else []
+
+
+def load_map(store: RouteStore, traversal: str | None, checkpoint_sha1: str) -> Map:
+    """The map of ``traversal`` (or the route's only map), refused when built by another checkpoint."""
+    names = map_names(store.require())
+    if traversal is None:
+        if len(names) != 1:
+            listed = ", ".join(names) if names else "none yet; build one with `adapt route map " + store.name + " --traversal T`"
+            raise DataError(f"route '{store.name}' has {len(names)} maps; choose one with --map (maps: {listed})")
+        traversal = names[0]
+    folder = store.maps_dir / traversal
+    if traversal not in names:
+        raise DataError(f"route '{store.name}' has no map of '{traversal}'; build it with `adapt route map {store.name} --traversal {traversal}`")
+    info = json.loads((folder / "map.json").read_text())
+    if info.get("checkpoint_sha1") != checkpoint_sha1:
+        raise DataError(
+            f"map '{traversal}' of route '{store.name}' is stale: built with checkpoint {str(info.get('checkpoint_sha1'))[:12]}, "
+            f"the route's model is {checkpoint_sha1[:12]}; rebuild it with `adapt route map {store.name} --traversal {traversal}`"
+        )
+    frames = pd.read_csv(folder / "frames.csv")
+    index = faiss.read_index(str(folder / "index.faiss"))
+    if index.ntotal != len(frames):
+        raise DataError(f"{folder}: index.faiss has {index.ntotal} entries, frames.csv {len(frames)} rows")
+    return Map(traversal, index, frames, info)

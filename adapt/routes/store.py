@@ -1,0 +1,149 @@
+"""Where a route lives on disk (``ROOT/NAME/``, ROOT = ``routes`` unless ``--root``):
+
+    traversals/<T>/frames/000000.jpg ...   one ingested recording each, generic traversal format
+    traversals/<T>/poses.csv | timestamps.csv
+    traversals/<T>/meta.json               source, topic, time range, sampling, fingerprint
+    model/model.pt, config.yaml, ...       the adapted model (fit's run dir) + route.json
+    maps/<T>/index.faiss, frames.csv, map.json
+    runs/<key>/                            fit's run dir while adapting (resumable)
+    .staging/                              traversals and maps being written
+
+Every traversal and map is written under ``.staging`` and renamed into place, so a reader
+never sees half of one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from adapt.errors import ConfigError, DataError
+
+DEFAULT_ROOT = "routes"
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+
+
+def safe_name(stem: str) -> str:
+    """A traversal name from a file name: letters, digits, '.', '_' and '-' only."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", stem).strip("._-") or "traversal"
+
+
+def sha1_file(path: Path) -> str:
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_meta(folder: Path) -> dict:
+    try:
+        return json.loads((folder / "meta.json").read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise DataError(f"{folder / 'meta.json'}: unreadable ({e})") from None
+
+
+@dataclass(frozen=True)
+class RouteStore:
+    root: Path
+    name: str
+
+    def __post_init__(self):
+        if not _NAME.match(self.name):
+            raise ConfigError(f"route name '{self.name}': use letters, digits, '.', '_' and '-' (starting with a letter or digit)")
+        object.__setattr__(self, "root", Path(self.root))
+
+    @property
+    def dir(self) -> Path:
+        return self.root / self.name
+
+    @property
+    def traversals_dir(self) -> Path:
+        return self.dir / "traversals"
+
+    @property
+    def model_dir(self) -> Path:
+        return self.dir / "model"
+
+    @property
+    def maps_dir(self) -> Path:
+        return self.dir / "maps"
+
+    @property
+    def runs_dir(self) -> Path:
+        return self.dir / "runs"
+
+    def require(self) -> RouteStore:
+        """This store, or an error listing the routes that do exist under the root."""
+        if not self.traversals_dir.is_dir():
+            others = sorted(p.name for p in self.root.iterdir() if (p / "traversals").is_dir()) if self.root.is_dir() else []
+            listed = ", ".join(others) or "none"
+            raise DataError(
+                f"no route '{self.name}' under {self.root}/ (routes there: {listed}); "
+                f"create it with `adapt route ingest SOURCE --route {self.name}`"
+            )
+        return self
+
+    def traversal_names(self) -> list[str]:
+        """Ingested traversals, oldest first (the first is the default database)."""
+        if not self.traversals_dir.is_dir():
+            return []
+        folders = [p for p in self.traversals_dir.iterdir() if p.is_dir() and not p.name.startswith(".")]
+        return [p.name for p in sorted(folders, key=lambda p: (read_meta(p).get("ingested", ""), p.name))]
+
+    def traversal_dir(self, name: str) -> Path:
+        folder = self.traversals_dir / name
+        if not (folder / "frames").is_dir():
+            raise DataError(f"route '{self.name}' has no traversal '{name}'; traversals: {', '.join(self.traversal_names()) or 'none'}")
+        return folder
+
+    def meta(self, name: str) -> dict:
+        return read_meta(self.traversal_dir(name))
+
+    def find_fingerprint(self, fingerprint: str) -> str | None:
+        return next((n for n in self.traversal_names() if self.meta(n).get("fingerprint") == fingerprint), None)
+
+    def utm_zone(self) -> int | None:
+        """The UTM zone of the route's GPS traversals, so a new one is projected alike."""
+        for n in self.traversal_names():
+            zone = (self.meta(n).get("positions") or {}).get("utm_zone")
+            if zone is not None:
+                return int(zone)
+        return None
+
+    def free_name(self, stem: str) -> str:
+        base = safe_name(stem)
+        taken = set(self.traversal_names())
+        name, i = base, 2
+        while name in taken:
+            name, i = f"{base}-{i}", i + 1
+        return name
+
+    def staging(self) -> Path:
+        (self.dir / ".staging").mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(dir=self.dir / ".staging"))
+
+    def publish(self, staged: Path, target: Path, replace: bool = False) -> None:
+        """Rename ``staged`` to ``target`` (an existing one is swapped out first when ``replace``)."""
+        target.parent.mkdir(parents=True, exist_ok=True)
+        old = None
+        if target.exists():
+            if not replace:
+                raise DataError(f"{target} already exists")
+            old = self.staging()
+            os.replace(target, old / target.name)
+        os.replace(staged, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def model_file(self) -> Path:
+        path = self.model_dir / "model.pt"
+        if not path.is_file():
+            raise DataError(f"route '{self.name}' has no adapted model yet; run `adapt route adapt {self.name}`")
+        return path

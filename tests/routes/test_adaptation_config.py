@@ -1,0 +1,53 @@
+"""How ``adapt route adapt`` resolves its config: route defaults under the user's settings."""
+
+from __future__ import annotations
+
+import pytest
+from PIL import Image
+
+from adapt.errors import ConfigError, DataError
+from adapt.routes.adaptation import route_config
+from adapt.routes.ingest import ingest
+from adapt.routes.store import RouteStore
+
+
+@pytest.fixture
+def store(tmp_path, recordings) -> RouteStore:
+    s = RouteStore(tmp_path / "routes", "r")
+    ingest(s, [recordings["mcap"], recordings["ros1"]])
+    return s
+
+
+def test_route_defaults(store):
+    cfg, info = route_config(store, None, [])
+    assert (cfg.train.regime, cfg.head.name, cfg.train.pos_window, cfg.data.window) == ("joint", "salad", 2, 2)
+    assert cfg.train.traversals == ("drive_ros2", "drive_ros1") and cfg.data.database == "drive_ros2"
+    assert cfg.data.queries == ("drive_ros1",) and cfg.data.format == "route" and cfg.name == info["key"]
+    assert route_config(store, None, [])[1]["key"] == info["key"]  # same route, same config: same run
+    assert route_config(store, None, ["train.epochs=3"])[1]["key"] != info["key"]
+
+
+def test_user_settings_win(store, tmp_path):
+    base = tmp_path / "base.yaml"
+    base.write_text("train:\n  pos_window: 5\n")
+    cfg_file = tmp_path / "mine.yaml"
+    cfg_file.write_text("_base_: base.yaml\nhead:\n  name: gem\n")
+    cfg, _ = route_config(store, str(cfg_file), ["train.regime=head"])
+    assert (cfg.train.pos_window, cfg.head.name, cfg.train.regime) == (5, "gem", "head")
+    assert cfg.data.window == 2  # the frame-rate window still sets what the user left alone
+    with pytest.raises(ConfigError, match="train.traversals: set by `adapt route adapt`"):
+        route_config(store, None, ["train.traversals=[drive_ros1]"])
+
+
+def test_clockless_route_keeps_the_configured_window(tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(6):
+        Image.new("RGB", (16, 16), (i * 40, 0, 0)).save(folder / f"frame_{i:04d}.png")
+    s = RouteStore(tmp_path / "routes", "r")
+    ingest(s, [folder])
+    assert s.meta("frames")["clock"] == "frame index" and s.meta("frames")["frame_rate_hz"] is None
+    cfg, info = route_config(s, None, [])
+    assert cfg.train.pos_window == 3 and cfg.data.database == "frames.even" and "self-check" in info["evaluation"]
+    with pytest.raises(DataError, match="no route 'other'"):
+        route_config(RouteStore(tmp_path / "routes", "other"), None, [])

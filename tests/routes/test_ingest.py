@@ -1,0 +1,118 @@
+"""``adapt route ingest``: traversal layout, no-op re-ingest, sampling, and bad recordings."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+
+from adapt.cli import main
+from adapt.errors import ConfigError, DataError
+from adapt.routes.ingest import ingest
+from adapt.routes.sampling import Sampling
+from adapt.routes.store import RouteStore
+from tests.routes.conftest import FRAMES, T0, frames_of, latlon, write_mcap, write_video
+
+
+def _staging_empty(store: RouteStore) -> bool:
+    staging = store.dir / ".staging"
+    return not staging.exists() or not any(staging.iterdir())
+
+
+def test_ingest_three_kinds(tmp_path, recordings):
+    store = RouteStore(tmp_path / "routes", "demo")
+    done = ingest(store, [recordings["video"], recordings["mcap"], recordings["ros1"]])
+    assert done == [("drive", True), ("drive_ros2", True), ("drive_ros1", True)]
+    assert store.traversal_names() == ["drive", "drive_ros2", "drive_ros1"]
+    video, bag2, bag1 = (store.meta(n) for n in store.traversal_names())
+    assert video["positions"] is None and video["frame_rate_hz"] == 2.0 and video["kind"] == "video"
+    assert (store.traversals_dir / "drive" / "timestamps.csv").is_file()
+    assert bag2["topic"] == "/camera/image/compressed" and bag2["positions"]["kind"] == "gps"
+    assert bag1["positions"]["frame"] == bag2["positions"]["frame"] == f"utm:{bag2['positions']['utm_zone']}"
+    assert bag2["time_range"] == [T0, T0 + (FRAMES - 1) / 2.0] and bag2["sampling"] == {"mode": "all"}
+    poses = pd.read_csv(store.traversals_dir / "drive_ros2" / "poses.csv")
+    steps = np.linalg.norm(np.diff(poses[["x", "y"]].to_numpy(), axis=0), axis=1)
+    assert len(poses) == FRAMES and 0.8 < np.median(steps) < 1.2  # the synth camera moves 1 m per frame
+    assert len(list((store.traversals_dir / "drive_ros1" / "frames").glob("*.jpg"))) == FRAMES
+    # the same recordings, sampled the same way: nothing to do
+    assert ingest(store, [recordings["mcap"], recordings["video"]]) == [("drive_ros2", False), ("drive", False)]
+    # another sampling of one recording is another traversal
+    assert ingest(store, [recordings["ros1"]], sampling=Sampling(fps=1.0)) == [("drive_ros1-2", True)]
+    assert store.meta("drive_ros1-2")["frames"] == FRAMES // 2
+    assert ingest(store, [recordings["mcap"]], sampling=Sampling(every_metres=4.0), name="sparse") == [("sparse", True)]
+    assert 8 <= store.meta("sparse")["frames"] <= 11
+    assert _staging_empty(store)
+
+
+def test_option_errors(tmp_path, recordings):
+    store = RouteStore(tmp_path, "r")
+    with pytest.raises(ConfigError, match="--every-metres needs positions"):
+        ingest(store, [recordings["video"]], sampling=Sampling(every_metres=2.0))
+    with pytest.raises(ConfigError, match=r"--topic /camera: .* has no such topic; topics: /camera/image/compressed \(sensor_msgs/CompressedImage\), /gps"):
+        ingest(store, [recordings["mcap"]], topic="/camera")
+    with pytest.raises(ConfigError, match="/gps: sensor_msgs/NavSatFix is not an image topic"):
+        ingest(store, [recordings["mcap"]], topic="/gps")
+    with pytest.raises(ConfigError, match="--name names one traversal"):
+        ingest(store, [recordings["mcap"], recordings["video"]], name="x")
+    assert store.traversal_names() == [] and _staging_empty(store)
+
+
+def test_bag_without_image_topic_lists_topics(tmp_path, world):
+    bag = write_mcap(tmp_path / "gps_only.mcap", None, latlon(world / "day"))
+    with pytest.raises(DataError, match=r"has no image topic .*; topics: /gps \(sensor_msgs/NavSatFix\), /status \(std_msgs/String\)"):
+        ingest(RouteStore(tmp_path, "r"), [bag])
+
+
+def test_unreadable_and_truncated_videos(tmp_path, world):
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(b"not a video" * 100)
+    store = RouteStore(tmp_path / "routes", "r")
+    with pytest.raises(DataError, match="cannot read video .*junk.mp4"):
+        ingest(store, [junk])
+    mp4 = write_video(tmp_path / "cut.mp4", frames_of(world / "day"))
+    mp4.write_bytes(mp4.read_bytes()[: mp4.stat().st_size // 2])  # mp4 keeps its index at the end
+    with pytest.raises(DataError, match="cannot read video .*cut.mp4"):
+        ingest(store, [mp4])
+    mkv = write_video(tmp_path / "cut.mkv", frames_of(world / "day"))
+    mkv.write_bytes(mkv.read_bytes()[: mkv.stat().st_size // 2])  # mkv plays up to the break
+    [(name, _)] = ingest(store, [mkv])
+    meta = store.meta(name)
+    assert 0 < meta["frames"] < FRAMES and meta["skipped"]["missing_frames"] == FRAMES - meta["frames"]
+
+
+def test_corrupt_frames_are_skipped_and_counted(tmp_path, world):
+    jpegs = [f.read_bytes() for f in sorted((world / "day_offset" / "frames").glob("*.jpg"))]
+    jpegs[5], jpegs[6] = b"garbage", jpegs[6][:40]
+    bag = write_mcap(tmp_path / "bad.mcap", jpegs, latlon(world / "day_offset"))
+    store = RouteStore(tmp_path / "routes", "r")
+    [(name, _)] = ingest(store, [bag])
+    assert store.meta(name)["frames"] == FRAMES - 2 and store.meta(name)["skipped"] == {"corrupt_frames": 2}
+
+
+def test_mixed_image_sizes_fail_without_a_partial_traversal(tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(4):
+        Image.new("RGB", (32, 32) if i < 3 else (48, 32)).save(folder / f"{i:03d}.png")
+    store = RouteStore(tmp_path / "routes", "r")
+    with pytest.raises(DataError, match=r"is 48x32, earlier ones are 32x32"):
+        ingest(store, [folder])
+    assert store.traversal_names() == [] and _staging_empty(store)
+
+
+def test_cli_errors_are_one_line_with_exit_2(tmp_path, recordings, capsys):
+    root = str(tmp_path / "routes")
+    assert main(["route", "ingest", str(recordings["mcap"]), "--route", "r", "--root", root, "--topic", "/nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("adapt: error: --topic /nope:")
+    assert main(["route", "ingest", str(tmp_path / "missing.bag"), "--route", "r", "--root", root]) == 2
+    assert "source not found" in capsys.readouterr().err
+    assert main(["route", "map", "r", "--traversal", "x", "--root", root]) == 2
+    assert "no route 'r'" in capsys.readouterr().err
+    assert main(["route", "ingest", str(recordings["ros1"]), "--route", "r", "--root", root, "--fps", "1"]) == 0
+    assert "drive_ros1: 20 frames, positions" in capsys.readouterr().out
+    meta = json.loads((tmp_path / "routes" / "r" / "traversals" / "drive_ros1" / "meta.json").read_text())
+    assert meta["sampling"] == {"mode": "fps", "fps": 1.0} and meta["source"] == str(recordings["ros1"].resolve())

@@ -1,0 +1,111 @@
+"""From recordings to localisation: ingest an mp4, an MCAP bag and a ROS 1 bag, adapt a tiny
+model on them, map one traversal, localise held-out frames, compare Recall@K before/after."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+import yaml
+
+from adapt.cli import main
+from adapt.errors import ConfigError, DataError
+from adapt.routes.adaptation import adapt_route
+from adapt.routes.evaluate import evaluate_route
+from adapt.routes.ingest import ingest
+from adapt.routes.localize import localize
+from adapt.routes.mapping import build_map
+from adapt.routes.sampling import Sampling
+from adapt.routes.store import RouteStore, sha1_file
+from tests.routes.conftest import FRAMES, TINY_ROUTE
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def route(recordings, tmp_path_factory) -> RouteStore:
+    store = RouteStore(tmp_path_factory.mktemp("routes"), "drive")
+    ingest(store, [recordings["video"], recordings["mcap"], recordings["ros1"]])
+    assert adapt_route(store, None, TINY_ROUTE) == (store.model_dir, True)
+    return store
+
+
+def test_adapt_saves_model_config_and_route_record(route):
+    info = json.loads((route.model_dir / "route.json").read_text())
+    assert list(info["traversals"]) == ["drive", "drive_ros2", "drive_ros1"]
+    assert info["checkpoint_sha1"] == sha1_file(route.model_dir / "model.pt")
+    cfg = yaml.safe_load((route.model_dir / "config.yaml").read_text())
+    # 2 Hz recordings: frames within ~1 s are +-2 frames
+    assert cfg["train"]["regime"] == "joint" and cfg["head"]["name"] == "salad" and cfg["train"]["pos_window"] == 2
+    assert cfg["data"]["format"] == "route" and cfg["data"]["database"] == "drive"
+    metrics = json.loads((route.model_dir / "metrics.json").read_text())["queries"]
+    assert set(metrics) == {"drive_ros2", "drive_ros1"} and all(m["queries"] > 0 for m in metrics.values())
+    assert not (route.model_dir / "checkpoints").exists() and not any(route.runs_dir.iterdir())
+    assert adapt_route(route, None, TINY_ROUTE) == (route.model_dir, False)  # nothing changed: nothing to train
+    with pytest.raises(ConfigError, match="data.root: set by `adapt route adapt`"):
+        adapt_route(route, None, [*TINY_ROUTE, "data.root=elsewhere"])
+
+
+def test_map_and_localize(route, world, recordings, tmp_path, capsys):
+    folder, built = build_map(route, "drive_ros2")
+    assert built and build_map(route, "drive_ros2") == (folder, False)
+    own = route.traversals_dir / "drive_ros2" / "frames" / "000012.jpg"  # a map frame finds itself
+    held_out = sorted((world / "dusk" / "frames").glob("*.jpg"))[:3]  # a condition never ingested
+    queries = [own, *held_out, recordings["video"], recordings["ros1"]]
+    result = localize(route, queries, k=3, sampling=Sampling(fps=0.25), rerun=tmp_path / "loc.rrd")
+    assert result["map"] == "drive_ros2" and len(result["queries"]) == 1 + 3 + 5 + 5
+    first = result["queries"][0]["matches"]
+    assert first[0]["id"] == 12 and first[0]["score"] == pytest.approx(1.0, abs=1e-3)
+    for q in result["queries"]:
+        scores = [m["score"] for m in q["matches"]]
+        assert len(scores) == 3 and scores == sorted(scores, reverse=True)
+        assert all(m["x"] is not None and 0 <= m["id"] < FRAMES for m in q["matches"])
+    video, bag = result["queries"][8], result["queries"][9]
+    assert video["query"].endswith("drive.mp4@16.000s") and video["t"] == 16.0 and video["position"] is None
+    # a GPS-tagged query is projected into the map's UTM zone: its position compares with the matches'
+    assert abs(bag["position"][0] - bag["matches"][0]["x"]) < 100
+    assert (tmp_path / "loc.rrd").stat().st_size > 0
+
+    out = tmp_path / "loc.json"
+    args = ["route", "localize", "drive", str(own), "--root", str(route.root), "-k", "2", "--json", str(out)]
+    assert main(args) == 0
+    table = capsys.readouterr().out
+    assert "000012.jpg   1.0000" in table and "map frame" in table
+    assert json.loads(out.read_text())["queries"][0]["matches"][0]["frame"] == "000012.jpg"
+
+
+def test_eval_before_and_after(route, recordings, capsys):
+    by_gps = evaluate_route(route, "drive_ros1", "drive_ros2")
+    assert by_gps["rule"] == "radius" and by_gps["split"] == "test" and by_gps["queries"] > 0
+    assert set(by_gps["recall"]) == {1, 5, 10} and all(set(v) == {"before", "after"} for v in by_gps["recall"].values())
+    assert main(["route", "eval", "drive", "--query", "drive", "--database", "drive_ros2", "--split", "all", "--root", str(route.root)]) == 0
+    out = capsys.readouterr().out
+    assert "positives +-2 frames" in out and "off-the-shelf" in out and "R@10" in out
+    ingest(route, [recordings["mcap"]], sampling=Sampling(fps=1.0), name="sparse")
+    with pytest.raises(DataError, match="'drive' and 'sparse' share no ground truth"):
+        evaluate_route(route, "drive", "sparse")
+
+
+def test_map_of_another_checkpoint_is_refused(route, capsys):
+    build_map(route, "drive")
+    state = torch.load(route.model_dir / "model.pt", weights_only=True)
+    state = {k: v + 1e-3 if v.is_floating_point() else v for k, v in state.items()}
+    torch.save(state, route.model_dir / "model.pt")  # as a re-adaptation would leave it
+    with pytest.raises(DataError, match=r"map 'drive' of route 'drive' is stale: built with checkpoint \w{12}, the route's model is \w{12}"):
+        localize(route, [route.traversals_dir / "drive" / "frames" / "000000.jpg"], map_traversal="drive")
+    args = ["route", "localize", "drive", str(route.traversals_dir / "drive" / "frames" / "000000.jpg"), "--map", "drive", "--root", str(route.root)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("adapt: error: map 'drive' of route 'drive' is stale") and "adapt route map drive --traversal drive" in err[-1]
+
+
+def test_single_traversal_route_self_check(recordings, tmp_path):
+    store = RouteStore(tmp_path, "solo")
+    ingest(store, [recordings["mcap"]])
+    adapt_route(store, None, [*TINY_ROUTE, "train.epochs=1", "train.warmup_epochs=0"])
+    info = json.loads((store.model_dir / "route.json").read_text())
+    assert info["evaluation"].startswith("self-check: odd vs even frames")
+    metrics = json.loads((store.model_dir / "metrics.json").read_text())
+    assert metrics["database"] == "drive_ros2.even" and set(metrics["queries"]) == {"drive_ros2.odd"}
+    assert metrics["train_frames"] == round(0.6 * FRAMES)  # trained on the recording, not on its halves
