@@ -48,29 +48,33 @@ def save_result(run_dir: Path, result: EvalResult, extra: dict) -> None:
     )
 
 
+def evaluate_and_save(cfg: Config, model, route, database, queries, run_dir: Path, weights: str, **extra) -> EvalResult:
+    """Evaluate ``model`` as ``cfg.eval`` says, save metrics and per-query rows, print recalls."""
+    extract, search = eval_options(cfg)
+    result = evaluate(model, route, database, queries, extract, search)
+    summary = {
+        "name": cfg.name,
+        "dataset": route.name,
+        "backbone": cfg.model.backbone,
+        "weights": weights,
+        "head": cfg.head.name,
+        "database": database.name,
+        "split": cfg.eval.split,
+        **extra,
+    }
+    save_result(run_dir, result, summary)
+    print_recalls(result, database.name, cfg.eval.recall_ks)
+    return result
+
+
 def run_eval(cfg: Config, argv: list[str] | None = None) -> tuple[Path, EvalResult]:
     seed_everything(cfg.seed)
     route = build_route(cfg.data)
     database, queries = select_traversals(route, cfg.data, cfg.eval.split)
-    extract, search = eval_options(cfg)
+    eval_options(cfg)  # bad eval settings fail before the model is built
     model, weights = build_model(cfg)
     run_dir = prepare_run_dir(cfg, argv)
-    result = evaluate(model, route, database, queries, extract, search)
-    save_result(
-        run_dir,
-        result,
-        {
-            "name": cfg.name,
-            "dataset": route.name,
-            "backbone": cfg.model.backbone,
-            "weights": weights,
-            "head": cfg.head.name,
-            "database": database.name,
-            "split": cfg.eval.split,
-        },
-    )
-    print_recalls(result, database.name, cfg.eval.recall_ks)
-    return run_dir, result
+    return run_dir, evaluate_and_save(cfg, model, route, database, queries, run_dir, weights)
 
 
 def print_recalls(result: EvalResult, database: str, ks) -> None:

@@ -25,8 +25,7 @@ from adapt import build
 from adapt.config import Config, to_yaml
 from adapt.data.splits import split_blocks
 from adapt.errors import ConfigError, DataError
-from adapt.evaluation.evaluate import evaluate
-from adapt.evaluation.run import eval_options, print_recalls, save_result
+from adapt.evaluation.run import evaluate_and_save
 from adapt.runs import prepare_run_dir, read_json, seed_everything
 from adapt.training import distributed
 from adapt.training.checkpoint import load_checkpoint
@@ -122,25 +121,18 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     if world.main:
         with atomic_path(run_dir / "model.pt") as tmp:
             torch.save({k: v.cpu() for k, v in student.vpr().state_dict().items()}, tmp)
-        extract, search = eval_options(cfg)
-        result = evaluate(student.vpr(), route, database, queries, extract, search)
-        save_result(
+        evaluate_and_save(
+            cfg,
+            student.vpr(),
+            route,
+            database,
+            queries,
             run_dir,
-            result,
-            {
-                "name": cfg.name,
-                "dataset": route.name,
-                "backbone": cfg.model.backbone,
-                "weights": weights,
-                "head": cfg.head.name,
-                "regime": cfg.train.regime,
-                "database": database.name,
-                "split": cfg.eval.split,
-                "train_frames": len(data),
-                "rank_fingerprints": fingerprints,
-            },
+            weights,
+            regime=cfg.train.regime,
+            train_frames=len(data),
+            rank_fingerprints=fingerprints,
         )
-        print_recalls(result, database.name, cfg.eval.recall_ks)
     distributed.barrier(world)
     distributed.shutdown(world)
     return run_dir
