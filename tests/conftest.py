@@ -61,20 +61,21 @@ def train_route(tmp_path) -> Path:
     return root
 
 
-@pytest.fixture
-def gardens_point_root():
-    root = shared_data("gardens_point_walking")
+def _shared(name: str) -> Path:
+    root = shared_data(name)
     if root is None:
-        pytest.skip("../shared/data/gardens_point_walking not present (set ADAPT_SHARED_DATA)")
+        pytest.skip(f"../shared/data/{name} not present (set ADAPT_SHARED_DATA)")
     return root
 
 
 @pytest.fixture
-def corridor_root():
-    root = shared_data("corridor")
-    if root is None:
-        pytest.skip("../shared/data/corridor not present (set ADAPT_SHARED_DATA)")
-    return root
+def gardens_point_root() -> Path:
+    return _shared("gardens_point_walking")
+
+
+@pytest.fixture
+def corridor_root() -> Path:
+    return _shared("corridor")
 
 
 @pytest.fixture(autouse=True)
