@@ -75,13 +75,21 @@ def timed(fn, runs: int = 5, warmup: int = 1, device: torch.device = torch.devic
     return {"median": statistics.median(times), "min": min(times), "max": max(times), "runs": runs}
 
 
-def gemm_peak(dtype: torch.dtype, device: torch.device, n: int = 4096, runs: int = 5) -> dict:
-    """Throughput of a large square matmul: the practical compute limit for this dtype."""
-    a = torch.randn(n, n, device=device).to(dtype)
-    b = torch.randn(n, n, device=device).to(dtype)
-    t = timed(lambda: torch.matmul(a, b), runs=runs, warmup=2, device=device)
-    flops = 2 * n**3
-    return {**t, "gflops": flops / t["median"] / 1e9, "gflops_min_max": [flops / t["max"] / 1e9, flops / t["min"] / 1e9]}
+# square GEMMs and ViT-S/16's own (batch 32 x 197 tokens against its qkv, fc1 and fc2 weights):
+# on AMX the skinny ViT shapes can run faster than a big square one, so the peak is the best
+GEMM_SHAPES = ((4096, 4096, 4096), (2048, 2048, 2048), (6304, 384, 1152), (6304, 384, 1536), (6304, 1536, 384))
+
+
+def gemm_peak(dtype: torch.dtype, device: torch.device, runs: int = 5) -> dict:
+    """Best matmul throughput over ``GEMM_SHAPES``: the practical compute limit for this dtype."""
+    shapes = {}
+    for m, k, n in GEMM_SHAPES:
+        a = torch.randn(m, k, device=device).to(dtype)
+        b = torch.randn(k, n, device=device).to(dtype)
+        t = timed(lambda: torch.matmul(a, b), runs=runs, warmup=2, device=device)
+        shapes[f"{m}x{k}x{n}"] = {**t, "gflops": 2 * m * k * n / t["median"] / 1e9}
+    best = max(shapes, key=lambda s: shapes[s]["gflops"])
+    return {"gflops": shapes[best]["gflops"], "best_shape": best, "shapes": shapes}
 
 
 def vit_flops(tokens: int, dim: int = 384, depth: int = 12, patch: int = 16, mlp_ratio: float = 4.0) -> float:

@@ -3,8 +3,8 @@
     python benchmarks/compute.py [--runs 5]
 
 Measures, in one process: the fp32 and bf16 (AMX on CPU) matmul peak; ViT-S/16 + SALAD
-descriptor extraction at 224 px, batch 32, through ``VPRModel`` in plain fp32 and under the
-bf16 autocast that evaluation uses; one joint training step (InfoNCE on 16 pairs + DINO on 8
+descriptor extraction at 224 px, batch 32, through evaluation's own forward
+(``adapt.evaluation.extract.inference_forward``) in plain fp32 and in bf16; one joint training step (InfoNCE on 16 pairs + DINO on 8
 video clips of 1 global 224 px and 4 local 112 px crops, backward, AdamW, EMA) in fp32 and
 bf16. Each throughput is converted to a fraction of the bf16 peak from FLOP counts.
 """
@@ -12,12 +12,15 @@ bf16. Each throughput is converted to a fraction of the bf16 peak from FLOP coun
 from __future__ import annotations
 
 import argparse
+import copy
+import time
 
 import timm
 import torch
 
 from _common import dino_head_flops, fmt, gemm_peak, machine, salad_flops, timed, vit_flops, write
 
+from adapt.evaluation.extract import inference_forward
 from adapt.models.backbone import ViTBackbone
 from adapt.models.dino_head import DINOHead
 from adapt.models.heads.salad import SALAD
@@ -37,14 +40,39 @@ def vpr(device) -> VPRModel:
 def extraction(device, precision: str, runs: int) -> dict:
     model = vpr(device).eval()
     x = torch.randn(32, 3, 224, 224, device=device)
+    forward = inference_forward(model, device, precision)  # what adapt eval runs
 
     def run():
-        with torch.no_grad(), autocast(device, precision):
-            model(x)
+        with torch.no_grad():
+            forward(x)
 
     t = timed(run, runs=runs, warmup=2, device=device)
     flops = 32 * (vit_flops(197) + salad_flops(196))
     return {**t, "images_per_s": 32 / t["median"], "gflops": flops / t["median"] / 1e9}
+
+
+def compiled_extraction(device, runs: int) -> dict:
+    """torch.compile (inductor with weight freezing, which prepacks weights for oneDNN and fuses
+    bias/GELU into the GEMMs) of the bf16 backbone: timed to decide whether adapt needs it."""
+    import torch._inductor.config as inductor
+
+    inductor.freezing = True
+    model = vpr(device).eval()
+    backbone = torch.compile(copy.deepcopy(model.backbone).to(torch.bfloat16))
+    x = torch.randn(32, 3, 224, 224, device=device).to(torch.bfloat16)
+
+    def run():
+        with torch.no_grad():
+            cls, patches, grid = backbone(x)
+            with autocast(device, "bf16"):
+                model.head(patches.float(), cls.float(), grid)
+
+    t0 = time.perf_counter()
+    run()
+    compile_s = time.perf_counter() - t0
+    t = timed(run, runs=runs, warmup=1, device=device)
+    flops = 32 * (vit_flops(197) + salad_flops(196))
+    return {**t, "images_per_s": 32 / t["median"], "gflops": flops / t["median"] / 1e9, "compile_s": compile_s}
 
 
 def train_step(device, precision: str, runs: int, dino_out: int = 4096) -> dict:
@@ -88,15 +116,17 @@ def main() -> None:
     torch.manual_seed(0)
     peak = {"fp32": gemm_peak(torch.float32, device), "bf16": gemm_peak(torch.bfloat16, device)}
     ext = {k: extraction(device, k, args.runs) for k in ("fp32", "bf16")}
+    ext["bf16 compiled"] = compiled_extraction(device, args.runs)
     step = {k: train_step(device, k, max(3, args.runs - 2)) for k in ("fp32", "bf16")}
     bf16_peak = peak["bf16"]["gflops"]
     rows = [
         "| figure | median (min-max) | throughput | GFLOP/s | fraction of bf16 peak | target |",
         "| --- | --- | --- | --- | --- | --- |",
-        f"| GEMM 4096^2 fp32 | {fmt(peak['fp32'], 1e3, ' ms')} | - | {peak['fp32']['gflops']:.0f} | {peak['fp32']['gflops'] / bf16_peak:.2f} | - |",
-        f"| GEMM 4096^2 bf16 | {fmt(peak['bf16'], 1e3, ' ms')} | - | {bf16_peak:.0f} | 1.00 | - |",
     ]
     for k in ("fp32", "bf16"):
+        for shape, g in peak[k]["shapes"].items():
+            rows.append(f"| GEMM {shape} {k} | {fmt(g, 1e3, ' ms')} | - | {g['gflops']:.0f} | {g['gflops'] / bf16_peak:.2f} | - |")
+    for k in ("fp32", "bf16", "bf16 compiled"):
         e = ext[k]
         rows.append(f"| extraction ViT-S/16+SALAD 224 px b32, {k} | {fmt(e, 1e3, ' ms')} | {e['images_per_s']:.1f} img/s | {e['gflops']:.0f} | {e['gflops'] / bf16_peak:.2f} | >= 0.6 (bf16) |")
     for k in ("fp32", "bf16"):
@@ -104,9 +134,11 @@ def main() -> None:
         rows.append(f"| joint train step (16 pairs + 8 clips), {k} | {fmt(s, 1, ' s')} | {s['samples_per_s']:.1f} samples/s | {s['gflops']:.0f} | {s['gflops'] / bf16_peak:.2f} | >= 0.35 (bf16) |")
     speed_ext = ext["fp32"]["median"] / ext["bf16"]["median"]
     speed_step = step["fp32"]["median"] / step["bf16"]["median"]
-    body = "\n".join(rows) + (
-        f"\n\nbf16 autocast vs the plain fp32 eager path, measured in this run: extraction **{speed_ext:.2f}x** "
-        f"(target >= 2.5x), joint training step **{speed_step:.2f}x** (target >= 1.8x).\n\n"
+    body = f"bf16 peak: {bf16_peak:.0f} GFLOP/s ({peak['bf16']['best_shape']}), fp32 peak: {peak['fp32']['gflops']:.0f} GFLOP/s.\n\n" + "\n".join(rows) + (
+        f"\n\nbf16 (the path adapt runs: bf16 weights for extraction, autocast for training) vs the plain fp32 eager path, measured in this run: extraction **{speed_ext:.2f}x** "
+        f"(target >= 2.5x), joint training step **{speed_step:.2f}x** (target >= 1.8x). torch.compile of the bf16 "
+        f"backbone (inductor, freezing) runs {ext['bf16']['median'] / ext['bf16 compiled']['median']:.2f}x the eager bf16 "
+        f"extraction after {ext['bf16 compiled']['compile_s']:.0f} s of compilation.\n\n"
         "FLOPs are counted from the shapes (2 per multiply-add: ViT blocks, patch embedding, SALAD MLPs and "
         "aggregation, DINO head; backward = 2x forward). A sample of the training step is one retrieval image "
         "or one distillation clip.\n"

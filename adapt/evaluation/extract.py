@@ -7,6 +7,7 @@ so re-evaluating an unchanged model reads the descriptors back instead of runnin
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import logging
@@ -30,6 +31,30 @@ def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float 
         st = Path(f).stat()
         h.update(f"{Path(f).resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
     return h.hexdigest()
+
+
+def inference_forward(model: torch.nn.Module, device: torch.device, precision: str):
+    """``images -> descriptors`` for evaluation.
+
+    Under bf16 the backbone runs on a bf16 copy of its weights rather than under autocast:
+    autocast re-casts every activation around each LayerNorm and Linear, about a fifth of a
+    ViT-S forward on CPU (reports/bench/compute.md). The head stays in its own precision
+    under autocast, so Sinkhorn and VLAD assignments keep their fp32 arithmetic.
+    """
+    if precision != "bf16" or not hasattr(model, "backbone"):
+        def forward(images):
+            with autocast(device, precision):
+                return model(images)
+
+        return forward
+    backbone = copy.deepcopy(model.backbone).to(device=device, dtype=torch.bfloat16)
+
+    def forward(images):
+        cls, patches, grid = backbone(images.to(torch.bfloat16))
+        with autocast(device, precision):
+            return model.head(patches.float(), cls.float(), grid)
+
+    return forward
 
 
 @torch.no_grad()
@@ -58,6 +83,7 @@ def extract_descriptors(
                 log.info("%s: %d descriptors from cache %s", desc, len(z["desc"]), cache_file.name)
                 return z["desc"], z["ok"]
     model.eval().to(device)
+    forward = inference_forward(model, device, precision)
     loader = torch.utils.data.DataLoader(
         FrameDataset(frames, size, skip_bad=skip_bad, crop_ratio=crop_ratio),
         batch_size=batch_size,
@@ -66,8 +92,7 @@ def extract_descriptors(
     )
     chunks, oks = [], []
     for images, _, ok in tqdm(loader, desc=desc, unit="batch", leave=False):
-        with autocast(device, precision):
-            d = model(images.to(device, non_blocking=True))
+        d = forward(images.to(device, non_blocking=True))
         chunks.append(d.float().cpu().numpy())
         oks.append(ok.numpy())
     desc_arr, ok_arr = np.concatenate(chunks), np.concatenate(oks).astype(bool)
