@@ -248,7 +248,9 @@ class _CliValue(str):
 # ----------------------------------------------------------------------------- loading
 
 
-def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+def read_overrides(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """The nested override tree of a YAML file with its ``_base_`` chain merged in (not yet
+    validated against the dataclasses: ``load_config`` does that)."""
     path = path.resolve()
     if path in seen:
         raise ConfigError(f"{path}: _base_ cycle through {' -> '.join(map(str, seen))}")
@@ -264,7 +266,7 @@ def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     bases = [bases] if isinstance(bases, str) else bases
     merged: dict = {}
     for b in bases:
-        _deep_merge(merged, _read_yaml(path.parent / b, seen + (path,)))
+        _deep_merge(merged, read_overrides(path.parent / b, seen + (path,)))
     _deep_merge(merged, raw)
     return merged
 
@@ -292,7 +294,7 @@ def _apply_override(tree: dict, item: str) -> None:
 
 def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
     """Defaults <- YAML file (with its ``_base_`` chain) <- ``a.b=c`` overrides."""
-    tree = _read_yaml(Path(path)) if path else {}
+    tree = read_overrides(Path(path)) if path else {}
     for item in overrides:
         _apply_override(tree, item)
     return _build(Config, tree, "")

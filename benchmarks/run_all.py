@@ -1,7 +1,7 @@
 """`make bench`: run every benchmark in this folder, then gather their JSON figures into
 reports/bench/results.md and results.json.
 
-    python benchmarks/run_all.py [--only compute,search]
+    python benchmarks/run_all.py [--only compute,search] [--gather]
 """
 
 from __future__ import annotations
@@ -22,10 +22,13 @@ HERE = Path(__file__).resolve().parent
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--only", default="", help="comma-separated script names")
+    p.add_argument("--gather", action="store_true", help="run nothing; rebuild results.md/.json from the reports")
     args = p.parse_args()
     scripts = sorted(s for s in HERE.glob("*.py") if not s.name.startswith("_") and s.name != "run_all.py")
     if args.only:
         scripts = [s for s in scripts if s.stem in args.only.split(",")]
+    if args.gather:
+        scripts = []
     failed = []
     for script in scripts:
         print(f"== {script.name}", flush=True)

@@ -22,6 +22,9 @@ from _common import machine, write
 from adapt.evaluation.search import build_index, search
 
 DIM = 8448
+# 8-bit PQ codebooks need ~39 training points per centroid (256 x 39): smaller maps are
+# searched exactly, which is also what adapt does by default
+MIN_PQ_TRAIN = 9984
 
 
 def route_descriptors(n: int, rng: np.random.Generator, step: float = 0.3) -> np.ndarray:
@@ -46,7 +49,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--sizes", default="1000,10000,100000")
     p.add_argument("--queries", type=int, default=1000)
-    p.add_argument("--pq-m", type=int, default=1056, help="sub-quantisers (bytes per vector); 1056 = 32x compression")
+    p.add_argument("--pq-m", type=int, default=528, help="sub-quantisers (bytes per vector); 528 = 64x compression")
     args = p.parse_args()
     rng = np.random.default_rng(0)
     rows, data = [], []
@@ -58,6 +61,10 @@ def main() -> None:
         exact = build_index(db, "flat")
         t_exact = latency(exact, q)
         _, top_exact = search(exact, q, 1)
+        if n < MIN_PQ_TRAIN:
+            rows.append(f"| {n:,} | {t_exact * 1e3:.3f} | - | {n * DIM * 4 / 2**20:.0f} | - | - | - | - |")
+            data.append({"n": n, "exact_ms": t_exact * 1e3})
+            continue
         t0 = time.perf_counter()
         lists = int(max(1, min(1024, np.sqrt(n) * 4)))
         approx = build_index(db, "ivfpq", ivf_lists=lists, ivf_probe=16, pq_m=args.pq_m)
@@ -77,7 +84,8 @@ def main() -> None:
         del db, exact, approx
     body = (
         f"IVF-PQ: `IndexIVFPQ` with up to 1024 lists (4 sqrt(n)), 16 probed, {args.pq_m} sub-quantisers of 8 bits; "
-        f"{args.queries} queries per size; latency is per query in a batched search for the top 10.\n\n"
+        f"{args.queries} queries per size; latency is per query in a batched search for the top 10. Maps below "
+        f"{MIN_PQ_TRAIN:,} frames are too small to train 8-bit PQ codebooks and are searched exactly.\n\n"
         "| database | exact ms/query | IVF-PQ ms/query | exact MiB | IVF-PQ MiB | compression | R@1 agreement with exact (target >= 0.95 at >= 16x) | IVF-PQ build s |\n"
         "| --- | --- | --- | --- | --- | --- | --- | --- |\n" + "\n".join(rows) + "\n"
     )

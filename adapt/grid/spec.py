@@ -52,7 +52,7 @@ from typing import Any, Callable
 
 import yaml
 
-from adapt.config import Config, _read_yaml, load_config, to_yaml
+from adapt.config import Config, read_overrides, load_config, to_yaml
 from adapt.errors import ConfigError
 
 _GRID_KEYS = ("base", "name", "out_dir", "report_dir", "overrides", "axes", "tables", "plots")
@@ -173,7 +173,7 @@ def _setting(w: _Where, key: str, raw) -> tuple[dict, list[str], list[str]]:
         if not path.is_file():
             w.fail(f"{key}.configs", f"config file not found: {path}")
         sources.append(f"@{f}")
-        overrides += _flatten(_read_yaml(path))
+        overrides += _flatten(read_overrides(path))
     explicit = _flatten(w.mapping(raw.get("overrides", {}), f"{key}.overrides"))
     sources += explicit
     overrides += explicit

@@ -20,7 +20,7 @@ import logging
 import shutil
 from pathlib import Path
 
-from adapt.config import _read_yaml, load_config, to_yaml
+from adapt.config import read_overrides, load_config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.routes import dataset
 from adapt.routes.store import RouteStore, sha1_file
@@ -48,7 +48,7 @@ def _yaml_list(names: list[str]) -> str:
 
 def user_keys(config_path: str | None, overrides: list[str]) -> set[str]:
     """Dotted keys the user set, in the YAML file (with its ``_base_`` chain) or overrides."""
-    keys = _keys(_read_yaml(Path(config_path))) if config_path else set()
+    keys = _keys(read_overrides(Path(config_path))) if config_path else set()
     return keys | {o.partition("=")[0] for o in overrides}
 
 
