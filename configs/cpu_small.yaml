@@ -1,6 +1,6 @@
 # A short CPU schedule with the paper's structure at a fraction of its cost: 112 px frames
 # (7 x 7 patches), 4 local crops of 48 px, a 4096-prototype DINO head (see
-# reports/bench/heads.md for why 65536 is too heavy here), 16-cluster SALAD, 2 epochs.
+# reports/bench/heads.md for why 65536 is too heavy here), 16-cluster SALAD, 4 epochs of 16 steps.
 data:
   image_size: [112, 112]
 head:
@@ -8,10 +8,10 @@ head:
   cluster_dim: 32
   token_dim: 128
 train:
-  epochs: 2
+  epochs: 4
   warmup_epochs: 1
-  head_epochs: 2
-  steps_per_epoch: 12
+  head_epochs: 4
+  steps_per_epoch: 16
   batch_ret: 16
   batch_dist: 8
   global_crops: 1

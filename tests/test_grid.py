@@ -259,3 +259,22 @@ def test_paper_grids_dry_run(name, cells, capsys):
     if name == "gardens_point_day":
         cfg = by_id["gardens_day__gem__seed0"]
         assert (cfg.data.database, cfg.data.queries, cfg.data.format) == ("day_left", ("day_right",), "gardens_point")
+
+
+def test_changed_config_moves_the_old_run_aside(tmp_path):
+    path = write_grid(tmp_path)
+    grid = load_grid(path)
+    fake = FakeRun()
+    run_grid(grid, fake, only="a__gem__seed0")
+    cell = next(c for c in grid.cells if c.id == "a__gem__seed0")
+    (cell.run_dir / "checkpoints").mkdir()
+    (cell.run_dir / "checkpoints" / "last.pt").write_text("from the old config")
+    changed = write_grid(tmp_path, overrides={"eval.split": "test"})
+    regrid = load_grid(changed)
+    recell = next(c for c in regrid.cells if c.id == "a__gem__seed0")
+    assert cell_state(recell) == "stale"
+    outcomes = run_grid(regrid, fake, only="a__gem__seed0")
+    assert [o.status for o in outcomes] == ["done"]
+    aside = recell.run_dir.with_name("a__gem__seed0.outdated")
+    assert (aside / "checkpoints" / "last.pt").read_text() == "from the old config"
+    assert not (recell.run_dir / "checkpoints").exists()

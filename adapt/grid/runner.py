@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import shutil
 import time
 import traceback
 from pathlib import Path
@@ -61,7 +62,21 @@ def _record(cell: Cell, status: str, seconds: float, error: BaseException | None
     return message
 
 
+def _set_aside_outdated(cell: Cell) -> None:
+    """A run dir last attempted under another config (the grid file changed) would be resumed
+    from a checkpoint of that config, which training refuses: move it to ``<cell>.outdated``
+    (replacing an older one), so the cell starts afresh and the old results stay readable."""
+    recorded = _read(cell.run_dir / "cell.json").get("config_hash")
+    if recorded is None or recorded == cell.config_hash:
+        return
+    aside = cell.run_dir.with_name(cell.run_dir.name + ".outdated")
+    shutil.rmtree(aside, ignore_errors=True)
+    cell.run_dir.rename(aside)
+    print(f"{cell.id}: config changed since its last run; previous run moved to {aside}", flush=True)
+
+
 def _run_one(grid: Grid, cell: Cell, run_cell: RunCell) -> Outcome:
+    _set_aside_outdated(cell)
     cell.run_dir.mkdir(parents=True, exist_ok=True)
     (cell.run_dir / "error.json").unlink(missing_ok=True)
     # meta.json records this as the run's command: it reruns exactly this cell
