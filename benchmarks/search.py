@@ -5,7 +5,7 @@ product against IVF-PQ, at 1k, 10k and 100k database frames.
 
 The database is a route: consecutive descriptors are a random walk on the unit sphere, so
 nearby frames look alike as in real traversals (cosine ~0.5 ten frames apart); queries are
-database frames with noise. Figures: latency per query (batched, 1000 queries), index memory
+database frames with noise (cosine ~0.91 to their own frame, ~0.96 between consecutive frames). Figures: latency per query (batched, 1000 queries), index memory
 (serialised size) and the agreement of IVF-PQ's top-1 with the exact top-1.
 """
 
@@ -25,6 +25,8 @@ DIM = 8448
 # 8-bit PQ codebooks need ~39 training points per centroid (256 x 39): smaller maps are
 # searched exactly, which is also what adapt does by default
 MIN_PQ_TRAIN = 9984
+# per-dimension query noise: |noise| ~ 0.46, a query's cosine to its own frame ~0.91
+NOISE = 0.005
 
 
 def route_descriptors(n: int, rng: np.random.Generator, step: float = 0.3) -> np.ndarray:
@@ -49,14 +51,14 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--sizes", default="1000,10000,100000")
     p.add_argument("--queries", type=int, default=1000)
-    p.add_argument("--pq-m", type=int, default=528, help="sub-quantisers (bytes per vector); 528 = 64x compression")
+    p.add_argument("--pq-m", type=int, default=1056, help="sub-quantisers (bytes per vector); 1056 = 32x compression of the codes")
     args = p.parse_args()
     rng = np.random.default_rng(0)
     rows, data = [], []
     for n in (int(s) for s in args.sizes.split(",")):
         db = route_descriptors(n, rng)
         pick = rng.choice(n, size=min(args.queries, n), replace=False)
-        q = db[pick] + 0.02 * rng.standard_normal((len(pick), DIM)).astype(np.float32)
+        q = db[pick] + NOISE * rng.standard_normal((len(pick), DIM)).astype(np.float32)
         q /= np.linalg.norm(q, axis=1, keepdims=True)
         exact = build_index(db, "flat")
         t_exact = latency(exact, q)
