@@ -6,10 +6,12 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch
 import yaml
 
 import adapt.config
 from adapt.cli import main
+from adapt.config import to_yaml
 from adapt.errors import ConfigError
 from adapt.grid import cell_state, load_grid, run_grid
 from tests.conftest import TINY_MODEL
@@ -268,7 +270,7 @@ def test_changed_config_moves_the_old_run_aside(tmp_path):
     run_grid(grid, fake, only="a__gem__seed0")
     cell = next(c for c in grid.cells if c.id == "a__gem__seed0")
     (cell.run_dir / "checkpoints").mkdir()
-    (cell.run_dir / "checkpoints" / "last.pt").write_text("from the old config")
+    torch.save({"config": to_yaml(cell.cfg), "note": "from the old config"}, cell.run_dir / "checkpoints" / "last.pt")
     changed = write_grid(tmp_path, overrides={"eval.split": "test"})
     regrid = load_grid(changed)
     recell = next(c for c in regrid.cells if c.id == "a__gem__seed0")
@@ -276,5 +278,17 @@ def test_changed_config_moves_the_old_run_aside(tmp_path):
     outcomes = run_grid(regrid, fake, only="a__gem__seed0")
     assert [o.status for o in outcomes] == ["done"]
     aside = recell.run_dir.with_name("a__gem__seed0.outdated")
-    assert (aside / "checkpoints" / "last.pt").read_text() == "from the old config"
+    assert torch.load(aside / "checkpoints" / "last.pt", weights_only=True)["note"] == "from the old config"
     assert not (recell.run_dir / "checkpoints").exists()
+
+
+def test_checkpoint_of_another_config_is_set_aside_even_if_cell_json_agrees(tmp_path):
+    # an attempt under the new config that failed on the old checkpoint has already
+    # recorded the new hash in cell.json; the checkpoint itself still says otherwise
+    grid = load_grid(write_grid(tmp_path))
+    cell = next(c for c in grid.cells if c.id == "a__gem__seed0")
+    (cell.run_dir / "checkpoints").mkdir(parents=True)
+    torch.save({"config": "an older config"}, cell.run_dir / "checkpoints" / "last.pt")
+    (cell.run_dir / "cell.json").write_text(json.dumps({"config_hash": cell.config_hash}))
+    assert [o.status for o in run_grid(grid, FakeRun(), only=cell.id)] == ["done"]
+    assert (cell.run_dir.with_name(cell.id + ".outdated") / "checkpoints" / "last.pt").is_file()

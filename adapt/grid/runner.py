@@ -9,6 +9,9 @@ import time
 import traceback
 from pathlib import Path
 
+import torch
+
+from adapt.config import to_yaml
 from adapt.errors import ConfigError
 from adapt.grid.spec import Cell, Grid, Outcome, RunCell
 from adapt.utils.io import atomic_write_json
@@ -62,12 +65,25 @@ def _record(cell: Cell, status: str, seconds: float, error: BaseException | None
     return message
 
 
+def _checkpoint_config(run_dir: Path) -> str | None:
+    """The config a run's last checkpoint was written under (mmap: no tensor is read)."""
+    path = run_dir / "checkpoints" / "last.pt"
+    if not path.is_file():
+        return None
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True, mmap=True).get("config")
+    except Exception:  # noqa: BLE001 - an unreadable checkpoint cannot be resumed either
+        return ""
+
+
 def _set_aside_outdated(cell: Cell) -> None:
-    """A run dir last attempted under another config (the grid file changed) would be resumed
-    from a checkpoint of that config, which training refuses: move it to ``<cell>.outdated``
-    (replacing an older one), so the cell starts afresh and the old results stay readable."""
-    recorded = _read(cell.run_dir / "cell.json").get("config_hash")
-    if recorded is None or recorded == cell.config_hash:
+    """A run dir last attempted, or checkpointed, under another config (the grid file changed)
+    would be resumed from a checkpoint of that config, which training refuses: move it to
+    ``<cell>.outdated`` (replacing an older one), so the cell starts afresh and the old
+    results stay readable."""
+    recorded = _read(cell.run_dir / "cell.json").get("config_hash", cell.config_hash)
+    checkpointed = _checkpoint_config(cell.run_dir)
+    if recorded == cell.config_hash and checkpointed in (None, to_yaml(cell.cfg)):
         return
     aside = cell.run_dir.with_name(cell.run_dir.name + ".outdated")
     shutil.rmtree(aside, ignore_errors=True)
