@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import argparse
 import resource
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 
 import torch
@@ -106,11 +108,15 @@ def pipeline_vs_step(runs: int) -> dict:
 
 
 def peak_rss_of_demo_training() -> dict:
-    """Peak resident memory of one joint demo cell, run as a child process."""
+    """Peak resident memory of one joint demo cell, run as a child process in a scratch dir."""
+    out = tempfile.mkdtemp(prefix="adapt_bench_")
     cmd = [sys.executable, "-m", "adapt", "train", str(ROOT / "configs" / "demo_train.yaml"), f"data.root={WORLD}",
-           "train.regime=joint", "head.name=salad", "model.weights=none", "name=bench_rss", "out_dir=/tmp/adapt_bench_runs", "eval.cache_dir="]
+           "train.regime=joint", "head.name=salad", "model.weights=none", "name=bench_rss", f"out_dir={out}", "eval.cache_dir="]
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
     wall = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20
     return {"peak_rss_gib": rss, "wall_s": wall}
