@@ -54,12 +54,21 @@ def load_rgb(path: Path, size: tuple[int, int] | None = None, crop_ratio: float 
     return im
 
 
-def to_tensor(im: Image.Image) -> torch.Tensor:
-    """uint8 HWC PIL image -> normalised float CHW tensor (ImageNet statistics)."""
-    x = torch.from_numpy(np.asarray(im, dtype=np.uint8).copy()).permute(2, 0, 1).float().div_(255)
+def to_unit(im: Image.Image) -> torch.Tensor:
+    """uint8 HWC PIL image -> float CHW tensor in [0, 1]."""
+    return torch.from_numpy(np.asarray(im, dtype=np.uint8).copy()).permute(2, 0, 1).float().div_(255)
+
+
+def normalize(x: torch.Tensor) -> torch.Tensor:
+    """[0, 1] CHW tensor -> ImageNet-normalised, as every backbone here was trained."""
     mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
     std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
-    return x.sub_(mean).div_(std)
+    return (x - mean) / std
+
+
+def to_tensor(im: Image.Image) -> torch.Tensor:
+    """uint8 HWC PIL image -> normalised float CHW tensor (ImageNet statistics)."""
+    return normalize(to_unit(im))
 
 
 class FrameDataset(torch.utils.data.Dataset):

@@ -7,8 +7,8 @@ import torch
 from torchvision.transforms import InterpolationMode
 from torchvision.transforms import v2
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
+from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD
+
 # covers +-3 sigma at DINO's largest blur radius (2 px), whatever the crop size
 _BLUR_KERNEL = 13
 

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from PIL import Image
 
-from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD, load_rgb
+from adapt.data.images import load_rgb, normalize, to_unit
 
 
 @dataclass(frozen=True)
@@ -36,16 +36,6 @@ class LowLight:
         gain = self.gain[0] + (self.gain[1] - self.gain[0]) * torch.rand((), generator=g)
         x = gain * x.clamp(0, 1) ** gamma + self.noise * torch.randn(x.shape, generator=g)
         return x.clamp(0, 1)
-
-
-def normalize(x: torch.Tensor) -> torch.Tensor:
-    mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
-    std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
-    return (x - mean) / std
-
-
-def unit_tensor(im: Image.Image) -> torch.Tensor:
-    return torch.from_numpy(np.asarray(im, dtype=np.uint8).copy()).permute(2, 0, 1).float().div_(255)
 
 
 @dataclass(frozen=True)
@@ -97,7 +87,7 @@ class StepBatches(torch.utils.data.Dataset):
         return len(self.plan) - self.start
 
     def _retrieval_image(self, i: int, g: torch.Generator) -> torch.Tensor:
-        x = unit_tensor(load_rgb(self.frames[i], self.size, self.crop_ratio))
+        x = to_unit(load_rgb(self.frames[i], self.size, self.crop_ratio))
         return normalize(self.lowlight(x, g) if self.lowlight else x)
 
     def _crop_source(self, i: int) -> Image.Image:

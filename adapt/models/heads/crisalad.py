@@ -25,34 +25,10 @@ class CriSALAD(SALAD):
     it the coupling between images, exists only in train mode.
     """
 
-    def __init__(
-        self,
-        dim: int,
-        clusters: int = 64,
-        cluster_dim: int = 128,
-        token_dim: int = 256,
-        hidden: int = 512,
-        dropout: float = 0.3,
-        sinkhorn_iters: int = 3,
-        sinkhorn_reg: float = 1.0,
-        dustbin_init: float = 1.0,
-        dustbin_floor: float = 1e-3,
-        cross_layers: int = 2,
-        cross_heads: int = 4,
-        cross_dropout: float = 0.1,
-    ):
-        super().__init__(
-            dim,
-            clusters=clusters,
-            cluster_dim=cluster_dim,
-            token_dim=token_dim,
-            hidden=hidden,
-            dropout=dropout,
-            sinkhorn_iters=sinkhorn_iters,
-            sinkhorn_reg=sinkhorn_reg,
-            dustbin_init=dustbin_init,
-            dustbin_floor=dustbin_floor,
-        )
+    def __init__(self, dim: int, cross_layers: int = 2, cross_heads: int = 4, cross_dropout: float = 0.1, **salad):
+        """``salad`` holds SALAD's own arguments (clusters, cluster_dim, token_dim, ...)."""
+        super().__init__(dim, **salad)
+        cluster_dim, token_dim = self.cluster_dim, self.token_dim
         if cluster_dim % cross_heads:
             raise ValueError(f"cross_heads ({cross_heads}) must divide cluster_dim ({cluster_dim})")
         layer = nn.TransformerEncoderLayer(
