@@ -24,8 +24,22 @@ class ViTBackbone(nn.Module):
     def grid(self, height: int, width: int) -> tuple[int, int]:
         return height // self.patch_size, width // self.patch_size
 
+    def choose_attention(self, device: torch.device) -> None:
+        """Per block: the fused ``scaled_dot_product_attention`` kernel, or timm's matmul-softmax
+        path where a backward pass will run on CPU. PyTorch's CPU flash-attention backward is
+        about 2x slower than autograd through two batched bf16 matmuls (197 tokens, head dim 64,
+        reports/bench/compute.md), while its forward is the faster one; on CUDA the fused
+        kernel wins both ways. A block runs backward when it or any block before it trains."""
+        backward = torch.is_grad_enabled() and device.type == "cpu"
+        upstream = backward and any(p.requires_grad for n, p in self.vit.named_parameters() if not n.startswith(("blocks.", "norm.", "fc_norm.", "head")))
+        for block in self.vit.blocks:
+            upstream = upstream or (backward and any(p.requires_grad for p in block.parameters()))
+            if hasattr(block.attn, "fused_attn"):
+                block.attn.fused_attn = not upstream
+
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, tuple[int, int]]:
         """images (B, 3, H, W) -> cls (B, C), patches (B, h*w, C), grid (h, w)."""
+        self.choose_attention(images.device)
         tokens = self.vit.forward_features(images)
         grid = self.grid(images.shape[-2], images.shape[-1])
         return tokens[:, 0], tokens[:, self.num_prefix_tokens :], grid

@@ -20,3 +20,46 @@ def test_cls_and_patch_grid_at_any_size(name, size, grid, prefix):
     full = vit.forward_features(x)
     torch.testing.assert_close(patches, full[:, prefix:])
     torch.testing.assert_close(cls, full[:, 0])
+
+
+def _fused_flags(backbone):
+    return [b.attn.fused_attn for b in backbone.blocks]
+
+
+def test_attention_kernel_follows_where_backward_runs():
+    vit = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, depth=4, dynamic_img_size=True)
+    backbone = ViTBackbone(vit)
+    x = torch.randn(2, 3, 32, 32)
+    backbone(x)
+    assert _fused_flags(backbone) == [False] * 4  # everything trains: matmul path for the backward
+    with torch.no_grad():
+        backbone(x)
+    assert _fused_flags(backbone) == [True] * 4  # teacher / extraction: the fused kernel
+    vit.requires_grad_(False)
+    for block in list(vit.blocks)[2:]:
+        block.requires_grad_(True)
+    backbone(x)
+    assert _fused_flags(backbone) == [True, True, False, False]  # frozen early blocks run no backward
+    vit.requires_grad_(False)
+    backbone(x)
+    assert _fused_flags(backbone) == [True] * 4
+
+
+def test_both_attention_paths_give_the_same_outputs_and_gradients():
+    torch.manual_seed(0)
+    vit = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, depth=2, dynamic_img_size=True)
+    backbone = ViTBackbone(vit)
+    x = torch.randn(2, 3, 32, 48)
+    cls, patches, _ = backbone(x)
+    (cls.square().sum() + patches.square().sum()).backward()
+    matmul_grads = [p.grad.clone() for p in vit.parameters()]
+    vit.zero_grad()
+    for block in vit.blocks:
+        block.attn.fused_attn = True
+    full = vit.forward_features(x)
+    (full[:, 0].square().sum() + full[:, 1:].square().sum()).backward()
+    torch.testing.assert_close(full[:, 1:], patches)
+    got, want = torch.cat([g.flatten() for g in matmul_grads]), torch.cat([p.grad.flatten() for p in vit.parameters()])
+    # globally, not per tensor: the key bias's gradient is analytically zero (softmax ignores
+    # a per-query constant), so its few float32 ulps of noise differ between the two paths
+    assert (got - want).norm() <= 1e-5 * want.norm()

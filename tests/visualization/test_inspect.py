@@ -113,7 +113,8 @@ def test_cls_attention_matches_timm_explicit_softmax():
     attn.fused_attn = False
     seen = []
     handle = attn.attn_drop.register_forward_hook(lambda _m, _i, out: seen.append(out))
-    backbone(x)
+    with torch.no_grad():
+        vit.forward_features(x)
     handle.remove()
     torch.testing.assert_close(ours, seen[0][:, :, 0, 1:].mean(1), atol=1e-5, rtol=1e-4)
     assert ours.shape == (2, 6) and bool((ours.sum(1) < 1).all())
