@@ -128,6 +128,9 @@ class EvalConfig:
     num_workers: int = 0
     # retrievals kept per query in the saved per-query results
     save_top_k: int = 10
+    # torch.compile the backbone for extraction (inductor, weight freezing): faster per batch
+    # after 10-20 s of compiling per model (reports/bench/compute.md); for large maps
+    compile: bool = False
 
 
 @dataclass(frozen=True)

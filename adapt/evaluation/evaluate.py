@@ -13,23 +13,11 @@ import torch
 
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import DataError
-from adapt.evaluation.extract import extract_descriptors
+from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.search import build_index, search
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class ExtractOptions:
-    size: tuple[int, int]  # network input (height, width)
-    batch_size: int = 32
-    device: torch.device = torch.device("cpu")
-    precision: str = "bf16"
-    num_workers: int = 0
-    skip_bad: bool = False
-    crop_ratio: float = 1.0
-    cache_dir: str | None = None
 
 
 @dataclass(frozen=True)
@@ -49,20 +37,7 @@ class EvalResult:
 
 
 def _describe(model, traversal: Traversal, opts: ExtractOptions, fingerprint: str) -> tuple[np.ndarray, Traversal, list[str]]:
-    desc, ok = extract_descriptors(
-        model,
-        traversal.frames,
-        opts.size,
-        batch_size=opts.batch_size,
-        device=opts.device,
-        precision=opts.precision,
-        num_workers=opts.num_workers,
-        skip_bad=opts.skip_bad,
-        crop_ratio=opts.crop_ratio,
-        cache_dir=opts.cache_dir,
-        fingerprint=fingerprint,
-        desc=traversal.name,
-    )
+    desc, ok = extract_descriptors(model, traversal.frames, opts, fingerprint=fingerprint, desc=traversal.name)
     skipped = [str(traversal.frames[i]) for i in np.flatnonzero(~ok)]
     if skipped:
         log.warning("%s: skipped %d undecodable images (first: %s)", traversal.name, len(skipped), skipped[0])

@@ -11,6 +11,7 @@ import copy
 import hashlib
 import json
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,19 @@ from adapt.utils.io import atomic_path
 log = logging.getLogger(__name__)
 
 
+@dataclass(frozen=True)
+class ExtractOptions:
+    size: tuple[int, int]  # network input (height, width)
+    batch_size: int = 32
+    device: torch.device = torch.device("cpu")
+    precision: str = "bf16"
+    num_workers: int = 0
+    skip_bad: bool = False
+    crop_ratio: float = 1.0
+    cache_dir: str | None = None
+    compile: bool = False  # torch.compile the backbone (see inference_forward)
+
+
 def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0) -> str:
     h = hashlib.sha1()
     h.update(json.dumps({"model": fingerprint, "size": list(size), "crop": crop_ratio, "precision": precision}).encode())
@@ -33,24 +47,53 @@ def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float 
     return h.hexdigest()
 
 
-def inference_forward(model: torch.nn.Module, device: torch.device, precision: str):
-    """``images -> descriptors`` for evaluation.
+# the one compiled backbone kept: freezing makes its weights constants of the graph, so it
+# is valid only for the weights fingerprint, device and precision it was compiled for
+_compiled: dict[tuple, torch.nn.Module] = {}
+
+
+def _compiled_backbone(backbone: torch.nn.Module, key: tuple) -> torch.nn.Module:
+    if key not in _compiled:
+        _compiled.clear()
+        log.info("torch.compile of the backbone (inductor, weight freezing): the first batch compiles")
+        _compiled[key] = torch.compile(backbone, dynamic=False, options={"freezing": True})
+    return _compiled[key]
+
+
+def inference_forward(model: torch.nn.Module, device: torch.device, precision: str, compile: bool = False, fingerprint: str | None = None):
+    """``images -> descriptors`` for evaluation, run under ``torch.no_grad``.
 
     Under bf16 the backbone runs on a bf16 copy of its weights rather than under autocast:
     autocast re-casts every activation around each LayerNorm and Linear, about a fifth of a
     ViT-S forward on CPU (reports/bench/compute.md). The head stays in its own precision
     under autocast, so Sinkhorn and VLAD assignments keep their fp32 arithmetic.
+
+    ``compile`` runs the backbone through torch.compile with weight freezing, which prepacks
+    the weights for oneDNN and fuses bias, GELU and the residual adds into the GEMMs: about
+    1.4x the eager bf16 throughput on CPU after 10-20 s of compilation, so it pays off from a
+    few thousand frames on. The compiled graph is reused for every traversal of these weights.
     """
-    if precision != "bf16" or not hasattr(model, "backbone"):
+    if not hasattr(model, "backbone") or (precision != "bf16" and not compile):
         def forward(images):
             with autocast(device, precision):
                 return model(images)
 
         return forward
-    backbone = copy.deepcopy(model.backbone).to(device=device, dtype=torch.bfloat16)
+    dtype = torch.bfloat16 if precision == "bf16" else None
+    key = (fingerprint or model.fingerprint(), str(device), precision) if compile else None
+    if compile and key in _compiled:
+        backbone = _compiled[key]
+    else:
+        backbone = copy.deepcopy(model.backbone).to(device=device, dtype=dtype)
+        if compile:
+            backbone = _compiled_backbone(backbone, key)
 
     def forward(images):
-        cls, patches, grid = backbone(images.to(torch.bfloat16))
+        if dtype is None:
+            with autocast(device, precision):
+                cls, patches, grid = backbone(images)
+        else:
+            cls, patches, grid = backbone(images.to(dtype))
         with autocast(device, precision):
             return model.head(patches.float(), cls.float(), grid)
 
@@ -59,40 +102,33 @@ def inference_forward(model: torch.nn.Module, device: torch.device, precision: s
 
 @torch.no_grad()
 def extract_descriptors(
-    model: torch.nn.Module,
-    frames,
-    size: tuple[int, int],
-    *,
-    batch_size: int = 32,
-    device: torch.device = torch.device("cpu"),
-    precision: str = "bf16",
-    num_workers: int = 0,
-    skip_bad: bool = False,
-    crop_ratio: float = 1.0,
-    cache_dir: str | Path | None = None,
-    fingerprint: str | None = None,
-    desc: str = "extract",
+    model: torch.nn.Module, frames, opts: ExtractOptions, *, fingerprint: str | None = None, desc: str = "extract"
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, D) float32 descriptors and an (N,) bool mask of frames that decoded."""
     cache_file = None
-    if cache_dir:
+    if opts.cache_dir or opts.compile:
         fingerprint = fingerprint or model.fingerprint()
-        cache_file = Path(cache_dir) / f"{cache_key(fingerprint, frames, size, precision, crop_ratio)}.npz"
+    if opts.cache_dir:
+        cache_file = Path(opts.cache_dir) / f"{cache_key(fingerprint, frames, opts.size, opts.precision, opts.crop_ratio)}.npz"
         if cache_file.is_file():
             with np.load(cache_file, allow_pickle=False) as z:
                 log.info("%s: %d descriptors from cache %s", desc, len(z["desc"]), cache_file.name)
                 return z["desc"], z["ok"]
-    model.eval().to(device)
-    forward = inference_forward(model, device, precision)
+    model.eval().to(opts.device)
+    forward = inference_forward(model, opts.device, opts.precision, opts.compile, fingerprint)
     loader = torch.utils.data.DataLoader(
-        FrameDataset(frames, size, skip_bad=skip_bad, crop_ratio=crop_ratio),
-        batch_size=batch_size,
-        num_workers=num_workers,
-        pin_memory=device.type == "cuda",
+        FrameDataset(frames, opts.size, skip_bad=opts.skip_bad, crop_ratio=opts.crop_ratio),
+        batch_size=opts.batch_size,
+        num_workers=opts.num_workers,
+        pin_memory=opts.device.type == "cuda",
     )
     chunks, oks = [], []
     for images, _, ok in tqdm(loader, desc=desc, unit="batch", leave=False):
-        d = forward(images.to(device, non_blocking=True))
+        n = len(images)
+        if opts.compile and n < opts.batch_size:
+            # the compiled graph has one static batch shape: pad the last batch, not recompile
+            images = torch.cat([images, images.new_zeros(opts.batch_size - n, *images.shape[1:])])
+        d = forward(images.to(opts.device, non_blocking=True))[:n]
         chunks.append(d.float().cpu().numpy())
         oks.append(ok.numpy())
     desc_arr, ok_arr = np.concatenate(chunks), np.concatenate(oks).astype(bool)

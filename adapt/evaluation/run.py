@@ -7,7 +7,8 @@ from pathlib import Path
 
 from adapt.build import build_model, build_route, select_traversals
 from adapt.config import Config
-from adapt.evaluation.evaluate import EvalResult, ExtractOptions, SearchOptions, evaluate
+from adapt.evaluation.evaluate import EvalResult, SearchOptions, evaluate
+from adapt.evaluation.extract import ExtractOptions
 from adapt.runs import prepare_run_dir, seed_everything
 from adapt.utils.device import resolve_device
 from adapt.utils.io import atomic_path, atomic_write_json
@@ -28,6 +29,7 @@ def eval_options(cfg: Config) -> tuple[ExtractOptions, SearchOptions]:
         skip_bad=cfg.data.on_bad_image == "skip",
         crop_ratio=cfg.data.crop_ratio,
         cache_dir=e.cache_dir or None,
+        compile=e.compile,
     )
     search = SearchOptions(
         ks=e.recall_ks,

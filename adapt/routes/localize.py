@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -81,11 +81,9 @@ def localize(
     # query frames decoded from videos and bags live in ``tmp`` until the recording is written
     with tempfile.TemporaryDirectory(prefix="adapt-localize-") as tmp:
         items = query_frames(queries, Path(tmp), topic, pose_topic, sampling, zone=store.utm_zone())
-        desc, ok = extract_descriptors(
-            model, [q.file for q in items], extract.size, batch_size=extract.batch_size, device=extract.device,
-            precision=extract.precision, num_workers=extract.num_workers, skip_bad=True, crop_ratio=extract.crop_ratio,
-            desc="localize",
-        )
+        # query frames are new every call: never cached, and a bad one is reported, not fatal
+        opts = replace(extract, skip_bad=True, cache_dir=None)
+        desc, ok = extract_descriptors(model, [q.file for q in items], opts, desc="localize")
         bad = [q.label for q, good in zip(items, ok) if not good]
         if len(bad) == len(items):
             raise DataError(f"no query image could be read (first: {bad[0]})")

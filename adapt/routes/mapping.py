@@ -50,11 +50,7 @@ def build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
             return out, False
     trav = read_traversal(folder)
     extract, search = eval_options(cfg)
-    desc, ok = extract_descriptors(
-        model, trav.frames, extract.size, batch_size=extract.batch_size, device=extract.device, precision=extract.precision,
-        num_workers=extract.num_workers, skip_bad=extract.skip_bad, crop_ratio=extract.crop_ratio,
-        cache_dir=extract.cache_dir, desc=f"map {traversal}",
-    )
+    desc, ok = extract_descriptors(model, trav.frames, extract, desc=f"map {traversal}")
     keep = np.flatnonzero(ok)
     if len(keep) < len(ok):
         log.warning("map %s: %d undecodable frames left out", traversal, len(ok) - len(keep))

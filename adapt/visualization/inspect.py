@@ -147,9 +147,7 @@ def similarity(run: Run, model, frames: Frames) -> np.ndarray:
     fp = model.fingerprint() if opts.cache_dir else None
 
     def describe(t: Traversal) -> np.ndarray:
-        return extract_descriptors(model, t.frames, opts.size, batch_size=opts.batch_size, device=opts.device,
-                                   precision=opts.precision, skip_bad=opts.skip_bad, crop_ratio=opts.crop_ratio,
-                                   cache_dir=opts.cache_dir, fingerprint=fp, desc=f"{t.name} descriptors")[0]
+        return extract_descriptors(model, t.frames, opts, fingerprint=fp, desc=f"{t.name} descriptors")[0]
 
     q = describe(frames.query)[frames.q_pos(run.rows.query_id)]
     return q @ describe(frames.database).T

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from adapt.cli import main
-from adapt.evaluation.extract import extract_descriptors
+from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.search import build_index, search
 from adapt.models.heads.pooling import MeanHead
 from adapt.models.vpr import VPRModel
@@ -68,22 +68,42 @@ def tiny_model():
 def test_descriptor_cache_skips_the_model(generic_route, tmp_path):
     frames = sorted((generic_route / "day" / "frames").iterdir())[:6]
     model = tiny_model()
-    first, ok = extract_descriptors(model, frames, (32, 32), batch_size=4, cache_dir=tmp_path / "c")
+    first, ok = extract_descriptors(model, frames, ExtractOptions((32, 32), batch_size=4, cache_dir=str(tmp_path / "c")))
     calls = CountingMean.calls
-    again, _ = extract_descriptors(model, frames, (32, 32), batch_size=4, cache_dir=tmp_path / "c")
+    again, _ = extract_descriptors(model, frames, ExtractOptions((32, 32), batch_size=4, cache_dir=str(tmp_path / "c")))
     assert CountingMean.calls == calls and np.array_equal(first, again) and ok.all()
     with torch.no_grad():
         model.backbone.vit.norm.bias.add_(torch.randn(384))
-    changed, _ = extract_descriptors(model, frames, (32, 32), batch_size=4, cache_dir=tmp_path / "c")
+    changed, _ = extract_descriptors(model, frames, ExtractOptions((32, 32), batch_size=4, cache_dir=str(tmp_path / "c")))
     assert CountingMean.calls > calls and not np.allclose(first, changed)
 
 
 def test_bf16_descriptors_close_to_fp32(generic_route):
     frames = sorted((generic_route / "day" / "frames").iterdir())[:4]
     model = tiny_model()
-    a, _ = extract_descriptors(model, frames, (32, 32), precision="fp32")
-    b, _ = extract_descriptors(model, frames, (32, 32), precision="bf16")
+    a, _ = extract_descriptors(model, frames, ExtractOptions((32, 32), precision="fp32"))
+    b, _ = extract_descriptors(model, frames, ExtractOptions((32, 32), precision="bf16"))
     assert np.abs((a * b).sum(1) - 1).max() < 0.01
+
+
+def test_compiled_extraction_matches_eager_and_compiles_once_per_weights(generic_route, monkeypatch):
+    frames = sorted((generic_route / "day" / "frames").iterdir())[:6]  # batches of 4 and a padded 2
+    model = tiny_model()
+    compiles = []
+    real_compile = torch.compile
+    monkeypatch.setattr(torch, "compile", lambda module, **kw: compiles.append(kw) or real_compile(module, **kw))
+    eager, _ = extract_descriptors(model, frames, ExtractOptions((32, 32), batch_size=4))
+    opts = ExtractOptions((32, 32), batch_size=4, compile=True)
+    compiled, ok = extract_descriptors(model, frames, opts)
+    again, _ = extract_descriptors(model, frames[:3], opts)
+    assert len(compiles) == 1 and compiles[0]["options"] == {"freezing": True} and ok.all()
+    assert compiled.shape == eager.shape and np.abs((compiled * eager).sum(1) - 1).max() < 0.01
+    np.testing.assert_allclose(again, compiled[:3], atol=1e-6)
+    # frozen weights are constants of the graph: new weights must compile again
+    with torch.no_grad():
+        model.backbone.vit.norm.bias.add_(torch.randn(384))
+    changed, _ = extract_descriptors(model, frames, opts)
+    assert len(compiles) == 2 and not np.allclose(changed, compiled, atol=1e-3)
 
 
 @pytest.mark.parametrize("kind", ["flat", "ivf", "hnsw", "ivfpq"])
