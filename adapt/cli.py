@@ -183,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     # faiss logs every SIMD variant it tries to load at INFO
     logging.getLogger("faiss").setLevel(logging.WARNING)
+    from adapt.utils.device import keep_freed_memory
+
+    keep_freed_memory()
     try:
         return args.func(args)
     except AdaptError as e:

@@ -21,7 +21,11 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from adapt.utils.device import keep_freed_memory  # noqa: E402
 from adapt.utils.io import atomic_write_json, atomic_write_text  # noqa: E402
+
+# the allocator setting adapt's CLI makes at start-up, so the figures are those of `adapt ...`
+MALLOC_TUNED = keep_freed_memory()
 
 BENCH = ROOT / "reports" / "bench"
 
@@ -45,6 +49,7 @@ def machine() -> dict:
         "avx512_bf16": "avx512_bf16" in flags,
         "ram_gib": round(ram, 1),
         "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+        "malloc_keeps_freed_memory": MALLOC_TUNED,
     }
     for pkg in ("torch", "timm", "faiss-cpu", "numpy"):
         try:

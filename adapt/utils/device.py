@@ -3,10 +3,17 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import logging
 
 import torch
 
 from adapt.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+# glibc mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
 
 
 def resolve_device(name: str) -> torch.device:
@@ -29,3 +36,23 @@ def autocast(device: torch.device, precision: str):
     if precision == "fp16" and device.type != "cuda":
         raise ConfigError("precision fp16 is for CUDA; use bf16 or fp32 on CPU")
     return torch.autocast(device_type=device.type, dtype=dtype)
+
+
+def keep_freed_memory() -> bool:
+    """Let glibc reuse freed activation buffers instead of returning them to the kernel.
+
+    PyTorch's CPU allocator is plain malloc. By default glibc serves every buffer above 128 KiB
+    to 32 MiB from fresh mmap pages (or trims them off the heap once freed), so each forward
+    pass page-faults and zeroes its activations again: about 100k faults per batch of 32 at
+    224 px, a sixth of bf16 extraction time (reports/bench/compute.md). Serving buffers up to
+    glibc's 32 MiB ceiling from the heap and keeping up to 1 GiB of free heap does what
+    jemalloc or tcmalloc would, without preloading them. No-op (False) off glibc.
+    """
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        ok = all(libc.mallopt(k, v) == 1 for k, v in ((_M_MMAP_THRESHOLD, 32 << 20), (_M_TRIM_THRESHOLD, 1 << 30), (_M_TOP_PAD, 64 << 20)))
+    except (OSError, AttributeError):
+        ok = False
+    if not ok:
+        log.debug("mallopt unavailable: the C allocator keeps its defaults")
+    return ok
