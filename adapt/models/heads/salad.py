@@ -9,12 +9,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from adapt.models.dropout import Dropout
 from adapt.models.heads.sinkhorn import sinkhorn
 
 
 def _mlp(dim: int, hidden: int, out: int, dropout: float) -> nn.Sequential:
     # the reference's 1x1 convolutions are per-patch linear layers on (B, N, C) tokens
-    return nn.Sequential(nn.Linear(dim, hidden), nn.Dropout(dropout), nn.ReLU(), nn.Linear(hidden, out))
+    return nn.Sequential(nn.Linear(dim, hidden), Dropout(dropout), nn.ReLU(), nn.Linear(hidden, out))
 
 
 def salad_log_marginals(n: int, clusters: int, dustbin_floor: float) -> tuple[torch.Tensor, torch.Tensor]:
