@@ -20,7 +20,7 @@ from adapt.training.batches import LowLight, StepBatches
 from adapt.training.checkpoint import rng_state, save_checkpoint, set_rng_state
 from adapt.training.ema import cancel_last_layer_grads, clip_gradients, ema_update
 from adapt.training.feature_cache import FeatureCache
-from adapt.training.model import param_groups, set_trainable
+from adapt.training.model import make_optimizer, set_trainable
 from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
 from adapt.training.step import LossParams, distill_loss, retrieval_loss
 from adapt.utils.device import autocast
@@ -114,7 +114,7 @@ class StageRunner:
             last_blocks=t.trainable_blocks,
         )
         params = [p for p in self.student.parameters() if p.requires_grad]
-        optimizer = torch.optim.AdamW(param_groups(self.student), lr=0.0)
+        optimizer = make_optimizer(self.student)
         if state is not None and state["optimizer"] is not None:
             optimizer.load_state_dict(state["optimizer"])
         steps = self.planner.steps(stage.retrieval, stage.distill)
