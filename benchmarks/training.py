@@ -28,7 +28,7 @@ from adapt.training.distributed import World
 from adapt.training.feature_cache import FeatureCache
 from adapt.training.fit import train_traversals
 from adapt.training.data import TrainFrames
-from adapt.training.model import Student, Teacher, param_groups, set_trainable
+from adapt.training.model import Student, Teacher, make_optimizer, set_trainable
 from adapt.training.step import LossParams, distill_loss, retrieval_loss
 from adapt.utils.device import autocast
 
@@ -53,7 +53,7 @@ def head_epoch(runs: int) -> dict:
     cfg, data, model = setup("train.regime=head", "head.name=salad")
     student = Student(model.backbone, model.head, None)
     set_trainable(student, backbone=False, head=True, dino_head=False)
-    optimizer = torch.optim.AdamW(param_groups(student), lr=1e-4)
+    optimizer = make_optimizer(student, lr=1e-4)
     planner = build.build_plan_maker(cfg, data, World())
     plan = planner.plan(0, 0, retrieval=True, distill=False)
     device, params = torch.device("cpu"), LossParams()
@@ -81,7 +81,7 @@ def pipeline_vs_step(runs: int) -> dict:
     cfg, data, model = setup("train.regime=joint", "head.name=salad")
     student = Student(model.backbone, model.head, build.build_dino_head(cfg.train, model.backbone.embed_dim))
     teacher = Teacher(student)
-    optimizer = torch.optim.AdamW(param_groups(student), lr=1e-4)
+    optimizer = make_optimizer(student, lr=1e-4)
     planner = build.build_plan_maker(cfg, data, World())
     plan = planner.plan(0, 0, retrieval=True, distill=True)
     multicrop = build.build_multicrop(cfg.train)
