@@ -128,8 +128,8 @@ class EvalConfig:
     num_workers: int = 0
     # retrievals kept per query in the saved per-query results
     save_top_k: int = 10
-    # torch.compile the backbone for extraction (inductor, weight freezing): faster per batch
-    # after 10-20 s of compiling per model (reports/bench/compute.md); for large maps
+    # torch.compile the backbone for extraction (inductor, weight freezing; 5-15 s of compiling
+    # per model); no reliable gain on the 2-core CPU (reports/bench/compute.md), GPUs untested
     compile: bool = False
 
 

@@ -24,8 +24,9 @@ sys.path.insert(0, str(ROOT))
 from adapt.utils.device import keep_freed_memory  # noqa: E402
 from adapt.utils.io import atomic_write_json, atomic_write_text  # noqa: E402
 
-# the allocator setting adapt's CLI makes at start-up, so the figures are those of `adapt ...`
-MALLOC_TUNED = keep_freed_memory()
+# the allocator setting adapt's CLI makes at start-up, so the figures are those of `adapt ...`;
+# BENCH_DEFAULT_MALLOC=1 leaves glibc's defaults, for the with/without comparison
+MALLOC_TUNED = False if os.environ.get("BENCH_DEFAULT_MALLOC") == "1" else keep_freed_memory()
 
 BENCH = ROOT / "reports" / "bench"
 

@@ -14,6 +14,10 @@ throughput is converted to a fraction of the bf16 peak from FLOP counts.
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
 
 import timm
@@ -53,6 +57,14 @@ def extraction(device, precision: str, runs: int, compile: bool = False) -> dict
     t = timed(run, runs=runs, warmup=1, device=device)
     flops = 32 * (vit_flops(197) + salad_flops(196))
     return {**t, "images_per_s": 32 / t["median"], "gflops": flops / t["median"] / 1e9, "first_batch_s": first_s}
+
+
+def default_malloc_extraction(runs: int) -> dict:
+    """The bf16 extraction row again in a child process whose glibc malloc keeps its defaults
+    (adapt's CLI calls ``keep_freed_memory`` at start-up)."""
+    env = {**os.environ, "BENCH_DEFAULT_MALLOC": "1"}
+    out = subprocess.run([sys.executable, __file__, "--extraction-json", "--runs", str(runs)], env=env, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 class FusedAttentionBackbone(ViTBackbone):
@@ -120,11 +132,17 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--runs", type=int, default=5)
     p.add_argument("--skip-compiled-training", action="store_true", help="leave out the torch.compile training row (2-3 min of compiling on CPU)")
+    p.add_argument("--extraction-json", action="store_true", help=argparse.SUPPRESS)  # the child of default_malloc_extraction
     args = p.parse_args()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     torch.manual_seed(0)
+    if args.extraction_json:
+        print(json.dumps(extraction(device, "bf16", args.runs)))
+        return
     peak = {"fp32": gemm_peak(torch.float32, device), "bf16": gemm_peak(torch.bfloat16, device)}
     ext = {label: extraction(device, prec, args.runs, comp) for label, (prec, comp) in EXTRACTION.items()}
+    if device.type == "cpu":
+        ext["bf16, glibc malloc defaults (child process)"] = default_malloc_extraction(args.runs)
     step = {
         label: train_step(device, prec, max(3, args.runs - 2), fused_attention=fused, compile=comp)
         for label, (prec, fused, comp) in TRAINING.items()
@@ -143,6 +161,7 @@ def main() -> None:
     for label, st in step.items():
         rows.append(f"| joint train step (16 pairs + 8 clips), {label} | {fmt(st, 1, ' s')} | {st['samples_per_s']:.1f} samples/s | {st['gflops']:.0f} | {st['gflops'] / bf16_peak:.2f} | >= 0.35 (bf16) |")
     e_fp32, e_bf16, e_comp = (ext[k] for k in EXTRACTION)
+    malloc_label = "bf16, glibc malloc defaults (child process)"
     s_fp32, s_fused, s_bf16 = (step[k] for k in list(TRAINING)[:3])
     speed = {
         "extraction_bf16_vs_fp32": e_fp32["median"] / e_bf16["median"],
@@ -158,6 +177,12 @@ def main() -> None:
         f"Training attention: timm's matmul-softmax path where a backward pass runs on CPU (`ViTBackbone.choose_attention`) makes the bf16 step "
         f"**{speed['train_attention_choice']:.2f}x** faster than PyTorch's fused SDPA everywhere, whose CPU flash-attention backward is the slow part.",
     ]
+    if malloc_label in ext:
+        speed["extraction_malloc_tuning"] = ext[malloc_label]["median"] / e_bf16["median"]
+        notes.append(
+            f"Keeping freed buffers in the heap (`adapt.utils.device.keep_freed_memory`, called by the CLI) makes bf16 extraction "
+            f"**{speed['extraction_malloc_tuning']:.2f}x** faster than glibc's default malloc, which page-faults every activation buffer afresh."
+        )
     compiled_label = list(TRAINING)[3]
     if compiled_label in step:
         c = step[compiled_label]

@@ -19,7 +19,7 @@ import time
 
 import torch
 
-from _common import ROOT, machine, timed, write
+from _common import ROOT, machine, salad_flops, timed, vit_flops, write
 
 from adapt import build
 from adapt.config import load_config
@@ -72,7 +72,13 @@ def head_epoch(runs: int) -> dict:
     build_s = time.perf_counter() - t0
     cached = timed(lambda: epoch(cache), runs=runs, warmup=1)
     plain = timed(lambda: epoch(None), runs=max(1, runs - 1), warmup=0)
-    return {"steps": len(plan), "cached": cached, "uncached": plain, "cache_build_s": build_s, "speedup": plain["median"] / cached["median"]}
+    # what the cache can save at best: the frozen ViT forward, against a head step costing
+    # forward + backward (~3x its forward) in both cases
+    h, w = cfg.data.image_size
+    patches, c = (h // 16) * (w // 16), cfg.head
+    head = 3 * salad_flops(patches, clusters=c.clusters, cluster_dim=c.cluster_dim, token_dim=c.token_dim, hidden=c.hidden)
+    ceiling = (vit_flops(patches + 1) + head) / head
+    return {"steps": len(plan), "cached": cached, "uncached": plain, "cache_build_s": build_s, "speedup": plain["median"] / cached["median"], "flop_ceiling": ceiling}
 
 
 def pipeline_vs_step(runs: int) -> dict:
@@ -136,6 +142,7 @@ def main() -> None:
 | head epoch ({head['steps']} steps, SALAD, frozen ViT-S) with the feature cache | {head['cached']['median']:.2f} s ({head['cached']['min']:.2f}-{head['cached']['max']:.2f}) | - |
 | the same epoch running the backbone every step | {head['uncached']['median']:.2f} s ({head['uncached']['min']:.2f}-{head['uncached']['max']:.2f}) | - |
 | speed-up of the cache (one-off build: {head['cache_build_s']:.1f} s) | **{head['speedup']:.1f}x** | >= 20x |
+| its FLOP ceiling: (ViT-S forward + SALAD fwd+bwd) / SALAD fwd+bwd per image | {head['flop_ceiling']:.1f}x | - |
 | data pipeline, joint batches (decode, crops, augmentation; 1 process) | {pipe['data_samples_per_s']:.1f} samples/s | - |
 | joint training step on prepared batches (bf16) | {pipe['step_samples_per_s']:.1f} samples/s | - |
 | pipeline / step sample rate | **{pipe['ratio']:.1f}x** | >= 3x |

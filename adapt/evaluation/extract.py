@@ -69,9 +69,11 @@ def inference_forward(model: torch.nn.Module, device: torch.device, precision: s
     under autocast, so Sinkhorn and VLAD assignments keep their fp32 arithmetic.
 
     ``compile`` runs the backbone through torch.compile with weight freezing, which prepacks
-    the weights for oneDNN and fuses bias, GELU and the residual adds into the GEMMs: about
-    1.4x the eager bf16 throughput on CPU after 10-20 s of compilation, so it pays off from a
-    few thousand frames on. The compiled graph is reused for every traversal of these weights.
+    the weights for oneDNN and fuses bias, GELU and the residual adds into the GEMMs, after
+    5-15 s of compilation. On the 2-core AMX build machine it was 1.1-1.4x eager bf16 under
+    glibc's default malloc but 0.93-1.17x once ``keep_freed_memory`` removed the page faults
+    (reports/bench/compute.md), so it is off by default; the GPU figure is not measured yet.
+    The compiled graph is reused for every traversal of these weights.
     """
     if not hasattr(model, "backbone") or (precision != "bf16" and not compile):
         def forward(images):
