@@ -38,9 +38,17 @@ class ExtractOptions:
     compile: bool = False  # torch.compile the backbone (see inference_forward)
 
 
+# bump when inference_forward's arithmetic changes (bf16 weights instead of autocast was 2):
+# descriptors of the same weights then differ in their last bits and may flip a near-tie
+FORWARD_VERSION = 2
+
+
 def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0) -> str:
     h = hashlib.sha1()
-    h.update(json.dumps({"model": fingerprint, "size": list(size), "crop": crop_ratio, "precision": precision}).encode())
+    h.update(json.dumps({
+        "model": fingerprint, "size": list(size), "crop": crop_ratio, "precision": precision,
+        "forward": FORWARD_VERSION, "torch": torch.__version__,
+    }).encode())
     for f in frames:
         st = Path(f).stat()
         h.update(f"{Path(f).resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())

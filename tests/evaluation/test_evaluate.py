@@ -78,6 +78,18 @@ def test_descriptor_cache_skips_the_model(generic_route, tmp_path):
     assert CountingMean.calls > calls and not np.allclose(first, changed)
 
 
+def test_descriptor_cache_is_keyed_by_the_forward_version(generic_route, tmp_path, monkeypatch):
+    import adapt.evaluation.extract as extract
+
+    frames = sorted((generic_route / "day" / "frames").iterdir())[:4]
+    model, opts = tiny_model(), ExtractOptions((32, 32), cache_dir=str(tmp_path / "c"))
+    extract_descriptors(model, frames, opts)
+    calls = CountingMean.calls
+    monkeypatch.setattr(extract, "FORWARD_VERSION", extract.FORWARD_VERSION + 1)
+    extract_descriptors(model, frames, opts)
+    assert CountingMean.calls > calls and len(list((tmp_path / "c").iterdir())) == 2
+
+
 def test_bf16_descriptors_close_to_fp32(generic_route):
     frames = sorted((generic_route / "day" / "frames").iterdir())[:4]
     model = tiny_model()
