@@ -197,7 +197,10 @@ def main() -> None:
         "aggregation, DINO head; backward = 2x forward). A sample of the training step is one retrieval image "
         "or one distillation clip.\n"
     )
-    write("compute", "Compute: extraction and training step vs the GEMM peak", body, {"machine": machine(), "peak": peak, "extraction": ext, "train_step": step, "speedup": speed})
+    # on a CUDA machine the figures land beside the CPU ones instead of replacing them
+    name = "compute" if device.type == "cpu" else "compute_cuda"
+    write(name, "Compute: extraction and training step vs the GEMM peak" + ("" if device.type == "cpu" else " (CUDA)"), body, script="compute",
+          data={"machine": machine(), "peak": peak, "extraction": ext, "train_step": step, "speedup": speed})
 
 
 if __name__ == "__main__":
