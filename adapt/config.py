@@ -251,18 +251,23 @@ class _CliValue(str):
 # ----------------------------------------------------------------------------- loading
 
 
+def read_yaml(path: Path, kind: str) -> Any:
+    """``yaml.safe_load`` of a config or grid file, with one-line errors naming the file."""
+    if not path.is_file():
+        raise ConfigError(f"{kind} file not found: {path}")
+    try:
+        return yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: invalid YAML ({str(e).splitlines()[0]})") from None
+
+
 def read_overrides(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     """The nested override tree of a YAML file with its ``_base_`` chain merged in (not yet
     validated against the dataclasses: ``load_config`` does that)."""
     path = path.resolve()
     if path in seen:
         raise ConfigError(f"{path}: _base_ cycle through {' -> '.join(map(str, seen))}")
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: invalid YAML ({str(e).splitlines()[0]})") from None
+    raw = read_yaml(path, "config")
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: top level must be a mapping, got {type(raw).__name__}")
     bases = raw.pop("_base_", [])

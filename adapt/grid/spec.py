@@ -50,9 +50,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-import yaml
-
-from adapt.config import Config, read_overrides, load_config, to_yaml
+from adapt.config import Config, load_config, read_overrides, read_yaml, to_yaml
 from adapt.errors import ConfigError
 
 _GRID_KEYS = ("base", "name", "out_dir", "report_dir", "overrides", "axes", "tables", "plots")
@@ -241,12 +239,7 @@ def _table(w: _Where, name: str, raw, labels: set[str]) -> TableSpec:
 def load_grid(path: str | Path) -> Grid:
     """Parse and validate a grid file and resolve every cell's config (so errors surface now)."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"grid file not found: {path}")
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: invalid YAML ({str(e).splitlines()[0]})") from None
+    raw = read_yaml(path, "grid")
     w = _Where(path)
     raw = w.mapping(raw, "", _GRID_KEYS)
     if "base" not in raw:

@@ -44,7 +44,7 @@ class CriSALAD(SALAD):
         self.token_in = nn.Linear(token_dim, cluster_dim)
         self.token_out = nn.Linear(cluster_dim, token_dim)
 
-    def cross_encode(self, token: torch.Tensor, clusters: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def refine(self, token: torch.Tensor, clusters: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, g), (B, m, l) -> the same shapes after attention across the batch (train mode)
         or within each image alone (eval mode)."""
         b, m, l = clusters.shape
@@ -55,15 +55,3 @@ class CriSALAD(SALAD):
         out = self.cross(slots).reshape(m + 1, b, l).transpose(0, 1)
         token = token.float() + self.token_out(out[:, 0]).float()
         return token, F.normalize(out[:, 1:].float(), dim=-1)
-
-    def forward(
-        self,
-        patches: torch.Tensor,
-        cls: torch.Tensor,
-        grid: tuple[int, int],
-        return_plan: bool = False,
-    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
-        plan = self.transport_plan(patches)
-        token, clusters = self.cross_encode(self.token(cls), self.aggregate(patches, plan))
-        desc = self.combine(token, clusters)
-        return (desc, plan) if return_plan else desc

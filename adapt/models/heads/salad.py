@@ -103,6 +103,11 @@ class SALAD(nn.Module):
         sums = torch.einsum("bnk,bnl->bkl", plan[..., :-1].to(local.dtype), local)
         return F.normalize(sums.float(), dim=-1)
 
+    def refine(self, token: torch.Tensor, clusters: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, g) global token and (B, m, l) cluster descriptors before concatenation; SALAD
+        keeps them, CriSALAD mixes them across the images of a batch."""
+        return token, clusters
+
     def combine(self, token: torch.Tensor, clusters: torch.Tensor) -> torch.Tensor:
         desc = torch.cat([F.normalize(token.float(), dim=-1), clusters.flatten(1)], dim=-1)
         return F.normalize(desc, dim=-1)
@@ -115,5 +120,5 @@ class SALAD(nn.Module):
         return_plan: bool = False,
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         plan = self.transport_plan(patches)
-        desc = self.combine(self.token(cls), self.aggregate(patches, plan))
+        desc = self.combine(*self.refine(self.token(cls), self.aggregate(patches, plan)))
         return (desc, plan) if return_plan else desc
