@@ -60,11 +60,12 @@ def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float 
 _compiled: dict[tuple, torch.nn.Module] = {}
 
 
-def _compiled_backbone(backbone: torch.nn.Module, key: tuple) -> torch.nn.Module:
+def _compiled_backbone(make_backbone, key: tuple) -> torch.nn.Module:
+    """The graph compiled for ``key``; ``make_backbone()`` builds the module only on a miss."""
     if key not in _compiled:
         _compiled.clear()
         log.info("torch.compile of the backbone (inductor, weight freezing): the first batch compiles")
-        _compiled[key] = torch.compile(backbone, dynamic=False, options={"freezing": True})
+        _compiled[key] = torch.compile(make_backbone(), dynamic=False, options={"freezing": True})
     return _compiled[key]
 
 
@@ -90,13 +91,14 @@ def inference_forward(model: torch.nn.Module, device: torch.device, precision: s
 
         return forward
     dtype = torch.bfloat16 if precision == "bf16" else None
-    key = (fingerprint or model.fingerprint(), str(device), precision) if compile else None
-    if compile and key in _compiled:
-        backbone = _compiled[key]
+
+    def inference_copy():
+        return copy.deepcopy(model.backbone).to(device=device, dtype=dtype)
+
+    if compile:
+        backbone = _compiled_backbone(inference_copy, (fingerprint or model.fingerprint(), str(device), precision))
     else:
-        backbone = copy.deepcopy(model.backbone).to(device=device, dtype=dtype)
-        if compile:
-            backbone = _compiled_backbone(backbone, key)
+        backbone = inference_copy()
 
     def forward(images):
         if dtype is None:
@@ -116,9 +118,8 @@ def extract_descriptors(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, D) float32 descriptors and an (N,) bool mask of frames that decoded."""
     cache_file = None
-    if opts.cache_dir or opts.compile:
-        fingerprint = fingerprint or model.fingerprint()
     if opts.cache_dir:
+        fingerprint = fingerprint or model.fingerprint()
         cache_file = Path(opts.cache_dir) / f"{cache_key(fingerprint, frames, opts.size, opts.precision, opts.crop_ratio)}.npz"
         if cache_file.is_file():
             with np.load(cache_file, allow_pickle=False) as z:
