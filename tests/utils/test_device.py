@@ -7,40 +7,41 @@ import torch
 from adapt.errors import ConfigError
 from adapt.utils.device import autocast, resolve_device
 
-# a ViT-S forward's buffer pattern at batch 32: activations of 19 MB and 14 MB that live
-# across a few ops, then die; minor page faults counted over the last repetitions
-FAULTS = """
-import resource, sys, torch
+# Page-fault counts are not reproducible here (the kernel reclaims idle pages on its own), so
+# the test reads glibc's own books: where 24 MiB activation buffers live, and whether their
+# memory stays with the process once freed.
+MALLINFO = """
+import ctypes, sys, torch
 from adapt.utils.device import keep_freed_memory
+
+class Info(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in
+                ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = Info
 tuned = keep_freed_memory() if sys.argv[1] == "tuned" else None
-def forward():
-    x = torch.ones(32, 197, 1536, dtype=torch.bfloat16)
-    for _ in range(6):
-        a = torch.ones(32, 6, 197, 197, dtype=torch.bfloat16)
-        y = torch.ones(32, 197, 1536, dtype=torch.bfloat16)
-        del a
-        x, y = y, None
-for _ in range(3):
-    forward()
-before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-for _ in range(5):
-    forward()
-print(tuned, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+before = libc.mallinfo2()
+buffers = [torch.ones(3 << 22, dtype=torch.float16) for _ in range(3)]  # 3 x 24 MiB
+live = libc.mallinfo2()
+del buffers
+freed = libc.mallinfo2()
+print(tuned, (live.hblkhd - before.hblkhd) >> 20, freed.fordblks >> 20)
 """
 
 
-def _faults(mode: str) -> tuple[str, int]:
-    out = subprocess.run([sys.executable, "-c", FAULTS, mode], capture_output=True, text=True, check=True).stdout.split()
-    return out[0], int(out[1])
+def _mallinfo(mode: str) -> tuple[str, int, int]:
+    out = subprocess.run([sys.executable, "-c", MALLINFO, mode], capture_output=True, text=True, check=True).stdout.split()
+    return out[0], int(out[1]), int(out[2])
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="mallopt is glibc's")
-def test_keep_freed_memory_stops_refaulting_activation_buffers():
-    tuned, faults = _faults("tuned")
-    _, default_faults = _faults("default")
-    # 5 forwards touch ~1.3 GB of buffers: 330k pages if every buffer came from fresh mmaps
-    assert tuned == "True" and faults < 2000, (faults, default_faults)
-    assert faults < default_faults / 10
+def test_keep_freed_memory_serves_activations_from_the_heap_and_keeps_them():
+    tuned, mmapped_mib, kept_mib = _mallinfo("tuned")
+    assert tuned == "True" and mmapped_mib == 0 and kept_mib >= 72
+    # glibc's defaults: the first large buffers are fresh mmaps, unmapped again when freed
+    _, mmapped_mib, _ = _mallinfo("default")
+    assert mmapped_mib >= 72
 
 
 def test_resolve_device_and_autocast_errors():
