@@ -131,12 +131,12 @@ def build_dino_head(t: TrainConfig, dim: int) -> nn.Module:
 
 
 def build_multicrop(t: TrainConfig):
-    """DINO multi-crop of single frames, or its video variant over clips (``train.video``)."""
+    """DINO multi-crop of single frames, or its temporal variant over clips (``train.distill``)."""
     from adapt.data.clips import ClipMultiCrop
     from adapt.data.multicrop import MultiCrop
 
     crops = MultiCrop(t.global_crops, t.local_crops, t.global_size, t.local_size, t.global_scale, t.local_scale)
-    return ClipMultiCrop(crops) if t.video else crops
+    return ClipMultiCrop(crops) if t.distill == "temporal_dino" else crops
 
 
 def build_plan_maker(cfg: Config, data, world):
@@ -149,7 +149,7 @@ def build_plan_maker(cfg: Config, data, world):
         batch_dist=t.batch_dist,
         pos_window=t.pos_window,
         exclusion=t.exclusion,
-        video=t.video,
+        clips=t.distill == "temporal_dino",
         clip_len=t.clip_len,
         clip_stride=t.clip_stride,
         clip_spacing=t.clip_spacing,

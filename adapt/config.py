@@ -179,9 +179,9 @@ class TrainConfig:
     # InfoNCE temperature and whether to average both directions
     infonce_temp: float = 0.07
     symmetric_infonce: bool = False
-    # distillation on video clips (DoRA: teacher and student see different frames) instead
-    # of multi-crop of single frames (DINO)
-    video: bool = True
+    # self-distillation recipe: dino (multi-crop of single frames, Caron et al. 2021) |
+    # temporal_dino (multi-crop over a clip: the teacher sees one frame, the student the others)
+    distill: Literal["dino", "temporal_dino"] = "temporal_dino"
     # frames per clip and the frame stride inside a clip
     clip_len: int = 8
     clip_stride: int = 1

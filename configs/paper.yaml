@@ -14,7 +14,7 @@ head:
   clusters: 256
 train:
   regime: joint
-  video: true
+  distill: temporal_dino
   global_crops: 1
   local_crops: 8
   pos_window: 3

@@ -1,4 +1,4 @@
-"""Video variant of multi-crop (DoRA-style): the teacher sees one frame of a short clip, the
+"""Temporal variant of multi-crop (``train.distill=temporal_dino``): the teacher sees one frame of a short clip, the
 student sees crops of the clip's other frames, so distillation rewards temporal consistency."""
 
 from __future__ import annotations

@@ -46,7 +46,7 @@ class PlanMaker:
         batch_dist: int,
         pos_window: int,
         exclusion: int,
-        video: bool,
+        clips: bool,
         clip_len: int,
         clip_stride: int,
         clip_spacing: int,
@@ -71,13 +71,13 @@ class PlanMaker:
             )
         except ValueError as e:
             raise ConfigError(f"train.batch_ret/train.pos_window: {e}") from None
-        if video:
+        if clips:
             pools = [off + clip_frames(len(t), clip_len, clip_stride, clip_spacing) for t, off in zip(data.traversals, data.offsets)]
             self.pool = np.concatenate([p for p in pools if len(p)]) if any(len(p) for p in pools) else np.empty((0, clip_len), int)
         else:
             self.pool = np.arange(len(data))
         if len(self.pool) < batch_dist * world_size:
-            what = f"{clip_len}-frame clips" if video else "frames"
+            what = f"{clip_len}-frame clips" if clips else "frames"
             raise ConfigError(f"train.batch_dist: {batch_dist * world_size} {what} per step, only {len(self.pool)} in the train blocks")
 
     def _distill_batches(self, stage: int, epoch: int, n_steps: int) -> list[np.ndarray]:

@@ -31,7 +31,7 @@ def assert_same_weights(a, b, atol=1e-5):
 
 @pytest.mark.parametrize("regime, head, extra", [
     ("joint", "salad", []),
-    ("two_stage", "crisalad", ["train.head_epochs=2", "train.video=false"]),
+    ("two_stage", "crisalad", ["train.head_epochs=2", "train.distill=dino"]),
     ("backbone", "gem", []),
     ("head", "netvlad", ["head.netvlad_clusters=4"]),
     ("none", "vlad", ["head.vlad_clusters=4"]),
