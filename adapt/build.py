@@ -148,7 +148,6 @@ def build_plan_maker(cfg: Config, data, world):
         batch_ret=t.batch_ret,
         batch_dist=t.batch_dist,
         pos_window=t.pos_window,
-        exclusion=t.exclusion,
         clips=t.distill == "temporal_dino",
         clip_len=t.clip_len,
         clip_stride=t.clip_stride,

@@ -174,8 +174,10 @@ class TrainConfig:
     trainable_blocks: int = -1
     # +-k frames of the same traversal that count as the anchor's positive
     pos_window: int = 3
-    # anchors of one traversal in a batch are at least this many frames apart; 0 means 2k + 1
-    exclusion: int = 0
+    # metres within which in-batch frames of an anchor's traversal are masked out of its
+    # InfoNCE negatives where the traversal has positions (frames within +-pos_window ids
+    # always are); -1 means data.radius_m, 0 masks by frame ids only
+    mask_radius_m: float = -1.0
     # InfoNCE temperature and whether to average both directions
     infonce_temp: float = 0.07
     symmetric_infonce: bool = False

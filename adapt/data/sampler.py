@@ -1,4 +1,5 @@
-"""Batches of (anchor, temporal positive) frame pairs whose in-batch negatives are true negatives."""
+"""Single-traversal batches of (anchor, temporal positive) frame pairs for InfoNCE with
+in-batch negatives, as the paper trains them."""
 
 from __future__ import annotations
 
@@ -8,8 +9,7 @@ import numpy as np
 
 
 class TemporalPairSampler:
-    """Batch sampler over the frames of one or more traversals for InfoNCE with in-batch
-    negatives.
+    """Batch sampler over the frames of one or more traversals; every batch is one traversal's.
 
     ``traversals`` gives, per traversal, either its length (frames 0..L-1) or its frame ids in
     temporal order (e.g. ``Traversal.ids`` after splitting, where gaps are real time gaps).
@@ -17,29 +17,26 @@ class TemporalPairSampler:
     least one other frame within +-k ids of its own traversal can be an anchor, paired with a
     positive drawn uniformly from that window (never itself).
 
-    Rule: two anchors of the same traversal in one batch are at least ``exclusion`` ids apart
-    (default and minimum 2k + 1). Their +-k windows then do not overlap, so no image of the
-    batch lies within +-k of an anchor other than its own positive. Frames of different
-    traversals are never compared: cross-traversal correspondence is not known here.
+    A batch never mixes traversals, so the same place on another pass is never a negative
+    (cross-traversal correspondence is the ground truth that training must not use). Inside a
+    batch, anchors are distinct frames, but nothing keeps them apart: a frame may be one
+    anchor's positive and another anchor, or within +-k of another anchor. InfoNCE masks such
+    near-duplicates instead of contrasting them (``adapt.losses.infonce.near_duplicate_mask``),
+    which lets a 64-anchor batch come from a 120-frame train block.
 
-    Packing, per epoch: there are ``n // batch`` batches for the n anchors. The traversals
-    are swept in random order, each from a random frame (wrapping around) in a random
-    direction, and each anchor joins a batch that has room and no anchor of its traversal
-    closer than ``exclusion``, chosen with probability proportional to the room left. In such
-    a sweep only the few batches that took one of the last (or, after the wrap, the first)
-    anchors are blocked, so batches fill evenly and stay full even when the rule is tight (a
-    600-frame traversal in batches of 64 at exclusion 7, where random first-fit packing
-    strands about half the frames); close-but-legal negatives (``exclusion`` apart) still
-    occur. The anchors left over (about ``n mod batch``, where the last sweep ends, which
-    moves every epoch) and any that find every batch blocked sit the epoch out; only full
-    batches are yielded. Near the capacity check's limit fewer batches may come out in some
-    epochs; ``len()`` is exact for the current epoch.
+    Epoch: a traversal with m anchors gives ``round(m / batch)`` batches (halves up) from a
+    fresh permutation of its anchors. When that is fewer than m / batch, the anchors past the
+    last full batch sit the epoch out (a different set every epoch); when more, the last
+    batch is topped up with anchors drawn from the earlier batches of the epoch, so it still
+    has distinct anchors. Each traversal's frames are thus covered about once per epoch, and
+    the traversals' shares of the batches follow their anchor counts. The batches of all
+    traversals are then put in random order. ``len()`` is the same every epoch.
 
     Sharding: every rank computes the same global batches of ``batch_size * num_replicas``
-    pairs from ``seed`` and the epoch, and yields its own slice of each, so the union of the
-    ranks' batches obeys the rule and all ranks see the same number of batches. Yields lists
-    of ``(anchor, positive)`` dataset-index tuples; a dataset whose ``__getitem__`` accepts
-    such a tuple returns both images.
+    pairs from ``seed`` and the epoch, and yields its own slice of each, so the ranks' slices
+    are disjoint, come from one traversal, and all ranks see the same number of batches.
+    Yields lists of ``(anchor, positive)`` dataset-index tuples; a dataset whose
+    ``__getitem__`` accepts such a tuple returns both images.
     """
 
     def __init__(
@@ -47,42 +44,40 @@ class TemporalPairSampler:
         traversals: Sequence[int | Sequence[int]],
         batch_size: int,
         k: int = 3,
-        exclusion: int | None = None,
         seed: int = 0,
         num_replicas: int = 1,
         rank: int = 0,
+        names: Sequence[str] | None = None,
     ):
         if k < 1:
             raise ValueError(f"positive window k must be >= 1, got {k}")
-        exclusion = 2 * k + 1 if exclusion is None else exclusion
-        if exclusion < 2 * k + 1:
-            raise ValueError(f"exclusion {exclusion} < 2k + 1 = {2 * k + 1}: positive windows of two anchors could overlap")
         if batch_size < 1 or not 0 <= rank < num_replicas:
             raise ValueError(f"need batch_size >= 1 and 0 <= rank < num_replicas, got {batch_size}, {rank}, {num_replicas}")
         self.ids = [np.arange(t) if isinstance(t, (int, np.integer)) else np.asarray(t, dtype=np.int64) for t in traversals]
-        for i, ids in enumerate(self.ids):
+        names = list(names) if names is not None else [str(i) for i in range(len(self.ids))]
+        for name, ids in zip(names, self.ids):
             if ids.ndim != 1 or np.any(np.diff(ids) <= 0):
-                raise ValueError(f"traversal {i}: frame ids must be strictly increasing")
+                raise ValueError(f"traversal {name}: frame ids must be strictly increasing")
         self.offsets = np.cumsum([0] + [len(ids) for ids in self.ids[:-1]])
         self.batch_size = batch_size
-        self.global_batch = batch_size * num_replicas
-        self.k, self.exclusion = k, exclusion
+        self.global_batch = g = batch_size * num_replicas
+        self.k = k
         self.seed, self.rank = seed, rank
         self.epoch = 0
         # per traversal: [lo, hi) positions within +-k ids of each frame, and the anchors
         self._windows = []
         self._anchors = []
-        capacity = 0
-        for ids in self.ids:
+        for name, ids in zip(names, self.ids):
             lo, hi = np.searchsorted(ids, ids - k, "left"), np.searchsorted(ids, ids + k, "right")
+            anchors = np.flatnonzero(hi - lo > 1)
+            if len(anchors) < g:
+                raise ValueError(
+                    f"traversal {name} is too short for a batch of {g} distinct anchors: {len(anchors)} of its "
+                    f"{len(ids)} frames have another frame within +-{k} ids"
+                )
             self._windows.append((lo, hi))
-            self._anchors.append(np.flatnonzero(hi - lo > 1))
-            capacity += _max_spaced(ids[self._anchors[-1]], exclusion)
-        if self.global_batch > capacity:
-            raise ValueError(
-                f"a batch of {self.global_batch} anchors cannot keep {exclusion} frames apart: "
-                f"these traversals fit at most {capacity}"
-            )
+            self._anchors.append(anchors)
+        self._counts = [int(np.floor(len(a) / g + 0.5)) for a in self._anchors]
         self._cache: tuple[int, list[list[tuple[int, int]]]] | None = None
 
     def set_epoch(self, epoch: int) -> None:
@@ -91,42 +86,25 @@ class TemporalPairSampler:
     def global_batches(self) -> list[list[tuple[int, int]]]:
         """All ranks' batches of this epoch (deterministic in seed and epoch)."""
         if self._cache is None or self._cache[0] != self.epoch:
-            self._cache = (self.epoch, self._pack(np.random.default_rng([self.seed, self.epoch])))
+            self._cache = (self.epoch, self._draw(np.random.default_rng([self.seed, self.epoch])))
         return self._cache[1]
 
-    def _pack(self, rng: np.random.Generator) -> list[list[tuple[int, int]]]:
+    def _draw(self, rng: np.random.Generator) -> list[list[tuple[int, int]]]:
         g = self.global_batch
-        n_batches = sum(len(a) for a in self._anchors) // g
-        room = np.full(n_batches, g)
-        far = np.iinfo(np.int64).min // 2
-        # frame id of the first and the latest anchor each batch took from the traversal being
-        # swept: the nearest taken neighbours on either side of the sweep front
-        first, last = np.full(n_batches, far), np.full(n_batches, far)
-        batches: list[list[tuple[int, int]]] = [[] for _ in range(n_batches)]
-        for t in rng.permutation(len(self.ids)):
-            anchors = np.roll(self._anchors[t], -int(rng.integers(max(len(self._anchors[t]), 1))))
-            if rng.random() < 0.5:
-                anchors = anchors[::-1]
-            first[:], last[:] = far, far
-            ids, (lo, hi) = self.ids[t], self._windows[t]
-            for p in anchors:
-                fid = ids[p]
-                free = (np.abs(fid - last) >= self.exclusion) & (np.abs(fid - first) >= self.exclusion)
-                weight = np.where(free, room, 0).cumsum()
-                if not n_batches or weight[-1] == 0:
-                    continue
-                b = int(np.searchsorted(weight, rng.random() * weight[-1], side="right"))
-                q = lo[p] + int(rng.integers(hi[p] - lo[p] - 1))
+        batches = []
+        for t, (anchors, n) in enumerate(zip(self._anchors, self._counts)):
+            order = rng.permutation(anchors)
+            if n * g > len(order):
+                used = order[: (n - 1) * g]
+                order = np.concatenate([order, rng.choice(used, n * g - len(order), replace=False)])
+            lo, hi = self._windows[t]
+            for b in range(n):
+                p = rng.permutation(order[b * g : (b + 1) * g])
+                q = lo[p] + rng.integers(0, hi[p] - lo[p] - 1)
                 q += q >= p
-                batches[b].append((int(self.offsets[t] + p), int(self.offsets[t] + q)))
-                room[b] -= 1
-                if first[b] == far:
-                    first[b] = fid
-                last[b] = fid
-        full = [batches[b] for b in rng.permutation(n_batches) if room[b] == 0]
-        for batch in full:
-            rng.shuffle(batch)
-        return full
+                off = int(self.offsets[t])
+                batches.append([(off + int(i), off + int(j)) for i, j in zip(p, q)])
+        return [batches[i] for i in rng.permutation(len(batches))]
 
     def __iter__(self) -> Iterator[list[tuple[int, int]]]:
         lo = self.rank * self.batch_size
@@ -134,13 +112,4 @@ class TemporalPairSampler:
             yield batch[lo : lo + self.batch_size]
 
     def __len__(self) -> int:
-        return len(self.global_batches())
-
-
-def _max_spaced(ids: np.ndarray, spacing: int) -> int:
-    """Most ids that can be picked pairwise ``spacing`` apart (greedy from the left is optimal)."""
-    count, last = 0, None
-    for i in ids:
-        if last is None or i - last >= spacing:
-            count, last = count + 1, i
-    return count
+        return sum(self._counts)

@@ -1,7 +1,8 @@
 """What each optimiser step sees, decided up front and reproducible from (seed, stage, epoch, step).
 
 A ``StepPlan`` lists, for every step of an epoch, the retrieval pairs and the distillation
-frames or clips of this rank. ``StepBatches`` turns step ``s`` of a plan into tensors, seeding
+frames or clips of this rank, and the frame keys (traversal, frame id, position) from which
+the retrieval loss masks each anchor's in-batch near-duplicates. ``StepBatches`` turns step ``s`` of a plan into tensors, seeding
 every random augmentation from the step itself, so a run resumed at step ``s`` (or prepared by
 any data-loader worker) sees exactly the images an uninterrupted run would have seen.
 """
@@ -39,6 +40,15 @@ class LowLight:
 
 
 @dataclass(frozen=True)
+class FrameKeys:
+    """What InfoNCE's near-duplicate mask needs to know of each training frame."""
+
+    traversal: np.ndarray  # (N,) index of the frame's traversal
+    ids: np.ndarray  # (N,) frame id in the full traversal (the positive window counts these)
+    positions: np.ndarray | None  # (N, 2) metres, NaN rows for traversals without; None if none has
+
+
+@dataclass(frozen=True)
 class StepPlan:
     retrieval: list[list[tuple[int, int]]] | None  # per step: (anchor, positive) frame indices
     distill: list[np.ndarray] | None  # per step: (B,) frame indices or (B, clip_len) clips
@@ -46,6 +56,7 @@ class StepPlan:
     stage: int
     epoch: int
     rank: int
+    keys: FrameKeys  # of the frames that the retrieval pairs index
 
     def __len__(self) -> int:
         return len(self.retrieval if self.retrieval is not None else self.distill)
@@ -106,6 +117,12 @@ class StepBatches(torch.utils.data.Dataset):
         if self.plan.retrieval is not None:
             pairs = np.asarray(self.plan.retrieval[step], dtype=np.int64)
             out["anchor_idx"], out["positive_idx"] = torch.from_numpy(pairs[:, 0]), torch.from_numpy(pairs[:, 1])
+            keys = self.plan.keys
+            for name, idx in (("anchor", pairs[:, 0]), ("positive", pairs[:, 1])):
+                out[f"{name}_traversal"] = torch.from_numpy(keys.traversal[idx])
+                out[f"{name}_id"] = torch.from_numpy(keys.ids[idx])
+                if keys.positions is not None:
+                    out[f"{name}_pos"] = torch.from_numpy(keys.positions[idx])
             if self.load_retrieval_images:
                 out["anchor"] = torch.stack([self._retrieval_image(i, g) for i in pairs[:, 0]])
                 out["positive"] = torch.stack([self._retrieval_image(i, g) for i in pairs[:, 1]])

@@ -11,7 +11,7 @@ from adapt.data.clips import clip_frames
 from adapt.data.sampler import TemporalPairSampler
 from adapt.data.traversal import Traversal
 from adapt.errors import ConfigError
-from adapt.training.batches import StepPlan
+from adapt.training.batches import FrameKeys, StepPlan
 
 
 class TrainFrames:
@@ -25,6 +25,15 @@ class TrainFrames:
         self.traversals = list(traversals)
         self.frames: list[Path] = [f for t in self.traversals for f in t.frames]
         self.offsets = np.cumsum([0] + [len(t) for t in self.traversals[:-1]])
+        positions = None
+        if any(t.positions is not None for t in self.traversals):
+            nan = np.full((1, 2), np.nan)
+            positions = np.concatenate([nan.repeat(len(t), 0) if t.positions is None else t.positions for t in self.traversals])
+        self.keys = FrameKeys(
+            np.repeat(np.arange(len(self.traversals)), [len(t) for t in self.traversals]),
+            np.concatenate([t.ids for t in self.traversals]),
+            positions,
+        )
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -45,7 +54,6 @@ class PlanMaker:
         batch_ret: int,
         batch_dist: int,
         pos_window: int,
-        exclusion: int,
         clips: bool,
         clip_len: int,
         clip_stride: int,
@@ -64,10 +72,10 @@ class PlanMaker:
                 [t.ids for t in data.traversals],
                 batch_ret,
                 k=pos_window,
-                exclusion=exclusion or None,
                 seed=seed,
                 num_replicas=world_size,
                 rank=rank,
+                names=[f"'{t.name}'" for t in data.traversals],
             )
         except ValueError as e:
             raise ConfigError(f"train.batch_ret/train.pos_window: {e}") from None
@@ -89,12 +97,8 @@ class PlanMaker:
 
     def steps(self, retrieval: bool, distill: bool) -> int:
         if retrieval:
+            # every traversal fills at least one batch, or the sampler refused the settings
             n = len(self.sampler)
-            if n == 0:
-                raise ConfigError(
-                    f"train.batch_ret: {self.batch_ret * self.world_size} anchors per step fill no batch under the "
-                    f"exclusion rule on {len(self.data)} train frames; lower train.batch_ret or train.pos_window"
-                )
         else:
             n = len(self.pool) // (self.batch_dist * self.world_size)
         return min(n, self.steps_per_epoch) if self.steps_per_epoch else n
@@ -107,4 +111,4 @@ class PlanMaker:
             self.sampler.set_epoch(stage * 100_003 + epoch)
             ret = list(self.sampler)[:n]
         dist = self._distill_batches(stage, epoch, n) if distill else None
-        return StepPlan(ret, dist, self.seed, stage, epoch, self.rank)
+        return StepPlan(ret, dist, self.seed, stage, epoch, self.rank, self.data.keys)

@@ -58,6 +58,8 @@ class StageRunner:
             symmetric=self.t.symmetric_infonce,
             student_temp=self.t.student_temp,
             skip_same_view=self.multicrop.skip_same_view,
+            mask_window=self.t.pos_window,
+            mask_radius_m=self.t.mask_radius_m if self.t.mask_radius_m >= 0 else cfg.data.radius_m,
         )
 
     # ------------------------------------------------------------------ stages

@@ -1,0 +1,53 @@
+"""Plans carry each retrieval pair's frame keys; every step's pairs are one traversal's."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adapt.data.traversal import Traversal
+from adapt.errors import ConfigError
+from adapt.training.batches import StepBatches
+from adapt.training.data import PlanMaker, TrainFrames
+
+
+def traversal(name, ids, positions=None):
+    ids = np.asarray(ids)
+    return Traversal(name, tuple(Path(f"{name}/{i}.jpg") for i in ids), ids.astype(float), positions, ids=ids)
+
+
+def planner(data, **kw):
+    args = dict(batch_ret=8, batch_dist=2, pos_window=2, clips=False, clip_len=3, clip_stride=1, clip_spacing=1, steps_per_epoch=0, seed=4)
+    return PlanMaker(data, **{**args, **kw})
+
+
+def test_step_batches_carry_each_pairs_traversal_id_and_position():
+    gps = np.stack([np.arange(30.0) * 2, np.zeros(30)], 1)
+    data = TrainFrames([traversal("a", range(100, 130), gps), traversal("b", range(5, 25)), traversal("c", range(0, 40))])
+    plan = planner(data).plan(0, 1, retrieval=True, distill=False)
+    batches = StepBatches(plan, data.frames, (8, 8), load_retrieval_images=False)
+    assert len(batches) == 4 + 3 + 5  # round(m / 8) per traversal
+    expected = [(t, int(i), None if t.positions is None else tuple(t.positions[n])) for t in data.traversals for n, i in enumerate(t.ids)]
+    for s in range(len(batches)):
+        out = batches[s]
+        for side in ("anchor", "positive"):
+            idx = out[f"{side}_idx"].numpy()
+            assert [data.traversals[k] for k in out[f"{side}_traversal"].tolist()] == [expected[i][0] for i in idx]
+            assert out[f"{side}_id"].tolist() == [expected[i][1] for i in idx]
+            for row, i in zip(out[f"{side}_pos"].numpy(), idx):
+                want = expected[i][2]
+                assert np.isnan(row).all() if want is None else tuple(row) == want
+        assert len(set(out["anchor_traversal"].tolist() + out["positive_traversal"].tolist())) == 1
+
+
+def test_no_positions_no_position_keys():
+    data = TrainFrames([traversal("a", range(20))])
+    out = StepBatches(planner(data).plan(0, 0, True, False), data.frames, (8, 8), load_retrieval_images=False)[0]
+    assert "anchor_pos" not in out and out["anchor_id"].shape == (8,)
+
+
+def test_a_traversal_too_short_for_a_batch_is_a_config_error():
+    data = TrainFrames([traversal("day", range(120)), traversal("night", range(40))])
+    with pytest.raises(ConfigError, match="train.batch_ret/train.pos_window: traversal 'night' is too short for a batch of 64"):
+        planner(data, batch_ret=64, pos_window=3)
+    assert planner(TrainFrames([traversal("day", range(120))]), batch_ret=64, pos_window=3).steps(True, False) == 2
