@@ -148,7 +148,7 @@ class TrainConfig:
     head_epochs: int = 20
     # optimiser steps per epoch; 0 means one pass over the train blocks
     steps_per_epoch: int = 0
-    # anchor/positive pairs per step in the retrieval branch
+    # anchor/positive pairs per step in the retrieval branch, all from one traversal
     batch_ret: int = 64
     # frames (image variant) or clips (video variant) per step in the distillation branch
     batch_dist: int = 16
