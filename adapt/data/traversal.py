@@ -20,6 +20,10 @@ class Traversal:
     condition: str = ""  # free-form tag: day, night, dusk, ...
     ids: np.ndarray = field(default=None)  # (N,) frame index in the full traversal
     latlon: np.ndarray | None = None  # (N, 2) degrees, when the source is geographic
+    # how the reader put the frames in temporal order: timestamp | frame number | natural sort |
+    # poses.csv (``adapt data show`` reports it; never by position)
+    order: str = "natural sort"
+    clock: bool = False  # True when ``timestamps`` are seconds, False when they are frame numbers
 
     def __post_init__(self):
         n = len(self.frames)

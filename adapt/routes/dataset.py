@@ -43,7 +43,7 @@ def read_traversal(folder: Path) -> Traversal:
         table = pd.read_csv(stamps)
         if list(table["frame"].astype(str)) != [f.name for f in t.frames]:
             raise DataError(f"{stamps}: frames do not match {folder / 'frames'}")
-        t = replace(t, timestamps=table["t"].to_numpy(np.float64))
+        t = replace(t, timestamps=table["t"].to_numpy(np.float64), clock=True)
     return t
 
 

@@ -30,6 +30,7 @@ def load(root: Path, match: str, window: int, radius_m: float) -> Route:
             frames=tuple(files),
             timestamps=np.arange(len(files), dtype=np.float64),
             condition=name.split("_")[0],
+            order="natural sort",
         )
     if not traversals:
         raise DataError(f"data.root: {root} has none of the Gardens Point folders {', '.join(TRAVERSALS)}")

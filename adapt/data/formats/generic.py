@@ -36,6 +36,7 @@ def read_traversal(folder: Path) -> Traversal:
         raise DataError(f"traversal '{folder.name}' has no images in {frames_dir}")
     positions = None
     timestamps = np.arange(len(files), dtype=np.float64)
+    order = "natural sort"
     poses_csv = folder / "poses.csv"
     if poses_csv.is_file():
         poses = pd.read_csv(poses_csv)
@@ -49,12 +50,15 @@ def read_traversal(folder: Path) -> Traversal:
         files = [by_name[f] for f in poses["frame"].astype(str)]
         timestamps = poses["t"].to_numpy(np.float64)
         positions = poses[["x", "y"]].to_numpy(np.float64)
+        order = "poses.csv"
     return Traversal(
         name=folder.name,
         frames=tuple(files),
         timestamps=timestamps,
         positions=positions,
         condition=str(meta.get("condition", "")),
+        order=order,
+        clock=order == "poses.csv",
     )
 
 

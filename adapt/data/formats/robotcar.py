@@ -65,7 +65,7 @@ def read_traversal(folder: Path) -> Traversal:
     if outside:
         log.warning("%s: %d images outside the GPS time range take the nearest fix", folder.name, outside)
     positions = np.stack([np.interp(stamps, t, east), np.interp(stamps, t, north)], axis=1)
-    return Traversal(folder.name, tuple(files), stamps / 1e6, positions, latlon=latlon)
+    return Traversal(folder.name, tuple(files), stamps / 1e6, positions, latlon=latlon, order="timestamp", clock=True)
 
 
 def load(root: Path, match: str, window: int, radius_m: float) -> Route:

@@ -1,15 +1,27 @@
 """The ``@utm_east@utm_north@...`` file-name layout of the common VPR dataset downloaders
-(St Lucia, Pittsburgh, San Francisco, ...):
+(St Lucia, Pittsburgh, San Francisco, ...). Split on ``@``, a name's fields are
 
-    ROOT/database/@<east>@<north>@<zone>@<letter>@<lat>@<lon>@...@<timestamp>@...jpg
-    ROOT/queries/...         (or ROOT/images/test/{database,queries}/)
+    1 easting, 2 northing, 3 zone number, 4 zone letter, 5 latitude, 6 longitude, 7 pano_id,
+    8 tile_num, 9 heading, 10 pitch, 11 roll, 12 height, 13 timestamp, 14 note
+
+(field 0 is the empty text before the first ``@``). Folders:
+
+    ROOT/database/ (or gallery/) and ROOT/queries/, or the same under ROOT/images/test/
 
 Positions come from the file names; two frames match within ``radius_m`` (default 25 m).
+
+Frames are ordered by timestamp when every frame of a folder has one. The St Lucia downloaders
+leave it empty and put the frame number in pano_id as ``<sequence>_<frame:05d>`` (e.g.
+``100909_0845_00123``); then that frame number orders the frames and serves as their clock-free
+timestamps. A folder with neither is an error: its file names sort by UTM easting, and ordering
+by them would scramble the +-k positives, the clips and the temporal split blocks.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -19,10 +31,20 @@ from adapt.data.traversal import Route, Traversal
 from adapt.errors import DataError
 
 TRAVERSALS = ("database", "queries")
+# folder names the downloaders use for each traversal, first match wins
+FOLDERS = {"database": ("database", "gallery"), "queries": ("queries",)}
+_FRAME = re.compile(r"(?:(.*)_)?(\d+)")  # pano_id as [<sequence>_]<frame>
 
 
-def parse_name(path: Path) -> tuple[float, float, float | None]:
-    """(easting, northing, timestamp or None) from an ``@``-separated file name."""
+class Name(NamedTuple):
+    east: float
+    north: float
+    timestamp: float | None
+    pano_id: str
+
+
+def parse_name(path: Path) -> Name:
+    """Easting, northing, timestamp (None when empty or not a number) and pano_id of a file."""
     fields = path.stem.split("@")
     try:
         east, north = float(fields[1]), float(fields[2])
@@ -34,14 +56,42 @@ def parse_name(path: Path) -> tuple[float, float, float | None]:
             stamp = float(fields[13])
         except ValueError:
             stamp = None
-    return east, north, stamp
+    return Name(east, north, stamp, fields[7] if len(fields) > 7 else "")
+
+
+def temporal_order(folder: Path, names: list[Name]) -> tuple[np.ndarray, np.ndarray, str]:
+    """(permutation into temporal order, timestamps in that order, how it was decided)."""
+    stamps = [n.timestamp for n in names]
+    if all(s is not None for s in stamps):
+        order = np.argsort(stamps, kind="stable")
+        return order, np.asarray(stamps, dtype=np.float64)[order], "timestamp"
+    parsed = [_FRAME.fullmatch(n.pano_id) for n in names]
+    if not all(parsed):
+        missing = sum(s is None for s in stamps)
+        raise DataError(
+            f"{folder}: cannot put frames in temporal order: {missing} of {len(names)} file names have no timestamp "
+            "(field 13) and not all have a frame number in pano_id (field 7, e.g. 100909_0845_00123); "
+            "their names would sort by UTM easting"
+        )
+    sequences = sorted({m.group(1) or "" for m in parsed})
+    if len(sequences) > 1:
+        raise DataError(
+            f"{folder}: pano_ids come from {len(sequences)} sequences ({', '.join(sequences[:3])}, ...): "
+            "frame numbers give no single temporal order without timestamps"
+        )
+    frames = np.array([int(m.group(2)) for m in parsed], dtype=np.int64)
+    if len(np.unique(frames)) < len(frames):
+        raise DataError(f"{folder}: frame numbers in pano_id repeat, so they give no temporal order")
+    order = np.argsort(frames, kind="stable")
+    return order, frames[order].astype(np.float64), "frame number"
 
 
 def _folder(root: Path, name: str) -> Path:
-    for candidate in (root / name, root / "images" / "test" / name):
+    for candidate in (base / alias for alias in FOLDERS[name] for base in (root, root / "images" / "test")):
         if candidate.is_dir():
             return candidate
-    raise DataError(f"data.root: {root} has no {name}/ folder (nor images/test/{name}/)")
+    names = " or ".join(f"{a}/" for a in FOLDERS[name])
+    raise DataError(f"data.root: {root} has no {names} folder (nor under images/test/)")
 
 
 def load(root: Path, match: str, window: int, radius_m: float) -> Route:
@@ -52,14 +102,10 @@ def load(root: Path, match: str, window: int, radius_m: float) -> Route:
         files = list_images(folder)
         if not files:
             raise DataError(f"traversal '{name}' has no images in {folder}")
-        parsed = [parse_name(f) for f in files]
-        stamps = [p[2] for p in parsed]
-        if all(s is not None for s in stamps):
-            order = np.argsort(stamps, kind="stable")
-            files, parsed = [files[i] for i in order], [parsed[i] for i in order]
-            timestamps = np.array([p[2] for p in parsed], dtype=np.float64)
-        else:
-            timestamps = np.arange(len(files), dtype=np.float64)
-        positions = np.array([(p[0], p[1]) for p in parsed], dtype=np.float64)
-        traversals[name] = Traversal(name, tuple(files), timestamps, positions)
+        names = [parse_name(f) for f in files]
+        order, timestamps, how = temporal_order(folder, names)
+        positions = np.array([(names[i].east, names[i].north) for i in order], dtype=np.float64)
+        traversals[name] = Traversal(
+            name, tuple(files[i] for i in order), timestamps, positions, order=how, clock=how == "timestamp"
+        )
     return Route(root.name, traversals, correspondence(match, window, radius_m, default="radius"))

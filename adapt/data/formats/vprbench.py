@@ -26,7 +26,7 @@ def load(root: Path, match: str, window: int, radius_m: float) -> Route:
         files = list_images(root / name)
         if not files:
             raise DataError(f"traversal '{name}' has no images in {root / name}")
-        traversals[name] = Traversal(name, tuple(files), np.arange(len(files), dtype=np.float64))
+        traversals[name] = Traversal(name, tuple(files), np.arange(len(files), dtype=np.float64), order="natural sort")
     gt = None
     if (root / GT_FILE).is_file():
         rows = read_vprbench_gt(root / GT_FILE, len(traversals["query"]), len(traversals["ref"]))
