@@ -10,6 +10,7 @@ import logging
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
 from torch import nn
 
 from adapt.config import Config, DataConfig, HeadConfig, ModelConfig, TrainConfig
@@ -68,6 +69,20 @@ def build_route(d: DataConfig) -> Route:
     return reader(Path(d.root), match=d.match, window=d.window, radius_m=d.radius_m)
 
 
+def split_of(t: Traversal, d: DataConfig) -> dict[str, np.ndarray]:
+    """Frame indices of ``t``'s train/val/test blocks (and ``all``) under ``data.splits``, with
+    the -1 defaults of ``data.guard`` (data.window) and ``data.guard_m`` (data.radius_m where
+    ``t`` has positions) resolved."""
+    guard = d.window if d.guard < 0 else d.guard
+    guard_m = (d.radius_m if t.positions is not None else 0.0) if d.guard_m < 0 else d.guard_m
+    return split_blocks(len(t), d.splits, guard, t.positions, guard_m)
+
+
+def cut_block(t: Traversal, d: DataConfig, split: str) -> Traversal:
+    """``t`` cut to its block ``split`` (train | val | test | all): the one place that cuts."""
+    return t.subset(split_of(t, d)[split])
+
+
 def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversal, list[Traversal]]:
     """The database and query traversals of ``data.*``, cut to the temporal block ``split``."""
     names = [d.database, *d.queries]
@@ -75,14 +90,13 @@ def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversa
         raise ConfigError("data.queries: at least one query traversal is needed")
     if d.database in d.queries:
         raise ConfigError(f"data.queries: '{d.database}' is also data.database")
-    guard = d.window if d.guard < 0 else d.guard
-    cut = []
-    for name in names:
-        t = route.traversal(name)
-        cut.append(t.subset(split_blocks(len(t), d.splits, guard)[split]))
+    cut = [cut_block(route.traversal(name), d, split) for name in names]
     for t in cut:
         if len(t) == 0:
-            raise ConfigError(f"eval.split: the '{split}' block of traversal '{t.name}' is empty (data.splits={list(d.splits)})")
+            raise ConfigError(
+                f"eval.split: the '{split}' block of traversal '{t.name}' is empty (data.splits={list(d.splits)}; "
+                f"data.guard={d.guard} and data.guard_m={d.guard_m} drop frames near earlier blocks)"
+            )
     return cut[0], cut[1:]
 
 

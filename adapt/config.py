@@ -39,10 +39,15 @@ class DataConfig:
     # metres within which two frames show the same place under radius correspondence
     radius_m: float = 25.0
     # contiguous temporal blocks (train, val, test) per traversal, as fractions of its length
+    # (of the distance travelled along it when it has positions; see adapt.data.splits)
     splits: tuple[float, float, float] = (0.6, 0.2, 0.2)
     # frames dropped before each block after the first so no positive pair straddles two
     # blocks; -1 means "data.window"
     guard: int = -1
+    # metres: a later block also drops every frame this close to a frame of an earlier block
+    # (traversals with positions only); -1 means data.radius_m when the traversal has
+    # positions, so no test place lies within the match radius of a training frame
+    guard_m: float = -1.0
     # network input size (height, width); frames are resized to it
     image_size: tuple[int, int] = (224, 224)
     # image_size / crop_ratio is the resize before a centre crop to image_size: 1.0 resizes

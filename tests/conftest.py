@@ -45,19 +45,20 @@ def write_generic_traversal(folder: Path, n: int, seed: int, condition: str = "d
 
 @pytest.fixture
 def generic_route(tmp_path) -> Path:
-    """Three 30-frame traversals of one route in the generic format, 1 m between frames."""
+    """Three 30-frame traversals of one route in the generic format, 10 m between frames: the
+    default 25 m radius matches +-2 frames and its metric guard leaves a 3-frame test block."""
     root = tmp_path / "route"
     for seed, name in enumerate(["day", "day_offset", "night"]):
-        write_generic_traversal(root / name, 30, seed, condition="night" if name == "night" else "day")
+        write_generic_traversal(root / name, 30, seed, condition="night" if name == "night" else "day", spacing=10.0)
     return root
 
 
 @pytest.fixture
 def train_route(tmp_path) -> Path:
-    """Three 40-frame traversals: 24-frame train blocks, enough for tiny training runs."""
+    """Three 40-frame traversals 10 m apart: 24-frame train blocks, enough for tiny training runs."""
     root = tmp_path / "route"
     for seed, name in enumerate(["day", "day_offset", "night"]):
-        write_generic_traversal(root / name, 40, seed)
+        write_generic_traversal(root / name, 40, seed, spacing=10.0)
     return root
 
 

@@ -1,7 +1,24 @@
-"""Contiguous temporal blocks per traversal, as in the paper: the first 60 % of a traversal
-trains, the next 20 % validates, the last 20 % tests. A guard gap of at least the positive
-window is dropped before each later block, so no two frames within the window fall into two
-different blocks and adaptation never sees a near-duplicate of a test frame."""
+"""Contiguous blocks per traversal, as in the paper: the first 60 % of a traversal trains, the
+next 20 % validates, the last 20 % tests (``data.splits``). Two rules keep the blocks honest.
+
+Where the blocks are cut. A traversal with positions is cut by the fraction of the distance
+travelled along it (arc length), one without by the fraction of its frames. Two passes of a
+route at different speeds hold different numbers of frames per metre, so frame fractions would
+end the database's train block and the query's at different places, and test queries near the
+boundary would lose their true matches to the other traversal's val block. Arc-length fractions
+cut both passes at the same places along the route. Traversals without positions are matched by
+index (frame i of one is place i of the other, e.g. Gardens Point), so there frame fractions
+already cut at the same places.
+
+What is dropped between blocks (the guard). Before each block after the first, ``guard`` frames
+are dropped so no +-window positive pair straddles two blocks. With positions, a later block
+also drops every frame within ``guard_m`` metres of a frame kept in an earlier block: the
+actual distance, not the distance travelled, so a robot that stands still at a boundary or
+loops back to an earlier stretch cannot put a test place within the match radius of a frame
+that adaptation trained on. ``guard_m`` should be at least the match radius (``adapt.build``
+makes ``data.radius_m`` the default). Later blocks may then have holes where the route revisits
+earlier places; the train block, always first, stays contiguous for the +-k positives and clips.
+"""
 
 from __future__ import annotations
 
@@ -12,19 +29,58 @@ import numpy as np
 from adapt.errors import ConfigError
 
 SPLITS = ("train", "val", "test")
+_PAIRS_PER_CHUNK = 4_000_000  # distance-matrix entries computed at once (~64 MB)
 
 
-def split_blocks(n: int, fractions: Sequence[float], guard: int) -> dict[str, np.ndarray]:
-    """Frame indices of each block of an n-frame traversal, plus ``all``."""
+def arc_length(positions: np.ndarray) -> np.ndarray:
+    """(N,) metres travelled from the first frame to each frame."""
+    steps = np.hypot(*np.diff(np.asarray(positions, dtype=np.float64), axis=0).T)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def _bounds(n: int, fractions: Sequence[float], positions: np.ndarray | None) -> np.ndarray:
+    """Start of each block and the end of the last: by frame count, or by arc length."""
+    cum = np.cumsum([0.0, *fractions])
+    s = None if positions is None else arc_length(positions)
+    if s is None or s[-1] == 0:  # a traversal that never moves has no distance to share out
+        bounds = np.rint(cum * n).astype(int)
+    else:
+        bounds = np.searchsorted(s, cum * s[-1] - 1e-9, side="left")
+    bounds[0], bounds[-1] = 0, n
+    return bounds
+
+
+def _farther_than(points: np.ndarray, others: np.ndarray, metres: float) -> np.ndarray:
+    """Mask of ``points`` whose distance to every one of ``others`` exceeds ``metres``."""
+    out = np.empty(len(points), dtype=bool)
+    rows = max(1, _PAIRS_PER_CHUNK // max(1, len(others)))
+    for s in range(0, len(points), rows):
+        d2 = ((points[s : s + rows, None, :] - others[None, :, :]) ** 2).sum(-1)
+        out[s : s + rows] = d2.min(axis=1) > metres**2
+    return out
+
+
+def split_blocks(
+    n: int, fractions: Sequence[float], guard: int, positions: np.ndarray | None = None, guard_m: float = 0.0
+) -> dict[str, np.ndarray]:
+    """Frame indices of each block of an n-frame traversal, plus ``all``; ``positions`` (N, 2)
+    metres switch to arc-length cuts and the ``guard_m`` metric guard (module docstring)."""
     if len(fractions) != 3 or any(f < 0 for f in fractions) or abs(sum(fractions) - 1.0) > 1e-6:
         raise ConfigError(f"data.splits: expected three non-negative fractions summing to 1, got {list(fractions)}")
     if guard < 0:
         raise ConfigError(f"data.guard: must be >= 0, got {guard}")
-    bounds = np.rint(np.cumsum([0.0, *fractions]) * n).astype(int)
-    bounds[-1] = n
-    blocks = {}
+    if guard_m < 0:
+        raise ConfigError(f"data.guard_m: must be >= 0, got {guard_m}")
+    if positions is not None and len(positions) != n:
+        raise ConfigError(f"split_blocks: {len(positions)} positions for {n} frames")
+    bounds = _bounds(n, fractions, positions)
+    blocks, earlier = {}, np.empty(0, dtype=np.int64)
     for i, name in enumerate(SPLITS):
         start = bounds[i] + (guard if i > 0 else 0)
-        blocks[name] = np.arange(min(start, bounds[i + 1]), bounds[i + 1])
+        block = np.arange(min(start, bounds[i + 1]), bounds[i + 1])
+        if positions is not None and guard_m > 0 and len(earlier) and len(block):
+            block = block[_farther_than(positions[block], positions[earlier], guard_m)]
+        blocks[name] = block
+        earlier = np.concatenate([earlier, block])
     blocks["all"] = np.arange(n)
     return blocks

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from tabulate import tabulate
 
-from adapt.data.splits import split_blocks
+from adapt.build import cut_block
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.evaluate import evaluate
 from adapt.evaluation.run import eval_options
@@ -36,9 +36,7 @@ def evaluate_route(store: RouteStore, query: str, database: str, split: str | No
             f"or equal lengths (they have {len(route.traversal(query))} and {len(route.traversal(database))} frames)"
         )
     split = split or cfg.eval.split
-    guard = cfg.data.window if cfg.data.guard < 0 else cfg.data.guard
-    q, db = (route.traversal(n) for n in (query, database))
-    q, db = (t.subset(split_blocks(len(t), cfg.data.splits, guard)[split]) for t in (q, db))
+    q, db = (cut_block(route.traversal(n), cfg.data, split) for n in (query, database))
     if not len(q) or not len(db):
         raise ConfigError(f"--split {split}: the block is empty (data.splits={list(cfg.data.splits)})")
     extract, search = eval_options(cfg)

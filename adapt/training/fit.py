@@ -23,7 +23,6 @@ import torch
 
 from adapt import build
 from adapt.config import Config, to_yaml
-from adapt.data.splits import split_blocks
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.run import evaluate_and_save
 from adapt.runs import prepare_run_dir, read_json, seed_everything
@@ -63,12 +62,7 @@ def _check(cfg: Config, stages: list[Stage], head: torch.nn.Module) -> None:
 
 def train_traversals(route, cfg: Config):
     names = cfg.train.traversals or tuple(route.traversals)
-    guard = cfg.data.window if cfg.data.guard < 0 else cfg.data.guard
-    cut = []
-    for name in names:
-        t = route.traversal(name)
-        cut.append(t.subset(split_blocks(len(t), cfg.data.splits, guard)["train"]))
-    return cut
+    return [build.cut_block(route.traversal(name), cfg.data, "train") for name in names]
 
 
 @torch.no_grad()

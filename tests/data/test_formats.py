@@ -23,9 +23,9 @@ def test_generic_reader_with_poses(generic_route):
     night = route.traversal("night")
     assert len(night) == 30 and night.condition == "night"
     assert night.positions.shape == (30, 2) and night.timestamps[1] == pytest.approx(0.1)
-    # 1 m spacing, 0.5 m lateral offset between passes, 25 m default radius -> wide windows
+    # 10 m spacing, 0.5 m lateral offset between passes, 25 m default radius -> +-2 frames
     pos = route.positives(route.traversal("day_offset"), route.traversal("day"))
-    assert 10 in pos[10] and len(pos[0]) > 1
+    assert pos[10].tolist() == [8, 9, 10, 11, 12] and pos[0].tolist() == [0, 1, 2]
 
 
 def test_generic_reader_without_poses_falls_back_to_index(tmp_path):

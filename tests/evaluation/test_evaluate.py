@@ -42,7 +42,8 @@ def test_eval_writes_run_directory(generic_route, tmp_path, capsys):
 def test_test_split_only_sees_test_blocks(generic_route, tmp_path):
     assert main(eval_args(generic_route, tmp_path, "name=r2", "eval.save_top_k=3", "eval.recall_ks=[1,2]")) == 0
     rows = pd.read_json(tmp_path / "runs" / "r2" / "per_query.jsonl", lines=True)
-    # 30 frames: test block starts at 24 + guard 3 -> ids 27..29
+    # 30 frames 10 m apart: the test block starts at 24 and the 3-frame guard drops 24..26
+    # (the 25 m guard alone would drop 24 and 25) -> ids 27..29
     assert sorted(set(rows.query_id)) == [27, 28, 29]
     assert all(min(ids) >= 27 for ids in rows.top_ids)
 
