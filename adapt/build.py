@@ -83,6 +83,16 @@ def cut_block(t: Traversal, d: DataConfig, split: str) -> Traversal:
     return t.subset(split_of(t, d)[split])
 
 
+def data_summary(d: DataConfig):
+    """``adapt data show``: the route of ``data.*``, its traversals' blocks and ground-truth
+    coverage (``adapt.data.summary``)."""
+    from adapt.data.summary import summarize
+
+    route = build_route(d)
+    blocks = {name: split_of(t, d) for name, t in route.traversals.items()}
+    return route, *summarize(route, blocks, d.database, d.queries)
+
+
 def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversal, list[Traversal]]:
     """The database and query traversals of ``data.*``, cut to the temporal block ``split``."""
     names = [d.database, *d.queries]

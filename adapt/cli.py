@@ -31,6 +31,35 @@ def cmd_config_show(args) -> int:
     return 0
 
 
+def _block(b) -> str:
+    return f"{b.first}-{b.last} ({b.frames})" if b.frames else "empty"
+
+
+def cmd_data_show(args) -> int:
+    from adapt.build import data_summary
+    from adapt.config import load_config
+
+    path, overrides = _split_config(args)
+    d = load_config(path, overrides).data
+    route, traversals, pairs = data_summary(d)
+    print(f"route {route.name} ({d.format} at {d.root}); splits {'/'.join(f'{f:g}' for f in d.splits)}")
+    for t in traversals:
+        print(f"{t.name}: {t.frames} frames, {t.first} .. {t.last}; order: {t.order}")
+        step = f"  time step median {t.time_step[0]:.4g}, max {t.time_step[1]:.4g} {t.time_unit}"
+        if t.distance_step is not None:
+            step += f"; distance step median {t.distance_step[0]:.3g} m, max {t.distance_step[1]:.3g} m"
+        print(step)
+        blocks = ", ".join(f"{k} {_block(b)}" for k, b in t.blocks.items())
+        print(f"  blocks (frame index, count): {blocks}; guard dropped {t.guard_dropped}")
+    print("ground truth: queries with at least one true match in the database")
+    for p in pairs:
+        print(
+            f"  {p.query} -> {p.database} ({p.rule}): all {p.coverage:.1%} ({p.covered}/{p.queries}), "
+            f"test blocks {p.test_coverage:.1%} ({p.test_covered}/{p.test_queries})"
+        )
+    return 0
+
+
 def cmd_eval(args) -> int:
     from adapt.config import load_config
     from adapt.evaluation.run import run_eval
@@ -132,6 +161,12 @@ def build_parser() -> argparse.ArgumentParser:
     show = csub.add_parser("show", help="print the resolved config as YAML")
     _config_args(show)
     show.set_defaults(func=cmd_config_show)
+
+    p = sub.add_parser("data", help="dataset tools")
+    dsub = p.add_subparsers(dest="data_command", required=True)
+    show = dsub.add_parser("show", help="what the reader read: frames, order, steps, split blocks, ground-truth coverage")
+    _config_args(show)
+    show.set_defaults(func=cmd_data_show)
 
     p = sub.add_parser("synth", help="render the procedural route world")
     p.add_argument("--out", required=True, help="output folder (generic traversal format)")
