@@ -68,7 +68,7 @@ def write_generic(root: Path, n: int = 30) -> Path:
 
 def write_robotcar(root: Path, n: int = 30) -> Path:
     """Two traversals, images every 1/16 s, an INS csv in metres along ``l_route``."""
-    for seed, trav in enumerate(("2014-12-09", "2014-12-16")):
+    for seed, trav in enumerate(("2014-12-09-13-21-02", "2014-12-16-18-44-24")):
         t0 = 1_418_000_000_000_000 + seed * 10**12
         stamps = [t0 + round(i * 1e6 / HZ) for i in range(n)]
         for i, s in enumerate(stamps):
