@@ -43,10 +43,13 @@ class DataConfig:
     # frames dropped before each block after the first so no positive pair straddles two
     # blocks; -1 means "data.window"
     guard: int = -1
-    # network input size (height, width); frames are resized to it
+    # network input size (height, width); frames are resized with their aspect ratio kept and
+    # centre-cropped to it, never squashed (an image_size of the frames' own aspect ratio keeps
+    # the whole view)
     image_size: tuple[int, int] = (224, 224)
-    # image_size / crop_ratio is the resize before a centre crop to image_size: 1.0 resizes
-    # straight to image_size (VPR-Bench); 0.875 is the paper's resize 256 + centre crop 224
+    # in (0, 1]: frames are resized to just cover image_size / crop_ratio, then centre-cropped
+    # to image_size; 1.0 crops only what the aspect ratio forces, 0.875 is the paper's resize
+    # 256 + centre crop 224
     crop_ratio: float = 1.0
     # what to do with an undecodable image: error (stop, naming it) or skip (drop and count)
     on_bad_image: Literal["error", "skip"] = "error"

@@ -39,8 +39,9 @@ class ExtractOptions:
 
 
 # bump when inference_forward's arithmetic changes (bf16 weights instead of autocast was 2):
-# descriptors of the same weights then differ in their last bits and may flip a near-tie
-FORWARD_VERSION = 2
+# descriptors of the same weights then differ in their last bits and may flip a near-tie;
+# and when the eval transform changes (3: aspect-keeping resize and centre crop, no squash)
+FORWARD_VERSION = 3
 
 
 def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0) -> str:

@@ -13,6 +13,7 @@ import torch
 from tqdm import tqdm
 
 from adapt.data.images import FrameDataset
+from adapt.evaluation.extract import FORWARD_VERSION
 from adapt.utils.device import autocast
 from adapt.utils.io import atomic_path
 
@@ -47,7 +48,7 @@ class FeatureCache:
         shape = (len(frames), 1 + h * w, backbone.embed_dim)
         path = None
         if disk_dir:
-            key = hashlib.sha1(json.dumps([fingerprint, list(size), crop_ratio, precision, [str(f) for f in frames]]).encode())
+            key = hashlib.sha1(json.dumps([fingerprint, list(size), crop_ratio, precision, FORWARD_VERSION, [str(f) for f in frames]]).encode())
             path = Path(disk_dir) / f"{key.hexdigest()}.f16"
             if path.is_file() and path.stat().st_size == np.prod(shape) * 2:
                 return cls(np.memmap(path, dtype=np.float16, mode="r", shape=shape), (h, w))
