@@ -18,21 +18,35 @@ def _mlp(dim: int, hidden: int, out: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(nn.Linear(dim, hidden), Dropout(dropout), nn.ReLU(), nn.Linear(hidden, out))
 
 
-def salad_log_marginals(n: int, clusters: int, dustbin_floor: float) -> tuple[torch.Tensor, torch.Tensor]:
+def salad_log_marginals(
+    n: int, clusters: int, dustbin_floor: float, few_patches: str = "floor", min_share: float = 0.36
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Log-masses of the m clusters plus dustbin (m + 1,) and of the n patches (n,).
 
-    Every patch carries one unit of mass and must place all of it. The dustbin takes the
-    excess ``max(n - m, dustbin_floor)`` and the m clusters share the rest equally, so the two
-    sides always have the same total n. For n > m this is exactly SALAD (each cluster holds
-    one patch's worth, the dustbin n - m). The public reference uses n - m unconditionally,
-    which is log of zero or of a negative number once n <= m (e.g. 196 ViT-S/16 patches at
-    224 px with the paper's 256 clusters); here the clusters then hold (n - floor) / m each:
-    with no excess there is nothing to discard, and the floor keeps the dustbin's
-    log-marginal finite.
+    Every patch carries one unit of mass and must place all of it, so the bins' masses sum to
+    n. For n > m this is exactly SALAD: each cluster holds one patch's worth and the dustbin
+    the excess n - m, a share (n - m) / n of the total. The public reference uses n - m
+    unconditionally, which is log of zero or of a negative number once n <= m (e.g. 196
+    ViT-S/16 patches at 224 px with the paper's 256 clusters). Then ``few_patches`` decides:
+
+    - ``floor``: the dustbin keeps only ``dustbin_floor`` patch units, which keeps its
+      log-marginal finite; with no excess there is in effect nothing to discard, and the
+      clusters hold (n - floor) / m each;
+    - ``proportional``: the dustbin keeps the share ``min_share`` of the n units, the clusters
+      (1 - min_share) n / m each, so uninformative patches can still be discarded.
     """
     if not 0 < dustbin_floor < 1:
         raise ValueError(f"dustbin_floor must lie in (0, 1) patch units, got {dustbin_floor}")
-    dustbin = max(n - clusters, dustbin_floor)
+    if few_patches not in ("floor", "proportional"):
+        raise ValueError(f"few_patches must be floor or proportional, got {few_patches!r}")
+    if not 0 < min_share < 1:
+        raise ValueError(f"min_share must lie in (0, 1), got {min_share}")
+    if n > clusters:
+        dustbin = float(n - clusters)
+    elif few_patches == "floor":
+        dustbin = dustbin_floor
+    else:
+        dustbin = min_share * n
     capacity = (n - dustbin) / clusters
     log_bins = torch.full((clusters + 1,), math.log(capacity))
     log_bins[-1] = math.log(dustbin)
@@ -63,6 +77,8 @@ class SALAD(nn.Module):
         sinkhorn_reg: float = 1.0,
         dustbin_init: float = 1.0,
         dustbin_floor: float = 1e-3,
+        few_patches: str = "floor",
+        dustbin_min_share: float = 0.36,
     ):
         super().__init__()
         self.clusters = clusters
@@ -71,6 +87,8 @@ class SALAD(nn.Module):
         self.sinkhorn_iters = sinkhorn_iters
         self.sinkhorn_reg = sinkhorn_reg
         self.dustbin_floor = dustbin_floor
+        self.few_patches = few_patches
+        self.dustbin_min_share = dustbin_min_share
         self.score = _mlp(dim, hidden, clusters, dropout)
         self.local = _mlp(dim, hidden, cluster_dim, dropout)
         self.token = nn.Sequential(nn.Linear(dim, hidden), nn.ReLU(), nn.Linear(hidden, token_dim))
@@ -85,7 +103,7 @@ class SALAD(nn.Module):
         b, n, _ = patches.shape
         scores = self.score(patches).float()
         scores = torch.cat([scores, self.dustbin.float().expand(b, n, 1)], dim=-1)
-        log_bins, log_patches = salad_log_marginals(n, self.clusters, self.dustbin_floor)
+        log_bins, log_patches = salad_log_marginals(n, self.clusters, self.dustbin_floor, self.few_patches, self.dustbin_min_share)
         # bins as rows and patches as columns: Sinkhorn ends on the column step, so every
         # patch's mass is placed exactly while the bin capacities hold approximately
         log_plan = sinkhorn(

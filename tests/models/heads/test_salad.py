@@ -14,6 +14,15 @@ def tiny(dim=16, clusters=6, **kw):
     return SALAD(dim, clusters=clusters, **kw).eval()
 
 
+def naive_bin_masses(n, m, mode, floor=1e-3, min_share=0.36):
+    """The marginals spelled out: SALAD's (one patch per cluster, the excess n - m to the
+    dustbin) when n > m, else the dustbin's floor or its fixed share of the n units."""
+    if n > m:
+        return [1.0] * m + [float(n - m)]
+    dustbin = floor if mode == "floor" else min_share * n
+    return [(n - dustbin) / m] * m + [dustbin]
+
+
 def naive_salad(head, patches, cls, floor=1e-3):
     """Loops over patches and clusters in float64: scores with a dustbin column, exp-space
     Sinkhorn with rows = clusters + dustbin and columns = patches, then per-cluster sums."""
@@ -29,8 +38,7 @@ def naive_salad(head, patches, cls, floor=1e-3):
         for k in range(m + 1):
             for i in range(n):
                 g[k, i] = math.exp((s[b, i, k] if k < m else dust) / head.sinkhorn_reg)
-        dustbin = max(n - m, floor)
-        rows = [(n - dustbin) / m] * m + [dustbin]
+        rows = naive_bin_masses(n, m, head.few_patches, floor, head.dustbin_min_share)
         u, v = np.ones(m + 1), np.ones(n)
         for _ in range(head.sinkhorn_iters):
             for k in range(m + 1):
@@ -46,10 +54,11 @@ def naive_salad(head, patches, cls, floor=1e-3):
     return np.stack(out)
 
 
+@pytest.mark.parametrize("mode", ["floor", "proportional"])
 @pytest.mark.parametrize("n, m", [(10, 6), (4, 6), (6, 6)])
-def test_matches_naive_loops(n, m):
+def test_matches_naive_loops(n, m, mode):
     torch.manual_seed(0)
-    head = tiny(clusters=m)
+    head = tiny(clusters=m, few_patches=mode)
     with torch.no_grad():
         head.dustbin.fill_(0.4)
     patches, cls = torch.randn(2, n, 16), torch.randn(2, 16)
@@ -123,3 +132,60 @@ def test_gradients_reach_trainable_backbone_blocks_only():
 def test_rejects_bad_dustbin_floor():
     with pytest.raises(ValueError, match="dustbin_floor"):
         salad_log_marginals(4, 8, 0.0)
+
+
+@pytest.mark.parametrize("mode", ["floor", "proportional"])
+@pytest.mark.parametrize("n, m", [(400, 256), (7, 6), (256, 256), (196, 256), (1, 64)])
+def test_marginals_against_naive_masses(n, m, mode):
+    log_bins, log_patches = salad_log_marginals(n, m, 1e-3, mode, 0.36)
+    want = naive_bin_masses(n, m, mode)
+    np.testing.assert_allclose(log_bins.exp().double().numpy(), want, rtol=1e-5)
+    assert math.isclose(sum(want), n) and torch.equal(log_patches, torch.zeros(n))
+    if n <= m and mode == "proportional":
+        assert math.isclose(want[-1] / n, 0.36)
+
+
+def test_modes_agree_with_the_reference_when_patches_outnumber_clusters():
+    for n, m in [(400, 256), (257, 256), (529, 64)]:
+        floor, proportional = salad_log_marginals(n, m, 1e-3, "floor"), salad_log_marginals(n, m, 1e-3, "proportional")
+        torch.testing.assert_close(floor[0], proportional[0], rtol=0, atol=0)
+        torch.testing.assert_close(floor[0].exp(), torch.tensor([1.0] * m + [n - m]))
+
+
+@pytest.mark.parametrize("mode", ["floor", "proportional"])
+@pytest.mark.parametrize("n, m", [(12, 8), (8, 8), (5, 8)])
+def test_plan_sums_match_the_marginals(n, m, mode):
+    torch.manual_seed(1)
+    head = tiny(clusters=m, few_patches=mode, sinkhorn_iters=300)
+    _, plan = head(torch.randn(2, n, 16), torch.randn(2, 16), (1, n), return_plan=True)
+    # each patch places its unit mass (rows), each bin receives its naive mass (columns)
+    torch.testing.assert_close(plan.sum(-1), torch.ones(2, n))
+    want = torch.tensor(naive_bin_masses(n, m, mode)).expand(2, m + 1)
+    torch.testing.assert_close(plan.sum(1), want, atol=1e-4, rtol=0)
+
+
+def test_build_warns_naming_n_and_m(caplog):
+    from adapt.build import build_head, build_model
+    from adapt.config import load_config
+
+    base = ["head.name=salad", "head.clusters=256", "model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none"]
+    with caplog.at_level("WARNING", logger="adapt.build"):
+        build_model(load_config(None, base))
+    assert "n = 196 patches per image <= m = 256 clusters" in caplog.text
+    assert "dustbin_when_few_patches=floor" in caplog.text and "no dustbin" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="adapt.build"):
+        build_head(load_config(None, [*base, "head.dustbin_when_few_patches=proportional"]).head, 384, patches=196)
+    assert "n = 196 patches per image <= m = 256 clusters" in caplog.text and "keeps 36% of the mass (70.6 patches)" in caplog.text
+    caplog.clear()
+    # 320 px: 400 patches, SALAD is the reference's and nothing is said
+    with caplog.at_level("WARNING", logger="adapt.build"):
+        model, _ = build_model(load_config(None, [*base, "data.image_size=[320,320]"]))
+    assert "SALAD" not in caplog.text and model.head.clusters == 256
+
+
+def test_rejects_bad_few_patch_settings():
+    with pytest.raises(ValueError, match="few_patches"):
+        salad_log_marginals(4, 8, 1e-3, "none")
+    with pytest.raises(ValueError, match="min_share"):
+        salad_log_marginals(4, 8, 1e-3, "proportional", 1.0)
