@@ -32,8 +32,9 @@ def lookup(registry: Mapping, name: str, key: str):
     return registry[name]
 
 
-def build_head(h: HeadConfig, dim: int) -> nn.Module:
-    """Aggregation head for a backbone of width ``dim``."""
+def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module:
+    """Aggregation head for a backbone of width ``dim`` giving ``patches`` tokens per image
+    (when known, SALAD warns where they are too few for its dustbin)."""
     cls = lookup(HEADS, h.name, "head.name")
     if h.name == "gem":
         return cls(dim, p=h.gem_p, learn_p=h.gem_learn_p)
@@ -47,7 +48,13 @@ def build_head(h: HeadConfig, dim: int) -> nn.Module:
             sinkhorn_iters=h.sinkhorn_iters,
             sinkhorn_reg=h.sinkhorn_reg,
             dustbin_init=h.dustbin_init,
+            few_patches=h.dustbin_when_few_patches,
+            dustbin_min_share=h.dustbin_min_share,
         )
+        if not 0 < h.dustbin_min_share < 1:
+            raise ConfigError(f"head.dustbin_min_share: must lie in (0, 1), got {h.dustbin_min_share}")
+        if patches is not None and patches <= h.clusters:
+            warn_few_patches(h, patches)
         if h.name == "crisalad":
             if h.cluster_dim % h.cross_heads:
                 raise ConfigError(f"head.cross_heads ({h.cross_heads}) must divide head.cluster_dim ({h.cluster_dim})")
@@ -58,6 +65,21 @@ def build_head(h: HeadConfig, dim: int) -> nn.Module:
     if h.name == "vlad":
         return cls(dim, clusters=h.vlad_clusters, normalize_input=h.normalize_patches)
     return cls(dim)
+
+
+def warn_few_patches(h: HeadConfig, n: int) -> None:
+    """Say out loud that SALAD departs from the reference here, and how."""
+    m = h.clusters
+    if h.dustbin_when_few_patches == "floor":
+        how = "the dustbin gets only a 0.001-patch floor, so in effect there is no dustbin"
+    else:
+        share = h.dustbin_min_share
+        how = f"the dustbin keeps {share:.0%} of the mass ({share * n:.1f} patches), each cluster {(1 - share) * n / m:.2f} patch"
+    log.warning(
+        "SALAD with n = %d patches per image <= m = %d clusters: the reference SALAD's dustbin mass n - m = %d "
+        "is no mass; head.dustbin_when_few_patches=%s: %s",
+        n, m, n - m, h.dustbin_when_few_patches, how,
+    )
 
 
 def build_route(d: DataConfig) -> Route:
@@ -86,11 +108,14 @@ def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversa
     return cut[0], cut[1:]
 
 
-def build_backbone(m: ModelConfig) -> tuple[ViTBackbone, str]:
-    """The ViT and a label saying where its weights came from (for tables and run metadata)."""
+def build_backbone(m: ModelConfig, drop_path: float = 0.0) -> tuple[ViTBackbone, str]:
+    """The ViT and a label saying where its weights came from (for tables and run metadata).
+    ``drop_path`` is timm's stochastic-depth rate; it acts in train mode only."""
     import timm
 
-    kwargs = dict(pretrained=False, num_classes=0, dynamic_img_size=True)
+    if not 0 <= drop_path < 1:
+        raise ConfigError(f"train.drop_path: must lie in [0, 1), got {drop_path}")
+    kwargs = dict(pretrained=False, num_classes=0, dynamic_img_size=True, drop_path_rate=drop_path)
     if m.depth:
         kwargs["depth"] = m.depth
     try:
@@ -119,15 +144,59 @@ def build_backbone(m: ModelConfig) -> tuple[ViTBackbone, str]:
 
 
 def build_model(cfg: Config) -> tuple[VPRModel, str]:
-    backbone, source = build_backbone(cfg.model)
-    head = build_head(cfg.head, backbone.embed_dim)
+    """Backbone (with the student's drop path, inactive in eval mode) and retrieval head for
+    inputs of ``data.image_size``."""
+    backbone, source = build_backbone(cfg.model, cfg.train.drop_path)
+    grid = backbone.grid(*cfg.data.image_size)
+    head = build_head(cfg.head, backbone.embed_dim, patches=grid[0] * grid[1])
     return VPRModel(backbone, head), source
 
 
-def build_dino_head(t: TrainConfig, dim: int) -> nn.Module:
-    from adapt.models.dino_head import DINOHead
+def _local_checkpoint(m: ModelConfig) -> bool:
+    return m.weights not in ("auto", "timm", "none")
 
-    return DINOHead(dim, t.dino_out_dim, t.dino_hidden, t.dino_bottleneck, norm_last_layer=t.norm_last_layer)
+
+def build_dino_head(t: TrainConfig, m: ModelConfig, dim: int) -> nn.Module:
+    """The DINO head, started from the head of the ``model.weights`` checkpoint where it has
+    one (``train.dino_head``); widths left at 0 and ``norm_last_layer=auto`` follow it."""
+    from adapt.models.dino_head import DINOHead
+    from adapt.models.weights import HeadCheckpoint, read_head_checkpoint
+
+    ckpt = read_head_checkpoint(m.weights) if _local_checkpoint(m) else HeadCheckpoint(None, {}, None, "")
+    if t.dino_head == "checkpoint" and ckpt.state is None:
+        raise ConfigError(f"train.dino_head=checkpoint: model.weights={m.weights} holds no DINO head")
+    use = ckpt.state is not None and t.dino_head != "fresh"
+    widths = {"out_dim": t.dino_out_dim, "hidden": t.dino_hidden, "bottleneck": t.dino_bottleneck}
+    defaults = {"out_dim": 65536, "hidden": 2048, "bottleneck": 256}
+    layers = 3
+    if use:
+        if ckpt.dims["in_dim"] != dim:
+            raise DataError(f"model.weights: {m.weights}: its DINO head takes {ckpt.dims['in_dim']}-d input, the backbone gives {dim}")
+        for key, value in widths.items():
+            theirs = ckpt.dims[key]
+            if value and value != theirs and not (key == "hidden" and ckpt.dims["layers"] == 1):
+                raise ConfigError(
+                    f"train.dino_{key}={value}, but the DINO head in {m.weights} has {key} {theirs} "
+                    f"(out_dim {ckpt.dims['out_dim']}, hidden {ckpt.dims['hidden']}, bottleneck {ckpt.dims['bottleneck']}); "
+                    f"leave train.dino_{key} at 0 to follow it, or set train.dino_head=fresh"
+                )
+        widths = {k: ckpt.dims[k] or defaults[k] for k in widths}
+        layers = ckpt.dims["layers"]
+    else:
+        widths = {k: v or defaults[k] for k, v in widths.items()}
+    if t.norm_last_layer == "auto":
+        norm = True if ckpt.norm_last_layer is None else ckpt.norm_last_layer
+        why = f"from the checkpoint's {ckpt.norm_source}" if ckpt.norm_last_layer is not None else "the default without a checkpoint"
+    else:
+        norm, why = t.norm_last_layer, "train.norm_last_layer"
+    head = DINOHead(dim, widths["out_dim"], widths["hidden"], widths["bottleneck"], layers=layers, norm_last_layer=norm)
+    if use:
+        head.load_state_dict(ckpt.state)
+    log.info(
+        "DINO head %s: out_dim %d, hidden %d, bottleneck %d, norm_last_layer %s (%s)",
+        f"from {m.weights}" if use else "newly initialised", widths["out_dim"], widths["hidden"], widths["bottleneck"], norm, why,
+    )
+    return head
 
 
 def build_multicrop(t: TrainConfig):

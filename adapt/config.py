@@ -91,6 +91,15 @@ class HeadConfig:
     sinkhorn_reg: float = 1.0
     # initial value of the learnable SALAD dustbin score
     dustbin_init: float = 1.0
+    # SALAD's dustbin holds n - m of the n patch masses, which is no mass once the n patches
+    # per image are <= the m clusters (196 patches at 224 px /16 vs the paper's 256): floor
+    # gives it a 0.001-patch floor, so in effect there is no dustbin | proportional gives it
+    # dustbin_min_share of the mass; for n > m both are the reference SALAD
+    dustbin_when_few_patches: Literal["floor", "proportional"] = "floor"
+    # the dustbin's share of the mass under proportional when n <= m: 0.36 is the share
+    # (400 - 256) / 400 it has at 320 px /16 with 256 clusters, the paper's nearest setting
+    # where SALAD is the reference's, so the same fraction of an image can be discarded
+    dustbin_min_share: float = 0.36
     # CriSALAD cross-image transformer encoder layers (CricaVPR uses 2)
     cross_layers: int = 2
     # CriSALAD attention heads; must divide cluster_dim
@@ -198,12 +207,23 @@ class TrainConfig:
     local_size: int = 112
     global_scale: tuple[float, float] = (0.4, 1.0)
     local_scale: tuple[float, float] = (0.05, 0.4)
-    # DINO projection head: output prototypes (65536 as in DINO; 4096 is the CPU option,
-    # see reports/bench/heads.md), hidden and bottleneck widths, weight-normalised last layer
-    dino_out_dim: int = 65536
-    dino_hidden: int = 2048
-    dino_bottleneck: int = 256
-    norm_last_layer: bool = True
+    # stochastic depth of the student's ViT (DINO and DoRA train ViT-S with 0.1); the EMA
+    # teacher and every evaluation run in eval mode, without it
+    drop_path: float = 0.1
+    # DINO projection head to start distillation from: auto (the head of model.weights when
+    # that checkpoint has one, as DINO/DoRA training checkpoints do, else a new one) |
+    # checkpoint (the checkpoint's head; an error if it has none) | fresh (a new head)
+    dino_head: Literal["auto", "checkpoint", "fresh"] = "auto"
+    # DINO head output prototypes, hidden and bottleneck widths; 0 follows the checkpoint's
+    # head, or DINO's 65536 / 2048 / 256 for a new one (4096 prototypes is the CPU option, see
+    # reports/bench/heads.md); a set width that differs from the checkpoint's is an error
+    dino_out_dim: int = 0
+    dino_hidden: int = 0
+    dino_bottleneck: int = 0
+    # weight-normalised last layer with magnitudes fixed at 1 (DINO ViT-S/16: true, DoRA
+    # ViT-S: false); auto follows the checkpoint (its training args, else its head's
+    # magnitudes) and is true without one
+    norm_last_layer: Literal["auto", True, False] = "auto"
     # DINO temperatures: the teacher's warms up linearly over warmup_teacher_temp_epochs
     student_temp: float = 0.1
     teacher_temp: float = 0.04
@@ -341,7 +361,8 @@ def _coerce(tp, value, key: str):
             except yaml.YAMLError:
                 fail()
     if origin is Literal:
-        if value not in typing.get_args(tp):
+        # by type as well as value: 1 == True, but norm_last_layer=1 is not a boolean
+        if not any(value == a and type(value) is type(a) for a in typing.get_args(tp)):
             raise ConfigError(f"{key}: expected one of {_type_name(tp)}, got {value!r}")
         return value
     if origin is tuple:

@@ -1,5 +1,6 @@
 """Loading backbone weights the real ways: timm pretrained tags through the Hugging Face hub
-cache, and local DINO / DoRA / DINOv2 / timm checkpoints (.pth, .pt, .safetensors).
+cache, and local DINO / DoRA / DINOv2 / timm checkpoints (.pth, .pt, .safetensors); and the
+DINO projection head of a training checkpoint, so distillation starts from it.
 
 Nothing here unpickles arbitrary objects: ``torch.load(weights_only=True)`` with only
 ``argparse.Namespace`` admitted (DINO and DoRA store their ``args`` in the checkpoint).
@@ -12,6 +13,7 @@ import logging
 import os
 import socket
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -25,6 +27,8 @@ log = logging.getLogger(__name__)
 # the EMA teacher, which is also what they release
 _MODEL_ENTRIES = ("teacher", "student", "model", "state_dict", "module")
 _PREFIXES = ("module.", "backbone.", "encoder.")
+# projection heads beside the backbone: DINO/DoRA "head.", DINOv2 "dino_head."
+_HEAD_PREFIXES = ("head.", "dino_head.")
 
 
 def loud_warning(message: str) -> None:
@@ -33,8 +37,8 @@ def loud_warning(message: str) -> None:
     print(f"\n{bar}\n!! WARNING: {message}\n{bar}\n", file=sys.stderr, flush=True)
 
 
-def read_checkpoint(path: str | os.PathLike) -> dict[str, torch.Tensor]:
-    """Tensors of a local checkpoint, unwrapped from DINO/DoRA training layouts."""
+def _read_object(path: str | os.PathLike) -> dict:
+    """The top-level dict of a local checkpoint (a state dict or a training checkpoint)."""
     path = Path(path)
     if not path.is_file():
         raise DataError(f"model.weights: checkpoint file not found: {path}")
@@ -50,11 +54,19 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, torch.Tensor]:
         raise DataError(f"model.weights: cannot read checkpoint {path}: {str(e).splitlines()[0]}") from None
     if not isinstance(obj, dict):
         raise DataError(f"model.weights: {path} holds a {type(obj).__name__}, not a state dict")
+    return obj
+
+
+def _model_entry(obj: dict) -> dict:
     for entry in _MODEL_ENTRIES:
         if entry in obj and isinstance(obj[entry], dict):
-            obj = obj[entry]
-            break
-    return backbone_state(obj)
+            return obj[entry]
+    return obj
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict[str, torch.Tensor]:
+    """Tensors of a local checkpoint, unwrapped from DINO/DoRA training layouts."""
+    return backbone_state(_model_entry(_read_object(path)))
 
 
 def backbone_state(state: dict) -> dict[str, torch.Tensor]:
@@ -64,7 +76,68 @@ def backbone_state(state: dict) -> dict[str, torch.Tensor]:
         if any(k.startswith(prefix) for k in state):
             # keys outside the prefix (e.g. DINO's "head.*" beside "backbone.*") are not backbone
             state = {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
-    return {k: v for k, v in state.items() if not k.startswith(("head.", "dino_head.", "ibot_head."))}
+    return {k: v for k, v in state.items() if not k.startswith(_HEAD_PREFIXES + ("ibot_head.",))}
+
+
+@dataclass(frozen=True)
+class HeadCheckpoint:
+    """What a checkpoint says about the DINO projection head it was trained with."""
+
+    # adapt.models.dino_head.DINOHead state dict; None when the file holds no head
+    state: dict[str, torch.Tensor] | None
+    # in_dim, hidden, bottleneck, out_dim and layers of that head (empty without one)
+    dims: dict[str, int]
+    # the training args' norm_last_layer, else whether every last-layer magnitude is exactly
+    # 1 (a frozen magnitude never leaves its init), else None
+    norm_last_layer: bool | None
+    # where norm_last_layer came from: "args", "magnitudes" or ""
+    norm_source: str
+
+
+def read_head_checkpoint(path: str | os.PathLike) -> HeadCheckpoint:
+    """The DINO head of a DINO/DoRA training checkpoint (``{'student', 'teacher', 'args', ...}``,
+    the teacher preferred as for the backbone), in DINOHead's parameter names, with the
+    ``norm_last_layer`` it was trained with."""
+    obj = _read_object(path)
+    state, dims = head_state(_model_entry(obj), str(path))
+    args = obj.get("args")
+    norm = getattr(args, "norm_last_layer", None)
+    if isinstance(norm, bool):
+        return HeadCheckpoint(state, dims, norm, "args")
+    if state is not None:
+        return HeadCheckpoint(state, dims, bool((state[_G] == 1).all()), "magnitudes")
+    return HeadCheckpoint(None, {}, None, "")
+
+
+_G = "last_layer.parametrizations.weight.original0"
+_V = "last_layer.parametrizations.weight.original1"
+# old torch.nn.utils.weight_norm names (DINO, DoRA) -> the parametrisation API's (DINOHead)
+_RENAMES = {"last_layer.weight_g": _G, "last_layer.weight_v": _V}
+
+
+def head_state(state: dict, source: str) -> tuple[dict[str, torch.Tensor] | None, dict[str, int]]:
+    """The ``head.*`` (DINO, DoRA) or ``dino_head.*`` (DINOv2) tensors of a model entry renamed
+    to DINOHead's keys, and the head's widths; (None, {}) when there is no DINO head."""
+    state = {k: v for k, v in state.items() if isinstance(v, torch.Tensor)}
+    if state and all(k.startswith("module.") for k in state):
+        state = {k[len("module.") :]: v for k, v in state.items()}
+    prefix = next((p for p in _HEAD_PREFIXES if any(k.startswith(p) for k in state)), None)
+    if prefix is None:
+        return None, {}
+    head = {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
+    if not any(k.startswith(("mlp.", "last_layer.")) for k in head):
+        return None, {}  # e.g. a timm classifier's head.weight / head.bias
+    head = {_RENAMES.get(k, k): v for k, v in head.items()}
+    if any("running_mean" in k for k in head):
+        raise DataError(f"model.weights: {source}: the DINO head has batch norm (use_bn_in_head), which DINOHead does not implement; set train.dino_head=fresh")
+    if "mlp.weight" in head:  # DINO's nlayers=1 head is a bare Linear, not a Sequential
+        head = {k.replace("mlp.", "mlp.0.", 1) if k.startswith("mlp.") else k: v for k, v in head.items()}
+    linears = sorted(int(k.split(".")[1]) for k in head if k.startswith("mlp.") and k.endswith(".weight"))
+    if not linears or linears != list(range(0, 2 * len(linears), 2)) or _G not in head or _V not in head:
+        raise DataError(f"model.weights: {source}: the '{prefix}*' keys are not a DINO head (Linear/GELU MLP and a weight-normalised last layer): {', '.join(sorted(head)[:6])}")
+    first, last, v = head[f"mlp.{linears[0]}.weight"], head[f"mlp.{linears[-1]}.weight"], head[_V]
+    dims = dict(in_dim=first.shape[1], hidden=first.shape[0] if len(linears) > 1 else 0, bottleneck=last.shape[0], out_dim=v.shape[0], layers=len(linears))
+    return head, dims
 
 
 def load_state_into(vit: nn.Module, state: dict[str, torch.Tensor], source: str) -> None:

@@ -95,7 +95,7 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     model, weights = build.build_model(cfg)
     _check(cfg, stages, model.head)
     distill = any(s.distill for s in stages)
-    student = Student(model.backbone, model.head, build.build_dino_head(cfg.train, model.backbone.embed_dim) if distill else None).to(device)
+    student = Student(model.backbone, model.head, build.build_dino_head(cfg.train, cfg.model, model.backbone.embed_dim) if distill else None).to(device)
     teacher = Teacher(student).to(device) if distill else None
     data = TrainFrames(train_traversals(route, cfg))
     run_dir = Path(cfg.out_dir) / cfg.name

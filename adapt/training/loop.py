@@ -139,6 +139,9 @@ class StageRunner:
                 batches, batch_size=None, shuffle=False, num_workers=t.num_workers, generator=torch.Generator().manual_seed(0)
             )
             self.student.train()
+            if not stage.train_backbone:
+                # a frozen backbone computes features, as at evaluation: no drop path
+                self.student.backbone.eval()
             for batch in loader:
                 step = batch["step"]
                 it = epoch * steps + step

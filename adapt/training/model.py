@@ -38,7 +38,9 @@ class Student(nn.Module):
 
 
 class Teacher(nn.Module):
-    """EMA copy of the student's backbone and DINO head; never receives gradients."""
+    """EMA copy of the student's backbone and DINO head; never receives gradients, and is
+    always in eval mode: the student's drop path (and any dropout) must not make the targets
+    random, as DINO's teacher is built without them."""
 
     def __init__(self, student: Student):
         super().__init__()
@@ -46,6 +48,10 @@ class Teacher(nn.Module):
         self.dino_head = copy.deepcopy(student.dino_head)
         for p in self.parameters():
             p.requires_grad_(False)
+        self.eval()
+
+    def train(self, mode: bool = True) -> Teacher:
+        return super().train(False)
 
     @torch.no_grad()
     def forward(self, crops: list[torch.Tensor]) -> list[torch.Tensor]:

@@ -9,7 +9,7 @@ from safetensors.torch import save_file
 
 from adapt.build import build_backbone
 from adapt.config import load_config
-from adapt.errors import DataError
+from adapt.errors import ConfigError, DataError
 
 TINY = ["model.backbone=vit_small_patch16_224", "model.depth=2"]
 
@@ -120,3 +120,117 @@ def test_pickled_code_is_refused(tmp_path, capsys):
     with pytest.raises(DataError, match="cannot read checkpoint"):
         build_backbone(model_cfg(f"model.weights={tmp_path / 'evil.pth'}"))
     assert "pwned" not in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- the DINO head
+
+IN, HIDDEN, BOTTLENECK, OUT = 384, 32, 8, 50
+
+
+def dino_head_tensors(seed, parametrized=False, prefix="head."):
+    """A DINO head as DINO/DoRA save it: Linear/GELU MLP at mlp.0/2/4, then a weight-normed
+    last layer with old-style weight_g (trained magnitudes, not 1) and weight_v."""
+    g = torch.Generator().manual_seed(seed)
+    dims = [IN, HIDDEN, HIDDEN, BOTTLENECK]
+    state = {}
+    for i, (a, b) in enumerate(zip(dims[:-1], dims[1:])):
+        state[f"{prefix}mlp.{2 * i}.weight"] = torch.randn(b, a, generator=g) * 0.1
+        state[f"{prefix}mlp.{2 * i}.bias"] = torch.randn(b, generator=g) * 0.1
+    names = ("parametrizations.weight.original0", "parametrizations.weight.original1") if parametrized else ("weight_g", "weight_v")
+    state[f"{prefix}last_layer.{names[0]}"] = torch.rand(OUT, 1, generator=g) + 0.5
+    state[f"{prefix}last_layer.{names[1]}"] = torch.randn(OUT, BOTTLENECK, generator=g)
+    return state
+
+
+def naive_head(state, x, prefix="head."):
+    """GELU MLP from the saved tensors, L2 normalisation, then W = g * v / ||v|| per row."""
+    for i in (0, 2, 4):
+        x = x @ state[f"{prefix}mlp.{i}.weight"].T + state[f"{prefix}mlp.{i}.bias"]
+        if i < 4:
+            x = torch.nn.functional.gelu(x)
+    x = x / x.norm(dim=-1, keepdim=True)
+    g = state.get(f"{prefix}last_layer.weight_g", state.get(f"{prefix}last_layer.parametrizations.weight.original0"))
+    v = state.get(f"{prefix}last_layer.weight_v", state.get(f"{prefix}last_layer.parametrizations.weight.original1"))
+    w = torch.stack([g[k, 0] * v[k] / v[k].norm() for k in range(v.shape[0])])
+    return x @ w.T
+
+
+def training_checkpoint(tmp_path, norm_last_layer=False, parametrized=False, args=True):
+    teacher, student = tiny_vit(seed=1), tiny_vit(seed=2)
+    teacher_head, student_head = dino_head_tensors(11, parametrized), dino_head_tensors(12, parametrized)
+    ckpt = {
+        "student": {f"module.backbone.{k}": v for k, v in student.state_dict().items()} | {f"module.{k}": v for k, v in student_head.items()},
+        "teacher": {f"module.backbone.{k}": v for k, v in teacher.state_dict().items()} | {f"module.{k}": v for k, v in teacher_head.items()},
+        "optimizer": {},
+        "epoch": 100,
+    }
+    if args:
+        ckpt["args"] = argparse.Namespace(arch="vit_small", patch_size=16, norm_last_layer=norm_last_layer, out_dim=OUT, drop_path_rate=0.1)
+    path = tmp_path / "checkpoint.pth"
+    torch.save(ckpt, path)
+    return path, teacher, teacher_head
+
+
+def dino_head(path, *extra):
+    from adapt.build import build_dino_head
+
+    cfg = load_config(None, [*TINY, f"model.weights={path}", *extra])
+    return build_dino_head(cfg.train, cfg.model, 384)
+
+
+@pytest.mark.parametrize("parametrized", [False, True])
+def test_dino_head_from_training_checkpoint_reproduces_its_outputs(tmp_path, parametrized):
+    path, teacher, saved = training_checkpoint(tmp_path, norm_last_layer=False, parametrized=parametrized)
+    assert_same(build_backbone(model_cfg(f"model.weights={path}"))[0], teacher)
+    head = dino_head(path)
+    x = torch.randn(5, IN)
+    # the teacher's head (not the student's), widths and layers read off the checkpoint
+    torch.testing.assert_close(head(x), naive_head(saved, x), rtol=1e-5, atol=1e-6)
+    assert head.out_dim == OUT and len([m for m in head.mlp if isinstance(m, torch.nn.Linear)]) == 3
+    # norm_last_layer=auto follows the checkpoint's args: trained magnitudes stay trainable
+    assert head.last_layer.parametrizations.weight.original0.requires_grad
+
+
+def test_norm_last_layer_auto_follows_args_then_magnitudes(tmp_path):
+    g = "last_layer.parametrizations.weight.original0"
+    path, _, _ = training_checkpoint(tmp_path, norm_last_layer=True)
+    assert not dict(dino_head(path).named_parameters())[g].requires_grad
+    assert dict(dino_head(path, "train.norm_last_layer=false").named_parameters())[g].requires_grad
+    # no args: magnitudes that left 1 were trained, so the last layer was not normalised
+    path, _, _ = training_checkpoint(tmp_path, args=False)
+    assert dict(dino_head(path).named_parameters())[g].requires_grad
+    # a backbone-only file: a new head, normalised as DINO's default
+    torch.save(tiny_vit().state_dict(), tmp_path / "release.pth")
+    fresh = dino_head(tmp_path / "release.pth")
+    assert fresh.out_dim == 65536 and not dict(fresh.named_parameters())[g].requires_grad
+    with pytest.raises(ConfigError, match=r"train.dino_head=checkpoint: model.weights=.*release.pth holds no DINO head"):
+        dino_head(tmp_path / "release.pth", "train.dino_head=checkpoint")
+    with pytest.raises(ConfigError, match="train.norm_last_layer: expected one of auto | True | False, got 1"):
+        load_config(None, ["train.norm_last_layer=1"])
+
+
+def test_dino_head_widths_follow_the_checkpoint_unless_set(tmp_path):
+    path, _, _ = training_checkpoint(tmp_path)
+    assert dino_head(path, f"train.dino_out_dim={OUT}", f"train.dino_bottleneck={BOTTLENECK}").out_dim == OUT
+    with pytest.raises(ConfigError, match=rf"train.dino_out_dim=4096, but the DINO head in .*checkpoint.pth has out_dim {OUT} \(out_dim {OUT}, hidden {HIDDEN}, bottleneck {BOTTLENECK}\)"):
+        dino_head(path, "train.dino_out_dim=4096")
+    fresh = dino_head(path, "train.dino_out_dim=64", "train.dino_hidden=16", "train.dino_bottleneck=4", "train.dino_head=fresh")
+    assert fresh.out_dim == 64 and torch.equal(fresh.last_layer.parametrizations.weight.original0.detach(), torch.ones(64, 1))
+
+
+def test_dinov2_dino_head_and_timm_classifier(tmp_path):
+    state = {f"backbone.{k}": v for k, v in tiny_vit().state_dict().items()} | dino_head_tensors(3, prefix="dino_head.")
+    state |= {k.replace("dino_head.", "ibot_head."): v for k, v in dino_head_tensors(4, prefix="dino_head.").items()}
+    torch.save({"teacher": state}, tmp_path / "dinov2.pth")
+    x = torch.randn(2, IN)
+    torch.testing.assert_close(dino_head(tmp_path / "dinov2.pth")(x), naive_head(dino_head_tensors(3), x), rtol=1e-5, atol=1e-6)
+    # a classifier's head.weight is not a DINO head: a new one, no error
+    torch.save(tiny_vit().state_dict() | {"head.weight": torch.zeros(10, 384), "head.bias": torch.zeros(10)}, tmp_path / "cls.pth")
+    assert dino_head(tmp_path / "cls.pth").out_dim == 65536
+
+
+def test_batch_norm_heads_are_refused(tmp_path):
+    state = dino_head_tensors(5) | {"head.mlp.1.running_mean": torch.zeros(HIDDEN)}
+    torch.save({"teacher": {f"backbone.{k}": v for k, v in tiny_vit().state_dict().items()} | state}, tmp_path / "bn.pth")
+    with pytest.raises(DataError, match="batch norm"):
+        dino_head(tmp_path / "bn.pth")
