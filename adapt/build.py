@@ -39,6 +39,8 @@ def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module
     if h.name == "gem":
         return cls(dim, p=h.gem_p, learn_p=h.gem_learn_p)
     if h.name in ("salad", "crisalad"):
+        if not 0 < h.dustbin_min_share < 1:
+            raise ConfigError(f"head.dustbin_min_share: must lie in (0, 1), got {h.dustbin_min_share}")
         salad = dict(
             clusters=h.clusters,
             cluster_dim=h.cluster_dim,
@@ -51,8 +53,6 @@ def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module
             few_patches=h.dustbin_when_few_patches,
             dustbin_min_share=h.dustbin_min_share,
         )
-        if not 0 < h.dustbin_min_share < 1:
-            raise ConfigError(f"head.dustbin_min_share: must lie in (0, 1), got {h.dustbin_min_share}")
         if patches is not None and patches <= h.clusters:
             warn_few_patches(h, patches)
         if h.name == "crisalad":
