@@ -79,16 +79,16 @@ def cmd_report(args) -> int:
 
 
 def cmd_grid(args) -> int:
-    from adapt.grid import describe, load_grid, run_grid, select_cells
+    from adapt.grid import find_cell, load_grid, run_grid, select_cells, show_cell
     from adapt.training.fit import fit
     from adapt.reports.paper_tables import write_reports
 
-    grid = load_grid(args.grid)
-    if args.dry_run:
-        cells = select_cells(grid, args.only)
-        print(describe(cells), end="")
-        print(f"{len(cells)} of {len(grid.cells)} cells; runs in {grid.out_dir}/, reports in {grid.report_dir}/")
+    grid = load_grid(args.grid, args.set or ())
+    if args.show:
+        print(show_cell(grid, find_cell(grid, args.show)), end="")
         return 0
+    if args.dry_run or args.check:
+        return _grid_checks(grid, select_cells(grid, args.only), dry_run=args.dry_run)
     command = shlex.join(["adapt", "grid", args.grid])
     outcomes = []
     if not args.report_only:
@@ -102,6 +102,33 @@ def cmd_grid(args) -> int:
     failed = [o.cell.id for o in outcomes if o.status == "failed"]
     if failed:
         print(f"{len(failed)} cell(s) failed (see error.json in their run dirs): {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _grid_checks(grid, cells, dry_run: bool) -> int:
+    """--dry-run: list the cells and flag those whose step plan cannot be made (cheap: reads
+    the data, builds no model); --check: build every cell's model and first batches and run
+    one forward pass. Exit 1 if any cell fails."""
+    from adapt.errors import DataError
+    from adapt.grid import check_cells, describe
+    from adapt.training.check import check_run, plan_check
+
+    if dry_run:
+        print(describe(cells), end="")
+        routes: dict = {}
+        outcomes = check_cells(cells, lambda cfg: plan_check(cfg, routes), unchecked=(DataError,))
+    else:
+        outcomes = check_cells(cells, check_run, progress=True)
+    failed = [o for o in outcomes if o.status == "failed"]
+    unchecked = [o for o in outcomes if o.status == "unchecked"]
+    verb = "listed" if dry_run else "checked"
+    print(f"{len(cells)} of {len(grid.cells)} cells {verb}; runs in {grid.out_dir}/, reports in {grid.report_dir}/")
+    if unchecked:
+        print(f"{len(unchecked)} cell(s) not checked for feasibility (e.g. {unchecked[0].cell.id}: {unchecked[0].error})")
+    for o in failed:
+        print(f"{'infeasible' if dry_run else 'fails'}: {o.cell.id}: {o.error}", file=sys.stderr)
+    if failed:
+        print(f"{len(failed)} cell(s) would fail", file=sys.stderr)
     return 1 if failed else 0
 
 
@@ -150,7 +177,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("grid", help="run an ablation grid (configs/grids/*.yaml), then write its reports")
     p.add_argument("grid", help="grid YAML")
     p.add_argument("--only", default=None, metavar="PATTERNS", help="comma-separated globs on cell ids")
-    p.add_argument("--dry-run", action="store_true", help="list the cells and their overrides; run nothing")
+    p.add_argument("--dry-run", action="store_true", help="list the cells and their overrides, flag cells whose step plan is infeasible; run nothing")
+    p.add_argument("--check", action="store_true", help="build every cell's model, data plan and first batch, run one forward pass; train nothing")
+    p.add_argument("--show", metavar="CELL", default=None, help="print a cell's resolved config (YAML) and where its values came from")
+    p.add_argument("--set", action="extend", nargs="+", metavar="A.B=C", help="overrides for every cell, after its own (not name/out_dir)")
     p.add_argument("--report-only", action="store_true", help="only (re)write the reports from the run dirs")
     p.set_defaults(func=cmd_grid)
 

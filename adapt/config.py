@@ -128,6 +128,10 @@ class EvalConfig:
     num_workers: int = 0
     # retrievals kept per query in the saved per-query results
     save_top_k: int = 10
+    # network evaluated after training: auto = teacher when only the backbone trains by
+    # self-distillation (regime backbone, as DINO and DoRA evaluate their EMA teacher), student
+    # otherwise (the student holds the trained head); teacher needs a regime with distillation
+    network: Literal["auto", "student", "teacher"] = "auto"
     # torch.compile the backbone for extraction (inductor, weight freezing; 5-15 s of compiling
     # per model); no reliable gain on the 2-core CPU (reports/bench/compute.md), GPUs untested
     compile: bool = False
@@ -146,15 +150,21 @@ class TrainConfig:
     warmup_epochs: int = 10
     # epochs of the head stage in two_stage
     head_epochs: int = 20
-    # optimiser steps per epoch; 0 means one pass over the train blocks
+    # optimiser steps per epoch; 0 means one pass: an epoch is one pass of the distillation
+    # pool (frames or clips) whenever distillation runs, the retrieval branch cycling through
+    # its pair sampler alongside, else one pass of the pair sampler; so the backbone and joint
+    # regimes run the same number of distillation steps
     steps_per_epoch: int = 0
     # anchor/positive pairs per step in the retrieval branch
     batch_ret: int = 64
     # frames (image variant) or clips (video variant) per step in the distillation branch
     batch_dist: int = 16
-    # peak learning rate per 256 samples; scaled by the step's batch (batch_ret when the
-    # retrieval branch runs, else batch_dist)
+    # learning rate per 256 samples: the peak is lr * lr_batch * world_size / 256
     lr: float = 5e-4
+    # the batch that scales lr, one value for every stage and regime (the paper's
+    # 5e-4 * bs / 256 with DINO's bs, the distillation batch), so the backbone-only and joint
+    # regimes differ only in what they train, not in their step size
+    lr_batch: int = 16
     # final learning rate of the cosine decay
     min_lr: float = 1e-6
     # weight decay at the start and the end of its cosine schedule (none on biases and norms)

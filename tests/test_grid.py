@@ -243,12 +243,15 @@ def _has_training_keys() -> bool:
 
 
 @pytest.mark.skipif(not _has_training_keys(), reason="TrainConfig has no 'regime' field yet")
-@pytest.mark.parametrize("name, cells", [("table1", 72), ("table2", 84), ("gardens_point_day", 21)])
+@pytest.mark.parametrize("name, cells", [("table1", 72), ("table2", 96), ("gardens_point_day", 24)])
 def test_paper_grids_dry_run(name, cells, capsys):
     grid = load_grid(GRIDS / f"{name}.yaml")
     assert len(grid.cells) == cells and len({c.id for c in grid.cells}) == cells
+    # no infeasible cell (gardens_point_day's data is in ../shared/data: its plans are built;
+    # the other grids' datasets are absent here, so their cells go unchecked)
     assert main(["grid", str(GRIDS / f"{name}.yaml"), "--dry-run"]) == 0
-    assert f"{cells} of {cells} cells" in capsys.readouterr().out
+    out = capsys.readouterr()
+    assert f"{cells} of {cells} cells listed" in out.out and "infeasible" not in out.err
     by_id = {c.id: c.cfg for c in grid.cells}
     if name == "table1":
         assert by_id["st_lucia__dino_gem__seed0"].model.backbone == "vit_small_patch16_224.dino"
@@ -292,3 +295,42 @@ def test_checkpoint_of_another_config_is_set_aside_even_if_cell_json_agrees(tmp_
     (cell.run_dir / "cell.json").write_text(json.dumps({"config_hash": cell.config_hash}))
     assert [o.status for o in run_grid(grid, FakeRun(), only=cell.id)] == ["done"]
     assert (cell.run_dir.with_name(cell.id + ".outdated") / "checkpoints" / "last.pt").is_file()
+
+
+def test_show_prints_the_resolved_config_and_its_sources(tmp_path, capsys):
+    path = write_grid(tmp_path)
+    assert main(["grid", str(path), "--show", "b__gem__seed1", "--set", "head.gem_p=5.0", "eval.batch_size=8"]) == 0
+    out = capsys.readouterr().out
+    text = yaml.safe_load(out)  # the comments keep it valid YAML
+    assert text["name"] == "b__gem__seed1" and text["head"]["gem_p"] == 5.0 and text["eval"]["batch_size"] == 8
+    assert text["data"]["queries"] == ["day_offset", "night"] and text["seed"] == 1
+    sources = [line[4:].strip() for line in out.splitlines() if line.startswith("#   ")]
+    assert sources == ["eval.split=all", 'data.queries=["day_offset", "night"]', "@gem.yaml", "head.gem_p=2.5", "seed=1",
+                       "head.gem_p=5.0", "eval.batch_size=8", "name=b__gem__seed1", f"out_dir={tmp_path / 'runs'}"]
+    assert "# base: base.yaml" in out
+
+
+def test_show_of_an_unknown_cell_lists_valid_ids(tmp_path, capsys):
+    assert main(["grid", str(write_grid(tmp_path)), "--show", "a__gem__seed7"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no such cell" in err and "a__gem__seed0" in err
+
+
+def test_set_applies_after_every_cell_and_refuses_name(tmp_path):
+    grid = load_grid(write_grid(tmp_path), ["head.gem_p=7.0"])
+    assert {c.cfg.head.gem_p for c in grid.cells} == {7.0}  # wins over the setting's own 2.5
+    assert grid.cells[0].config_hash != load_grid(write_grid(tmp_path)).cells[0].config_hash
+    for bad in ("name=x", "out_dir=y", "novalue"):
+        with pytest.raises(ConfigError, match="--set"):
+            load_grid(write_grid(tmp_path), [bad])
+
+
+def test_dry_run_flags_infeasible_cells(train_route, tmp_path, capsys):
+    base = {"data.root": str(train_route), "train.distill": "dino", "train.regime": "backbone", "head.name": "gem",
+            "train.batch_ret": 4, "train.pos_window": 1}
+    axes = {"setting": {"ok": {"features": "fits"}, "big": {"features": "too big", "overrides": {"train.batch_dist": 1000}}}}
+    path = write_grid(tmp_path, overrides=base, axes=axes, tables={"table1": {"rows": ["features"]}})
+    assert main(["grid", str(path), "--dry-run"]) == 1
+    err = capsys.readouterr().err
+    assert "infeasible: big: ConfigError: train.batch_dist" in err and "infeasible: ok" not in err
+    assert not (tmp_path / "runs").exists()

@@ -50,8 +50,23 @@ def save_result(run_dir: Path, result: EvalResult, extra: dict) -> None:
     )
 
 
-def evaluate_and_save(cfg: Config, model, route, database, queries, run_dir: Path, weights: str, **extra) -> EvalResult:
-    """Evaluate ``model`` as ``cfg.eval`` says, save metrics and per-query rows, print recalls."""
+def evaluate_and_save(
+    cfg: Config,
+    model,
+    route,
+    database,
+    queries,
+    run_dir: Path,
+    weights: str,
+    network: str = "student",
+    distill_steps: int = 0,
+    retrieval_steps: int = 0,
+    **extra,
+) -> EvalResult:
+    """Evaluate ``model`` as ``cfg.eval`` says, save metrics and per-query rows, print recalls.
+
+    ``network`` says which network ``model`` is (student or EMA teacher) and the step counts
+    how many optimiser steps trained each branch: every results table shows them."""
     extract, search = eval_options(cfg)
     result = evaluate(model, route, database, queries, extract, search)
     summary = {
@@ -62,6 +77,9 @@ def evaluate_and_save(cfg: Config, model, route, database, queries, run_dir: Pat
         "head": cfg.head.name,
         "database": database.name,
         "split": cfg.eval.split,
+        "network": network,
+        "distill_steps": distill_steps,
+        "retrieval_steps": retrieval_steps,
         **extra,
     }
     save_result(run_dir, result, summary)

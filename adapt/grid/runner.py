@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import difflib
 import fnmatch
 import json
 import shutil
 import time
 import traceback
 from pathlib import Path
+from typing import Callable
 
 import torch
 
-from adapt.config import to_yaml
+from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError
 from adapt.grid.spec import Cell, Grid, Outcome, RunCell
 from adapt.utils.io import atomic_write_json
@@ -52,14 +54,19 @@ def cell_state(cell: Cell) -> str:
     return "done" if recorded == cell.config_hash else "stale"
 
 
+def one_line(error: BaseException) -> str:
+    """``Type: first line of the message``, as a grid reports a failed cell."""
+    text = str(error).strip()
+    return f"{type(error).__name__}: {text.splitlines()[0]}" if text else type(error).__name__
+
+
 def _record(cell: Cell, status: str, seconds: float, error: BaseException | None = None) -> str:
     info = {"cell": cell.id, "status": status, "wall_s": round(seconds, 3), "config_hash": cell.config_hash,
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "sources": list(cell.sources)}
     atomic_write_json(cell.run_dir / "cell.json", info)
     if error is None:
         return ""
-    text = str(error).strip()
-    message = f"{type(error).__name__}: {text.splitlines()[0]}" if text else type(error).__name__
+    message = one_line(error)
     tb = "".join(traceback.format_exception(type(error), error, error.__traceback__))
     atomic_write_json(cell.run_dir / "error.json", {**info, "error": message, "traceback": tb})
     return message
@@ -134,6 +141,44 @@ def run_grid(grid: Grid, run_cell: RunCell, only: str | None = None, dry_run: bo
         took = f" ({o.seconds:.1f} s)" if o.seconds else ""
         print(f"[{i}/{len(cells)}] {cell.id}: {o.status}{took}" + (f": {o.error}" if o.error else ""), flush=True)
     return outcomes
+
+
+def check_cells(cells: list[Cell], check: Callable[[Config], object], unchecked: tuple[type, ...] = (), progress: bool = False) -> list[Outcome]:
+    """``check(cell.cfg)`` for every cell, writing nothing: ok, or failed with the one-line
+    error it raised; an error of a type in ``unchecked`` (e.g. missing data in a dry run)
+    leaves the cell unchecked instead. KeyboardInterrupt stops the checks."""
+    outcomes = []
+    for i, cell in enumerate(cells, 1):
+        start = time.perf_counter()
+        try:
+            check(cell.cfg)
+            outcome = Outcome(cell, "ok", time.perf_counter() - start)
+        except unchecked as e:
+            outcome = Outcome(cell, "unchecked", time.perf_counter() - start, one_line(e))
+        except Exception as e:  # noqa: BLE001 - every way a cell can fail is a finding to report
+            outcome = Outcome(cell, "failed", time.perf_counter() - start, one_line(e))
+        outcomes.append(outcome)
+        if progress:
+            note = f": {outcome.error}" if outcome.error else ""
+            print(f"[{i}/{len(cells)}] {cell.id}: {outcome.status} ({outcome.seconds:.1f} s){note}", flush=True)
+    return outcomes
+
+
+def find_cell(grid: Grid, cell_id: str) -> Cell:
+    """The cell ``cell_id``; an unknown id fails naming the closest valid ones."""
+    for cell in grid.cells:
+        if cell.id == cell_id:
+            return cell
+    ids = [c.id for c in grid.cells]
+    near = difflib.get_close_matches(cell_id, ids, n=3, cutoff=0.0) or ids[:3]
+    raise ConfigError(f"--show {cell_id!r}: no such cell of {grid.path} ({len(ids)} cells, e.g. {', '.join(near)})")
+
+
+def show_cell(grid: Grid, cell: Cell) -> str:
+    """A cell's resolved config as YAML, headed by comments naming where each value came from."""
+    lines = [f"# cell {cell.id} of {grid.path}", f"# base: {grid.base}", "# then, in order:"]
+    lines += [f"#   {s}" for s in cell.sources] + [f"#   name={cell.id}", f"#   out_dir={grid.out_dir}"]
+    return "\n".join(lines) + "\n" + to_yaml(cell.cfg)
 
 
 def describe(cells: list[Cell]) -> str:

@@ -29,15 +29,17 @@ cell id joins one part per axis with ``__`` (a value axis contributes ``<axis><v
 ``st_lucia__dino_none__seed0``). Every setting of an axis has the same label keys, a value axis
 has one label named after the axis, no two axes share a label, and no label takes the name of
 a results.csv column (``seed`` only as a value axis over ``seed``). A cell's overrides are the
-grid's, then each axis's in order, then ``name=<cell id>`` and ``out_dir=<out_dir>`` (which
-settings may not set). Tables pool the cells that share a row and a column group (typically
+grid's, then each axis's in order, then those of ``adapt grid --set``, then ``name=<cell id>``
+and ``out_dir=<out_dir>`` (which settings may not set). Tables pool the cells that share a row and a column group (typically
 the seeds: mean +- sample std). ``plots`` defaults to one Recall@K figure per value of the
 first axis's labels with one line per value of the other labelled axes' labels.
 
 Running: a cell is done when its metrics.json covers every query of its config and its
 cell.json (written by the grid after each attempt) records the same config hash; done cells
 are skipped. A failing cell gets an error.json (one-line message, traceback) and the grid goes
-on; Ctrl-C records the cell in flight as interrupted and stops the grid.
+on; Ctrl-C records the cell in flight as interrupted and stops the grid. ``--check`` instead
+builds every selected cell's model, data plan and first batch of every stage and runs one
+forward pass, training nothing (``adapt.training.check``).
 """
 
 from __future__ import annotations
@@ -97,12 +99,13 @@ class Grid:
     tables: tuple[TableSpec, ...]
     plot_by: tuple[str, ...]
     plot_lines: tuple[str, ...]
+    base: str = ""  # as written in the grid file
 
 
 @dataclass(frozen=True)
 class Outcome:
     cell: Cell
-    status: str  # planned | skipped | done | failed
+    status: str  # planned | skipped | done | failed, or of a check: ok | failed | unchecked
     seconds: float = 0.0
     error: str = ""
 
@@ -236,9 +239,19 @@ def _table(w: _Where, name: str, raw, labels: set[str]) -> TableSpec:
     return TableSpec(name, title, rows, columns, metrics)
 
 
-def load_grid(path: str | Path) -> Grid:
-    """Parse and validate a grid file and resolve every cell's config (so errors surface now)."""
+def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = ()) -> Grid:
+    """Parse and validate a grid file and resolve every cell's config (so errors surface now).
+
+    ``extra`` are ``a.b=c`` overrides applied to every cell after its own (``adapt grid
+    --set``), e.g. to check a grid cheaply; they may not set name or out_dir."""
     path = Path(path)
+    extra = list(extra)
+    for o in extra:
+        key, sep, _ = o.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set '{o}': expected a.b=value")
+        if key in ("name", "out_dir"):
+            raise ConfigError(f"--set '{o}': name and out_dir are set by the grid")
     raw = read_yaml(path, "grid")
     w = _Where(path)
     raw = w.mapping(raw, "", _GRID_KEYS)
@@ -267,8 +280,8 @@ def load_grid(path: str | Path) -> Grid:
     for combo in itertools.product(*(s for _, s in axes)):
         cid = "__".join(part for part, *_ in combo)
         labels = {k: v for _, lab, _, _ in combo for k, v in lab.items()}
-        sources = [*common, *(s for _, _, src, _ in combo for s in src)]
-        overrides = [*common, *(o for *_, ov in combo for o in ov), f"name={cid}", f"out_dir={out_dir}"]
+        sources = [*common, *(s for _, _, src, _ in combo for s in src), *extra]
+        overrides = [*common, *(o for *_, ov in combo for o in ov), *extra, f"name={cid}", f"out_dir={out_dir}"]
         try:
             cfg = load_config(base, overrides)
         except ConfigError as e:
@@ -281,4 +294,4 @@ def load_grid(path: str | Path) -> Grid:
     others = tuple(k for a, s in axes[1:] if "values" not in axes_raw[a] for k in s[0][1])
     by = w.names(plots.get("by", list(first)), "plots.by", set(owner))
     lines = w.names(plots.get("lines", [k for k in others if k not in by]), "plots.lines", set(owner))
-    return Grid(path, name, out_dir, report_dir, tuple(cells), tables, by, lines)
+    return Grid(path, name, out_dir, report_dir, tuple(cells), tables, by, lines, str(raw["base"]))

@@ -33,9 +33,9 @@ class TrainFrames:
 class PlanMaker:
     """Builds every rank's ``StepPlan`` for an epoch from ``seed`` and the epoch number alone.
 
-    The retrieval branch defines the epoch when it runs (one pass of the pair sampler); the
-    distillation branch then cycles through its own shuffled frames or clips. Alone, the
-    distillation branch makes one pass over its pool per epoch. ``steps_per_epoch`` caps both.
+    The distillation branch defines the epoch whenever it runs (one pass over its shuffled
+    frames or clips); the retrieval branch then cycles through its pair sampler. Alone, the
+    retrieval branch makes one pass of the sampler per epoch. ``steps_per_epoch`` caps both.
     """
 
     def __init__(
@@ -88,23 +88,27 @@ class PlanMaker:
         return [self.pool[order[s * g + lo : s * g + lo + self.batch_dist]] for s in range(n_steps)]
 
     def steps(self, retrieval: bool, distill: bool) -> int:
-        if retrieval:
-            n = len(self.sampler)
-            if n == 0:
-                raise ConfigError(
-                    f"train.batch_ret: {self.batch_ret * self.world_size} anchors per step fill no batch under the "
-                    f"exclusion rule on {len(self.data)} train frames; lower train.batch_ret or train.pos_window"
-                )
-        else:
-            n = len(self.pool) // (self.batch_dist * self.world_size)
+        """Steps of one epoch: one pass of the distillation pool whenever distillation runs
+        (the retrieval branch, if it runs too, cycles through its sampler alongside), else
+        one pass of the pair sampler; ``steps_per_epoch`` caps it."""
+        if retrieval and len(self.sampler) == 0:
+            raise ConfigError(
+                f"train.batch_ret: {self.batch_ret * self.world_size} anchors per step fill no batch under the "
+                f"exclusion rule on {len(self.data)} train frames; lower train.batch_ret or train.pos_window"
+            )
+        n = len(self.pool) // (self.batch_dist * self.world_size) if distill else len(self.sampler)
         return min(n, self.steps_per_epoch) if self.steps_per_epoch else n
+
+    def _retrieval_batches(self, stage: int, epoch: int, n_steps: int) -> list[list[tuple[int, int]]]:
+        out: list[list[tuple[int, int]]] = []
+        for p in range(-(-n_steps // len(self.sampler))):
+            # a different pairing every pass, epoch and stage, still a pure function of the seed
+            self.sampler.set_epoch((stage * 100_003 + epoch) * 1_000 + p)
+            out += list(self.sampler)
+        return out[:n_steps]
 
     def plan(self, stage: int, epoch: int, retrieval: bool, distill: bool) -> StepPlan:
         n = self.steps(retrieval, distill)
-        ret = None
-        if retrieval:
-            # a different pairing every epoch and stage, still a pure function of the seed
-            self.sampler.set_epoch(stage * 100_003 + epoch)
-            ret = list(self.sampler)[:n]
+        ret = self._retrieval_batches(stage, epoch, n) if retrieval else None
         dist = self._distill_batches(stage, epoch, n) if distill else None
         return StepPlan(ret, dist, self.seed, stage, epoch, self.rank)

@@ -26,6 +26,7 @@ from adapt.config import Config, to_yaml
 from adapt.data.splits import split_blocks
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.run import evaluate_and_save
+from adapt.models.vpr import VPRModel
 from adapt.runs import prepare_run_dir, read_json, seed_everything
 from adapt.training import distributed
 from adapt.training.checkpoint import load_checkpoint
@@ -53,8 +54,22 @@ def stages_for(cfg: Config) -> list[Stage]:
     }[t.regime]
 
 
-def _check(cfg: Config, stages: list[Stage], head: torch.nn.Module) -> None:
+def eval_network(cfg: Config, stages: list[Stage]) -> str:
+    """``eval.network`` resolved: the EMA teacher when only the backbone trains by
+    self-distillation (DINO and DoRA evaluate their teacher), else the student, which holds
+    the trained head."""
+    network = cfg.eval.network
+    if network == "auto":
+        network = "teacher" if cfg.train.regime == "backbone" else "student"
+    if network == "teacher" and not any(s.distill for s in stages):
+        raise ConfigError(f"eval.network=teacher: regime '{cfg.train.regime}' trains no EMA teacher (use student or auto)")
+    return network
+
+
+def check_training(cfg: Config, stages: list[Stage], head: torch.nn.Module) -> None:
     t = cfg.train
+    if t.lr_batch < 1:
+        raise ConfigError(f"train.lr_batch: must be >= 1, got {t.lr_batch}")
     if any(s.epochs < 1 for s in stages):
         raise ConfigError(f"train.epochs/train.head_epochs: every stage needs >= 1 epoch for regime '{t.regime}'")
     if any(s.retrieval for s in stages) and not getattr(head, "trainable", True):
@@ -92,8 +107,9 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     route = build.build_route(cfg.data)
     database, queries = build.select_traversals(route, cfg.data, cfg.eval.split)
     stages = stages_for(cfg)
+    network = eval_network(cfg, stages)
     model, weights = build.build_model(cfg)
-    _check(cfg, stages, model.head)
+    check_training(cfg, stages, model.head)
     distill = any(s.distill for s in stages)
     student = Student(model.backbone, model.head, build.build_dino_head(cfg.train, model.backbone.embed_dim) if distill else None).to(device)
     teacher = Teacher(student).to(device) if distill else None
@@ -109,26 +125,32 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     if state is None and (hasattr(model.head, "fit") or hasattr(model.head, "init_from_features")):
         init_head_from_features(model.head, model.backbone, data.frames, cfg.data.image_size, cfg.data.crop_ratio, device, precision)
 
+    steps = {"distill_steps": 0, "retrieval_steps": 0}
     if stages:
         planner = build.build_plan_maker(cfg, data, world)
+        steps = step_counts(stages, planner)
         runner = StageRunner(cfg, student, teacher, data, planner, device, precision, world, run_dir, ckpt_path)
         runner.run(stages, state)
 
-    fingerprint = student.vpr().fingerprint()
+    # the teacher's backbone with the student's head: the teacher has no retrieval head
+    evaluated = VPRModel(teacher.backbone, student.head) if network == "teacher" else student.vpr()
+    fingerprint = evaluated.fingerprint()
     fingerprints = distributed.all_gather_strings(fingerprint, world)
     if len(set(fingerprints)) > 1:
         raise DataError(f"ranks diverged after training: weight fingerprints {fingerprints}")
     if world.main:
         with atomic_path(run_dir / "model.pt") as tmp:
-            torch.save({k: v.cpu() for k, v in student.vpr().state_dict().items()}, tmp)
+            torch.save({k: v.cpu() for k, v in evaluated.state_dict().items()}, tmp)
         evaluate_and_save(
             cfg,
-            student.vpr(),
+            evaluated,
             route,
             database,
             queries,
             run_dir,
             weights,
+            network=network,
+            **steps,
             regime=cfg.train.regime,
             train_frames=len(data),
             rank_fingerprints=fingerprints,
@@ -136,6 +158,16 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     distributed.barrier(world)
     distributed.shutdown(world)
     return run_dir
+
+
+def step_counts(stages: list[Stage], planner) -> dict[str, int]:
+    """Optimiser steps that run each branch, summed over every stage and epoch."""
+    out = {"distill_steps": 0, "retrieval_steps": 0}
+    for s in stages:
+        n = s.epochs * planner.steps(s.retrieval, s.distill)
+        out["distill_steps"] += n if s.distill else 0
+        out["retrieval_steps"] += n if s.retrieval else 0
+    return out
 
 
 def _resume_state(path: Path, cfg: Config) -> dict | None:

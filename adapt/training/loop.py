@@ -63,8 +63,7 @@ class StageRunner:
     # ------------------------------------------------------------------ stages
 
     def run(self, stages: list[Stage], state: dict | None) -> None:
-        if self.teacher is not None:
-            self.center = torch.zeros(1, self.student.dino_head.out_dim, device=self.device)
+        self.init_center()
         start = (0, 0, 0)
         if state is not None:
             self._restore(state)
@@ -77,10 +76,14 @@ class StageRunner:
             resume = start if i == start[0] else (i, 0, 0)
             self._run_stage(i, stage, resume[1], resume[2], state if i == start[0] else None)
 
+    def init_center(self) -> None:
+        if self.teacher is not None:
+            self.center = torch.zeros(1, self.student.dino_head.out_dim, device=self.device)
+
     def _schedules(self, stage: Stage, steps: int) -> dict[str, np.ndarray]:
         t = self.t
-        batch = t.batch_ret if stage.retrieval else t.batch_dist
-        lr = t.lr * batch * self.world.size / 256
+        # one scaling rule for every stage (train.lr_batch), whatever its batches are
+        lr = t.lr * t.lr_batch * self.world.size / 256
         return {
             "lr": cosine_schedule(lr, t.min_lr, stage.epochs, steps, stage.warmup_epochs),
             "wd": cosine_schedule(t.weight_decay, t.weight_decay_end, stage.epochs, steps),
@@ -124,17 +127,7 @@ class StageRunner:
         bar = tqdm(total=stage.epochs * steps, initial=epoch0 * steps + step0, desc=stage.name, disable=not self.world.main, leave=False)
         for epoch in range(epoch0, stage.epochs):
             plan = self.planner.plan(index, epoch, stage.retrieval, stage.distill)
-            batches = StepBatches(
-                plan,
-                self.data.frames,
-                self.cfg.data.image_size,
-                self.cfg.data.crop_ratio,
-                multicrop=self.multicrop if stage.distill else None,
-                lowlight=lowlight,
-                load_retrieval_images=cache is None,
-                crop_source_side=2 * t.global_size,
-                start=step0 if epoch == epoch0 else 0,
-            )
+            batches = self.batches(stage, plan, cache, lowlight, step0 if epoch == epoch0 else 0)
             loader = torch.utils.data.DataLoader(
                 batches, batch_size=None, shuffle=False, num_workers=t.num_workers, generator=torch.Generator().manual_seed(0)
             )
@@ -153,14 +146,25 @@ class StageRunner:
             self._checkpoint(index + 1 if last else index, 0 if last else epoch + 1, 0, None if last else optimizer)
         bar.close()
 
+    def batches(self, stage: Stage, plan, cache: FeatureCache | None, lowlight: LowLight | None, start: int = 0) -> StepBatches:
+        """The tensors of ``plan``'s steps from ``start`` on, as this stage feeds them."""
+        return StepBatches(
+            plan,
+            self.data.frames,
+            self.cfg.data.image_size,
+            self.cfg.data.crop_ratio,
+            multicrop=self.multicrop if stage.distill else None,
+            lowlight=lowlight,
+            load_retrieval_images=cache is None,
+            crop_source_side=2 * self.t.global_size,
+            start=start,
+        )
+
     # ------------------------------------------------------------------ one step
 
-    def _step(self, stage, batch, optimizer, params, sched, it, epoch, cache) -> dict:
+    def losses(self, stage: Stage, batch: dict, teacher_temp: float, cache: FeatureCache | None):
+        """(loss terms, their weights, the teacher's mean output or None) of one batch."""
         t = self.t
-        for group in optimizer.param_groups:
-            group["lr"] = float(sched["lr"][it])
-            if group["apply_wd"]:
-                group["weight_decay"] = float(sched["wd"][it])
         terms, weights = {}, {}
         teacher_mean = None
         with autocast(self.device, self.precision):
@@ -169,9 +173,18 @@ class StageRunner:
                 weights["loss_ret"] = t.l_ret if stage.distill else 1.0
             if stage.distill:
                 terms["loss_dist"], teacher_mean = distill_loss(
-                    self.student, self.teacher, batch, self.center, float(sched["teacher_temp"][it]), self.params, self.device
+                    self.student, self.teacher, batch, self.center, teacher_temp, self.params, self.device
                 )
                 weights["loss_dist"] = t.l_dist if stage.retrieval else 1.0
+        return terms, weights, teacher_mean
+
+    def _step(self, stage, batch, optimizer, params, sched, it, epoch, cache) -> dict:
+        t = self.t
+        for group in optimizer.param_groups:
+            group["lr"] = float(sched["lr"][it])
+            if group["apply_wd"]:
+                group["weight_decay"] = float(sched["wd"][it])
+        terms, weights, teacher_mean = self.losses(stage, batch, float(sched["teacher_temp"][it]), cache)
         total, logged = combine_losses(terms, weights)
         if not all(math.isfinite(v) for v in logged.values()):
             values = ", ".join(f"{k}={v}" for k, v in logged.items())

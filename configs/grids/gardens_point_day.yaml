@@ -1,12 +1,10 @@
 # Table II's aggregation settings on the Gardens Point copy in ../shared/data, which holds
 # the two day passes only: day_right localised against day_left (not the paper's night_right).
+# Every cell starts from the paper's recipe (../paper.yaml), plus Table II's 320 px joint row.
 # Needs the DoRA checkpoint named in configs/backbones/dora_vits16.yaml.
-#   adapt grid configs/grids/gardens_point_day.yaml [--only '*__seed0'] [--dry-run]
-base: ../backbones/dora_vits16.yaml
+#   adapt grid configs/grids/gardens_point_day.yaml [--only '*__seed0'] [--dry-run | --check | --show CELL]
+base: ../paper.yaml
 name: gardens_point_day
-overrides:
-  head.clusters: 256  # the paper's SALAD/CriSALAD size
-  data.splits: [0.6, 0.0, 0.4]  # the paper holds out the last 40 % of every traversal
 axes:
   dataset:
     gardens_day:
@@ -20,31 +18,39 @@ axes:
     gem:
       training: 1st DoRA, 2nd aggregation
       aggregation: GeM (baseline)
-      overrides: {head.name: gem, train.regime: backbone, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: gem, train.regime: backbone, train.pos_window: 1}
     salad_frozen:
       training: 1st DoRA, 2nd aggregation
       aggregation: SALAD (frozen)
-      overrides: {head.name: salad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: salad, train.regime: two_stage, train.pos_window: 1}
     salad_lowlight:
       training: 1st DoRA, 2nd aggregation
       aggregation: SALAD + low-light aug.
-      overrides: {head.name: salad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: true, train.pos_window: 1}
+      overrides: {head.name: salad, train.regime: two_stage, train.lowlight_aug: true, train.pos_window: 1}
     crisalad_frozen:
       training: 1st DoRA, 2nd aggregation
       aggregation: CriSALAD (frozen)
-      overrides: {head.name: crisalad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: crisalad, train.regime: two_stage, train.pos_window: 1}
     crisalad_lowlight:
       training: 1st DoRA, 2nd aggregation
       aggregation: CriSALAD + aug.
-      overrides: {head.name: crisalad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: true, train.pos_window: 1}
+      overrides: {head.name: crisalad, train.regime: two_stage, train.lowlight_aug: true, train.pos_window: 1}
     salad_window3:
       training: 1st DoRA, 2nd aggregation
       aggregation: SALAD (± 3 window)
-      overrides: {head.name: salad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 3}
+      overrides: {head.name: salad, train.regime: two_stage}
     salad_joint:
       training: joint DoRA + aggregation
       aggregation: SALAD (joint)
-      overrides: {head.name: salad, train.regime: joint, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 3}
+      overrides: {head.name: salad, train.regime: joint}
+    # the joint row at 320 px: n = (320/16)^2 = 400 patches > m = 256 clusters, where SALAD is
+    # the reference's SALAD (at 224 px n = 196 < m: see head.dustbin_when_few_patches); the
+    # paper's crop ratio 0.875 keeps its resize/crop proportion (resize 366, centre crop 320);
+    # the distillation crops stay 224/112
+    salad_joint_320:
+      training: joint DoRA + aggregation
+      aggregation: SALAD (joint, 320 px)
+      overrides: {head.name: salad, train.regime: joint, data.image_size: [320, 320]}
   seed: {key: seed, values: [0, 1, 2]}
 tables:
   table2:

@@ -1,14 +1,12 @@
 # Table I of "In-context adaptation of place recognition through self-supervised learning
 # from video": off-the-shelf DINO / DINOv2 / DoRA features with GeM against DoRA adapted on
-# the target traversals' video, on four datasets, three seeds each.
+# the target traversals' video, on four datasets, three seeds each. Every cell starts from
+# the paper's recipe (../paper.yaml); a setting overrides only what its row says differs.
 # Needs the datasets where configs/datasets/ expects them (data/...) and the DoRA checkpoint
 # named in configs/backbones/dora_vits16.yaml; check every cell first with --dry-run.
-#   adapt grid configs/grids/table1.yaml [--only 'st_lucia__*'] [--dry-run]
-base: ../backbones/dora_vits16.yaml
+#   adapt grid configs/grids/table1.yaml [--only 'st_lucia__*'] [--dry-run | --check | --show CELL]
+base: ../paper.yaml
 name: table1
-overrides:
-  head.clusters: 256  # the paper's SALAD size (only the SALAD setting reads it)
-  data.splits: [0.6, 0.0, 0.4]  # the paper holds out the last 40 % of every traversal
 axes:
   dataset:
     st_lucia: {dataset: UQ St Lucia, configs: [../datasets/st_lucia.yaml]}
@@ -20,35 +18,35 @@ axes:
       features: DINO
       adaptation: none
       configs: [../backbones/dino_vits16.yaml]
-      overrides: {head.name: gem, train.regime: none, train.distill: dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: gem, train.regime: none}
     dinov2_gem:
       features: DINOv2
       adaptation: none
       configs: [../backbones/dinov2_vits14.yaml]
-      overrides: {head.name: gem, train.regime: none, train.distill: dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: gem, train.regime: none}
     dora_gem:
       features: DoRA
       adaptation: none
       configs: [../backbones/dora_vits16.yaml]
-      overrides: {head.name: gem, train.regime: none, train.distill: dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: gem, train.regime: none}
     dora_gem_video:
       features: DoRA
       adaptation: in-context video
       configs: [../backbones/dora_vits16.yaml]
-      overrides: {head.name: gem, train.regime: backbone, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: gem, train.regime: backbone, train.pos_window: 1}
     # the text's setting 5: SALAD trained on target frames over the generic, frozen DoRA (the
     # paper prints the same numbers as Table II's two-stage "SALAD (frozen)" row)
     dora_salad_frozen:
       features: DoRA + SALAD (frozen DoRA)
       adaptation: in-context video (SALAD only)
       configs: [../backbones/dora_vits16.yaml]
-      overrides: {head.name: salad, train.regime: head, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: salad, train.regime: head, train.pos_window: 1}
     # ours: DoRA and SALAD co-trained; +-3 positives as in the paper's training details
     dora_salad_joint:
       features: DoRA aggregated (ours)
       adaptation: in-context video
       configs: [../backbones/dora_vits16.yaml]
-      overrides: {head.name: salad, train.regime: joint, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 3}
+      overrides: {head.name: salad, train.regime: joint}
   seed: {key: seed, values: [0, 1, 2]}
 tables:
   table1:
