@@ -10,6 +10,7 @@ import time
 import pytest
 import torch
 
+from adapt.build import build_model
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.errors import ConfigError
@@ -43,6 +44,10 @@ def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, 
     assert metrics["regime"] == regime and set(metrics["queries"]) == {"day_offset", "night"}
     assert all(0 <= q["R@1"] <= q["R@10"] <= 1 for q in metrics["queries"].values())
     assert metrics["train_frames"] == 3 * 24  # train blocks only: 60 % of 40 frames per traversal
+    # 2 epochs of 3 steps per stage; two_stage's head stage runs 2 more
+    distill, ret = {"joint": (6, 6), "two_stage": (6, 6), "backbone": (6, 0), "head": (0, 6), "none": (0, 0)}[regime]
+    assert (metrics["distill_steps"], metrics["retrieval_steps"]) == (distill, ret)
+    assert metrics["network"] == ("teacher" if regime == "backbone" else "student")
     if regime == "none":
         assert not (run_dir / "train_log.jsonl").exists()
         return
@@ -52,6 +57,8 @@ def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, 
     keys = set(rows[0])
     assert ("loss_ret" in keys) == (regime in ("joint", "head")) or regime == "two_stage"
     assert all(torch.isfinite(torch.tensor(r["loss"])) for r in rows)
+    # one scaling rule for every regime: the warm-up ends at lr * lr_batch / 256 (5e-4 * 16 / 256)
+    assert max(r["lr"] for r in rows) == pytest.approx(5e-4 * 16 / 256)
 
 
 def test_head_regime_needs_a_trainable_head(train_route, tmp_path):
@@ -134,3 +141,32 @@ def test_resume_refuses_a_different_config(train_route, tmp_path):
     fit(load_config(None, args))
     with pytest.raises(ConfigError, match="belongs to a different config"):
         fit(load_config(None, [*args, "train.l_ret=0.5"]))
+
+
+def _fingerprint_of(cfg, backbone: dict, head: dict) -> str:
+    model, _ = build_model(cfg)
+    model.backbone.load_state_dict(backbone)
+    model.head.load_state_dict(head)
+    return model.fingerprint()
+
+
+def test_backbone_regime_evaluates_the_ema_teacher(train_route, tmp_path):
+    cfg = load_config(None, train_args(train_route, tmp_path, "bb", "train.regime=backbone", "head.name=gem"))
+    run_dir = fit(cfg)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    state = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
+    part = lambda tree, prefix: {k[len(prefix):]: v for k, v in tree.items() if k.startswith(prefix)}  # noqa: E731
+    head = part(state["student"], "head.")
+    teacher = _fingerprint_of(cfg, part(state["teacher"], "backbone."), head)
+    student = _fingerprint_of(cfg, part(state["student"], "backbone."), head)
+    assert metrics["network"] == "teacher" and teacher != student
+    assert metrics["rank_fingerprints"] == [teacher]
+    assert_same_weights(weights(run_dir), {**{f"backbone.{k}": v for k, v in part(state["teacher"], "backbone.").items()},
+                                           **{f"head.{k}": v for k, v in head.items()}})
+
+
+def test_eval_network_can_be_chosen_but_needs_a_teacher(train_route, tmp_path):
+    args = train_args(train_route, tmp_path, "st", "train.regime=backbone", "head.name=gem", "eval.network=student", "train.steps_per_epoch=1")
+    assert json.loads((fit(load_config(None, args)) / "metrics.json").read_text())["network"] == "student"
+    with pytest.raises(ConfigError, match="eval.network=teacher: regime 'head' trains no EMA teacher"):
+        fit(load_config(None, train_args(train_route, tmp_path, "x", "train.regime=head", "head.name=salad", "eval.network=teacher")))
