@@ -148,3 +148,54 @@ def test_nothing_finished_gives_dashes(grid, tmp_path):
     write_reports(grid, COMMAND)
     md = (tmp_path / "reports" / "table2.md").read_text()
     assert "**" not in md and "| A | X | night | - | - |" in md
+
+
+def test_results_csv_shows_the_evaluated_network_and_step_counts(grid, tmp_path):
+    write_runs(grid)
+    run = grid.cells[0].run_dir / "metrics.json"
+    run.write_text(json.dumps({**json.loads(run.read_text()), "network": "teacher", "distill_steps": 140, "retrieval_steps": 0}))
+    write_reports(grid, COMMAND)
+    df = pd.read_csv(tmp_path / "reports" / "results.csv", skiprows=1).set_index("cell")
+    assert (df.loc["a__x__seed0", "network"], df.loc["a__x__seed0", "distill_steps"], df.loc["a__x__seed0", "retrieval_steps"]) == ("teacher", 140, 0)
+    # a run that predates the fields leaves them empty
+    assert pd.isna(df.loc["a__x__seed1", "distill_steps"]) and pd.isna(df.loc["a__x__seed1", "network"])
+
+
+def _salad_grid(tmp_path, clusters: int, extra=()):
+    (tmp_path / "base.yaml").write_text(f"model:\n  backbone: vit_small_patch16_224\nhead:\n  clusters: {clusters}\n")
+    spec = {
+        "base": "base.yaml", "out_dir": str(tmp_path / "runs"), "report_dir": str(tmp_path / "reports"),
+        "axes": {
+            "dataset": {"a": {"dataset": "A"}, "b": {"dataset": "B"}},
+            "setting": {
+                "gem": {"aggregation": "GeM", "overrides": {"head.name": "gem"}},
+                "salad": {"aggregation": "SALAD", "overrides": {"head.name": "salad"}},
+                "big": {"aggregation": "SALAD 320", "overrides": {"head.name": "salad", "data.image_size": [320, 320]}},
+            },
+        },
+        "tables": {"t": {"rows": ["dataset", "aggregation"]}},
+    }
+    (tmp_path / "g.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    return load_grid(tmp_path / "g.yaml", list(extra))
+
+
+def _note(tmp_path) -> str:
+    md = (tmp_path / "reports" / "t.md").read_text()
+    return next((line for line in md.splitlines() if line.startswith("SALAD/CriSALAD with fewer patches")), "")
+
+
+def test_caption_names_salad_cells_with_fewer_patches_than_clusters(tmp_path):
+    # 224 px /16: n = 196 < m = 256 for the SALAD row; at 320 px n = 400 >= m
+    write_reports(_salad_grid(tmp_path, 256), COMMAND)
+    note = _note(tmp_path)
+    assert "(224x224 px with /16 patches: n = 196 < m = 256 clusters)" in note and "`head.dustbin_when_few_patches`" in note
+    assert "in: SALAD." in note  # the dataset does not single the cells out, so it is not named
+    assert f"% {note}" in (tmp_path / "reports" / "t.tex").read_text()
+    # --set applies to the 320 px row too: now both SALAD rows fall short
+    write_reports(_salad_grid(tmp_path, 256, ["data.image_size=[224,224]"]), COMMAND)
+    assert "in: SALAD, SALAD 320." in _note(tmp_path)
+
+
+def test_no_caption_line_when_every_salad_cell_has_enough_patches(tmp_path):
+    write_reports(_salad_grid(tmp_path, 64), COMMAND)  # 196 and 400 patches >= 64 clusters
+    assert _note(tmp_path) == "" and "fewer patches" not in (tmp_path / "reports" / "t.tex").read_text()
