@@ -9,8 +9,9 @@
 | joint      | joint                                        | l_ret InfoNCE + l_dist DINO |
 
 Training reads only the train blocks of the route's traversals; evaluation reads the
-``eval.split`` blocks. A run directory that already holds a checkpoint of the same config is
-resumed from it, so a killed run (or grid cell) continues where it stopped.
+``eval.split`` blocks, with the network ``eval.network`` names (the EMA teacher's backbone
+for ``backbone``, else the student). A run directory that already holds a checkpoint of the
+same config is resumed from it, so a killed run (or grid cell) continues where it stopped.
 """
 
 from __future__ import annotations

@@ -143,6 +143,10 @@ def test_resume_refuses_a_different_config(train_route, tmp_path):
         fit(load_config(None, [*args, "train.l_ret=0.5"]))
 
 
+def _part(tree: dict, prefix: str) -> dict:
+    return {k[len(prefix):]: v for k, v in tree.items() if k.startswith(prefix)}
+
+
 def _fingerprint_of(cfg, backbone: dict, head: dict) -> str:
     model, _ = build_model(cfg)
     model.backbone.load_state_dict(backbone)
@@ -155,13 +159,12 @@ def test_backbone_regime_evaluates_the_ema_teacher(train_route, tmp_path):
     run_dir = fit(cfg)
     metrics = json.loads((run_dir / "metrics.json").read_text())
     state = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
-    part = lambda tree, prefix: {k[len(prefix):]: v for k, v in tree.items() if k.startswith(prefix)}  # noqa: E731
-    head = part(state["student"], "head.")
-    teacher = _fingerprint_of(cfg, part(state["teacher"], "backbone."), head)
-    student = _fingerprint_of(cfg, part(state["student"], "backbone."), head)
+    head = _part(state["student"], "head.")
+    teacher = _fingerprint_of(cfg, _part(state["teacher"], "backbone."), head)
+    student = _fingerprint_of(cfg, _part(state["student"], "backbone."), head)
     assert metrics["network"] == "teacher" and teacher != student
     assert metrics["rank_fingerprints"] == [teacher]
-    assert_same_weights(weights(run_dir), {**{f"backbone.{k}": v for k, v in part(state["teacher"], "backbone.").items()},
+    assert_same_weights(weights(run_dir), {**{f"backbone.{k}": v for k, v in _part(state["teacher"], "backbone.").items()},
                                            **{f"head.{k}": v for k, v in head.items()}})
 
 
