@@ -180,6 +180,15 @@ def _local_checkpoint(m: ModelConfig) -> bool:
     return m.weights not in ("auto", "timm", "none")
 
 
+def build_student(cfg: Config, model: VPRModel, distill: bool):
+    """The training student around ``model``: its backbone and head, plus the DINO head when
+    a stage distils."""
+    from adapt.training.model import Student
+
+    dino = build_dino_head(cfg.train, cfg.model, model.backbone.embed_dim) if distill else None
+    return Student(model.backbone, model.head, dino)
+
+
 def build_dino_head(t: TrainConfig, m: ModelConfig, dim: int) -> nn.Module:
     """The DINO head, started from the head of the ``model.weights`` checkpoint where it has
     one (``train.dino_head``); widths left at 0 and ``norm_last_layer=auto`` follow it."""

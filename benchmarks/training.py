@@ -85,7 +85,7 @@ def pipeline_vs_step(runs: int) -> dict:
     """Samples/s of preparing joint-training batches (decode, crops, augmentation, one
     process) against samples/s of the joint step itself on prepared batches."""
     cfg, data, model = setup("train.regime=joint", "head.name=salad")
-    student = Student(model.backbone, model.head, build.build_dino_head(cfg.train, model.backbone.embed_dim))
+    student = build.build_student(cfg, model, distill=True)
     teacher = Teacher(student)
     optimizer = make_optimizer(student, lr=1e-4)
     planner = build.build_plan_maker(cfg, data, World())
