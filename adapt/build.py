@@ -131,10 +131,21 @@ def build_dino_head(t: TrainConfig, dim: int) -> nn.Module:
 
 
 def build_multicrop(t: TrainConfig):
-    """DINO multi-crop of single frames, or its temporal variant over clips (``train.distill``)."""
+    """The crops of ``train.distill``: DINO multi-crop of single frames (dino), of a clip's
+    frames (temporal_dino), or DoRA's clip crops with one global box per clip (dora)."""
     from adapt.data.clips import ClipMultiCrop
+    from adapt.data.dora_crops import DoRAClipCrops
     from adapt.data.multicrop import MultiCrop
 
+    if t.distill == "dora":
+        if t.dora_objects < 1 or t.dora_sinkhorn_iters < 1 or t.dora_sinkhorn_eps <= 0:
+            raise ConfigError(
+                f"train.dora_objects/dora_sinkhorn_iters/dora_sinkhorn_eps: need >= 1, >= 1 and > 0, got "
+                f"{t.dora_objects}, {t.dora_sinkhorn_iters} and {t.dora_sinkhorn_eps}"
+            )
+        return DoRAClipCrops(
+            t.global_crops, t.local_crops, t.global_size, t.local_size, t.global_scale, t.local_scale, t.dora_precrop_scale
+        )
     crops = MultiCrop(t.global_crops, t.local_crops, t.global_size, t.local_size, t.global_scale, t.local_scale)
     return ClipMultiCrop(crops) if t.distill == "temporal_dino" else crops
 
@@ -149,7 +160,7 @@ def build_plan_maker(cfg: Config, data, world):
         batch_dist=t.batch_dist,
         pos_window=t.pos_window,
         exclusion=t.exclusion,
-        clips=t.distill == "temporal_dino",
+        clips=t.distill in ("temporal_dino", "dora"),
         clip_len=t.clip_len,
         clip_stride=t.clip_stride,
         clip_spacing=t.clip_spacing,

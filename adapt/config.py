@@ -150,7 +150,7 @@ class TrainConfig:
     steps_per_epoch: int = 0
     # anchor/positive pairs per step in the retrieval branch
     batch_ret: int = 64
-    # frames (image variant) or clips (video variant) per step in the distillation branch
+    # frames (dino) or clips (temporal_dino, dora) per step in the distillation branch
     batch_dist: int = 16
     # peak learning rate per 256 samples; scaled by the step's batch (batch_ret when the
     # retrieval branch runs, else batch_dist)
@@ -180,8 +180,20 @@ class TrainConfig:
     infonce_temp: float = 0.07
     symmetric_infonce: bool = False
     # self-distillation recipe: dino (multi-crop of single frames, Caron et al. 2021) |
-    # temporal_dino (multi-crop over a clip: the teacher sees one frame, the student the others)
-    distill: Literal["dino", "temporal_dino"] = "temporal_dino"
+    # temporal_dino (multi-crop over a clip: the teacher sees one frame, the student the others) |
+    # dora (Venkataramanan et al. 2024: objects found in the teacher's last-layer attention on the
+    # clip's first frame are tracked through its frames; the student sees each frame's global crop
+    # masked to each object, plus local crops of that frame; one global crop box per clip)
+    distill: Literal["dino", "temporal_dino", "dora"] = "temporal_dino"
+    # dora: objects tracked per clip, one per randomly chosen attention head (DoRA: 3 of ViT-S's 6)
+    dora_objects: int = 3
+    # dora: Sinkhorn-Knopp iterations and entropy epsilon that make the object prototypes claim
+    # distinct patches (DoRA: 30 and 0.05)
+    dora_sinkhorn_iters: int = 30
+    dora_sinkhorn_eps: float = 0.05
+    # dora: area range of the clip-wide crop taken before the global and local crops, resized
+    # to 300/224 of global_size (DoRA: 300 px, (0.2, 1.0))
+    dora_precrop_scale: tuple[float, float] = (0.2, 1.0)
     # frames per clip and the frame stride inside a clip
     clip_len: int = 8
     clip_stride: int = 1

@@ -34,7 +34,7 @@ def dino_loss(
     (n_global * B, K) tensor, views outermost); ``student_out`` likewise holds the student
     views (``n_student`` of them when stacked). With ``skip_same_view`` student view i for
     i < n_global is the same crop as teacher view i and that pair is skipped, as in DINO;
-    pass False when the student never sees the teacher's crops (the video-clip variant).
+    pass False when the student never sees the teacher's crops (temporal_dino, dora).
     The teacher side carries no gradient.
     """
     teacher = _views(teacher_out, n_global)

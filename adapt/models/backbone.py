@@ -43,3 +43,25 @@ class ViTBackbone(nn.Module):
         tokens = self.vit.forward_features(images)
         grid = self.grid(images.shape[-2], images.shape[-1])
         return tokens[:, 0], tokens[:, self.num_prefix_tokens :], grid
+
+    def forward_with_last_attention(
+        self, images: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, tuple[int, int], torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``forward`` plus what DoRA tracks objects with, from the last block: the CLS token's
+        attention over the patch tokens per head (B, heads, h*w) (softmax over all tokens, as the
+        block computes it), and the patch tokens' queries and keys with the heads side by side
+        (B, h*w, C). The last block's qkv projection is read as the normal forward computes it,
+        so the only extra work is the CLS row of attention."""
+        attn = self.vit.blocks[-1].attn
+        captured: list[torch.Tensor] = []
+        handle = attn.qkv.register_forward_hook(lambda module, inputs, output: captured.append(output))
+        try:
+            cls, patches, grid = self(images)
+        finally:
+            handle.remove()
+        b, n, _ = captured[0].shape
+        q, k, _ = captured[0].float().reshape(b, n, 3, attn.num_heads, -1).permute(2, 0, 3, 1, 4).unbind(0)
+        q, k = attn.q_norm(q), attn.k_norm(k)
+        p = self.num_prefix_tokens
+        cls_attention = ((q[:, :, :1] * attn.scale) @ k.transpose(-2, -1)).softmax(dim=-1)[:, :, 0, p:]
+        return cls, patches, grid, cls_attention, q[:, :, p:].transpose(1, 2).flatten(2), k[:, :, p:].transpose(1, 2).flatten(2)

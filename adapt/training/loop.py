@@ -58,6 +58,10 @@ class StageRunner:
             symmetric=self.t.symmetric_infonce,
             student_temp=self.t.student_temp,
             skip_same_view=self.multicrop.skip_same_view,
+            distill=self.t.distill,
+            dora_objects=self.t.dora_objects,
+            dora_sinkhorn_iters=self.t.dora_sinkhorn_iters,
+            dora_sinkhorn_eps=self.t.dora_sinkhorn_eps,
         )
 
     # ------------------------------------------------------------------ stages

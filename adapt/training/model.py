@@ -52,6 +52,14 @@ class Teacher(nn.Module):
         cls, _, _ = self.backbone(torch.cat(crops))
         return list(self.dino_head(cls).chunk(len(crops)))
 
+    @torch.no_grad()
+    def track(self, images: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """What DoRA's teacher gives per image: DINO-head output (N, K), output patch tokens
+        (N, n, C), and the last block's CLS-to-patch attention (N, heads, n), patch queries and
+        keys (N, n, C)."""
+        cls, patches, _, attention, queries, keys = self.backbone.forward_with_last_attention(images)
+        return self.dino_head(cls), patches, attention, queries, keys
+
 
 def set_trainable(student: Student, backbone: bool, head: bool, dino_head: bool, last_blocks: int = -1) -> list[str]:
     """Freeze everything, then unfreeze the parts a stage trains; returns the trained names.

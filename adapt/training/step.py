@@ -1,5 +1,5 @@
 """One optimiser step's losses: the retrieval branch (InfoNCE on temporal pairs) and the
-distillation branch (DINO between EMA teacher and student crops)."""
+distillation branch (DINO or DoRA between EMA teacher and student crops)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import torch
 
-from adapt.losses import dino_loss, info_nce
+from adapt.errors import ConfigError
+from adapt.losses import dino_loss, dora_loss, info_nce, mask_images, track_objects
 from adapt.training.feature_cache import FeatureCache
 from adapt.training.model import Student, Teacher
 
@@ -17,7 +18,11 @@ class LossParams:
     infonce_temp: float = 0.07
     symmetric: bool = False
     student_temp: float = 0.1
-    skip_same_view: bool = True  # False for video clips: no student crop is a teacher crop
+    skip_same_view: bool = True  # False for clips: no student crop is a teacher crop
+    distill: str = "dino"  # dino and temporal_dino share the DINO loss; dora tracks objects
+    dora_objects: int = 3
+    dora_sinkhorn_iters: int = 30
+    dora_sinkhorn_eps: float = 0.05
 
 
 def retrieval_loss(student: Student, batch: dict, params: LossParams, cache: FeatureCache | None, device) -> torch.Tensor:
@@ -37,7 +42,10 @@ def retrieval_loss(student: Student, batch: dict, params: LossParams, cache: Fea
 def distill_loss(
     student: Student, teacher: Teacher, batch: dict, center: torch.Tensor, teacher_temp: float, params: LossParams, device
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """DINO loss and the teacher's mean output over this rank's batch (for the centre)."""
+    """The distillation loss of ``params.distill`` and the teacher's mean output over this
+    rank's batch (for the centre)."""
+    if params.distill == "dora":
+        return _dora_loss(student, teacher, batch, center, teacher_temp, params, device)
     t_crops = [c.to(device, non_blocking=True) for c in batch["teacher"]]
     s_crops = [c.to(device, non_blocking=True) for c in batch["student"]]
     t_out = teacher(t_crops)
@@ -52,3 +60,47 @@ def distill_loss(
         skip_same_view=params.skip_same_view,
     )
     return loss, torch.cat(t_out).float().mean(dim=0, keepdim=True)
+
+
+def _dora_loss(student, teacher, batch, center, teacher_temp, params, device):
+    """``batch["teacher"]``: G global crops (B, T, 3, S, S) of B clips of T frames;
+    ``batch["student"]``: L local crops (B, T, 3, s, s). The teacher tracks objects through
+    each (global crop, clip) pair; the student sees every object's masked copy of every
+    global crop and the local crops, each paired with the teacher's view of the same frame."""
+    crops = torch.stack([c.to(device, non_blocking=True) for c in batch["teacher"]])
+    g, b, t = crops.shape[:3]
+    clips = crops.flatten(0, 1)
+    t_out, patches, attention, queries, keys = teacher.track(clips.flatten(0, 1))
+    n_heads = attention.shape[1]
+    if not 1 <= params.dora_objects <= n_heads:
+        raise ConfigError(f"train.dora_objects: {params.dora_objects} objects need as many attention heads, the ViT has {n_heads}")
+    # one draw per step from the generator that checkpoints save: a resumed run tracks the same heads
+    heads = torch.randperm(n_heads)[: params.dora_objects].to(device)
+
+    def per_clip(x):
+        return x.unflatten(0, (g * b, t))
+
+    with torch.no_grad():
+        masks = track_objects(
+            per_clip(attention)[:, 0],
+            per_clip(queries)[:, 0],
+            per_clip(patches)[:, 0],
+            per_clip(keys),
+            heads,
+            params.dora_sinkhorn_iters,
+            params.dora_sinkhorn_eps,
+        )
+        masked = mask_images(clips.unsqueeze(2), masks, student.backbone.grid(*crops.shape[-2:]))
+    # (G*B, T, k, ...) -> k*G views of (B*T) frames, rows ordered as the teacher's (clip, frame)
+    views = list(masked.unflatten(0, (g, b)).permute(3, 0, 1, 2, 4, 5, 6).flatten(2, 3).flatten(0, 1))
+    local = [c.to(device, non_blocking=True).flatten(0, 1) for c in batch["student"]]
+    s_out = student.distill_outputs(views + local)
+    loss = dora_loss(
+        s_out[: len(views)],
+        s_out[len(views) :],
+        list(t_out.chunk(g)),
+        center,
+        student_temp=params.student_temp,
+        teacher_temp=teacher_temp,
+    )
+    return loss, t_out.float().mean(dim=0, keepdim=True)

@@ -63,3 +63,35 @@ def test_both_attention_paths_give_the_same_outputs_and_gradients():
     # globally, not per tensor: the key bias's gradient is analytically zero (softmax ignores
     # a per-query constant), so its few float32 ulps of noise differ between the two paths
     assert (got - want).norm() <= 1e-5 * want.norm()
+
+
+@pytest.mark.parametrize("name, size", [("vit_small_patch16_224", (32, 48)), ("vit_small_patch14_reg4_dinov2", (28, 42))])
+def test_last_block_attention_queries_and_keys_from_the_blocks_weights(name, size):
+    torch.manual_seed(0)
+    vit = timm.create_model(name, pretrained=False, num_classes=0, depth=2, dynamic_img_size=True).eval()
+    backbone = ViTBackbone(vit)
+    x = torch.randn(2, 3, *size)
+    with torch.no_grad():
+        cls, patches, grid, attention, queries, keys = backbone.forward_with_last_attention(x)
+        want_cls, want_patches, _ = backbone(x)
+        tokens = vit.norm_pre(vit._pos_embed(vit.patch_embed(x)))
+        tokens = vit.blocks[0](tokens)
+        last = vit.blocks[-1]
+        y = last.norm1(tokens)
+        w, bias = last.attn.qkv.weight, last.attn.qkv.bias
+    torch.testing.assert_close(cls, want_cls)
+    torch.testing.assert_close(patches, want_patches)
+    assert not last.attn.qkv._forward_hooks  # the normal forward is left as it was
+    heads, c, p = last.attn.num_heads, vit.embed_dim, backbone.num_prefix_tokens
+    d, n = c // heads, grid[0] * grid[1]
+    assert attention.shape == (2, heads, n) and queries.shape == keys.shape == (2, n, c)
+    for b in range(2):
+        q_all = y[b] @ w[:c].T + bias[:c]
+        k_all = y[b] @ w[c : 2 * c].T + bias[c : 2 * c]
+        torch.testing.assert_close(queries[b], q_all[p:], rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(keys[b], k_all[p:], rtol=1e-4, atol=1e-5)
+        for h in range(heads):
+            q_cls, k_h = q_all[0, h * d : (h + 1) * d], k_all[:, h * d : (h + 1) * d]
+            logits = torch.stack([q_cls @ k_h[j] / d**0.5 for j in range(len(k_h))])
+            row = torch.exp(logits - logits.max()) / torch.exp(logits - logits.max()).sum()
+            torch.testing.assert_close(attention[b, h], row[p:], rtol=1e-4, atol=1e-6)

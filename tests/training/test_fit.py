@@ -1,6 +1,7 @@
 """Every regime through the one loop, exact resume after SIGKILL, the feature cache, NaN stops."""
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -134,3 +135,34 @@ def test_resume_refuses_a_different_config(train_route, tmp_path):
     fit(load_config(None, args))
     with pytest.raises(ConfigError, match="belongs to a different config"):
         fit(load_config(None, [*args, "train.l_ret=0.5"]))
+
+
+@pytest.mark.parametrize("regime, head", [("backbone", "gem"), ("two_stage", "salad")])
+def test_dora_distillation_in_the_backbone_stages(train_route, tmp_path, regime, head):
+    args = train_args(train_route, tmp_path, regime, f"train.regime={regime}", f"head.name={head}", "train.distill=dora", "train.epochs=1", "train.head_epochs=1")
+    run_dir = fit(load_config(None, args))
+    rows = [json.loads(r) for r in (run_dir / "train_log.jsonl").read_text().splitlines()]
+    assert [r["stage"] for r in rows] == ["backbone"] * 3 + ["head"] * 3 * (regime == "two_stage")
+    assert all(math.isfinite(r["loss"]) for r in rows) and all(r["loss_dist"] > 0 for r in rows[:3])
+
+
+def test_dora_distillation_trains_finite_and_resumes_exactly(train_route, tmp_path, monkeypatch):
+    args = train_args(train_route, tmp_path, "", "train.regime=joint", "head.name=salad", "train.distill=dora", "train.checkpoint_every=1")
+    full = fit(load_config(None, [*args, "name=full"]))
+    rows = [json.loads(r) for r in (full / "train_log.jsonl").read_text().splitlines()]
+    assert len(rows) == 6 and all(math.isfinite(r["loss_dist"]) and r["loss_dist"] > 0 for r in rows)
+    calls = {"n": 0}
+    real = loop.distill_loss
+
+    def interrupted(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 5:  # the second epoch's second step: mid-epoch, after a checkpoint
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(loop, "distill_loss", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        fit(load_config(None, [*args, "name=cut"]))
+    monkeypatch.setattr(loop, "distill_loss", real)
+    assert torch.load(tmp_path / "cut" / "checkpoints" / "last.pt", weights_only=True)["global_step"] == 4
+    assert_same_weights(weights(full), weights(fit(load_config(None, [*args, "name=cut"]))))
