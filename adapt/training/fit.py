@@ -3,10 +3,10 @@
 | regime     | stages                                       | losses                      |
 | ---------- | -------------------------------------------- | --------------------------- |
 | none       | -                                            | - (evaluation only)         |
-| backbone   | backbone                                     | DINO (image or video crops) |
+| backbone   | backbone                                     | distillation (train.distill)|
 | head       | head (frozen backbone, cached tokens)        | InfoNCE                     |
-| two_stage  | backbone, then head                          | DINO, then InfoNCE          |
-| joint      | joint                                        | l_ret InfoNCE + l_dist DINO |
+| two_stage  | backbone, then head                          | distillation, then InfoNCE  |
+| joint      | joint                                        | l_ret InfoNCE + l_dist dist.|
 
 Training reads only the train blocks of the route's traversals; evaluation reads the
 ``eval.split`` blocks. A run directory that already holds a checkpoint of the same config is

@@ -22,31 +22,31 @@ axes:
     gem:
       training: 1st DoRA, 2nd aggregation
       aggregation: GeM (baseline)
-      overrides: {head.name: gem, train.regime: backbone, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: gem, train.regime: backbone, train.distill: dora, train.lowlight_aug: false, train.pos_window: 1}
     salad_frozen:
       training: 1st DoRA, 2nd aggregation
       aggregation: SALAD (frozen)
-      overrides: {head.name: salad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: salad, train.regime: two_stage, train.distill: dora, train.lowlight_aug: false, train.pos_window: 1}
     salad_lowlight:
       training: 1st DoRA, 2nd aggregation
       aggregation: SALAD + low-light aug.
-      overrides: {head.name: salad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: true, train.pos_window: 1}
+      overrides: {head.name: salad, train.regime: two_stage, train.distill: dora, train.lowlight_aug: true, train.pos_window: 1}
     crisalad_frozen:
       training: 1st DoRA, 2nd aggregation
       aggregation: CriSALAD (frozen)
-      overrides: {head.name: crisalad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 1}
+      overrides: {head.name: crisalad, train.regime: two_stage, train.distill: dora, train.lowlight_aug: false, train.pos_window: 1}
     crisalad_lowlight:
       training: 1st DoRA, 2nd aggregation
       aggregation: CriSALAD + aug.
-      overrides: {head.name: crisalad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: true, train.pos_window: 1}
+      overrides: {head.name: crisalad, train.regime: two_stage, train.distill: dora, train.lowlight_aug: true, train.pos_window: 1}
     salad_window3:
       training: 1st DoRA, 2nd aggregation
       aggregation: SALAD (± 3 window)
-      overrides: {head.name: salad, train.regime: two_stage, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 3}
+      overrides: {head.name: salad, train.regime: two_stage, train.distill: dora, train.lowlight_aug: false, train.pos_window: 3}
     salad_joint:
       training: joint DoRA + aggregation
       aggregation: SALAD (joint)
-      overrides: {head.name: salad, train.regime: joint, train.distill: temporal_dino, train.lowlight_aug: false, train.pos_window: 3}
+      overrides: {head.name: salad, train.regime: joint, train.distill: dora, train.lowlight_aug: false, train.pos_window: 3}
   seed: {key: seed, values: [0, 1, 2]}
 tables:
   table2:

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from adapt.losses import LOSSES, combine_losses, dino_loss, info_nce
+from adapt.losses import LOSSES, combine_losses, dino_loss, dora_loss, info_nce
 
 
 def test_weighted_sum_and_log():
@@ -20,4 +20,4 @@ def test_names_must_match():
 
 
 def test_registry():
-    assert LOSSES == {"infonce": info_nce, "dino": dino_loss}
+    assert LOSSES == {"infonce": info_nce, "dino": dino_loss, "dora": dora_loss}
