@@ -9,6 +9,7 @@ Shapes: B clips, T frames, h heads, n patch tokens, C = h * head width, k object
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -32,8 +33,8 @@ def sinkhorn_knopp(logits: torch.Tensor, iters: int = 30, eps: float = 0.05) -> 
     n, k = logits.shape[-2:]
     log_q = logits.float() / eps
     for _ in range(iters):
-        log_q = log_q - torch.logsumexp(log_q, dim=-2, keepdim=True) - torch.log(torch.tensor(float(k)))
-        log_q = log_q - torch.logsumexp(log_q, dim=-1, keepdim=True) - torch.log(torch.tensor(float(n)))
+        log_q = log_q - torch.logsumexp(log_q, dim=-2, keepdim=True) - math.log(k)
+        log_q = log_q - torch.logsumexp(log_q, dim=-1, keepdim=True) - math.log(n)
     return log_q.exp() * n
 
 
