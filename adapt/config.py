@@ -194,11 +194,12 @@ class TrainConfig:
     # dora: area range of the clip-wide crop taken before the global and local crops, resized
     # to 300/224 of global_size (DoRA: 300 px, (0.2, 1.0))
     dora_precrop_scale: tuple[float, float] = (0.2, 1.0)
-    # frames per clip and the frame stride inside a clip
+    # frames per clip and the frame stride inside a clip (DoRA's code: 8 frames 60 apart, 2 s of
+    # its 30 fps walking video; a route's frames are usually already that far apart)
     clip_len: int = 8
     clip_stride: int = 1
-    # frames between the starts of two clips in the clip pool (DoRA takes one every 60 frames
-    # of an hours-long video; a few-hundred-frame route needs every start)
+    # frames between the starts of two clips in the clip pool (DoRA's code starts a clip at
+    # every frame)
     clip_spacing: int = 1
     # multi-crop: global crops (teacher and student) and local crops (student only)
     global_crops: int = 2
