@@ -2,7 +2,9 @@
 # 256-cluster SALAD head, L = 1.0 InfoNCE + 1.0 distillation, 20 epochs with 10 warm-up,
 # AdamW with peak lr 5e-4 * bs / 256 and cosine decay to 1e-6, weight decay 0.04 -> 0.4, EMA
 # 0.996 -> 1.0, batches 16 (distillation) and 64 (retrieval), +-3 positives, resize 256 +
-# centre crop 224, 1 global + 8 local (112 px) video crops, 40 % held-out test block.
+# centre crop 224, 1 global + 8 local (112 px) video crops, 40 % held-out test block. The
+# distillation "is unchanged from DoRA": train.distill=dora, DoRA's object tracking and
+# per-frame loss on 8-frame clips with one global crop box per clip.
 # The trainer's defaults already hold most of it; this file states the rest, and the ones a
 # reader would look for. Every cell of configs/grids/table1.yaml, table2.yaml and
 # gardens_point_day.yaml starts from this file; its rows override only what the paper's row
@@ -23,7 +25,7 @@ head:
   clusters: 256
 train:
   regime: joint
-  distill: temporal_dino
+  distill: dora
   epochs: 20
   warmup_epochs: 10
   lr: 5.0e-4

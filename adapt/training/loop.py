@@ -60,6 +60,10 @@ class StageRunner:
             skip_same_view=self.multicrop.skip_same_view,
             mask_window=self.t.pos_window,
             mask_radius_m=self.t.mask_radius_m if self.t.mask_radius_m >= 0 else cfg.data.radius_m,
+            distill=self.t.distill,
+            dora_objects=self.t.dora_objects,
+            dora_sinkhorn_iters=self.t.dora_sinkhorn_iters,
+            dora_sinkhorn_eps=self.t.dora_sinkhorn_eps,
         )
 
     # ------------------------------------------------------------------ stages
