@@ -80,6 +80,10 @@ class StageRunner:
             if i < start[0]:
                 continue
             resume = start if i == start[0] else (i, 0, 0)
+            if i > 0 and resume[1:] == (0, 0) and stages[i - 1].distill and not stage.train_backbone:
+                # "1st DoRA, 2nd aggregation": the head learns on the adapted backbone that DINO
+                # and DoRA release and that the backbone-only rows evaluate, the EMA teacher's
+                self.student.backbone.load_state_dict(self.teacher.backbone.state_dict())
             self._run_stage(i, stage, resume[1], resume[2], state if i == start[0] else None)
 
     def init_center(self) -> None:

@@ -62,6 +62,14 @@ def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, 
     assert max(r["lr"] for r in rows) == pytest.approx(5e-4 * 16 / 256)
 
 
+def test_two_stage_head_stage_starts_from_the_ema_teacher(train_route, tmp_path):
+    args = train_args(train_route, tmp_path, "ts", "train.regime=two_stage", "head.name=salad", "train.distill=dino", "train.epochs=1", "train.head_epochs=1")
+    state = torch.load(fit(load_config(None, args)) / "checkpoints" / "last.pt", weights_only=True)
+    teacher = {k: v for k, v in state["teacher"].items() if k.startswith("backbone.")}
+    # the head stage froze the backbone it started from: it still equals the teacher's
+    assert_same_weights({k: state["student"][k] for k in teacher}, teacher, atol=0)
+
+
 def test_head_regime_needs_a_trainable_head(train_route, tmp_path):
     with pytest.raises(ConfigError, match="head 'cls' has nothing to train"):
         fit(load_config(None, train_args(train_route, tmp_path, "x", "train.regime=head", "head.name=cls")))
