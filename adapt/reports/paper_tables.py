@@ -131,7 +131,7 @@ _PATCH = re.compile(r"patch(\d+)")
 def few_patches_note(cells: list[Cell], rows: tuple[str, ...]) -> str:
     """The caption line for SALAD/CriSALAD cells with fewer patches n = (H/p)(W/p) than
     clusters m, where the reference SALAD's dustbin mass n - m is negative ('' if none)."""
-    hit: dict[tuple[int, int, int, int, int], list[Cell]] = {}
+    hit: dict[tuple[int, int, int, int, int, str], list[Cell]] = {}
     for cell in cells:
         cfg = cell.cfg
         patch = _PATCH.search(cfg.model.backbone)
@@ -140,17 +140,23 @@ def few_patches_note(cells: list[Cell], rows: tuple[str, ...]) -> str:
         p, (h, w) = int(patch[1]), cfg.data.image_size
         n, m = (h // p) * (w // p), cfg.head.clusters
         if n < m:
-            hit.setdefault((h, w, p, n, m), []).append(cell)
+            hit.setdefault((h, w, p, n, m, _dustbin(cfg.head)), []).append(cell)
     if not hit:
         return ""
     affected = [c for group in hit.values() for c in group]
     # name the rows by the labels that single them out (not those every cell shares, e.g. the dataset)
     keys = [k for k in rows if {c.labels.get(k) for c in affected} != {c.labels.get(k) for c in cells}]
     which = ", ".join(_unique(" / ".join(str(c.labels.get(k)) for k in keys) for c in affected)) if keys else "every row"
-    sizes = "; ".join(f"{h}x{w} px with /{p} patches: n = {n} < m = {m} clusters" for h, w, p, n, m in hit)
+    sizes = "; ".join(f"{h}x{w} px with /{p} patches: n = {n} < m = {m} clusters, dustbin {mode}" for h, w, p, n, m, mode in hit)
     return (f"SALAD/CriSALAD with fewer patches than clusters ({sizes}) in: {which}. The reference SALAD's "
-            "dustbin mass n - m is negative there; these cells give the dustbin adapt's "
-            "`head.dustbin_when_few_patches` treatment (see the run's config).")
+            "dustbin mass n - m is negative there, so the reference code cannot run these cells; adapt "
+            "gives the dustbin the mass that `head.dustbin_when_few_patches` names.")
+
+
+def _dustbin(head) -> str:
+    if head.dustbin_when_few_patches == "proportional":
+        return f"head.dustbin_when_few_patches=proportional (a {head.dustbin_min_share:.0%} share of the mass)"
+    return "head.dustbin_when_few_patches=floor (a floor mass only: nothing is discarded)"
 
 
 def to_markdown(t: PaperTable, title: str, command: str, note: str = "") -> str:
