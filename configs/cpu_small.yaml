@@ -20,6 +20,9 @@ train:
   local_size: 48
   clip_len: 4
   dino_out_dim: 4096
+  # a checkpoint's own DINO head (65536 prototypes for DINO and DoRA) is too heavy here: start a
+  # small one from scratch instead of refusing the width mismatch
+  dino_head: fresh
   dino_hidden: 1024
   pos_window: 3
 eval:
