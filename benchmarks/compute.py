@@ -88,6 +88,11 @@ def train_step(device, precision: str, runs: int, dino_out: int = 4096, fused_at
         "positive": torch.randn(pairs, 3, 224, 224),
         "teacher": [torch.randn(clips, 3, 224, 224)],
         "student": [torch.randn(clips, 3, 224, 224)] + [torch.randn(clips, 3, 112, 112) for _ in range(4)],
+        # frames of one traversal, 10 ids apart: no pair is a near-duplicate, every negative counts
+        "anchor_traversal": torch.zeros(pairs, dtype=torch.long),
+        "positive_traversal": torch.zeros(pairs, dtype=torch.long),
+        "anchor_id": torch.arange(pairs) * 10,
+        "positive_id": torch.arange(pairs) * 10 + 1,
     }
     params = LossParams(skip_same_view=False)
     if compile:

@@ -97,7 +97,7 @@ def pipeline_vs_step(runs: int) -> dict:
     prepared = [batches[i] for i in range(steps)]
     data_t = timed(lambda: [batches[i] for i in range(steps)], runs=runs, warmup=0)
     params = LossParams(skip_same_view=multicrop.skip_same_view)
-    center = torch.zeros(1, cfg.train.dino_out_dim)
+    center = torch.zeros(1, student.dino_head.out_dim)
     device = torch.device("cpu")
 
     def step_all():
