@@ -26,7 +26,10 @@ def sinkhorn_knopp(logits: torch.Tensor, iters: int = 30, eps: float = 0.05) -> 
     by n, so each patch's row sums to 1 and the objects share the patches about equally. Run in
     the log domain: at eps = 0.05 the plain exponentials underflow to an all-zero row (and then
     NaN) as soon as a patch's scores lie 4.4 below the largest one, which unnormalised object
-    prototypes reach; the iterates are otherwise the same.
+    prototypes reach; the iterates are otherwise the same. Each step renormalises ``log_q``
+    itself rather than accumulating log-scalings as ``adapt.models.heads.sinkhorn`` does: at
+    eps = 0.05 the scores span about 1000 nats, and adding such scalings back in float32 loses
+    the 1e-5 accuracy that each patch's unit row needs.
     """
     if iters < 1 or eps <= 0:
         raise ValueError(f"need iters >= 1 and eps > 0, got {iters} and {eps}")
