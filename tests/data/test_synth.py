@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 
 import numpy as np
@@ -131,3 +132,29 @@ def test_rerender_shorter_drops_stale_frames(tmp_path):
     render_route(tmp_path, frames=10, traversals=("day",), image_size=(16, 16), progress=False)
     assert len(list((tmp_path / "day" / "frames").iterdir())) == 10
     assert len((tmp_path / "day" / "poses.csv").read_text().splitlines()) == 11
+
+
+# sha256 recorded on the code before the corpus variety (facade families, skylines, weather)
+# existed: the demo's target world and every classic world must never change under it.
+PINNED_FRAMES = "07ea6f5d44e52c423d907c39bbfe67a8ae32bb3c39ea7de4465f56df26d9a20c"
+PINNED_ROUTES = {0: "6c990147f2680e793e67e6038cb20796242e1be58c448a22a9d405923e02c5e7", 7: "f7e2f940cf3521098617a2e470afa3f9ac375052891f58d5bd1beb72618462b6"}
+
+
+def test_target_world_frames_pinned():
+    world = build_world(0, 300)
+    h = hashlib.sha256()
+    for name in NAMES:
+        for i in (0, 150, 299):
+            h.update(render_frame(world, name, i, (32, 32)).tobytes())
+    assert h.hexdigest() == PINNED_FRAMES
+
+
+@pytest.mark.parametrize("seed", sorted(PINNED_ROUTES))
+def test_classic_route_files_pinned(seed, tmp_path):
+    render_route(tmp_path, seed=seed, frames=8, traversals=("day", "night"), image_size=(32, 32), progress=False)
+    h = hashlib.sha256()
+    for f in sorted(tmp_path.rglob("*")):
+        if f.is_file():
+            h.update(str(f.relative_to(tmp_path)).encode())
+            h.update(f.read_bytes())
+    assert h.hexdigest() == PINNED_ROUTES[seed]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from adapt.data.synth.conditions import Condition, lamp_irradiance, pack, shade
-from adapt.data.synth.facades import facade_material
+from adapt.data.synth.families import family_material
 from adapt.data.synth.ground import LEVELS, GroundLayout, ground_layout, ground_materials
 from adapt.data.synth.sky import sky_rgb
 
@@ -85,11 +85,11 @@ def bake_world(world, cond: Condition) -> WorldAtlas:
     lamps = lamp_heads(world)
     n = len(world.walls["tex"])
     wall_base, wall_w, wall_h = (np.zeros((n, LEVELS), np.int64) for _ in range(3))
-    keys = [(int(sd), float(w)) for sd, w in zip(world.walls["seed"], world.walls["width"])]
+    keys = [(int(sd), float(w), str(f)) for sd, w, f in zip(world.walls["seed"], world.walls["width"], world.walls["family"])]
     repeated = {k for k in keys if keys.count(k) > 1}
     kept: dict[tuple, object] = {}  # only aliased facades are painted once and reused
     for i, key in enumerate(keys):
-        mat = kept.get(key) or facade_material(key[0], key[1], ppm)
+        mat = kept.get(key) or family_material(key[0], key[1], ppm, key[2])
         if key in repeated:
             kept[key] = mat
         h, w = mat.albedo.shape[:2]
@@ -109,5 +109,5 @@ def bake_world(world, cond: Condition) -> WorldAtlas:
         for lvl, img in enumerate(mips(shade(mat, cond, light))):
             levels[lvl].append(pack(img))
     ground_base = np.array([add(np.concatenate(lv)) for lv in levels], np.int64)
-    sky_base = add(pack(sky_rgb(cond, world.seed)))
+    sky_base = add(pack(sky_rgb(cond, world.seed, world.variety.skyline if world.variety else "")))
     return WorldAtlas(np.concatenate(chunks), wall_base, wall_w, wall_h, lay, ground_base, sky_base)

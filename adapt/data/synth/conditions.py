@@ -32,6 +32,9 @@ class Condition:
     headlights: float  # the camera car's own low beams on the road ahead
     winter: bool = False  # bare trees and hedges, snow on pavements
     stars: bool = False
+    wet: float = 0.0  # 0 dry .. 1 soaked: the road darkens and mirrors facades, lights and sky
+    precip: str = ""  # falling "rain" (streaks) or "snow" (flakes) over the image; "" = none
+    precip_amount: float = 0.0  # opacity of the falling layer
 
 
 CONDITIONS = {
@@ -40,6 +43,12 @@ CONDITIONS = {
     "night": Condition("night", (0.05, 0.055, 0.09), 0.0, 1.0, 0.45, (0.008, 0.012, 0.035), (0.1, 0.07, 0.06), 0.3, (0.07, 0.06, 0.06), 75.0, (0.03, 0.025, 0.03), 6.0, 1.0, stars=True),
     "fog": Condition("fog", (0.78, 0.8, 0.82), 0.0, 0.25, 0.08, (0.76, 0.78, 0.8), (0.8, 0.82, 0.83), 1.0, (0.78, 0.8, 0.82), 26.0, (0.78, 0.8, 0.82), 2.5, 0.3),
     "winter": Condition("winter", (0.86, 0.9, 0.98), 0.05, 0.0, 0.04, (0.6, 0.65, 0.72), (0.84, 0.86, 0.9), 0.9, (0.7, 0.72, 0.76), 160.0, (0.82, 0.84, 0.88), 2.0, 0.0, winter=True),
+    # Weather of the pretraining corpus (adapt.data.synth.corpus); the demo's traversals use none.
+    "overcast": Condition("overcast", (0.8, 0.81, 0.84), 0.0, 0.0, 0.02, (0.6, 0.62, 0.66), (0.78, 0.79, 0.81), 1.0, (0.68, 0.69, 0.72), 220.0, (0.76, 0.77, 0.8), 2.0, 0.0),
+    "golden": Condition("golden", (0.95, 0.72, 0.5), 0.9, 0.0, 0.05, (0.35, 0.45, 0.75), (1.0, 0.72, 0.42), 0.25, (1.0, 0.82, 0.62), 260.0, (0.95, 0.75, 0.55), 2.0, 0.0),
+    "rain": Condition("rain", (0.55, 0.57, 0.62), 0.0, 0.3, 0.15, (0.36, 0.38, 0.42), (0.55, 0.57, 0.6), 1.0, (0.42, 0.44, 0.48), 90.0, (0.5, 0.52, 0.56), 3.0, 0.4, wet=0.8, precip="rain", precip_amount=0.35),
+    "night_rain": Condition("night_rain", (0.045, 0.05, 0.075), 0.0, 1.0, 0.5, (0.02, 0.02, 0.035), (0.09, 0.075, 0.07), 1.0, (0.08, 0.07, 0.07), 60.0, (0.04, 0.035, 0.04), 6.0, 1.0, wet=1.0, precip="rain", precip_amount=0.2),
+    "snow": Condition("snow", (0.8, 0.84, 0.9), 0.0, 0.1, 0.06, (0.66, 0.69, 0.74), (0.8, 0.82, 0.85), 1.0, (0.76, 0.78, 0.8), 70.0, (0.82, 0.84, 0.87), 2.5, 0.2, winter=True, precip="snow", precip_amount=0.8),
 }
 
 
@@ -62,6 +71,11 @@ TRAVERSALS = {
     "dusk": TraversalSpec("dusk", "dusk", -0.4, 2.0, 3 * 86400 + 18.5 * 3600.0, lead_cars=True),
     "fog": TraversalSpec("fog", "fog", 0.6, 2.0, 4 * 86400 + 7 * 3600.0, pedestrians_per_100m=4.0),
     "winter": TraversalSpec("winter", "winter", 0.8, 2.5, 100 * 86400 + 12 * 3600.0, parked_density=0.4, pedestrians_per_100m=5.0),
+    "overcast": TraversalSpec("overcast", "overcast", 0.2, 2.0, 5 * 86400 + 11 * 3600.0),
+    "golden": TraversalSpec("golden", "golden", -0.2, 2.0, 6 * 86400 + 19 * 3600.0, lead_cars=True),
+    "rain": TraversalSpec("rain", "rain", 0.4, 2.0, 7 * 86400 + 16 * 3600.0, lead_cars=True, pedestrians_per_100m=3.0),
+    "night_rain": TraversalSpec("night_rain", "night_rain", 0.1, 2.0, 8 * 86400 + 23 * 3600.0, parked_density=0.5, pedestrians_per_100m=1.0),
+    "snow": TraversalSpec("snow", "snow", 0.5, 2.5, 101 * 86400 + 9 * 3600.0, parked_density=0.3, pedestrians_per_100m=3.0),
 }
 
 

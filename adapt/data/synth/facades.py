@@ -31,13 +31,15 @@ class FacadeStyle:
     ground_floor: float
     floors: int
     floor_h: float
-    pattern: str  # plain | blocks | brick | siding | glass
-    ground_kind: str  # shop | home | garage
+    pattern: str  # plain | blocks | brick | siding | glass (classic), ribs | stucco (families)
+    ground_kind: str  # shop | home | garage (classic), shed (families)
     wall: np.ndarray
     trim: np.ndarray
     win_pitch: float
     win_w: float
     win_h: float
+    roof_h: float = 0.0  # height of pitched gables above ``height`` (0 = flat roof line)
+    roof_n: int = 1  # gables along the width: 1 = a house's gable end, more = a shed's zigzag
 
 
 def facade_style(seed: int, width: float) -> FacadeStyle:
@@ -57,7 +59,7 @@ def facade_style(seed: int, width: float) -> FacadeStyle:
     )
 
 
-def _wall_pattern(c: Canvas, st: FacadeStyle, seed: int) -> None:
+def wall_pattern(c: Canvas, st: FacadeStyle, seed: int) -> None:
     n = grid_noise(c.h, c.w, 1.5 * c.ppm, seed)
     c.albedo[:] = st.wall * (0.84 + 0.3 * n)[..., None]
     z, x = c.z_grid(), c.x_grid()
@@ -70,6 +72,10 @@ def _wall_pattern(c: Canvas, st: FacadeStyle, seed: int) -> None:
         c.albedo *= np.where(joint, 0.72, shade)[..., None]
     elif st.pattern == "siding":
         c.albedo *= np.where((z % 0.3) < 1.0 / c.ppm, 0.7, 1.0)[..., None]
+    elif st.pattern == "ribs":  # corrugated cladding: a soft light/dark wave every 0.25 m
+        c.albedo *= (0.8 + 0.2 * np.cos(x * (2 * np.pi / 0.25)))[..., None]
+    elif st.pattern == "stucco":  # smooth render with large faint stains
+        c.albedo *= (0.9 + 0.14 * grid_noise(c.h, c.w, 4.0 * c.ppm, seed + 5))[..., None]
     c.albedo *= (0.62 + 0.38 * np.clip(z / 0.7, 0, 1))[..., None]  # contact shadow at the base
 
 
@@ -90,7 +96,7 @@ def _window(c: Canvas, rng, st: FacadeStyle, x0, z0, x1, z1, shop: bool = False)
         c.fill(x0, z0 + 0.62 * (z1 - z0), x1, z0 + 0.62 * (z1 - z0) + 0.07, st.trim)
 
 
-def _upper_floors(c: Canvas, rng, st: FacadeStyle, width: float) -> None:
+def upper_floors(c: Canvas, rng, st: FacadeStyle, width: float) -> None:
     cols = max(1, int((width - 0.6) / st.win_pitch))
     pitch = width / cols
     shutters = rng.random() < 0.25
@@ -120,7 +126,7 @@ def _upper_floors(c: Canvas, rng, st: FacadeStyle, width: float) -> None:
     c.fill(0, st.height - 0.35, width, st.height, st.trim * 0.85)
 
 
-def _sign(c: Canvas, rng, x0, z0, x1, z1) -> None:
+def shop_sign(c: Canvas, rng, x0, z0, x1, z1) -> None:
     board = SIGN_RGB[rng.integers(len(SIGN_RGB))]
     c.fill(x0, z0, x1, z1, board, glow=board * 0.8 + 0.2, rank=rng.uniform(0, 0.3))
     text = np.array([0.05, 0.05, 0.05]) if board.mean() > 0.6 else np.array([0.97, 0.95, 0.85])
@@ -133,12 +139,12 @@ def _sign(c: Canvas, rng, x0, z0, x1, z1) -> None:
     c.emissive[r] = c.albedo[r]
 
 
-def _ground_floor(c: Canvas, rng, st: FacadeStyle, width: float) -> None:
+def ground_floor(c: Canvas, rng, st: FacadeStyle, width: float) -> None:
     g = st.ground_floor
     door_x = rng.uniform(0.3, max(0.31, width - 1.5))
     door_rgb = rng.choice([(0.35, 0.2, 0.1), (0.1, 0.25, 0.15), (0.5, 0.1, 0.1), (0.15, 0.15, 0.2)])
     if st.ground_kind == "shop":
-        _sign(c, rng, 0.3, g - 0.95, width - 0.3, g - 0.25)
+        shop_sign(c, rng, 0.3, g - 0.95, width - 0.3, g - 0.25)
         door_x = width - 1.6 if width > 5 else door_x
         lo, hi = (0.4, door_x - 0.3) if door_x > width / 2 else (door_x + 1.4, width - 0.4)
         if hi - lo > 0.8:
@@ -178,9 +184,9 @@ def facade_material(seed: int, width: float, ppm: int) -> Material:
     st = facade_style(seed, width)
     rng = np.random.default_rng([seed, 2])
     c = Canvas(width, st.height, ppm)
-    _wall_pattern(c, st, seed)
-    _upper_floors(c, rng, st, width)
-    _ground_floor(c, rng, st, width)
+    wall_pattern(c, st, seed)
+    upper_floors(c, rng, st, width)
+    ground_floor(c, rng, st, width)
     if rng.random() < 0.15:  # ivy climbing from one corner
         x0 = rng.uniform(0, width)
         n = grid_noise(c.h, c.w, 0.5 * ppm, seed + 7)

@@ -21,7 +21,10 @@ CLOTH_RGB = np.array([
 ], dtype=np.float32)
 
 
-def tree_material(variant: int, ppm: int) -> Material:
+AUTUMN_RGB = np.array([[0.55, 0.3, 0.08], [0.62, 0.45, 0.1], [0.45, 0.18, 0.08], [0.5, 0.4, 0.15]], np.float32)
+
+
+def tree_material(variant: int, ppm: int, autumn: bool = False) -> Material:
     """A 4 m wide cut-out: trunk and branches always, canopy marked as leaf (gone in winter)."""
     rng = np.random.default_rng([variant, 11])
     width, height = 4.0, float(rng.uniform(5.5, 7.5))
@@ -41,7 +44,7 @@ def tree_material(variant: int, ppm: int) -> Material:
     n = grid_noise(c.h, c.w, 0.3 * ppm, variant * 7 + 1)
     ell = ((x - width / 2) / (width * 0.46)) ** 2 + ((z - height * 0.68) / (height * 0.3)) ** 2
     canopy = (ell < 0.7 + 0.5 * n) & ~c.alpha
-    green = np.array([[0.16, 0.36, 0.1], [0.22, 0.42, 0.12], [0.12, 0.3, 0.12], [0.3, 0.4, 0.12]], np.float32)[variant % 4]
+    green = (AUTUMN_RGB if autumn else np.array([[0.16, 0.36, 0.1], [0.22, 0.42, 0.12], [0.12, 0.3, 0.12], [0.3, 0.4, 0.12]], np.float32))[variant % 4]
     shade = 0.5 + 0.9 * grid_noise(c.h, c.w, 0.08 * ppm, variant * 7 + 2, octaves=2)
     c.albedo[canopy] = (green * shade[..., None])[canopy]
     c.leaf |= canopy

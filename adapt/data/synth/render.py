@@ -5,6 +5,10 @@ column's horizontal ray direction, and a vertical wall is hit at one depth per c
 ray-wall intersection is a (columns x walls) problem, after which each pixel's hit height,
 ground point or sky direction is a broadcast of a per-row by a per-column array. Objects
 are vertical quads too and are composited as the nearest few hits per column.
+
+A wet road mirrors the same column: the ray reflected at a ground pixel meets the wall at
+depth t at the height that the unreflected ray reaches below the ground, so the mirror image
+is one more gather with the sign of z flipped (objects are not mirrored).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import numpy as np
 from PIL import Image, ImageFilter
 
 from adapt.data.synth.conditions import TraversalSpec, traversal_spec
+from adapt.data.synth.families import roof_profile
 from adapt.data.synth.ground import LEVELS, TILE_PX
 from adapt.data.synth.scene import FPS, Scene, build_scene
 from adapt.data.synth.sky import EL_MIN, N_AZ, N_EL
@@ -163,7 +168,7 @@ def render_frame(world, traversal: TraversalSpec | str, index: int, image_size: 
     lvl = np.clip(np.log2(np.maximum(tw * p.texels_per_m / rg.f, 1.0)).astype(np.int64), 0, LEVELS - 1)
     ww, wh = at.wall_w[wall, lvl], at.wall_h[wall, lvl]
     ucol = np.minimum((uw * ww).astype(np.int64), ww - 1)
-    top = np.where(miss, -1.0, wl["height"][wall]).astype(np.float32)
+    top = np.where(miss, -1.0, roof_profile(uw, wl["height"][wall], wl["roof_h"][wall], wl["roof_n"][wall])).astype(np.float32)
     z = np.float32(p.camera_height_m) + tw[None, :] * rg.yc[:, None]
     v = np.clip((z * (p.texels_per_m / 2.0**lvl).astype(np.float32)).astype(np.int64), 0, wh - 1)
     idx = at.wall_base[wall, lvl] + v * ww + ucol
@@ -178,16 +183,47 @@ def render_frame(world, traversal: TraversalSpec | str, index: int, image_size: 
     idx[hz:] = np.where(gmask[hz:], _ground(rg, at, x, y, dx, dy), idx[hz:])
     depth[hz:] = np.where(gmask[hz:], rg.tg[:, None], depth[hz:])
     px = at.pixels.take(idx)
+    refl = None
+    if sc.cond.wet > 0:
+        zr = -z[hz:]
+        vr = np.clip((zr * (p.texels_per_m / 2.0**lvl).astype(np.float32)).astype(np.int64), 0, wh - 1)
+        mirror = np.clip(hz - 1 - np.arange(len(zr)), 0, None)
+        sky_r = at.sky_base + rg.sky_row[mirror] + az
+        refl = at.pixels.take(np.where(zr > top, sky_r, at.wall_base[wall, lvl] + vr * ww + ucol))
     pose = (x, y, dx, dy, s_cam, float(sc.poses["lat"][index]), index / FPS)
     _objects(world, sc, rg, pose, tw, px, depth, gmask)
-    return _finish(world, sc, rg, index, px, depth, gmask)
+    return _finish(world, sc, rg, index, px, depth, gmask, refl)
 
 
-def _finish(world, sc: Scene, rg: Rig, index: int, px, depth, gmask) -> np.ndarray:
-    """Camera-side effects: headlights, haze/fog, glare, vignetting, sensor noise, quantisation."""
+def _precip_layer(world, size: tuple[int, int], kind: str) -> np.ndarray:
+    """(H + 32, W + 32) opacity of falling rain streaks or snow flakes, cropped at random per frame."""
+    key = ("precip", size, kind)
+    if key not in world.cache:
+        h, w = size[0] + 32, size[1] + 32
+        rng = np.random.default_rng([world.seed, h, w, 2])
+        drops = (rng.random((h, w)) < (0.004 if kind == "rain" else 0.006)).astype(np.float32)
+        layer = np.zeros_like(drops)
+        if kind == "rain":  # slanted streaks about a twelfth of the image long
+            for k in range(max(3, size[0] // 12)):
+                layer += np.roll(drops, (k, k // 4), (0, 1)) * np.float32(0.6)
+        else:  # flakes of a few pixels
+            for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1)):
+                layer += np.roll(drops, (dy, dx), (0, 1)) * np.float32(0.25 if size[0] < 96 else 0.4)
+        world.cache[key] = np.clip(layer, 0, 1)
+    return world.cache[key]
+
+
+def _finish(world, sc: Scene, rg: Rig, index: int, px, depth, gmask, refl=None) -> np.ndarray:
+    """Camera-side effects: wet road, headlights, haze/fog, glare, rain/snow, vignetting, noise, quantisation."""
     cond = sc.cond
     h, w = px.shape
     rgb = px.view(np.uint8).reshape(h, w, 4)[..., :3].astype(np.float32)
+    if refl is not None:  # darker asphalt, mirroring more at grazing angles (near the horizon)
+        hz = rg.hz
+        k = np.float32(cond.wet) * (0.15 + 0.6 * np.exp(-np.abs(rg.yc[hz:]) / 0.12))[:, None, None]
+        mirrored = refl.view(np.uint8).reshape(h - hz, w, 4)[..., :3].astype(np.float32)
+        wet = rgb[hz:] * (1 - 0.45 * np.float32(cond.wet)) * (1 - k) + mirrored * k * np.float32(0.9)
+        rgb[hz:] = np.where(gmask[hz:, :, None], wet, rgb[hz:])
     gain = rg.vignette
     if cond.headlights > 0:
         amp = 0.6 * cond.headlights / (float(np.mean(cond.ambient)) + 0.05)
@@ -199,6 +235,11 @@ def _finish(world, sc: Scene, rg: Rig, index: int, px, depth, gmask) -> np.ndarr
         bright = Image.fromarray(np.clip((rgb - 200) * 4, 0, 255).astype(np.uint8))
         small = bright.resize((max(1, w // 4), max(1, h // 4)), Image.BOX).filter(ImageFilter.GaussianBlur(1.5))
         rgb += np.asarray(small.resize((w, h), Image.BILINEAR), np.float32) * np.float32(0.9 * cond.lamp)
+    if cond.precip:
+        oy, ox = np.random.default_rng([world.seed, index, zlib.crc32(sc.spec.name.encode()), 1]).integers(0, 32, 2)
+        a = _precip_layer(world, (h, w), cond.precip)[oy : oy + h, ox : ox + w] * np.float32(cond.precip_amount)
+        tone = np.float32(235.0 if cond.precip == "snow" else 190.0)
+        rgb += (tone - rgb) * a[..., None]
     if cond.noise > 0:
         oy, ox = np.random.default_rng([world.seed, index, zlib.crc32(sc.spec.name.encode())]).integers(0, 32, 2)
         rgb += rg.noise[oy : oy + h, ox : ox + w] * np.float32(cond.noise)

@@ -113,7 +113,8 @@ def build_scene(world, spec: TraversalSpec) -> Scene:
     kerb = world.params.half_road_m
     b = _Builder(cond)
     lamp = b.texture(lamp_material(ppm), 1.0)
-    trees = [b.texture(tree_material(v, ppm), 1.0 + 0.8 * cond.lamp) for v in range(4)]
+    autumn = bool(world.variety and world.variety.autumn)
+    trees = [b.texture(tree_material(v, ppm, autumn), 1.0 + 0.8 * cond.lamp) for v in range(4)]
     for s, side in zip(world.lamps["s"], world.lamps["side"]):
         b.add(s, side * (kerb + 0.35), 0.0, 0.0, 0.3, 1.0, [(0.0, side * 0.2, 0.0, side * (0.2 - 1.6), lamp)])
     for s, side, v in zip(world.trees["s"], world.trees["side"], world.trees["variant"]):

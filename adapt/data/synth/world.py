@@ -3,6 +3,10 @@
 Everything is placed in route coordinates (arc length ``s`` along the centre line, signed
 lateral offset ``lat``, positive to the left) and converted to a local metric x/y frame
 only where geometry is needed, so "the same place" is simply the same ``s``.
+
+``WorldParams`` holds the street's geometry and camera; ``Variety`` what the pretraining
+corpus varies beyond them (facade families, skyline, trees). ``variety=None`` is the demo's
+classic street, and its worlds are byte-identical to those rendered before Variety existed.
 """
 
 from __future__ import annotations
@@ -12,7 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adapt.data.synth.facades import facade_style
+from adapt.data.synth.families import FAMILIES, family_style
+from adapt.data.synth.sky import SKYLINES
+from adapt.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -33,6 +39,30 @@ class WorldParams:
     crossing_spacing_m: tuple[float, float] = (55.0, 95.0)
     texels_per_m: int = 20  # facade and prop texture density (mip 0)
     ground_texels_per_m: int = 16
+
+
+@dataclass(frozen=True)
+class Variety:
+    families: tuple[tuple[str, float], ...] = (("classic", 1.0),)  # facade family -> weight (families.FAMILIES)
+    skyline: str = ""  # distant silhouette in the sky panorama: one of sky.SKYLINES ("" = open sky)
+    tree_chance: float = 0.45  # chance that each 25-60 m stretch of pavement is lined with trees
+    tree_spacing_m: tuple[float, float] = (8.0, 12.0)  # range of the gap between trees in a line
+    autumn: bool = False  # orange and brown canopies instead of green
+
+    def __post_init__(self):
+        names = [f for f, _ in self.families]
+        bad = [f for f in names if f not in FAMILIES]
+        if bad or not names or sum(w for _, w in self.families) <= 0:
+            raise ConfigError(f"Variety.families {list(self.families)}: need positive weights over {', '.join(FAMILIES)}")
+        if self.skyline not in SKYLINES:
+            raise ConfigError(f"Variety.skyline '{self.skyline}'; valid: {', '.join(map(repr, SKYLINES))}")
+
+    def family_of(self, tex_seed: int) -> str:
+        """A texture's family, a function of its seed alone so aliased facades keep theirs."""
+        if len(self.families) == 1:
+            return self.families[0][0]
+        w = np.array([w for _, w in self.families], np.float64)
+        return self.families[int(np.random.default_rng([tex_seed, 5]).choice(len(w), p=w / w.sum()))][0]
 
 
 @dataclass
@@ -61,6 +91,7 @@ class World:
     trees: dict[str, np.ndarray]  # s, side, variant
     crossings: np.ndarray  # s of each zebra crossing
     sun_azimuth: float
+    variety: Variety | None = None  # None = the demo's classic street
     cache: dict = field(default_factory=dict, repr=False)  # baked atlases and scenes
 
     @property
@@ -69,7 +100,7 @@ class World:
 
     def describe(self) -> dict:
         w = self.walls
-        return {
+        out = {
             "params": dataclasses.asdict(self.params),
             "route_length_m": self.length_m,
             "sun_azimuth": self.sun_azimuth,
@@ -78,9 +109,13 @@ class World:
             "trees": len(self.trees["s"]),
             "facades": [
                 {"side": int(w["side"][i]), "s0": round(float(w["s0"][i]), 2), "s1": round(float(w["s1"][i]), 2), "texture": int(w["tex"][i])}
+                | ({"family": str(w["family"][i])} if self.variety else {})
                 for i in range(len(w["tex"]))
             ],
         }
+        if self.variety:
+            out["variety"] = dataclasses.asdict(self.variety)
+        return out
 
 
 def _route(rng: np.random.Generator, p: WorldParams, length: float) -> Route:
@@ -96,7 +131,7 @@ def _route(rng: np.random.Generator, p: WorldParams, length: float) -> Route:
     return Route(s, x - x[i0], y - y[i0], heading)
 
 
-def _facades(rng: np.random.Generator, p: WorldParams, route: Route, seed: int) -> dict[str, np.ndarray]:
+def _facades(rng: np.random.Generator, p: WorldParams, v: Variety, route: Route, seed: int) -> dict[str, np.ndarray]:
     """Facade segments on both sides; some reuse an earlier (width, texture) for aliasing."""
     s_lo, s_hi = route.s[0], route.s[-1]
     rows: list[tuple] = []  # side, s0, s1, offset, tex, width
@@ -134,11 +169,15 @@ def _facades(rng: np.random.Generator, p: WorldParams, route: Route, seed: int) 
         "width": np.append(width, np.hypot(exr - exl, eyr - eyl)),
     }
     walls["seed"] = seed * 100003 + walls["tex"]
-    walls["height"] = np.array([facade_style(int(sd), float(w)).height for sd, w in zip(walls["seed"], walls["width"])])
+    walls["family"] = np.array([v.family_of(int(sd)) for sd in walls["seed"]])
+    styles = [family_style(int(sd), float(w), f) for sd, w, f in zip(walls["seed"], walls["width"], walls["family"])]
+    walls["height"] = np.array([st.height for st in styles])
+    walls["roof_h"] = np.array([st.roof_h for st in styles])
+    walls["roof_n"] = np.array([st.roof_n for st in styles], np.float64)
     return walls
 
 
-def _props(rng: np.random.Generator, p: WorldParams, route: Route):
+def _props(rng: np.random.Generator, p: WorldParams, v: Variety, route: Route):
     s_lo, s_hi = route.s[0], route.s[-1]
     lamp_s = np.arange(s_lo + rng.uniform(0, p.lamp_spacing_m), s_hi, p.lamp_spacing_m / 2)
     lamps = {"s": lamp_s, "side": np.where(np.arange(len(lamp_s)) % 2 == 0, 1, -1)}
@@ -147,8 +186,8 @@ def _props(rng: np.random.Generator, p: WorldParams, route: Route):
         s = s_lo
         while s < s_hi:
             run = rng.uniform(25, 60)
-            if rng.random() < 0.45:
-                for ts in np.arange(s + 4, s + run, rng.uniform(8, 12)):
+            if rng.random() < v.tree_chance:
+                for ts in np.arange(s + 4, s + run, rng.uniform(*v.tree_spacing_m)):
                     near_lamp = np.abs(lamp_s[lamps["side"] == side] - ts).min(initial=99) < 3
                     if not near_lamp:
                         tree_s.append(ts)
@@ -163,14 +202,15 @@ def _props(rng: np.random.Generator, p: WorldParams, route: Route):
     return lamps, trees, np.array(crossings)
 
 
-def build_world(seed: int = 0, frames: int = 300, params: WorldParams | None = None) -> World:
+def build_world(seed: int = 0, frames: int = 300, params: WorldParams | None = None, variety: Variety | None = None) -> World:
     """The street for ``frames`` frames ``params.frame_spacing_m`` apart; pure function of its args."""
     p = params or WorldParams()
+    v = variety or Variety()
     if frames < 2:
         raise ValueError(f"frames must be >= 2, got {frames}")
     rng = np.random.default_rng([seed, 0x5717])
     length = (frames - 1) * p.frame_spacing_m
     route = _route(rng, p, length)
-    walls = _facades(rng, p, route, seed)
-    lamps, trees, crossings = _props(rng, p, route)
-    return World(seed, frames, p, route, walls, lamps, trees, crossings, float(rng.uniform(0, 2 * np.pi)))
+    walls = _facades(rng, p, v, route, seed)
+    lamps, trees, crossings = _props(rng, p, v, route)
+    return World(seed, frames, p, route, walls, lamps, trees, crossings, float(rng.uniform(0, 2 * np.pi)), variety)
