@@ -10,6 +10,8 @@ from pathlib import Path
 
 from adapt.errors import AdaptError, ConfigError
 
+SYNTH_TRAVERSALS = "day,day_offset,night"  # the demo target world's traversals
+
 
 def _config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", nargs="?", help="YAML config (overrides of the defaults)")
@@ -87,13 +89,32 @@ def cmd_train(args) -> int:
 def cmd_synth(args) -> int:
     from adapt.data.synth import montage, render_route
 
+    if args.what == "corpus":
+        return _synth_corpus(args)
+    if args.seeds is not None:
+        raise ConfigError("--seeds is for 'adapt synth corpus'; one world takes --seed")
     traversals = tuple(t.strip() for t in args.traversals.split(",") if t.strip())
-    size = (args.size, args.size)
-    render_route(args.out, seed=args.seed, frames=args.frames, traversals=traversals, image_size=size)
+    size = (args.size or 224, args.size or 224)
+    render_route(args.out, seed=args.seed, frames=args.frames or 300, traversals=traversals, image_size=size)
     if args.montage:
         montage(args.out, args.montage)
         print(f"montage in {args.montage}")
     print(f"world in {args.out}")
+    return 0
+
+
+def _synth_corpus(args) -> int:
+    from adapt.data.synth.corpus import corpus_montage, parse_seeds, render_corpus
+
+    if args.seed != 0 or args.traversals != SYNTH_TRAVERSALS:
+        raise ConfigError("'adapt synth corpus' draws each route's world and conditions from --seeds; drop --seed/--traversals")
+    seeds = parse_seeds(args.seeds if args.seeds is not None else "1000-1199")
+    size = args.size or 112
+    dirs = render_corpus(args.out, seeds, frames_per_route=args.frames or 120, image_size=(size, size))
+    if args.montage:
+        corpus_montage(args.out, args.montage)
+        print(f"montage in {args.montage}")
+    print(f"corpus of {len(seeds)} routes, {len(dirs)} traversals in {args.out} (see corpus.json)")
     return 0
 
 
@@ -195,13 +216,16 @@ def build_parser() -> argparse.ArgumentParser:
     _config_args(show)
     show.set_defaults(func=cmd_data_show)
 
-    p = sub.add_parser("synth", help="render the procedural route world")
+    p = sub.add_parser("synth", help="render the procedural route world, or ('corpus') the pretraining corpus")
+    p.add_argument("what", nargs="?", choices=["world", "corpus"], default="world",
+                   help="world: one seed's traversals (the demo's target is seed 0); corpus: one drawn world per seed >= 1000")
     p.add_argument("--out", required=True, help="output folder (generic traversal format)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--frames", type=int, default=300, help="frames per traversal")
-    p.add_argument("--traversals", default="day,day_offset,night", help="comma-separated presets")
-    p.add_argument("--size", type=int, default=224, help="square frame size in pixels")
-    p.add_argument("--montage", default="", help="also write a montage PNG of the same places")
+    p.add_argument("--seed", type=int, default=0, help="world seed (world only)")
+    p.add_argument("--seeds", default=None, help="corpus seeds, e.g. 1000-1199 or 1000,1005-1010 (corpus only; default 1000-1199)")
+    p.add_argument("--frames", type=int, default=None, help="frames per traversal (default: world 300, corpus 120)")
+    p.add_argument("--traversals", default=SYNTH_TRAVERSALS, help="comma-separated presets (world only)")
+    p.add_argument("--size", type=int, default=None, help="square frame size in pixels (default: world 224, corpus 112)")
+    p.add_argument("--montage", default="", help="also write a montage PNG (world: the same places; corpus: one frame per traversal)")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("report", help="Recall@K table (markdown + CSV) from run directories")

@@ -2,25 +2,32 @@
 
 ``render_route`` writes a world in the generic traversal format; ``render_frame`` renders one
 image in memory (what the benchmark times); ``montage`` lays out the same places across
-traversals for a visual check. Module map: ``world`` (layout), ``facades``/``props``/
-``ground``/``sky`` (textures), ``conditions`` (lighting and presets), ``atlas`` (baking),
-``scene`` (per-traversal poses and occluders), ``render`` (ray casting), ``export`` (files).
+traversals for a visual check; ``render_corpus`` writes the generic pretraining corpus, one
+drawn world per seed >= 1000. Module map: ``world`` (layout, ``Variety``), ``facades``/
+``families``/``props``/``ground``/``sky`` (textures), ``conditions`` (lighting, weather and
+presets), ``atlas`` (baking), ``scene`` (per-traversal poses and occluders), ``render`` (ray
+casting), ``export`` (files), ``corpus`` (the pretraining corpus).
 """
 
 from adapt.data.synth.conditions import CONDITIONS, TRAVERSALS, Condition, TraversalSpec, traversal_spec
+from adapt.data.synth.corpus import corpus_montage, draw_route, render_corpus
 from adapt.data.synth.export import montage, render_route
 from adapt.data.synth.render import render_frame
-from adapt.data.synth.world import World, WorldParams, build_world
+from adapt.data.synth.world import Variety, World, WorldParams, build_world
 
 __all__ = [
     "CONDITIONS",
     "TRAVERSALS",
     "Condition",
     "TraversalSpec",
+    "Variety",
     "World",
     "WorldParams",
     "build_world",
+    "corpus_montage",
+    "draw_route",
     "montage",
+    "render_corpus",
     "render_frame",
     "render_route",
     "traversal_spec",

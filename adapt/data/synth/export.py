@@ -42,6 +42,32 @@ def _drop_stale_frames(frames_dir: Path, frames: int) -> None:
             f.unlink()
 
 
+def write_traversals(out: Path, world, specs, folders, size: tuple[int, int], progress: bool, source: str = SOURCE, extra_meta=None) -> list[Path]:
+    """Render and write each spec of ``world`` into ``out/<folder>``; ``extra_meta`` is appended to meta.json."""
+    h, w = size
+    frames, dirs = world.frames, []
+    for n, (spec, folder) in enumerate(zip(specs, folders)):
+        d = out / folder
+        (d / "frames").mkdir(parents=True, exist_ok=True)
+        _drop_stale_frames(d / "frames", frames)
+        for i in tqdm(range(frames), desc=f"synth {spec.name}", disable=not progress, unit="frame"):
+            _write_jpeg(d / "frames" / f"{i:06d}.jpg", render_frame(world, spec, i, (h, w)))
+        poses = scene(world, spec).poses
+        yaw = (poses["yaw"] + np.pi) % (2 * np.pi) - np.pi
+        rows = [f"{i:06d}.jpg,{poses['t'][i]:.3f},{poses['x'][i]:.4f},{poses['y'][i]:.4f},{yaw[i]:.6f}" for i in range(frames)]
+        atomic_write_text(d / "poses.csv", "frame,t,x,y,yaw\n" + "\n".join(rows) + "\n")
+        atomic_write_json(d / "meta.json", {
+            "name": spec.name, "condition": spec.condition, "source": source, "seed": world.seed, "frames": frames,
+            "image_size": [h, w], "fps": int(FPS), "frame_spacing_m": world.params.frame_spacing_m,
+            "lateral_offset_m": spec.lateral_offset_m, "yaw_jitter_deg": spec.yaw_jitter_deg, **(extra_meta or {}),
+        })
+        dirs.append(d)
+        world.cache.pop(("scene", spec))  # keep one baked atlas in memory, not one per condition
+        if all(later.condition != spec.condition for later in specs[n + 1 :]):
+            world.cache.pop(("atlas", spec.condition))
+    return dirs
+
+
 def render_route(
     out_dir,
     seed: int = 0,
@@ -65,26 +91,7 @@ def render_route(
         raise ConfigError(f"synth image_size must be at least 8x8, got {list(image_size)}")
     world = build_world(seed, frames)
     out = Path(out_dir)
-    dirs = []
-    for n, spec in enumerate(specs):
-        d = out / spec.name
-        (d / "frames").mkdir(parents=True, exist_ok=True)
-        _drop_stale_frames(d / "frames", frames)
-        for i in tqdm(range(frames), desc=f"synth {spec.name}", disable=not progress, unit="frame"):
-            _write_jpeg(d / "frames" / f"{i:06d}.jpg", render_frame(world, spec, i, (h, w)))
-        poses = scene(world, spec).poses
-        yaw = (poses["yaw"] + np.pi) % (2 * np.pi) - np.pi
-        rows = [f"{i:06d}.jpg,{poses['t'][i]:.3f},{poses['x'][i]:.4f},{poses['y'][i]:.4f},{yaw[i]:.6f}" for i in range(frames)]
-        atomic_write_text(d / "poses.csv", "frame,t,x,y,yaw\n" + "\n".join(rows) + "\n")
-        atomic_write_json(d / "meta.json", {
-            "name": spec.name, "condition": spec.condition, "source": SOURCE, "seed": seed, "frames": frames,
-            "image_size": [h, w], "fps": int(FPS), "frame_spacing_m": world.params.frame_spacing_m,
-            "lateral_offset_m": spec.lateral_offset_m, "yaw_jitter_deg": spec.yaw_jitter_deg,
-        })
-        dirs.append(d)
-        world.cache.pop(("scene", spec))  # keep one baked atlas in memory, not one per condition
-        if all(later.condition != spec.condition for later in specs[n + 1 :]):
-            world.cache.pop(("atlas", spec.condition))
+    dirs = write_traversals(out, world, specs, [s.name for s in specs], (h, w), progress)
     atomic_write_json(out / "world.json", {
         "source": SOURCE, "seed": seed, "frames": frames, "traversals": list(traversals), "image_size": [h, w],
         "fps": int(FPS), "frame_spacing_m": world.params.frame_spacing_m, "world": world.describe(),

@@ -43,7 +43,8 @@ def _brick_row(rng, width):
 
 def _office(rng, width):
     pitch, fh = rng.uniform(1.4, 2.2), rng.uniform(3.4, 3.9)
-    return _style(rng, ground=rng.uniform(4.5, 5.5), floors=rng.integers(5, 13), floor_h=fh,
+    floors = min(int(rng.integers(5, 13)), 2 + int(width))  # no 40 m tower on a 3 m plot
+    return _style(rng, ground=rng.uniform(4.5, 5.5), floors=floors, floor_h=fh,
                   pattern=str(rng.choice(["glass", "plain", "blocks"], p=[0.5, 0.3, 0.2])), kind="shop",
                   wall=_pick(rng, OFFICE_RGB), trim=rng.choice([0.3, 0.6, 0.85]), pitch=pitch,
                   win_w=pitch * rng.uniform(0.65, 0.85), win_h=fh * rng.uniform(0.5, 0.7), top=1.0)
