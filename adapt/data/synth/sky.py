@@ -22,14 +22,14 @@ def _silhouette(rgb, el, az, cond: Condition, seed: int, skyline: str) -> np.nda
     """Paint far hills and/or city blocks, both fading into the haze colour."""
     haze = np.array(cond.haze_rgb, np.float32)
     if "hills" in skyline:
-        top = 0.015 + 0.09 * fbm(az * 5, np.zeros_like(az), seed + 41, octaves=3, period_x=5) ** 1.5
+        top = 0.03 + 0.3 * fbm(az * 5, np.zeros_like(az), seed + 41, octaves=3, period_x=5) ** 2
         tone = np.array([0.26, 0.34, 0.27], np.float32) * np.array(cond.ambient, np.float32)
         rgb = np.where((el < top)[..., None], haze + (tone - haze) * 0.45, rgb)
     if "city" in skyline:
         n = 180  # blocks around the horizon, about 2 degrees each
         k = np.floor(az * n + 0.5 * hash01(np.floor(az * n), np.zeros(az.shape), seed + 43))
         r = hash01(k, np.ones(k.shape), seed + 47)
-        top = np.where(hash01(k, np.full(k.shape, 2), seed + 53) < 0.35, -0.05, 0.01 + 0.06 * r + 0.12 * r**6)
+        top = np.where(hash01(k, np.full(k.shape, 2), seed + 53) < 0.25, 0.02, 0.04 + 0.12 * r + 0.3 * r**6)
         tone = np.array([0.3, 0.32, 0.38], np.float32) * np.array(cond.ambient, np.float32)
         body = haze + (tone - haze) * 0.6
         win = (hash01(np.floor(az * N_AZ * 0.75), np.floor(el * 400), seed + 59) < 0.6 * cond.lit_fraction)
