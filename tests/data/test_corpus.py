@@ -163,3 +163,16 @@ def test_skyline_shows_beyond_the_street_and_only_above_it():
         changed |= np.abs(a - b).sum(-1) > 10
     assert changed.mean() > 0.005  # distant silhouettes peek over the end of the street
     assert not changed[40:].any()  # and never paint the road
+
+
+def test_cli_corpus_and_classic_world_side_by_side(tmp_path, capsys):
+    from adapt.cli import main
+
+    assert main(["synth", "corpus", "--out", str(tmp_path / "c"), "--seeds", "1001", "--frames", "3", "--size", "24", "--montage", str(tmp_path / "m.png")]) == 0
+    info = json.loads((tmp_path / "c" / "corpus.json").read_text())
+    assert info["seeds"] == [1001] and info["image_size"] == [24, 24] and info["totals"]["frames"] == 3 * info["totals"]["traversals"]
+    assert (tmp_path / "m.png").is_file()
+    assert main(["synth", "corpus", "--out", str(tmp_path / "x"), "--seeds", "0-2"]) == 2
+    assert "target worlds" in capsys.readouterr().err
+    assert main(["synth", "--out", str(tmp_path / "w"), "--frames", "3", "--size", "24", "--traversals", "day"]) == 0  # the old call
+    assert json.loads((tmp_path / "w" / "world.json").read_text())["seed"] == 0
