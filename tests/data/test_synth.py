@@ -134,19 +134,35 @@ def test_rerender_shorter_drops_stale_frames(tmp_path):
     assert len((tmp_path / "day" / "poses.csv").read_text().splitlines()) == 11
 
 
-# sha256 recorded on the code before the corpus variety (facade families, skylines, weather)
-# existed: the demo's target world and every classic world must never change under it.
-PINNED_FRAMES = "07ea6f5d44e52c423d907c39bbfe67a8ae32bb3c39ea7de4465f56df26d9a20c"
-PINNED_ROUTES = {0: "6c990147f2680e793e67e6038cb20796242e1be58c448a22a9d405923e02c5e7", 7: "f7e2f940cf3521098617a2e470afa3f9ac375052891f58d5bd1beb72618462b6"}
+# Recorded on the code before the corpus variety (facade families, skylines, weather) existed:
+# the demo's target world and every classic world must never change under it. Frames are
+# pinned by their quadrant means (a frame's 2 x 2 x RGB block means, at 32 px) within 0.15 grey
+# levels, so a world change of a few dozen pixels fails while a newer numpy or CPU whose
+# exp/sin differ in the last bit (a few pixels one level off) does not.
+PINNED_QUADRANTS = np.array([
+    [121.4, 137.7, 161.4, 94.8, 108.6, 102.5, 69.7, 69.1, 67.8, 78.1, 80.5, 76.2],
+    [118.7, 110.1, 120.7, 106.6, 112.6, 126.3, 68.9, 69.9, 72.8, 73.8, 72.8, 72.0],
+    [125.2, 145.2, 178.9, 96.5, 101.8, 91.8, 100.5, 99.8, 96.1, 109.4, 108.6, 107.1],
+    [118.5, 133.4, 152.1, 95.5, 109.0, 109.4, 74.5, 73.8, 72.2, 59.3, 59.0, 58.2],
+    [117.4, 106.9, 114.4, 109.8, 118.1, 137.1, 76.1, 75.1, 68.9, 79.2, 75.6, 56.8],
+    [126.4, 146.6, 173.5, 111.8, 116.1, 121.9, 113.3, 112.5, 107.5, 100.9, 100.1, 98.4],
+    [27.2, 24.2, 19.2, 48.8, 44.6, 40.8, 50.3, 39.4, 31.4, 53.9, 44.9, 38.7],
+    [49.7, 37.6, 30.8, 43.2, 32.4, 27.6, 66.8, 52.7, 39.2, 48.0, 36.5, 28.8],
+    [30.1, 23.9, 21.3, 22.4, 18.7, 17.3, 94.4, 72.6, 49.8, 130.7, 102.7, 71.2],
+])
+# sha256 of poses.csv, meta.json and world.json (the JPEG bytes depend on the encoder's version)
+PINNED_ROUTES = {0: "ab1c6cd8090ef8413cfdbaa905ac55589902da961442594a6aa38373e059ec2b", 7: "ea1125ab541c819f2735a987feeac8677c0c2039844450270ea1eda48e875dd4"}
+
+
+def quadrant_means(frame: np.ndarray) -> np.ndarray:
+    h, w, _ = frame.shape
+    return frame.astype(np.float64).reshape(2, h // 2, 2, w // 2, 3).mean((1, 3)).reshape(-1)
 
 
 def test_target_world_frames_pinned():
     world = build_world(0, 300)
-    h = hashlib.sha256()
-    for name in NAMES:
-        for i in (0, 150, 299):
-            h.update(render_frame(world, name, i, (32, 32)).tobytes())
-    assert h.hexdigest() == PINNED_FRAMES
+    got = np.stack([quadrant_means(render_frame(world, name, i, (32, 32))) for name in NAMES for i in (0, 150, 299)])
+    np.testing.assert_allclose(got, PINNED_QUADRANTS, atol=0.15)
 
 
 @pytest.mark.parametrize("seed", sorted(PINNED_ROUTES))
@@ -154,7 +170,8 @@ def test_classic_route_files_pinned(seed, tmp_path):
     render_route(tmp_path, seed=seed, frames=8, traversals=("day", "night"), image_size=(32, 32), progress=False)
     h = hashlib.sha256()
     for f in sorted(tmp_path.rglob("*")):
-        if f.is_file():
+        if f.is_file() and f.suffix != ".jpg":
             h.update(str(f.relative_to(tmp_path)).encode())
             h.update(f.read_bytes())
     assert h.hexdigest() == PINNED_ROUTES[seed]
+    assert len(list(tmp_path.rglob("*.jpg"))) == 16
