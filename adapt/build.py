@@ -270,3 +270,57 @@ def build_plan_maker(cfg: Config, data, world):
         world_size=world.size,
         rank=world.rank,
     )
+
+
+# parameter-free heads the pretraining monitor may read features with (GeM with p fixed)
+MONITOR_HEADS = ("cls", "gem", "mean")
+
+
+def pretrain_frames(route: Route, d: DataConfig):
+    """Every frame of every traversal of the corpus at ``data.root``: pretraining holds
+    nothing out of its corpus (its validation world is another world), so ``data.splits``
+    must say so."""
+    from adapt.training.data import TrainFrames
+
+    if tuple(d.splits) != (1.0, 0.0, 0.0):
+        raise ConfigError(f"data.splits: pretraining trains on every frame of the corpus; set data.splits=[1,0,0], got {list(d.splits)}")
+    return TrainFrames([cut_block(t, d, "train") for t in route.traversals.values()])
+
+
+def build_val_world(cfg: Config) -> tuple[Route, Traversal, list[Traversal]]:
+    """``pretrain.val_root``'s route (read as data.* reads the corpus) with its database and
+    query traversals, all frames of each."""
+    p = cfg.pretrain
+    if not p.val_root:
+        raise ConfigError("pretrain.val_root: required (a validation world in data.format, neither corpus nor target)")
+    d = DataConfig(**{**vars(cfg.data), "root": p.val_root, "database": p.val_database, "queries": p.val_queries})
+    route = build_route(d)
+    database, queries = select_traversals(route, d, "all")
+    return route, database, queries
+
+
+def build_monitor(cfg: Config, backbone: ViTBackbone, device):
+    """The teacher monitor of ``adapt pretrain``: R@1 and R@5 of ``backbone`` with each of
+    ``pretrain.monitor_heads`` on the validation world, extracted as ``eval.*`` says at
+    ``pretrain.monitor_size``, without a descriptor cache (the weights change every time)."""
+    from adapt.evaluation.extract import ExtractOptions
+    from adapt.training.monitor import RecallMonitor
+
+    p = cfg.pretrain
+    if not p.monitor_heads:
+        raise ConfigError(f"pretrain.monitor_heads: at least one of {', '.join(MONITOR_HEADS)}")
+    heads = {}
+    for name in p.monitor_heads:
+        if name not in MONITOR_HEADS:
+            raise ConfigError(f"pretrain.monitor_heads: '{name}' is not a parameter-free head; valid: {', '.join(MONITOR_HEADS)}")
+        heads[name] = HEADS[name](backbone.embed_dim, p=3.0, learn_p=False) if name == "gem" else HEADS[name](backbone.embed_dim)
+    route, database, queries = build_val_world(cfg)
+    extract = ExtractOptions(
+        size=p.monitor_size,
+        batch_size=cfg.eval.batch_size,
+        device=device,
+        precision="bf16" if cfg.eval.precision == "auto" else cfg.eval.precision,
+        num_workers=cfg.eval.num_workers,
+        crop_ratio=cfg.data.crop_ratio,
+    )
+    return RecallMonitor(backbone, heads, route, database, queries, extract, ks=(1, 5))

@@ -84,6 +84,27 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_pretrain(args) -> int:
+    from adapt.config import load_config
+    from adapt.training.fit import resume_config
+    from adapt.training.pretrain import pretrain, report_only
+
+    path, overrides = _split_config(args)
+    if args.resume:
+        if path or overrides:
+            raise ConfigError("--resume RUN_DIR continues a run with its saved config; give no CONFIG or overrides")
+        path = resume_config(Path(args.resume))
+    cfg = load_config(path, overrides)
+    if args.report_only:
+        run_dir = Path(args.resume) if args.resume else Path(cfg.out_dir) / cfg.name
+        paths = report_only(cfg, run_dir, args.command_line)
+        print(f"reports in {paths[-1].parent}/ ({len(paths)} files)")
+        return 0
+    run_dir = pretrain(cfg, args.command_line)
+    print(f"run in {run_dir}; checkpoint {cfg.pretrain.export}; reports in {cfg.pretrain.report_dir}/")
+    return 0
+
+
 def cmd_synth(args) -> int:
     from adapt.data.synth import montage, render_route
 
@@ -182,6 +203,12 @@ def build_parser() -> argparse.ArgumentParser:
     _config_args(p)
     p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("pretrain", help="self-supervised pretraining of a ViT from scratch on a corpus, monitored and exported")
+    _config_args(p)
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    p.add_argument("--report-only", action="store_true", help="only redraw the plots and README from the run dir's logs")
+    p.set_defaults(func=cmd_pretrain)
 
     p = sub.add_parser("config", help="configuration tools")
     csub = p.add_subparsers(dest="config_command", required=True)

@@ -283,6 +283,33 @@ class TrainConfig:
 
 
 @dataclass(frozen=True)
+class PretrainConfig:
+    # ``adapt pretrain`` only (train and eval ignore this section). Training reads train.*
+    # (regime backbone, the distillation recipe, crops, batch, lr, epochs, EMA, DINO head) on
+    # every frame of every traversal under data.root, the corpus (data.splits must be
+    # [1, 0, 0]: pretraining has no held-out block)
+    # held-out validation world in data.format (neither corpus nor target), read with the
+    # data.match/window/radius_m correspondence; required
+    val_root: str = ""
+    # its map traversal and the traversals localised against it, all frames of each
+    val_database: str = "day"
+    val_queries: tuple[str, ...] = ("day_offset", "night")
+    # evaluate the current EMA teacher every N optimiser steps (also before the first step and
+    # after the last); 0 monitors only before the first and after the last
+    monitor_every: int = 250
+    # parameter-free heads the teacher's features are monitored with: gem (GeM p=3, fixed,
+    # the pooling of the demo's backbone rows) and/or cls (the CLS token DINO trains)
+    monitor_heads: tuple[str, ...] = ("gem", "cls")
+    # network input size (height, width) of the monitor's validation frames
+    monitor_size: tuple[int, int] = (112, 112)
+    # the teacher backbone, exported at the end as fp16 safetensors in the timm / DINO release
+    # layout that model.weights loads; the model card goes beside it as <stem>.md
+    export: str = "experiments/pretrain/generic_vits16.safetensors"
+    # folder of the monitor and loss plots and their README.md
+    report_dir: str = "reports/pretrain"
+
+
+@dataclass(frozen=True)
 class Config:
     # run name: results go to <out_dir>/<name>/
     name: str = "run"
@@ -295,6 +322,7 @@ class Config:
     head: HeadConfig = field(default_factory=HeadConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
 
 
 class _CliValue(str):

@@ -46,7 +46,10 @@ def _bounds(n: int, fractions: Sequence[float], positions: np.ndarray | None) ->
         bounds = np.rint(cum * n).astype(int)
     else:
         bounds = np.searchsorted(s, cum * s[-1] - 1e-9, side="left")
-    bounds[0], bounds[-1] = 0, n
+    # a block that ends where the traversal ends takes its last frame: with splits [1, 0, 0]
+    # the train block is every frame, not all but the frame at the full arc length
+    bounds[np.isclose(cum, cum[-1])] = n
+    bounds[0] = 0
     return bounds
 
 

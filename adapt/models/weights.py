@@ -168,6 +168,26 @@ def load_state_into(vit: nn.Module, state: dict[str, torch.Tensor], source: str)
     log.info("loaded backbone weights from %s", source)
 
 
+def save_backbone(vit: nn.Module, path: str | os.PathLike, metadata: dict[str, str] | None = None) -> str:
+    """Write a timm ViT's weights as fp16 safetensors in the layout of a DINO release
+    checkpoint (timm's own key names, no wrapper prefixes, no projection head), which
+    ``model.weights=<path>`` loads as it loads those; atomically. Returns the file's sha256."""
+    import hashlib
+
+    from safetensors.torch import save_file
+
+    from adapt.utils.io import atomic_path
+
+    state = {k: v.detach().cpu().to(torch.float16 if v.is_floating_point() else v.dtype).contiguous() for k, v in vit.state_dict().items()}
+    with atomic_path(path) as tmp:
+        save_file(state, str(tmp), metadata={"format": "pt", **(metadata or {})})
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
 def hub_reachable(host: str = "huggingface.co", timeout: float = 3.0) -> bool:
     if os.environ.get("HF_HUB_OFFLINE", "0").lower() in ("1", "true", "yes"):
         return False

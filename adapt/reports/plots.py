@@ -58,8 +58,9 @@ def plot_recall_curves(results: pd.DataFrame, out_dir: Path, by: tuple[str, ...]
     return paths
 
 
-def read_train_log(path: Path) -> pd.DataFrame:
-    """The records of a train_log.jsonl; a truncated last line (a crash mid-write) is dropped."""
+def read_train_log(path: Path, key: str = "step") -> pd.DataFrame:
+    """The records of a train_log.jsonl (or monitor.jsonl, whose rows have ``key``
+    global_step); a truncated last line (a crash mid-write) is dropped."""
     lines = Path(path).read_text().splitlines()
     records = []
     for n, line in enumerate(lines, 1):
@@ -71,8 +72,8 @@ def read_train_log(path: Path) -> pd.DataFrame:
             if n == len(lines):
                 break
             raise DataError(f"{path}:{n}: not a JSON record: {line[:60]!r}") from None
-        if not isinstance(rec, dict) or "step" not in rec:
-            raise DataError(f"{path}:{n}: a record needs a 'step' key, got {line[:60]!r}")
+        if not isinstance(rec, dict) or key not in rec:
+            raise DataError(f"{path}:{n}: a record needs a '{key}' key, got {line[:60]!r}")
         records.append(rec)
     return pd.DataFrame(records)
 

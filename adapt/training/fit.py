@@ -115,7 +115,7 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     distributed.barrier(world)
 
     ckpt_path = run_dir / "checkpoints" / "last.pt"
-    state = _resume_state(ckpt_path, cfg)
+    state = resume_state(ckpt_path, cfg)
     precision = "bf16" if cfg.train.precision == "auto" else cfg.train.precision
     if state is None and (hasattr(model.head, "fit") or hasattr(model.head, "init_from_features")):
         init_head_from_features(model.head, model.backbone, data.frames, cfg.data.image_size, cfg.data.crop_ratio, device, precision)
@@ -165,14 +165,14 @@ def step_counts(stages: list[Stage], planner) -> dict[str, int]:
     return out
 
 
-def _resume_state(path: Path, cfg: Config) -> dict | None:
+def resume_state(path: Path, cfg: Config, command: str = "train") -> dict | None:
     """The checkpoint to continue from, if the run dir has one for this very config."""
     if not path.is_file():
         return None
     state = load_checkpoint(path)
     if state.get("config") != to_yaml(cfg):
         raise ConfigError(
-            f"{path} belongs to a different config; resume with `adapt train --resume {path.parent.parent}` "
+            f"{path} belongs to a different config; resume with `adapt {command} --resume {path.parent.parent}` "
             "or choose another name="
         )
     log.info("resuming %s from stage %d epoch %d step %d", cfg.name, state["stage"], state["epoch"], state["step"])
@@ -180,7 +180,7 @@ def _resume_state(path: Path, cfg: Config) -> dict | None:
 
 
 def resume_config(run_dir: Path) -> Path:
-    """The saved config of a run dir, for ``adapt train --resume RUN_DIR``."""
+    """The saved config of a run dir, for ``adapt train|pretrain --resume RUN_DIR``."""
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
         raise DataError(f"--resume: {run_dir} has no config.yaml (not a run directory)")

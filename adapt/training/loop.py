@@ -1,10 +1,13 @@
-"""The stage loop: schedules, optimiser steps, EMA teacher, centring, logging, checkpoints."""
+"""The stage loop: schedules, optimiser steps, EMA teacher, centring, logging, checkpoints,
+and an optional monitor of the networks every N steps (``adapt pretrain`` evaluates its EMA
+teacher with it)."""
 
 from __future__ import annotations
 
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,12 +44,37 @@ class Stage:
 
 
 class StageRunner:
-    def __init__(self, cfg: Config, student, teacher, data, planner, device, precision, world, run_dir: Path, ckpt_path: Path):
+    """Runs the stages; ``monitor() -> {name: value}``, when given, is called before
+    the first step, every ``monitor_every`` steps (0: never in between) and after the last, on
+    the main rank, and its rows go to ``monitor.jsonl`` beside ``train_log.jsonl``."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        student,
+        teacher,
+        data,
+        planner,
+        device,
+        precision,
+        world,
+        run_dir: Path,
+        ckpt_path: Path,
+        monitor: Callable[[], dict] | None = None,
+        monitor_every: int = 0,
+    ):
         self.cfg, self.t = cfg, cfg.train
         self.student, self.teacher, self.data, self.planner = student, teacher, data, planner
         self.device, self.precision, self.world = device, precision, world
         self.run_dir, self.ckpt_path = run_dir, ckpt_path
         self.log_path = run_dir / "train_log.jsonl"
+        self.monitor_path = run_dir / "monitor.jsonl"
+        self.monitor, self.monitor_every = monitor, monitor_every
+        self.monitored_step = -1
+        # seconds spent in this run's steps (monitoring and checkpoints included), summed over
+        # every session that resumed it; steps redone after a kill count again
+        self.elapsed = 0.0
+        self._tick = time.perf_counter()
         self.scaler = torch.amp.GradScaler("cuda") if precision == "fp16" else None
         self.center = None
         self.global_step = 0
@@ -70,12 +98,16 @@ class StageRunner:
 
     def run(self, stages: list[Stage], state: dict | None) -> None:
         self.init_center()
+        self._tick = time.perf_counter()
         start = (0, 0, 0)
         if state is not None:
             self._restore(state)
             start = (state["stage"], state["epoch"], state["step"])
         elif self.world.main:
             self.log_path.unlink(missing_ok=True)
+            self.monitor_path.unlink(missing_ok=True)
+        if self.monitored_step < 0:
+            self._monitor("start", 0)
         for i, stage in enumerate(stages):
             if i < start[0]:
                 continue
@@ -85,6 +117,8 @@ class StageRunner:
                 # and DoRA release and that the backbone-only rows evaluate, the EMA teacher's
                 self.student.backbone.load_state_dict(self.teacher.backbone.state_dict())
             self._run_stage(i, stage, resume[1], resume[2], state if i == start[0] else None)
+        if self.monitored_step != self.global_step:
+            self._monitor("end", stages[-1].epochs if stages else 0)
 
     def init_center(self) -> None:
         if self.teacher is not None:
@@ -153,6 +187,10 @@ class StageRunner:
                 bar.update(1)
                 bar.set_postfix({k: f"{v:.3f}" for k, v in logged.items() if k.startswith("loss")})
                 self._log({"stage": stage.name, "epoch": epoch, "step": step, "global_step": self.global_step, **logged})
+                if self.monitor_every and self.global_step % self.monitor_every == 0:
+                    # before the checkpoint of the same step: a run resumed from that
+                    # checkpoint must not owe this row
+                    self._monitor(stage.name, epoch)
                 if t.checkpoint_every and (step + 1) % t.checkpoint_every == 0 and step + 1 < steps:
                     self._checkpoint(index, epoch, step + 1, optimizer)
             last = epoch + 1 == stage.epochs
@@ -230,10 +268,33 @@ class StageRunner:
 
     # ------------------------------------------------------------------ state
 
-    def _log(self, row: dict) -> None:
+    def _clock(self) -> float:
+        now = time.perf_counter()
+        self.elapsed += now - self._tick
+        self._tick = now
+        return self.elapsed
+
+    def _log(self, row: dict, path: Path | None = None) -> None:
+        elapsed = self._clock()
         if self.world.main:
-            with open(self.log_path, "a") as f:
-                f.write(json.dumps({**row, "time": time.time()}) + "\n")
+            with open(path or self.log_path, "a") as f:
+                f.write(json.dumps({**row, "elapsed_s": round(elapsed, 3), "time": time.time()}) + "\n")
+
+    def _monitor(self, stage: str, epoch: int) -> None:
+        """One monitor row at the current step. The monitor runs on saved and restored RNG
+        states, so monitoring (its data loaders draw seeds) never changes what trains."""
+        if self.monitor is None:
+            return
+        if self.world.main:
+            saved = rng_state()
+            t0 = time.perf_counter()
+            try:
+                values = self.monitor()
+            finally:
+                set_rng_state(saved)
+            row = {"stage": stage, "epoch": epoch, "global_step": self.global_step, **values, "monitor_s": round(time.perf_counter() - t0, 3)}
+            self._log(row, self.monitor_path)
+        self.monitored_step = self.global_step
 
     def _checkpoint(self, stage: int, epoch: int, step: int, optimizer) -> None:
         """Position (stage, epoch, step) is the next step to run."""
@@ -247,6 +308,7 @@ class StageRunner:
                 "epoch": epoch,
                 "step": step,
                 "global_step": self.global_step,
+                "elapsed_s": self._clock(),
                 "student": self.student.state_dict(),
                 "teacher": self.teacher.state_dict() if self.teacher is not None else {},
                 "center": self.center,
@@ -264,8 +326,25 @@ class StageRunner:
         if self.scaler is not None and state["scaler"]:
             self.scaler.load_state_dict(state["scaler"])
         self.global_step = state["global_step"]
+        self.elapsed = state["elapsed_s"]
         set_rng_state(state["rng"])
-        if self.world.main and self.log_path.is_file():
-            # drop log rows of steps after the checkpoint: the resumed run logs them again
-            rows = [r for r in self.log_path.read_text().splitlines() if r and json.loads(r)["global_step"] <= self.global_step]
-            self.log_path.write_text("".join(r + "\n" for r in rows))
+        if self.world.main:
+            self._truncate(self.log_path)
+            monitored = self._truncate(self.monitor_path)
+            self.monitored_step = monitored[-1]["global_step"] if monitored else -1
+
+    def _truncate(self, path: Path) -> list[dict]:
+        """Drop the rows of steps after the checkpoint (the resumed run logs them again) and of
+        a line cut short by a kill; returns the rows kept."""
+        if not path.is_file():
+            return []
+        kept = []
+        for line in path.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except ValueError:
+                continue
+            if row["global_step"] <= self.global_step:
+                kept.append(row)
+        path.write_text("".join(json.dumps(r) + "\n" for r in kept))
+        return kept

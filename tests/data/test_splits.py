@@ -107,6 +107,17 @@ def test_arc_length_cut_of_an_even_route_equals_the_frame_cut():
     assert all(by_arc[k].tolist() == by_frames[k].tolist() for k in ("train", "val", "test"))
 
 
+@pytest.mark.parametrize("fractions, train, val", [((1.0, 0.0, 0.0), 40, 0), ((0.5, 0.5, 0.0), 20, 18)])
+def test_a_block_that_ends_the_traversal_keeps_its_last_frame(fractions, train, val):
+    # arc-length cuts used to hand the frame at the full length to the next (empty) block
+    pos = np.stack([np.arange(40) * 3.0, np.zeros(40)], axis=1)
+    for positions in (pos, None):
+        blocks = split_blocks(40, fractions, guard=2, positions=positions, guard_m=0.0)
+        assert blocks["train"].tolist() == list(range(train))
+        assert blocks["val"].tolist() == list(range(train + 2, 40))[:val]
+        assert blocks["test"].tolist() == []
+
+
 @pytest.mark.parametrize(
     "over, first_test_id",
     [([], 27), (["data.guard=0"], 26), (["data.guard=0", "data.guard_m=0"], 24), (["data.guard=0", "data.radius_m=5"], 24)],

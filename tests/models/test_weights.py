@@ -234,3 +234,26 @@ def test_batch_norm_heads_are_refused(tmp_path):
     torch.save({"teacher": {f"backbone.{k}": v for k, v in tiny_vit().state_dict().items()} | state}, tmp_path / "bn.pth")
     with pytest.raises(DataError, match="batch norm"):
         dino_head(tmp_path / "bn.pth")
+
+
+def test_exported_backbone_loads_as_model_weights_up_to_fp16(tmp_path):
+    import hashlib
+
+    from adapt.models.weights import save_backbone
+
+    ref = tiny_vit(seed=5)
+    path = tmp_path / "generic.safetensors"
+    sha = save_backbone(ref, path, {"config_sha1": "abc"})
+    assert sha == hashlib.sha256(path.read_bytes()).hexdigest()
+    params = sum(v.numel() for v in ref.state_dict().values())
+    assert params * 2 < path.stat().st_size < params * 2 + 64_000  # fp16 tensors and a small header
+    backbone, source = build_backbone(model_cfg(f"model.weights={path}"))
+    assert source == "generic.safetensors"
+    rounded = tiny_vit(seed=5)
+    rounded.load_state_dict({k: v.half().float() for k, v in ref.state_dict().items()})
+    x = torch.randn(2, 3, 48, 64, generator=torch.Generator().manual_seed(0))
+    backbone.eval(), ref.eval(), rounded.eval()
+    with torch.no_grad():
+        got, exact, want = backbone(x)[0], ref.forward_features(x)[:, 0], rounded.forward_features(x)[:, 0]
+    torch.testing.assert_close(got, want, atol=0, rtol=0)  # the same network as the weights rounded to fp16
+    torch.testing.assert_close(got, exact, atol=0.05, rtol=0.01)
