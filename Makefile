@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: install dev browser demo test bench clean
+.PHONY: install dev browser demo pretrain test bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,18 @@ demo: $(VENV)/.installed data/synth/world.json
 	$(BIN)/adapt grid configs/grids/demo.yaml
 	@echo "demo reports: reports/demo/ (table1.md, table2.md, results.csv, offtheshelf.md, plots)"
 
+# the generic ViT-S/16 of configs/backbones/generic_vits16.yaml, from scratch (see README.md);
+# the validation world (seed 500) and the corpus (seeds 1000-1199) share no seed with the demo
+data/pretrain/val/world.json: | $(VENV)/.installed
+	$(BIN)/adapt synth --out data/pretrain/val --seed 500 --frames 120 --size 112
+
+data/pretrain/corpus/corpus.json: | $(VENV)/.installed
+	$(BIN)/adapt synth corpus --out data/pretrain/corpus --seeds 1000-1199 --frames 120 --size 112
+
+pretrain: $(VENV)/.installed data/pretrain/val/world.json data/pretrain/corpus/corpus.json
+	$(BIN)/adapt pretrain configs/pretrain/generic.yaml
+	@echo "checkpoint: experiments/pretrain/generic_vits16.safetensors (+ .md card); plots: reports/pretrain/"
+
 test: $(VENV)/.installed-dev browser
 	$(BIN)/python -m pytest -q
 
@@ -42,4 +54,4 @@ bench: $(VENV)/.installed-dev data/synth/world.json
 	$(BIN)/python benchmarks/run_all.py
 
 clean:
-	rm -rf runs cache data/synth
+	rm -rf runs cache data/synth data/pretrain

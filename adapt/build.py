@@ -269,6 +269,8 @@ def build_plan_maker(cfg: Config, data, world):
         seed=cfg.seed,
         world_size=world.size,
         rank=world.rank,
+        # the backbone regime never pairs frames: its routes need not fit a retrieval batch
+        retrieval=t.regime != "backbone",
     )
 
 

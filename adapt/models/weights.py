@@ -174,18 +174,15 @@ def save_backbone(vit: nn.Module, path: str | os.PathLike, metadata: dict[str, s
     ``model.weights=<path>`` loads as it loads those; atomically. Returns the file's sha256."""
     import hashlib
 
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
     from adapt.utils.io import atomic_path
 
     state = {k: v.detach().cpu().to(torch.float16 if v.is_floating_point() else v.dtype).contiguous() for k, v in vit.state_dict().items()}
+    data = save(state, metadata={"format": "pt", **(metadata or {})})
     with atomic_path(path) as tmp:
-        save_file(state, str(tmp), metadata={"format": "pt", **(metadata or {})})
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+        tmp.write_bytes(data)
+    return hashlib.sha256(data).hexdigest()
 
 
 def hub_reachable(host: str = "huggingface.co", timeout: float = 3.0) -> bool:

@@ -45,6 +45,8 @@ class PlanMaker:
     The distillation branch defines the epoch whenever it runs (one pass over its shuffled
     frames or clips); the retrieval branch then cycles through its pair sampler. Alone, the
     retrieval branch makes one pass of the sampler per epoch. ``steps_per_epoch`` caps both.
+    Without ``retrieval`` (no stage runs the retrieval branch) no pair sampler is made, so
+    routes too short for a retrieval batch can still be distilled on.
     """
 
     def __init__(
@@ -62,21 +64,24 @@ class PlanMaker:
         seed: int,
         world_size: int = 1,
         rank: int = 0,
+        retrieval: bool = True,
     ):
         self.data, self.seed = data, seed
         self.batch_ret, self.batch_dist = batch_ret, batch_dist
         self.world_size, self.rank = world_size, rank
         self.steps_per_epoch = steps_per_epoch
+        self.sampler = None
         try:
-            self.sampler = TemporalPairSampler(
-                [t.ids for t in data.traversals],
-                batch_ret,
-                k=pos_window,
-                seed=seed,
-                num_replicas=world_size,
-                rank=rank,
-                names=[f"'{t.name}'" for t in data.traversals],
-            )
+            if retrieval:
+                self.sampler = TemporalPairSampler(
+                    [t.ids for t in data.traversals],
+                    batch_ret,
+                    k=pos_window,
+                    seed=seed,
+                    num_replicas=world_size,
+                    rank=rank,
+                    names=[f"'{t.name}'" for t in data.traversals],
+                )
         except ValueError as e:
             raise ConfigError(f"train.batch_ret/train.pos_window: {e}") from None
         if clips:

@@ -13,7 +13,8 @@ from adapt.cli import main
 from adapt.config import load_config
 from adapt.data.synth import render_route
 from adapt.training import loop
-from adapt.training.pretrain import _ranges, pretrain
+from adapt.training.pretrain import _ranges, check_pretrain, pretrain
+from adapt.utils.paths import REPO_ROOT
 from tests.training.conftest import TINY_TRAIN
 
 
@@ -50,7 +51,9 @@ def recalls(row):
 
 
 def test_pretrain_monitors_plots_and_exports(worlds, tmp_path):
-    run_dir = pretrain(load_config(None, pretrain_args(worlds, tmp_path, "run")), ["adapt", "pretrain", "x.yaml"])
+    # 8-frame routes cannot fill a retrieval batch of 64 anchors: pretraining never needs one
+    args = pretrain_args(worlds, tmp_path, "run", "train.batch_ret=64")
+    run_dir = pretrain(load_config(None, args), ["adapt", "pretrain", "x.yaml"])
     monitor = rows(run_dir / "monitor.jsonl")
     # before the first step, every 2 of the 2 x 3 steps, and the last
     assert [r["global_step"] for r in monitor] == [0, 2, 4, 6]
@@ -135,3 +138,13 @@ def test_bad_config_fails_with_one_line(worlds, tmp_path, capsys, extra, message
 
 def test_seed_ranges():
     assert _ranges([1002, 1000, 1001, 1005, 7]) == "7, 1000-1002, 1005"
+
+
+def test_shipped_config_pretrains_vits16_from_random_init_and_names_the_backbone_config():
+    cfg = load_config(REPO_ROOT / "configs" / "pretrain" / "generic.yaml")
+    check_pretrain(cfg)
+    assert (cfg.model.backbone, cfg.model.weights, cfg.model.depth) == ("vit_small_patch16_224", "none", 0)
+    assert cfg.data.splits == (1.0, 0.0, 0.0) and cfg.train.dino_out_dim == 4096 and cfg.train.dino_head == "fresh"
+    assert (cfg.train.global_size, cfg.train.local_size, cfg.train.precision) == (112, 48, "bf16")
+    backbone = load_config(REPO_ROOT / "configs" / "backbones" / "generic_vits16.yaml").model
+    assert backbone.weights == cfg.pretrain.export and backbone.backbone == cfg.model.backbone
