@@ -284,10 +284,11 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class PretrainConfig:
-    # ``adapt pretrain`` only (train and eval ignore this section). Training reads train.*
-    # (regime backbone, the distillation recipe, crops, batch, lr, epochs, EMA, DINO head) on
-    # every frame of every traversal under data.root, the corpus (data.splits must be
-    # [1, 0, 0]: pretraining has no held-out block)
+    """``adapt pretrain`` only (train and eval ignore this section). Training itself reads
+    train.* (regime backbone, the distillation recipe, crops, batch, lr, epochs, EMA, DINO head)
+    on every frame of every traversal under data.root, the corpus (data.splits must be
+    [1, 0, 0]: pretraining holds nothing out of its corpus)."""
+
     # held-out validation world in data.format (neither corpus nor target), read with the
     # data.match/window/radius_m correspondence; required
     val_root: str = ""

@@ -71,9 +71,10 @@ def describe_corpus(root: Path, traversals) -> dict:
     the corpus has one, else from each traversal's ``meta.json`` (``adapt synth`` writes them)."""
     info = {"root": str(root), "traversals": len(traversals), "frames": sum(len(t) for t in traversals)}
     corpus_json = root / "corpus.json"
-    seeds = []
-    if corpus_json.is_file():
-        seeds = json.loads(corpus_json.read_text()).get("seeds", [])
+    seeds = json.loads(corpus_json.read_text()).get("seeds") if corpus_json.is_file() else None
+    if isinstance(seeds, str) and seeds:  # already a range such as "1000-1199"
+        info["seeds"] = seeds
+        return info
     if not seeds:
         metas = [root / t.name / "meta.json" for t in traversals]
         seeds = [json.loads(m.read_text()).get("seed") for m in metas if m.is_file()]

@@ -13,7 +13,7 @@ from adapt.cli import main
 from adapt.config import load_config
 from adapt.data.synth import render_route
 from adapt.training import loop
-from adapt.training.pretrain import _ranges, check_pretrain, pretrain
+from adapt.training.pretrain import _ranges, check_pretrain, describe_corpus, pretrain
 from adapt.utils.paths import REPO_ROOT
 from tests.training.conftest import TINY_TRAIN
 
@@ -136,8 +136,12 @@ def test_bad_config_fails_with_one_line(worlds, tmp_path, capsys, extra, message
     assert not (tmp_path / "bad" / "checkpoints").exists()
 
 
-def test_seed_ranges():
+def test_seed_ranges_and_the_corpus_json_seeds(tmp_path):
     assert _ranges([1002, 1000, 1001, 1005, 7]) == "7, 1000-1002, 1005"
+    (tmp_path / "corpus.json").write_text(json.dumps({"seeds": [1000, 1001, 1003]}))
+    assert describe_corpus(tmp_path, [])["seeds"] == "1000-1001, 1003"
+    (tmp_path / "corpus.json").write_text(json.dumps({"seeds": "1000-1199"}))
+    assert describe_corpus(tmp_path, []) == {"root": str(tmp_path), "traversals": 0, "frames": 0, "seeds": "1000-1199"}
 
 
 def test_shipped_config_pretrains_vits16_from_random_init_and_names_the_backbone_config():
