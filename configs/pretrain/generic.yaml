@@ -11,8 +11,9 @@
 # idle (load average 2.3 with the measurement itself; data 0.5 s, forward 0.7 s, backward 0.75 s),
 # +1 s on steps that write a checkpoint; one monitor pass (360 validation frames, GeM and CLS)
 # 2.4-3.0 s. 9 epochs of 200 steps = 1800 steps (57,600 samples: 2.4 passes over a 24,000-frame
-# corpus of 200 routes x 120 frames) then take ~65-75 min. While other jobs shared both cores (load 3.5-5) the same
-# step took 13-26 s: launch it on an otherwise idle machine (it resumes if stopped).
+# corpus of 200 routes x 120 frames) then take ~65-75 min. While other jobs shared both cores
+# (load average 3.5-5) the same step took 13-26 s: launch it on an otherwise idle machine (it
+# resumes where it stopped).
 name: generic_vits16
 out_dir: runs/pretrain
 model:
