@@ -1,0 +1,65 @@
+# The generic starting point of the demo: a ViT-S/16 pretrained from scratch here by image DINO
+# (multi-crop self-distillation, no labels, no poses) on every frame of the procedural corpus
+# data/pretrain/corpus (world seeds 1000-1199, 120 frames per route), monitored every 250 steps by
+# the EMA teacher's R@1 on the validation world data/pretrain/val (seed 500), which is neither
+# corpus nor the demo's target. `make pretrain` renders both and runs
+#   adapt pretrain configs/pretrain/generic.yaml
+# 112 px global and 48 px local crops as in configs/cpu_small.yaml (the demo evaluates at 112 px),
+# a fresh 4096-prototype DINO head (reports/bench/heads.md), bf16.
+# Budget, measured with this config on a 2-corpus-route sample (ViT-S/16 at full width, 32 frames
+# x (2 global + 6 local crops) per step, bf16): 1.8-2.0 s per step with the CPU otherwise nearly
+# idle (load average 2.3 with the measurement itself; data 0.5 s, forward 0.7 s, backward 0.75 s),
+# +1 s on steps that write a checkpoint; one monitor pass (360 validation frames, GeM and CLS)
+# 2.4-3.0 s. 9 epochs of 200 steps = 1800 steps (57,600 samples: 2.4 passes over a 24,000-frame
+# corpus of 200 routes x 120 frames) then take ~65-75 min. While other jobs shared both cores
+# (load average 3.5-5) the same step took 13-26 s: launch it on an otherwise idle machine (it
+# resumes where it stopped).
+name: generic_vits16
+out_dir: runs/pretrain
+model:
+  backbone: vit_small_patch16_224
+  # random init, said explicitly: nothing here is downloaded
+  weights: none
+data:
+  format: generic
+  root: data/pretrain/corpus
+  # every frame of every corpus traversal trains: the held-out data is another world
+  splits: [1.0, 0.0, 0.0]
+  image_size: [112, 112]
+eval:
+  batch_size: 64
+train:
+  regime: backbone
+  distill: dino
+  global_crops: 2
+  local_crops: 6
+  global_size: 112
+  local_size: 48
+  batch_dist: 32
+  # DINO's linear rule with this batch gives a 6e-5 peak, too small to move a random ViT in a
+  # couple of thousand steps; 2e-3 per 256 samples at lr_batch 32 peaks at 2.5e-4, DINO's rule at
+  # batch 128 (not tuned: the shared CPU had no room for a sweep on the validation world)
+  lr: 2.0e-3
+  lr_batch: 32
+  min_lr: 1.0e-6
+  epochs: 9
+  steps_per_epoch: 200
+  warmup_epochs: 1
+  freeze_last_layer_epochs: 1
+  dino_head: fresh
+  dino_out_dim: 4096
+  dino_hidden: 1024
+  dino_bottleneck: 256
+  drop_path: 0.1
+  precision: bf16
+  # every 100 steps (about 4 min of work) besides the end of every epoch
+  checkpoint_every: 100
+pretrain:
+  val_root: data/pretrain/val
+  val_database: day
+  val_queries: [day_offset, night]
+  monitor_every: 250
+  monitor_heads: [gem, cls]
+  monitor_size: [112, 112]
+  export: experiments/pretrain/generic_vits16.safetensors
+  report_dir: reports/pretrain
