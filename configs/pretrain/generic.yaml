@@ -10,8 +10,8 @@
 # x (2 global + 6 local crops) per step, bf16): 1.8-2.0 s per step with the CPU otherwise nearly
 # idle (load average 2.3 with the measurement itself; data 0.5 s, forward 0.7 s, backward 0.75 s),
 # +1 s on steps that write a checkpoint; one monitor pass (360 validation frames, GeM and CLS)
-# 2.4-3.0 s. 9 epochs of 200 steps = 1800 steps (57,600 samples: 2.4 passes over a 24,000-frame
-# corpus of 200 routes x 120 frames) then take ~65-75 min. While other jobs shared both cores
+# 2.4-3.0 s. 7 epochs of 200 steps = 1400 steps (44,800 samples: 1.3 passes over the 34,920-frame
+# corpus of 200 routes, 291 traversals) then take ~50-60 min. While other jobs shared both cores
 # (load average 3.5-5) the same step took 13-26 s: launch it on an otherwise idle machine (it
 # resumes where it stopped).
 name: generic_vits16
@@ -42,7 +42,7 @@ train:
   lr: 2.0e-3
   lr_batch: 32
   min_lr: 1.0e-6
-  epochs: 9
+  epochs: 7
   steps_per_epoch: 200
   warmup_epochs: 1
   freeze_last_layer_epochs: 1
