@@ -22,6 +22,8 @@ from the working directory::
         rows: [features, adaptation]      # label keys that make a row (required)
         columns: [dataset]                # label keys that make a column group (default none)
         metrics: [R@1, R@5, R@10]         # default R@1 R@5 R@10
+        baseline: {features: DoRA, adaptation: none}   # optional: every other row gets a column
+                                          # of its R@1 difference and a paired test over queries
     plots: {by: [dataset], lines: [features, adaptation]}
 
 Names of axes, settings and tables match ``[A-Za-z0-9][A-Za-z0-9_.-]*`` without ``__``; a
@@ -56,7 +58,7 @@ from adapt.config import Config, load_config, read_overrides, read_yaml, to_yaml
 from adapt.errors import ConfigError
 
 _GRID_KEYS = ("base", "name", "out_dir", "report_dir", "overrides", "axes", "tables", "plots")
-_TABLE_KEYS = ("title", "rows", "columns", "metrics")
+_TABLE_KEYS = ("title", "rows", "columns", "metrics", "baseline")
 _PLOT_KEYS = ("by", "lines")
 # results.csv columns that a label of the same name would shadow
 _RESERVED_LABELS = {"cell", "status", "route", "query", "database", "queries", "config_hash", "git_sha", "wall_s", "error"}
@@ -87,6 +89,8 @@ class TableSpec:
     rows: tuple[str, ...]
     columns: tuple[str, ...]
     metrics: tuple[str, ...]
+    # (row label, value) pairs naming the row every other row is tested against; () for none
+    baseline: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -236,7 +240,13 @@ def _table(w: _Where, name: str, raw, labels: set[str]) -> TableSpec:
     title = raw.get("title", name)
     if not isinstance(title, str):
         w.fail(f"{key}.title", f"expected a string, got {title!r}")
-    return TableSpec(name, title, rows, columns, metrics)
+    baseline = w.mapping(raw.get("baseline", {}), f"{key}.baseline")
+    for label, value in baseline.items():
+        if label not in rows:
+            w.fail(f"{key}.baseline.{label}", f"not a row label of the table; rows: {', '.join(rows)}")
+        if isinstance(value, (dict, list)) or value is None:
+            w.fail(f"{key}.baseline.{label}", f"expected a label value, got {value!r}")
+    return TableSpec(name, title, rows, columns, metrics, tuple((k, str(v)) for k, v in baseline.items()))
 
 
 def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = ()) -> Grid:
@@ -289,6 +299,9 @@ def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = ()) -> Grid
         digest = hashlib.sha1(to_yaml(cfg).encode()).hexdigest()
         cells.append(Cell(cid, labels, tuple(sources), tuple(overrides), cfg, digest))
     tables = tuple(_table(w, t, spec, set(owner)) for t, spec in w.mapping(raw.get("tables", {}), "tables").items())
+    for t in tables:
+        if t.baseline and not any(all(str(c.labels.get(k)) == v for k, v in t.baseline) for c in cells):
+            w.fail(f"tables.{t.name}.baseline", f"no cell has the labels {dict(t.baseline)}")
     plots = w.mapping(raw.get("plots", {}), "plots", _PLOT_KEYS)
     first = tuple(axes[0][1][0][1])
     others = tuple(k for a, s in axes[1:] if "values" not in axes_raw[a] for k in s[0][1])

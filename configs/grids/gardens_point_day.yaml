@@ -56,4 +56,6 @@ tables:
   table2:
     title: "Table II settings on Gardens Point, day_right against day_left"
     rows: [dataset, training, aggregation]
+    # each row's R@1 against the in-context GeM, paired over the same queries
+    baseline: {aggregation: GeM (baseline)}
 plots: {by: [dataset], lines: [aggregation]}

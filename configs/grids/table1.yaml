@@ -53,4 +53,6 @@ tables:
     title: "Table I: off-the-shelf pretrained features vs in-context (target video) adaptation"
     rows: [features, adaptation]
     columns: [dataset]
+    # each row's R@1 against the generic DoRA off the shelf, paired over the same queries
+    baseline: {features: DoRA, adaptation: none}
 plots: {by: [dataset], lines: [features, adaptation]}

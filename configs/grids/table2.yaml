@@ -59,4 +59,6 @@ tables:
   table2:
     title: "Table II: SALAD/CriSALAD variants with frozen DoRA and joint DoRA+SALAD"
     rows: [dataset, training, aggregation]
+    # each row's R@1 against the in-context GeM of its dataset, paired over the same queries
+    baseline: {aggregation: GeM (baseline)}
 plots: {by: [dataset], lines: [aggregation]}
