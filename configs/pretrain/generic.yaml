@@ -14,6 +14,9 @@
 # corpus of 200 routes, 291 traversals) then take ~50-60 min. While other jobs shared both cores
 # (load average 3.5-5) the same step took 13-26 s: launch it on an otherwise idle machine (it
 # resumes where it stopped).
+# the procedural world's correspondence (datasets/synth.yaml: within 3.5 m), so the monitor counts
+# a retrieval correct as the demo's tables do (the generic reader's default radius is 25 m)
+_base_: ../datasets/synth.yaml
 name: generic_vits16
 out_dir: runs/pretrain
 model:

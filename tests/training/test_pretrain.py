@@ -150,5 +150,8 @@ def test_shipped_config_pretrains_vits16_from_random_init_and_names_the_backbone
     assert (cfg.model.backbone, cfg.model.weights, cfg.model.depth) == ("vit_small_patch16_224", "none", 0)
     assert cfg.data.splits == (1.0, 0.0, 0.0) and cfg.train.dino_out_dim == 4096 and cfg.train.dino_head == "fresh"
     assert (cfg.train.global_size, cfg.train.local_size, cfg.train.precision) == (112, 48, "bf16")
+    # the monitor counts a retrieval correct as the demo's tables do, not within the generic 25 m
+    synth = load_config(REPO_ROOT / "configs" / "datasets" / "synth.yaml").data
+    assert (cfg.data.match, cfg.data.radius_m, cfg.data.window) == (synth.match, synth.radius_m, synth.window)
     backbone = load_config(REPO_ROOT / "configs" / "backbones" / "generic_vits16.yaml").model
     assert backbone.weights == cfg.pretrain.export and backbone.backbone == cfg.model.backbone
