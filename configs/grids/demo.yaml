@@ -69,7 +69,9 @@ tables:
     title: "Demo Table I: off-the-shelf vs in-context adaptation (procedural world)"
     rows: [features, adaptation]
     columns: [dataset]
+    baseline: {features: ViT-S + GeM, adaptation: none}
   table2:
     title: "Demo Table II: aggregation heads, frozen vs two-stage vs joint (procedural world)"
     rows: [dataset, training, aggregation]
+    baseline: {training: off-the-shelf, aggregation: GeM}
 plots: {by: [dataset], lines: [aggregation, training]}
