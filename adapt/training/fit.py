@@ -93,12 +93,19 @@ def init_head_from_features(head, backbone, frames, size, crop_ratio, device, pr
     (head.fit if hasattr(head, "fit") else head.init_from_features)(patches)
 
 
-def fit(cfg: Config, argv: list[str] | None = None) -> Path:
+def start_process(cfg: Config):
+    """The device and the distributed world of a training command (one GPU per rank under
+    torchrun), with every generator seeded."""
     device = resolve_device(cfg.train.device if cfg.train.device != "auto" else cfg.eval.device)
     world = distributed.init(device.type)
     if world.size > 1 and device.type == "cuda":
         device = torch.device("cuda", world.local_rank)
     seed_everything(cfg.seed)
+    return device, world
+
+
+def fit(cfg: Config, argv: list[str] | None = None) -> Path:
+    device, world = start_process(cfg)
     route = build.build_route(cfg.data)
     database, queries = build.select_traversals(route, cfg.data, cfg.eval.split)
     stages = stages_for(cfg)

@@ -26,12 +26,11 @@ from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.models.weights import save_backbone
 from adapt.reports.pretrain import MONITOR_PNG, final_recalls, read_monitor, write_model_card, write_report
-from adapt.runs import prepare_run_dir, read_json, seed_everything
+from adapt.runs import prepare_run_dir, read_json
 from adapt.training import distributed
-from adapt.training.fit import check_training, resume_state, stages_for
+from adapt.training.fit import check_training, resume_state, stages_for, start_process
 from adapt.training.loop import StageRunner
 from adapt.training.model import Teacher
-from adapt.utils.device import resolve_device
 from adapt.utils.io import atomic_write_json
 
 log = logging.getLogger(__name__)
@@ -95,11 +94,7 @@ def _record_session(run_dir: Path, argv: list[str] | None, corpus: dict, validat
 
 def pretrain(cfg: Config, argv: list[str] | None = None) -> Path:
     check_pretrain(cfg)
-    device = resolve_device(cfg.train.device if cfg.train.device != "auto" else cfg.eval.device)
-    world = distributed.init(device.type)
-    if world.size > 1 and device.type == "cuda":
-        device = torch.device("cuda", world.local_rank)
-    seed_everything(cfg.seed)
+    device, world = start_process(cfg)
     route = build.build_route(cfg.data)
     data = build.pretrain_frames(route, cfg.data)
     stages = stages_for(cfg)
