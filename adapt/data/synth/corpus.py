@@ -26,7 +26,7 @@ from PIL import Image, ImageDraw, ImageFont
 from tqdm import tqdm
 
 from adapt.data.synth.conditions import TRAVERSALS, TraversalSpec
-from adapt.data.synth.export import write_traversals
+from adapt.data.synth.export import montage_tile, write_traversals
 from adapt.data.synth.families import FAMILIES
 from adapt.data.synth.sky import SKYLINES
 from adapt.data.synth.world import Variety, WorldParams, build_world
@@ -172,13 +172,7 @@ def corpus_montage(corpus_dir, png_path, routes: int = 24, columns: int = 6) -> 
     except (OSError, ValueError, KeyError) as e:
         raise DataError(f"{corpus_dir}: not a rendered corpus ({e})") from None
     names = names[: max(1, int(routes))]
-    tiles = []
-    for name in names:
-        path = corpus_dir / name / "frames" / f"{frames // 2:06d}.jpg"
-        if not path.is_file():
-            raise DataError(f"{path}: frame missing for the montage")
-        with Image.open(path) as im:
-            tiles.append(im.convert("RGB"))
+    tiles = [montage_tile(corpus_dir / name / "frames" / f"{frames // 2:06d}.jpg") for name in names]
     tw, th = tiles[0].size
     cols = max(1, min(int(columns), len(tiles)))
     rows = -(-len(tiles) // cols)

@@ -99,6 +99,14 @@ def render_route(
     return dirs
 
 
+def montage_tile(path: Path) -> Image.Image:
+    """One rendered frame for a montage sheet, or a DataError naming the missing file."""
+    if not path.is_file():
+        raise DataError(f"{path}: frame missing for the montage")
+    with Image.open(path) as im:
+        return im.convert("RGB")
+
+
 def montage(world_dir, png_path, places: int = 6) -> Path:
     """PNG grid: one row per traversal, one column per place (the same frame index in each row)."""
     world_dir = Path(world_dir)
@@ -109,16 +117,7 @@ def montage(world_dir, png_path, places: int = 6) -> Path:
         raise DataError(f"{world_dir}: not a rendered synth world ({e})") from None
     places = max(1, min(int(places), frames))
     cols = np.linspace(0, frames - 1, places + 2)[1:-1].round().astype(int) if frames > places + 1 else np.arange(places)
-    tiles = []
-    for name in names:
-        row = []
-        for i in cols:
-            path = world_dir / name / "frames" / f"{i:06d}.jpg"
-            if not path.is_file():
-                raise DataError(f"{path}: frame missing for the montage")
-            with Image.open(path) as im:
-                row.append(im.convert("RGB"))
-        tiles.append(row)
+    tiles = [[montage_tile(world_dir / name / "frames" / f"{i:06d}.jpg") for i in cols] for name in names]
     tw, th = tiles[0][0].size
     font = ImageFont.load_default(size=max(10, th // 14))
     left, top, gap = max(90, tw // 2), max(22, th // 9), 4
