@@ -130,7 +130,7 @@ def _synth_corpus(args) -> int:
     if args.seed != 0 or args.traversals != SYNTH_TRAVERSALS:
         raise ConfigError("'adapt synth corpus' draws each route's world and conditions from --seeds; drop --seed/--traversals")
     seeds = parse_seeds(args.seeds if args.seeds is not None else "1000-1199")
-    size = args.size or 112
+    size = args.size or 224
     dirs = render_corpus(args.out, seeds, frames_per_route=args.frames or 120, image_size=(size, size))
     if args.montage:
         corpus_montage(args.out, args.montage)
@@ -251,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", default=None, help="corpus seeds, e.g. 1000-1199 or 1000,1005-1010 (corpus only; default 1000-1199)")
     p.add_argument("--frames", type=int, default=None, help="frames per traversal (default: world 300, corpus 120)")
     p.add_argument("--traversals", default=SYNTH_TRAVERSALS, help="comma-separated presets (world only)")
-    p.add_argument("--size", type=int, default=None, help="square frame size in pixels (default: world 224, corpus 112)")
+    p.add_argument("--size", type=int, default=None, help="square frame size in pixels (default 224, as the demo's world: a corpus rendered smaller differs from its downsampled frames)")
     p.add_argument("--montage", default="", help="also write a montage PNG (world: the same places; corpus: one frame per traversal)")
     p.set_defaults(func=cmd_synth)
 

@@ -1,11 +1,16 @@
 # The generic starting point of the demo: a ViT-S/16 pretrained from scratch here by image DINO
 # (multi-crop self-distillation, no labels, no poses) on every frame of the procedural corpus
-# data/pretrain/corpus (world seeds 1000-1199, 120 frames per route), monitored every 250 steps by
-# the EMA teacher's R@1 on the validation world data/pretrain/val (seed 500), which is neither
-# corpus nor the demo's target. `make pretrain` renders both and runs
+# data/pretrain/corpus (world seeds 1000-1199, 120 frames per route, rendered at 224 px like the
+# demo's world), monitored every 250 steps by the EMA teacher's R@1 on the validation world
+# data/pretrain/val (seed 500, rendered as the demo's world is), which is neither corpus nor the
+# demo's target. `make pretrain` renders both and runs
 #   adapt pretrain configs/pretrain/generic.yaml
 # 112 px global and 48 px local crops as in configs/cpu_small.yaml (the demo evaluates at 112 px),
 # a fresh 4096-prototype DINO head (reports/bench/heads.md), bf16.
+# Why 224 px frames: the first run trained on a corpus rendered at 112 px (half the texture
+# density). On a validation world rendered the same way its GeM R@1 (day_offset, 3.5 m) rose from
+# 0.383 to 0.533, but on the demo's 224 px world, downsampled to 112 px, it fell from 0.754 to
+# 0.596 (test block): the features had learned the small renders' texture statistics.
 # Budget, measured with this config on a 2-corpus-route sample (ViT-S/16 at full width, 32 frames
 # x (2 global + 6 local crops) per step, bf16): 1.8-2.0 s per step with the CPU otherwise nearly
 # idle (load average 2.3 with the measurement itself; data 0.5 s, forward 0.7 s, backward 0.75 s),

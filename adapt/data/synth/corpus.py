@@ -81,11 +81,13 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
-def draw_route(seed: int, image_px: int = 112) -> RouteDraw:
+def draw_route(seed: int, image_px: int = 224) -> RouteDraw:
     """The world parameters, variety and traversals of corpus route ``seed`` for frames ``image_px`` wide.
 
     Texture densities follow the frame size (the demo's 20 and 16 texels/m at 224 px): baking,
     not ray casting, dominates a short route's render time, and small frames cannot show more.
+    The pretraining corpus is rendered at 224 px all the same: features learnt on small renders
+    follow their statistics, not those of the demo's frames downsampled (configs/pretrain).
     """
     rng = np.random.default_rng([seed, 0xC0A9])
 
@@ -135,7 +137,7 @@ def _clear_stale(out: Path, keep: set[str]) -> None:
         shutil.rmtree(d)
 
 
-def render_corpus(out_dir, seeds: Sequence[int], frames_per_route: int = 120, image_size: tuple[int, int] = (112, 112), progress: bool = True) -> list[Path]:
+def render_corpus(out_dir, seeds: Sequence[int], frames_per_route: int = 120, image_size: tuple[int, int] = (224, 224), progress: bool = True) -> list[Path]:
     """Render one world per seed into ``out_dir``; returns the traversal folders. Same args, same bytes."""
     seeds = check_seeds(seeds)
     h, w = (int(v) for v in image_size)
