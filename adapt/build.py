@@ -326,3 +326,22 @@ def build_monitor(cfg: Config, backbone: ViTBackbone, device):
         crop_ratio=cfg.data.crop_ratio,
     )
     return RecallMonitor(backbone, heads, route, database, queries, extract, ks=(1, 5))
+
+
+def build_fit_monitor(cfg: Config, network, modules, route: Route, database: Traversal, queries, device):
+    """The ``eval.monitor_every`` monitor of a training run: R@1 and R@5 of ``network()`` on
+    the evaluation queries, extracted as ``eval.*`` says, without a descriptor cache."""
+    from adapt.evaluation.extract import ExtractOptions
+    from adapt.training.monitor import NetworkMonitor
+
+    if cfg.eval.monitor_every < 0:
+        raise ConfigError(f"eval.monitor_every: must be >= 0, got {cfg.eval.monitor_every}")
+    extract = ExtractOptions(
+        size=cfg.data.image_size,
+        batch_size=cfg.eval.batch_size,
+        device=device,
+        precision="bf16" if cfg.eval.precision == "auto" else cfg.eval.precision,
+        num_workers=cfg.eval.num_workers,
+        crop_ratio=cfg.data.crop_ratio,
+    )
+    return NetworkMonitor(network, modules, cfg.head.name, route, database, queries, extract, ks=(1, 5))

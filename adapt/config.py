@@ -152,6 +152,11 @@ class EvalConfig:
     # torch.compile the backbone for extraction (inductor, weight freezing; 5-15 s of compiling
     # per model); no reliable gain on the 2-core CPU (reports/bench/compute.md), GPUs untested
     compile: bool = False
+    # every N optimiser steps (and before the first, after the last), R@1 and R@5 of the network
+    # eval.network names on the eval.split queries, into the run's monitor.jsonl: curves of
+    # recall against training steps; 0 = off. Nothing is selected from it (choose schedules on a
+    # validation world); each pass costs one evaluation without the descriptor cache
+    monitor_every: int = 0
 
 
 @dataclass(frozen=True)

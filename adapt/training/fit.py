@@ -131,11 +131,14 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     if stages:
         planner = build.build_plan_maker(cfg, data, world)
         steps = step_counts(stages, planner)
-        runner = StageRunner(cfg, student, teacher, data, planner, device, precision, world, run_dir, ckpt_path)
+        monitor = None
+        if cfg.eval.monitor_every and world.main:
+            monitor = build.build_fit_monitor(cfg, lambda: evaluated_network(network, student, teacher), student, route, database, queries, device)
+        runner = StageRunner(cfg, student, teacher, data, planner, device, precision, world, run_dir, ckpt_path,
+                             monitor=monitor, monitor_every=cfg.eval.monitor_every)
         runner.run(stages, state)
 
-    # the teacher's backbone with the student's head: the teacher has no retrieval head
-    evaluated = VPRModel(teacher.backbone, student.head) if network == "teacher" else student.vpr()
+    evaluated = evaluated_network(network, student, teacher)
     fingerprint = evaluated.fingerprint()
     fingerprints = distributed.all_gather_strings(fingerprint, world)
     if len(set(fingerprints)) > 1:
@@ -160,6 +163,12 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     distributed.barrier(world)
     distributed.shutdown(world)
     return run_dir
+
+
+def evaluated_network(network: str, student, teacher) -> VPRModel:
+    """What ``eval.network`` evaluates: the teacher's backbone with the student's head (the
+    teacher has no retrieval head), or the student."""
+    return VPRModel(teacher.backbone, student.head) if network == "teacher" else student.vpr()
 
 
 def step_counts(stages: list[Stage], planner) -> dict[str, int]:

@@ -1,11 +1,11 @@
-"""Monitoring self-supervised features while they train: Recall@K of a backbone (the EMA
-teacher) with parameter-free heads on a held-out validation world, through the evaluation
-path every table uses (``adapt.evaluation.evaluate``: extraction, FAISS search, the one
-Recall@K)."""
+"""Monitoring networks while they train, through the evaluation path every table uses
+(``adapt.evaluation.evaluate``: extraction, FAISS search, the one Recall@K): the EMA teacher's
+features with parameter-free heads on a held-out validation world (``adapt pretrain``), and
+the network a training run evaluates on its own evaluation queries (``eval.monitor_every``)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from torch import nn
 
@@ -44,3 +44,38 @@ class RecallMonitor:
             for query, metrics in result.metrics.items():
                 out.update({f"R@{k}/{name}/{query}": metrics[f"R@{k}"] for k in self.search.ks})
         return out
+
+
+class NetworkMonitor:
+    """``monitor() -> {"R@K/<name>/<query>": recall, ...}`` of the network a training run
+    evaluates, as it is now, for R@K-against-steps curves (``eval.monitor_every``).
+
+    ``network()`` assembles that network from the live modules (the EMA teacher's backbone with
+    the student's head, or the student). Evaluation switches modules to eval mode; every
+    module's mode is put back afterwards, so the step after a monitor trains as before it.
+    """
+
+    def __init__(
+        self,
+        network: Callable[[], nn.Module],
+        modules: nn.Module,
+        name: str,
+        route: Route,
+        database: Traversal,
+        queries: Sequence[Traversal],
+        extract: ExtractOptions,
+        ks: tuple[int, ...] = (1, 5),
+    ):
+        self.network, self.modules, self.name = network, modules, name
+        self.route, self.database, self.queries = route, database, list(queries)
+        self.extract = extract
+        self.search = SearchOptions(ks=ks, save_top_k=max(ks))
+
+    def __call__(self) -> dict[str, float]:
+        modes = [(m, m.training) for m in self.modules.modules()]
+        try:
+            result = evaluate(self.network(), self.route, self.database, self.queries, self.extract, self.search)
+        finally:
+            for m, training in modes:
+                m.training = training
+        return {f"R@{k}/{self.name}/{q}": metrics[f"R@{k}"] for q, metrics in result.metrics.items() for k in self.search.ks}

@@ -213,3 +213,17 @@ def test_dora_distillation_trains_finite_and_resumes_exactly(train_route, tmp_pa
     monkeypatch.setattr(loop, "distill_loss", real)
     assert torch.load(tmp_path / "cut" / "checkpoints" / "last.pt", weights_only=True)["global_step"] == 4
     assert_same_weights(weights(full), weights(fit(load_config(None, [*args, "name=cut"]))))
+
+
+def test_monitor_draws_the_recall_curve_without_changing_what_trains(train_route, tmp_path):
+    plain = fit(load_config(None, train_args(train_route, tmp_path, "plain", "train.regime=joint", "head.name=salad")))
+    watched = fit(load_config(None, train_args(train_route, tmp_path, "watched", "train.regime=joint", "head.name=salad", "eval.monitor_every=4")))
+    assert_same_weights(weights(plain), weights(watched), atol=0)
+    assert not (plain / "monitor.jsonl").exists()
+    rows = [json.loads(r) for r in (watched / "monitor.jsonl").read_text().splitlines()]
+    # before the first step, every 4 steps and after the last (6 = 2 epochs of 3 steps)
+    assert [r["global_step"] for r in rows] == [0, 4, 6]
+    final = json.loads((watched / "metrics.json").read_text())["queries"]
+    for q in ("day_offset", "night"):
+        assert rows[-1][f"R@1/salad/{q}"] == pytest.approx(final[q]["R@1"])
+        assert rows[-1][f"R@5/salad/{q}"] == pytest.approx(final[q]["R@5"])
