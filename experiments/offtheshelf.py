@@ -1,6 +1,7 @@
-"""Off-the-shelf Recall@K: one frozen backbone, several parameter-free heads, one table.
+"""Off-the-shelf Recall@K: one frozen backbone, several parameter-free heads, one table, and
+the same backbone at random init as the contrast rows (``--random-init``; "none" to skip).
 
-    python experiments/offtheshelf.py configs/demo.yaml --heads cls,mean,gem --out reports/demo/offtheshelf
+    python experiments/offtheshelf.py configs/demo.yaml --heads cls,mean,gem --random-init gem --out reports/demo/offtheshelf
 """
 
 from __future__ import annotations
@@ -20,13 +21,16 @@ def main() -> int:
     p.add_argument("config")
     p.add_argument("overrides", nargs="*")
     p.add_argument("--heads", default="cls,mean,gem")
+    p.add_argument("--random-init", default="gem", help="heads also evaluated on the random-init backbone (model.weights=none), or 'none'")
     p.add_argument("--out", default="reports/demo/offtheshelf")
     args = p.parse_args()
     out_dir = Path(load_config(args.config, args.overrides).out_dir)
+    random_heads = [] if args.random_init == "none" else args.random_init.split(",")
+    jobs = [(f"offtheshelf_{h}", h, []) for h in args.heads.split(",")]
+    jobs += [(f"offtheshelf_random_{h}", h, ["model.weights=none"]) for h in random_heads]
     runs = []
-    for head in args.heads.split(","):
-        name = f"offtheshelf_{head}"
-        rc = adapt_main(["eval", args.config, *args.overrides, f"head.name={head}", f"name={name}"])
+    for name, head, extra in jobs:
+        rc = adapt_main(["eval", args.config, *args.overrides, *extra, f"head.name={head}", f"name={name}"])
         if rc:
             return rc
         runs.append(out_dir / name)

@@ -1,8 +1,9 @@
 # `make demo`: the frozen-vs-joint grid on the procedural world, on CPU, in minutes. Every
-# regime of the paper runs once with GeM, SALAD and CriSALAD where they apply, from the
-# weights configs/backbones/dino_vits16.yaml finds (random init on a machine without them),
-# on the short schedule of configs/cpu_small.yaml. day_offset and night are localised against
-# the day pass; each row of table1/table2 is one cell.
+# regime of the paper runs once with GeM, SALAD and CriSALAD where they apply, from the generic
+# ViT-S/16 pretrained here (configs/backbones/generic_vits16.yaml), on the short schedule of
+# configs/cpu_small.yaml, plus the same backbone at random init as a contrast row. day_offset
+# and night are localised against the day pass; each row of table1/table2 is one cell (one
+# seed: `make study` measures the effects with 3 seeds and their uncertainty).
 #   adapt grid configs/grids/demo.yaml [--only '*joint*'] [--dry-run]
 base: ../demo_train.yaml
 name: demo
@@ -10,6 +11,12 @@ axes:
   dataset:
     synth: {dataset: procedural world}
   setting:
+    gem_random:
+      features: ViT-S + GeM (random init)
+      adaptation: none
+      training: off-the-shelf (random init)
+      aggregation: GeM
+      overrides: {train.regime: none, head.name: gem, model.weights: none}
     gem_none:
       features: ViT-S + GeM
       adaptation: none
