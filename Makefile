@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: install dev browser demo pretrain test bench clean
+.PHONY: install dev browser demo pretrain study test bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -38,14 +38,30 @@ demo: $(VENV)/.installed data/synth/world.json
 # the generic ViT-S/16 of configs/backbones/generic_vits16.yaml, from scratch (see README.md);
 # the validation world (seed 500) and the corpus (seeds 1000-1199) share no seed with the demo
 data/pretrain/val/world.json: | $(VENV)/.installed
-	$(BIN)/adapt synth --out data/pretrain/val --seed 500 --frames 120 --size 112
+	$(BIN)/adapt synth --out data/pretrain/val --seed 500 --frames 120
 
 data/pretrain/corpus/corpus.json: | $(VENV)/.installed
-	$(BIN)/adapt synth corpus --out data/pretrain/corpus --seeds 1000-1199 --frames 120 --size 112
+	$(BIN)/adapt synth corpus --out data/pretrain/corpus --seeds 1000-1199 --frames 120 --size 224
 
 pretrain: $(VENV)/.installed data/pretrain/val/world.json data/pretrain/corpus/corpus.json
 	$(BIN)/adapt pretrain configs/pretrain/generic.yaml
 	@echo "checkpoint: experiments/pretrain/generic_vits16.safetensors (+ .md card); plots: reports/pretrain/"
+
+# the study of reports/study/README.md (about 1.5 h here): the validation world that chose the
+# schedule, the target world and Gardens Point (skipped, and said, without ../shared/data),
+# 3 seeds per cell, then the verdicts
+data/study/val/world.json: | $(VENV)/.installed
+	$(BIN)/adapt synth --out data/study/val --seed 501 --frames 300
+
+GARDENS_POINT := ../shared/data/gardens_point_walking
+
+study: $(VENV)/.installed data/synth/world.json data/study/val/world.json
+	$(BIN)/adapt grid configs/grids/study_val.yaml
+	$(BIN)/adapt grid configs/grids/study.yaml
+	@if [ -d $(GARDENS_POINT) ]; then $(BIN)/adapt grid configs/grids/study_gardens_point.yaml; \
+		else echo "no $(GARDENS_POINT): the Gardens Point part of the study is skipped"; fi
+	$(BIN)/python experiments/study_report.py
+	@echo "study report: reports/study/README.md"
 
 test: $(VENV)/.installed-dev browser
 	$(BIN)/python -m pytest -q
@@ -54,4 +70,4 @@ bench: $(VENV)/.installed-dev data/synth/world.json
 	$(BIN)/python benchmarks/run_all.py
 
 clean:
-	rm -rf runs cache data/synth data/pretrain
+	rm -rf runs cache data/synth data/pretrain data/study
