@@ -40,8 +40,6 @@ def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module
     if h.name == "gem":
         return cls(dim, p=h.gem_p, learn_p=h.gem_learn_p)
     if h.name in ("salad", "crisalad"):
-        if not 0 < h.dustbin_min_share < 1:
-            raise ConfigError(f"head.dustbin_min_share: must lie in (0, 1), got {h.dustbin_min_share}")
         salad = dict(
             clusters=h.clusters,
             cluster_dim=h.cluster_dim,
@@ -57,8 +55,6 @@ def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module
         if patches is not None and patches <= h.clusters:
             warn_few_patches(h, patches)
         if h.name == "crisalad":
-            if h.cluster_dim % h.cross_heads:
-                raise ConfigError(f"head.cross_heads ({h.cross_heads}) must divide head.cluster_dim ({h.cluster_dim})")
             return cls(dim, cross_layers=h.cross_layers, cross_heads=h.cross_heads, **salad)
         return cls(dim, **salad)
     if h.name == "netvlad":
@@ -86,8 +82,6 @@ def warn_few_patches(h: HeadConfig, n: int) -> None:
 def build_route(d: DataConfig) -> Route:
     """Read the dataset at ``data.root`` with the reader ``data.format``."""
     reader = lookup(FORMATS, d.format, "data.format")
-    if d.window < 0:
-        raise ConfigError(f"data.window: must be >= 0, got {d.window}")
     return reader(Path(d.root), match=d.match, window=d.window, radius_m=d.radius_m)
 
 
@@ -137,8 +131,6 @@ def build_backbone(m: ModelConfig, drop_path: float = 0.0) -> tuple[ViTBackbone,
     ``drop_path`` is timm's stochastic-depth rate; it acts in train mode only."""
     import timm
 
-    if not 0 <= drop_path < 1:
-        raise ConfigError(f"train.drop_path: must lie in [0, 1), got {drop_path}")
     kwargs = dict(pretrained=False, num_classes=0, dynamic_img_size=True, drop_path_rate=drop_path)
     if m.depth:
         kwargs["depth"] = m.depth
@@ -171,9 +163,18 @@ def build_model(cfg: Config) -> tuple[VPRModel, str]:
     """Backbone (with the student's drop path, inactive in eval mode) and retrieval head for
     inputs of ``data.image_size``."""
     backbone, source = build_backbone(cfg.model, cfg.train.drop_path)
+    check_patch_multiple("data.image_size", cfg.data.image_size, backbone, cfg.model)
     grid = backbone.grid(*cfg.data.image_size)
     head = build_head(cfg.head, backbone.embed_dim, patches=grid[0] * grid[1])
     return VPRModel(backbone, head), source
+
+
+def check_patch_multiple(key: str, sizes: int | tuple[int, ...], backbone: ViTBackbone, m: ModelConfig) -> None:
+    """Sizes fed to the ViT must be whole patch grids: timm asserts so deep inside a forward pass."""
+    p = backbone.patch_size
+    if any(s % p for s in (sizes if isinstance(sizes, tuple) else (sizes,))):
+        shown = list(sizes) if isinstance(sizes, tuple) else sizes
+        raise ConfigError(f"{key}={shown}: must be a multiple of the patch size {p} of model.backbone={m.backbone}")
 
 
 def _local_checkpoint(m: ModelConfig) -> bool:
@@ -185,6 +186,9 @@ def build_student(cfg: Config, model: VPRModel, distill: bool):
     a stage distils."""
     from adapt.training.model import Student
 
+    if distill:
+        check_patch_multiple("train.global_size", cfg.train.global_size, model.backbone, cfg.model)
+        check_patch_multiple("train.local_size", cfg.train.local_size, model.backbone, cfg.model)
     dino = build_dino_head(cfg.train, cfg.model, model.backbone.embed_dim) if distill else None
     return Student(model.backbone, model.head, dino)
 
@@ -240,11 +244,6 @@ def build_multicrop(t: TrainConfig):
     from adapt.data.multicrop import MultiCrop
 
     if t.distill == "dora":
-        if t.dora_objects < 1 or t.dora_sinkhorn_iters < 1 or t.dora_sinkhorn_eps <= 0:
-            raise ConfigError(
-                f"train.dora_objects/dora_sinkhorn_iters/dora_sinkhorn_eps: need >= 1, >= 1 and > 0, got "
-                f"{t.dora_objects}, {t.dora_sinkhorn_iters} and {t.dora_sinkhorn_eps}"
-            )
         return DoRAClipCrops(
             t.global_crops, t.local_crops, t.global_size, t.local_size, t.global_scale, t.local_scale, t.dora_precrop_scale
         )
@@ -309,8 +308,7 @@ def build_monitor(cfg: Config, backbone: ViTBackbone, device):
     from adapt.training.monitor import RecallMonitor
 
     p = cfg.pretrain
-    if not p.monitor_heads:
-        raise ConfigError(f"pretrain.monitor_heads: at least one of {', '.join(MONITOR_HEADS)}")
+    check_patch_multiple("pretrain.monitor_size", p.monitor_size, backbone, cfg.model)
     heads = {}
     for name in p.monitor_heads:
         if name not in MONITOR_HEADS:
@@ -334,8 +332,6 @@ def build_fit_monitor(cfg: Config, network, modules, route: Route, database: Tra
     from adapt.evaluation.extract import ExtractOptions
     from adapt.training.monitor import NetworkMonitor
 
-    if cfg.eval.monitor_every < 0:
-        raise ConfigError(f"eval.monitor_every: must be >= 0, got {cfg.eval.monitor_every}")
     extract = ExtractOptions(
         size=cfg.data.image_size,
         batch_size=cfg.eval.batch_size,

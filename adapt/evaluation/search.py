@@ -8,6 +8,8 @@ import numpy as np
 from adapt.errors import ConfigError
 
 INDEXES = ("flat", "ivf", "hnsw", "ivfpq")
+# ivfpq's 8-bit sub-quantisers each train 2^8 centroids, one training point per centroid at least
+PQ_MIN_POINTS = 2**8
 
 
 def build_index(db: np.ndarray, kind: str = "flat", *, ivf_lists: int = 64, ivf_probe: int = 8, pq_m: int = 32, hnsw_m: int = 32):
@@ -28,6 +30,8 @@ def build_index(db: np.ndarray, kind: str = "flat", *, ivf_lists: int = 64, ivf_
         else:
             if d % pq_m:
                 raise ConfigError(f"eval.pq_m: {pq_m} must divide the descriptor size {d}")
+            if n < PQ_MIN_POINTS:
+                raise ConfigError(f"eval.index=ivfpq: the map holds {n} descriptors, product quantisation trains on >= {PQ_MIN_POINTS}; use eval.index=flat or ivf")
             index = faiss.IndexIVFPQ(quantizer, d, nlist, pq_m, 8, faiss.METRIC_INNER_PRODUCT)
         index.train(db)
         index.nprobe = min(ivf_probe, nlist)
