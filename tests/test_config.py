@@ -85,3 +85,64 @@ def test_every_shipped_config_resolves():
     assert configs
     for path in configs:
         load_config(path)
+
+
+# spellings float() takes; YAML 1.1 reads the ones without a dot or a signed exponent as strings
+FLOAT_SPELLINGS = [
+    ("1e-4", 1e-4), ("1E-4", 1e-4), ("1.e-4", 1e-4), ("1.0e-4", 1e-4), ("1e+4", 1e4), ("1e4", 1e4), (".5", 0.5),
+    ("5.", 5.0), ("-2e-3", -2e-3), ("+3", 3.0), ("7", 7.0), ("0", 0.0), ("-0.0", 0.0), ("1_000.5", 1000.5), (" 2e1 ", 20.0),
+]
+
+
+@pytest.mark.parametrize("spelling, value", FLOAT_SPELLINGS)
+def test_float_fields_take_every_python_float(spelling, value, tmp_path):
+    assert load_config(None, [f"head.dustbin_init={spelling}"]).head.dustbin_init == value
+    (tmp_path / "c.yaml").write_text(f"head:\n  dustbin_init: {spelling}\n")
+    assert load_config(tmp_path / "c.yaml").head.dustbin_init == value
+
+
+@pytest.mark.parametrize("spelling", ["1e-4", "1E-4", "1.e-4", "5e-4", ".001", "3e-05"])
+def test_lr_as_ml_users_type_it(spelling, tmp_path):
+    assert load_config(None, [f"train.lr={spelling}"]).train.lr == float(spelling)
+    (tmp_path / "c.yaml").write_text(f"train:\n  lr: {spelling}\n  min_lr: 1e-6\n")
+    cfg = load_config(tmp_path / "c.yaml")
+    assert (cfg.train.lr, cfg.train.min_lr) == (float(spelling), 1e-6)
+
+
+def test_float_tuples_take_every_python_float():
+    assert load_config(None, ["train.global_scale=[4e-1,1]"]).train.global_scale == (0.4, 1.0)
+    assert load_config(None, ["train.local_scale=5e-2,4E-1"]).train.local_scale == (0.05, 0.4)
+    # comma-separated items are parsed by their element type, as a YAML list's are
+    assert load_config(None, ["data.image_size=64,96"]).data.image_size == (64, 96)
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("train.lr=nan", "train.lr=nan: must be a finite number"),
+        ("train.lr=.nan", "train.lr=nan: must be a finite number"),
+        ("head.dustbin_init=inf", "head.dustbin_init=inf: must be a finite number"),
+        ("head.dustbin_init=-Infinity", "head.dustbin_init=-inf: must be a finite number"),
+        ("train.lr=1e999", "train.lr=inf: must be a finite number"),
+        ("train.lr=-1e-4", "train.lr=-0.0001: must be > 0"),
+        ("train.lr=1e-4x", "train.lr: expected float, got '1e-4x'"),
+        ("train.lr=1e", "train.lr: expected float, got '1e'"),
+        ("train.lr=true", "train.lr: expected float, got True"),
+        ("train.lr=[1e-4]", "train.lr: expected float, got ['1e-4']"),
+        ("train.epochs=1e3", "train.epochs: expected int, got '1e3'"),
+        ("train.epochs=10.0", "train.epochs: expected int, got 10.0"),
+        ("train.epochs=true", "train.epochs: expected int, got True"),
+        ("train.epochs='5'", "train.epochs: expected int, got '5'"),
+    ],
+)
+def test_float_parsing_rejects_what_is_not_a_finite_number(override, message):
+    with pytest.raises(ConfigError) as e:
+        load_config(None, [override])
+    assert str(e.value) == message
+
+
+@pytest.mark.parametrize("text", ["epochs: '5'", "epochs: 1e3", "epochs: true", "lr: false", "lr: .inf", "lr: .nan", "lr: 'fast'"])
+def test_yaml_file_numbers_are_not_strings_or_bools(text, tmp_path):
+    (tmp_path / "c.yaml").write_text(f"train:\n  {text}\n")
+    with pytest.raises(ConfigError, match=f"^train.{text.split(':')[0]}"):
+        load_config(tmp_path / "c.yaml")
