@@ -61,7 +61,7 @@ class DataConfig:
     guard_m: float = rule(-1.0, either(-1, at_least(0)))
     # network input size (height, width); frames are resized with their aspect ratio kept and
     # centre-cropped to it, never squashed (an image_size of the frames' own aspect ratio keeps
-    # the whole view)
+    # the whole view); each a multiple of the backbone's patch size (checked when it is built)
     image_size: tuple[int, int] = rule((224, 224), each(positive()))
     # in (0, 1]: frames are resized to just cover image_size / crop_ratio, then centre-cropped
     # to image_size; 1.0 crops only what the aspect ratio forces, 0.875 is the paper's resize
@@ -246,7 +246,8 @@ class TrainConfig:
     # frames between the starts of two clips in the clip pool (DoRA's code starts a clip at
     # every frame)
     clip_spacing: int = rule(1, at_least(1))
-    # multi-crop: global crops (teacher and student) and local crops (student only)
+    # multi-crop: global crops (teacher and student) and local crops (student only); the sizes
+    # are multiples of the backbone's patch size (checked when a distilling student is built)
     global_crops: int = rule(2, at_least(1))
     local_crops: int = rule(8, at_least(0))
     global_size: int = rule(224, at_least(1))
@@ -317,7 +318,7 @@ class PretrainConfig:
     # parameter-free heads the teacher's features are monitored with: gem (GeM p=3, fixed,
     # the pooling of the demo's backbone rows) and/or cls (the CLS token DINO trains)
     monitor_heads: tuple[str, ...] = rule(("gem", "cls"), nonempty())
-    # network input size (height, width) of the monitor's validation frames
+    # network input size (height, width) of the monitor's validation frames, in whole patches
     monitor_size: tuple[int, int] = rule((112, 112), each(positive()))
     # the teacher backbone, exported at the end as fp16 safetensors in the timm / DINO release
     # layout that model.weights loads; the model card goes beside it as <stem>.md
@@ -418,7 +419,9 @@ def _check_consistent(cfg: Config) -> None:
         return
     distills = t.regime in ("backbone", "two_stage", "joint")
     if distills and t.distill == "temporal_dino" and t.clip_len < 2:
-        raise ConfigError(f"train.clip_len={t.clip_len}: must be >= 2 for train.distill=temporal_dino (the teacher's frame is not the student's)")
+        raise ConfigError(
+            f"train.clip_len={t.clip_len}: must be >= 2 for train.distill=temporal_dino (the teacher's frame is not the student's)"
+        )
     if distills and t.distill == "dino" and t.global_crops + t.local_crops < 2:
         raise ConfigError(
             f"train.global_crops={t.global_crops}, train.local_crops={t.local_crops}: must total >= 2 for train.distill=dino "

@@ -141,7 +141,10 @@ def test_float_parsing_rejects_what_is_not_a_finite_number(override, message):
     assert str(e.value) == message
 
 
-@pytest.mark.parametrize("text", ["epochs: '5'", "epochs: 1e3", "epochs: true", "lr: false", "lr: .inf", "lr: .nan", "lr: 'fast'"])
+YAML_NOT_NUMBERS = ["epochs: '5'", "epochs: 1e3", "epochs: true", "lr: false", "lr: .inf", "lr: .nan", "lr: 'fast'"]
+
+
+@pytest.mark.parametrize("text", YAML_NOT_NUMBERS)
 def test_yaml_file_numbers_are_not_strings_or_bools(text, tmp_path):
     (tmp_path / "c.yaml").write_text(f"train:\n  {text}\n")
     with pytest.raises(ConfigError, match=f"^train.{text.split(':')[0]}"):

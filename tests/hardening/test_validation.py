@@ -170,11 +170,31 @@ BAD = [
 CROP = ["train.global_crops=1", "train.local_crops=0"]
 INCONSISTENT = [
     (["head.name=crisalad", "head.cross_heads=3"], "head.cross_heads", ["head.name=salad", "head.cross_heads=3"]),
-    (["train.regime=backbone", "train.clip_len=1"], "train.clip_len", ["train.regime=backbone", "train.distill=dora", "train.clip_len=1"]),
-    (["train.regime=joint", "train.distill=dino", *CROP], "train.global_crops", ["train.regime=head", "train.distill=dino", *CROP]),
-    (["train.regime=backbone", "train.epochs=3", "train.warmup_teacher_temp_epochs=5"], "train.warmup_teacher_temp_epochs", ["train.epochs=3", "train.warmup_teacher_temp_epochs=5"]),
-    (["train.regime=two_stage", "train.head_epochs=2", "train.warmup_teacher_temp_epochs=3"], "train.head_epochs", ["train.regime=joint", "train.head_epochs=2", "train.warmup_teacher_temp_epochs=3"]),
-    (["train.regime=joint", "train.epochs=1000000", "train.steps_per_epoch=1000000"], "train.steps_per_epoch", ["train.regime=joint", "train.epochs=10", "train.steps_per_epoch=1000000"]),
+    (
+        ["train.regime=backbone", "train.clip_len=1"],
+        "train.clip_len",
+        ["train.regime=backbone", "train.distill=dora", "train.clip_len=1"],
+    ),
+    (
+        ["train.regime=joint", "train.distill=dino", *CROP],
+        "train.global_crops",
+        ["train.regime=head", "train.distill=dino", *CROP],
+    ),
+    (
+        ["train.regime=backbone", "train.epochs=3", "train.warmup_teacher_temp_epochs=5"],
+        "train.warmup_teacher_temp_epochs",
+        ["train.epochs=3", "train.warmup_teacher_temp_epochs=5"],
+    ),
+    (
+        ["train.regime=two_stage", "train.head_epochs=2", "train.warmup_teacher_temp_epochs=3"],
+        "train.head_epochs",
+        ["train.regime=joint", "train.head_epochs=2", "train.warmup_teacher_temp_epochs=3"],
+    ),
+    (
+        ["train.regime=joint", "train.epochs=1000000", "train.steps_per_epoch=1000000"],
+        "train.steps_per_epoch",
+        ["train.regime=joint", "train.epochs=10", "train.steps_per_epoch=1000000"],
+    ),
 ]
 
 
