@@ -1,3 +1,3 @@
-# Base of the demo grid: the procedural world, DINO ViT-S/16 (random init without cached
-# weights), the short CPU schedule.
-_base_: [datasets/synth.yaml, backbones/dino_vits16.yaml, cpu_small.yaml]
+# Base of the demo grid: the procedural world, the generic ViT-S/16 pretrained here
+# (configs/backbones/generic_vits16.yaml; model.weights=none for random init), the short CPU schedule.
+_base_: [datasets/synth.yaml, backbones/generic_vits16.yaml, cpu_small.yaml]

@@ -114,7 +114,7 @@ def write_study_report(grids: dict[str, Grid], out_dir: Path, command: str) -> P
         if path is not None:
             lines.append(f"![{name}]({name})")
     lines += [
-        "", "`val_curves.png` and `val_losses.png`: the validation world's in-context runs on twice the target's schedule",
+        "", "`val_curves.png` and `val_losses.png`: the validation world's in-context runs on 1.5 times the target's schedule",
         "(seed 0), read to choose the target's schedule. `target_curves.png`: R@1 of the evaluated network against the",
         "optimiser step on the target's test blocks, mean ± std over seeds (reported only: nothing is selected from it).",
         "", "## How a measurement becomes a verdict", "",

@@ -10,9 +10,9 @@ out_dir: runs/study/val
 report_dir: reports/study/val
 overrides:
   data.root: data/study/val
-  # twice the target's schedule, to see where the curves flatten
-  train.epochs: 20
-  train.head_epochs: 20
+  # one and a half times the target's schedule, to see where the curves flatten
+  train.epochs: 15
+  train.head_epochs: 15
   eval.monitor_every: 32
 axes:
   dataset:
@@ -40,7 +40,7 @@ axes:
       overrides: {train.regime: joint, head.name: salad}
 tables:
   validation:
-    title: "Study validation world: off-the-shelf and in-context regimes, one seed, 20 epochs"
+    title: "Study validation world: off-the-shelf and in-context regimes, one seed, 15 epochs"
     rows: [features, adaptation]
     columns: [dataset]
     baseline: {features: ViT-S generic + GeM, adaptation: none}
