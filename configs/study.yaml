@@ -1,8 +1,9 @@
 # Base of `make study` (configs/grids/study*.yaml): the demo's recipe from the generic ViT-S/16
 # (configs/demo_train.yaml), with test blocks of at least 100 frames per traversal and an
 # in-context schedule long enough that its losses flatten. The schedule was chosen on the
-# validation world (configs/grids/study_val.yaml, world seed 501), never on the target: see
-# reports/study/README.md for the curves it was read from.
+# validation world (configs/grids/study_val.yaml, world seed 501, 240 steps), never on the target:
+# there the smoothed losses of in-context GeM, frozen SALAD and joint SALAD stop falling by about
+# step 150-170, and R@1 is flat (or slowly falling) after step 64 (reports/study/val_*.png).
 _base_: demo_train.yaml
 data:
   # 300-frame worlds: train 0-149, val 150-179, test 180-299 less the guard (>= 100 queries)
