@@ -19,6 +19,7 @@ from typing import Any, Literal
 import yaml
 
 from adapt.errors import ConfigError
+from adapt.utils.confine import check_name
 
 
 @dataclass(frozen=True)
@@ -392,7 +393,9 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
     tree = read_overrides(Path(path)) if path else {}
     for item in overrides:
         _apply_override(tree, item)
-    return _build(Config, tree, "")
+    cfg = _build(Config, tree, "")
+    check_name(cfg.name, "name")  # <out_dir>/<name> is the run dir: one folder, never a path
+    return cfg
 
 
 # ----------------------------------------------------------------------------- typing

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
+import os
 import platform
 import random
 import shlex
@@ -16,9 +19,16 @@ import numpy as np
 import torch
 
 from adapt.config import Config, to_yaml
-from adapt.utils.io import atomic_write_json, atomic_write_text
+from adapt.errors import DataError
+from adapt.utils.confine import remove_tree
+from adapt.utils.io import atomic_write_json, atomic_write_text, remove_orphaned_temps
+
+log = logging.getLogger(__name__)
 
 PACKAGES = ("adapt", "torch", "torchvision", "timm", "faiss-cpu", "numpy", "pandas", "rerun-sdk", "pillow")
+# what a run wrote under its config; a run of another config in the same dir moves them aside
+RUN_OUTPUTS = ("config.yaml", "meta.json", "metrics.json", "per_query.jsonl", "model.pt", "train_log.jsonl", "monitor.jsonl", "pretrain.json")
+SUPERSEDED = "superseded"
 
 
 def git_sha(repo: Path | None = None) -> str:
@@ -48,11 +58,39 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def config_sha1(config_yaml: str) -> str:
+    """The hash metrics.json records of the config.yaml it was written under."""
+    return hashlib.sha1(config_yaml.encode()).hexdigest()
+
+
+def _supersede(run_dir: Path, config_yaml: str) -> None:
+    """A run dir holds one run: another config's outputs move to ``superseded/`` (replacing
+    an older one), so no result is ever read beside a config it was not made with."""
+    old = run_dir / "config.yaml"
+    if not old.is_file() or old.read_text() == config_yaml:
+        return
+    aside = run_dir / SUPERSEDED
+    remove_tree(aside, run_dir)
+    aside.mkdir()
+    for name in RUN_OUTPUTS:
+        if (run_dir / name).exists():
+            os.replace(run_dir / name, aside / name)
+    log.warning("%s held a run of another config: its config and results moved to %s", run_dir, aside)
+
+
 def prepare_run_dir(cfg: Config, argv: list[str] | None = None) -> Path:
-    """Create ``<out_dir>/<name>/`` with config.yaml and meta.json (git sha, versions, command)."""
+    """Create ``<out_dir>/<name>/`` with config.yaml and meta.json (git sha, versions, command).
+
+    The caller holds the run dir's lock (``adapt.utils.lock.exclusive``) and has already
+    checked that a checkpoint there may be resumed: this is the first write of the run. It
+    removes the temp files of writes a killed process left, and a run of another config
+    first moves the previous one's outputs aside."""
     run_dir = Path(cfg.out_dir) / cfg.name
     run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.yaml", to_yaml(cfg))
+    remove_orphaned_temps(run_dir)
+    config_yaml = to_yaml(cfg)
+    _supersede(run_dir, config_yaml)
+    atomic_write_text(run_dir / "config.yaml", config_yaml)
     argv = sys.argv if argv is None else argv
     atomic_write_json(
         run_dir / "meta.json",
@@ -69,3 +107,21 @@ def prepare_run_dir(cfg: Config, argv: list[str] | None = None) -> Path:
 
 def read_json(path: Path) -> dict:
     return json.loads(Path(path).read_text())
+
+
+def check_results_config(run_dir: Path, metrics: dict) -> None:
+    """DataError when ``metrics`` (the run's metrics.json) was not written under the run's
+    config.yaml: the table would print results of a config the run dir no longer shows.
+    Metrics from before configs were hashed carry no hash and pass."""
+    recorded = metrics.get("config_sha1")
+    if recorded is None:
+        return
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise DataError(f"{run_dir}: metrics.json without the config.yaml it was written under")
+    actual = config_sha1(path.read_text())
+    if actual != recorded:
+        raise DataError(
+            f"{run_dir}: config.yaml (sha1 {actual[:12]}) is not the config metrics.json was written under "
+            f"(sha1 {str(recorded)[:12]}); rerun it"
+        )

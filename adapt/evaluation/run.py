@@ -6,12 +6,14 @@ import logging
 from pathlib import Path
 
 from adapt.build import build_model, build_route, select_traversals
-from adapt.config import Config
+from adapt.config import Config, to_yaml
+from adapt.errors import ConfigError
 from adapt.evaluation.evaluate import EvalResult, SearchOptions, evaluate
 from adapt.evaluation.extract import ExtractOptions
-from adapt.runs import prepare_run_dir, seed_everything
+from adapt.runs import config_sha1, prepare_run_dir, seed_everything
 from adapt.utils.device import resolve_device
 from adapt.utils.io import atomic_path, atomic_write_json
+from adapt.utils.lock import exclusive
 
 log = logging.getLogger(__name__)
 
@@ -81,6 +83,7 @@ def evaluate_and_save(
         "distill_steps": distill_steps,
         "retrieval_steps": retrieval_steps,
         **extra,
+        "config_sha1": config_sha1(to_yaml(cfg)),
     }
     save_result(run_dir, result, summary)
     print_recalls(result, database.name, cfg.eval.recall_ks)
@@ -88,13 +91,17 @@ def evaluate_and_save(
 
 
 def run_eval(cfg: Config, argv: list[str] | None = None) -> tuple[Path, EvalResult]:
-    seed_everything(cfg.seed)
-    route = build_route(cfg.data)
-    database, queries = select_traversals(route, cfg.data, cfg.eval.split)
-    eval_options(cfg)  # bad eval settings fail before the model is built
-    model, weights = build_model(cfg)
-    run_dir = prepare_run_dir(cfg, argv)
-    return run_dir, evaluate_and_save(cfg, model, route, database, queries, run_dir, weights)
+    run_dir = Path(cfg.out_dir) / cfg.name
+    with exclusive(run_dir):
+        if (run_dir / "checkpoints").exists():
+            raise ConfigError(f"name={cfg.name}: {run_dir} holds a training run (checkpoints/) that eval would overwrite; choose another name=")
+        seed_everything(cfg.seed)
+        route = build_route(cfg.data)
+        database, queries = select_traversals(route, cfg.data, cfg.eval.split)
+        eval_options(cfg)  # bad eval settings fail before the model is built
+        model, weights = build_model(cfg)
+        prepare_run_dir(cfg, argv)
+        return run_dir, evaluate_and_save(cfg, model, route, database, queries, run_dir, weights)
 
 
 def print_recalls(result: EvalResult, database: str, ks) -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import difflib
 import fnmatch
 import json
-import shutil
 import time
 import traceback
 from pathlib import Path
@@ -16,7 +15,9 @@ import torch
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError
 from adapt.grid.spec import Cell, Grid, Outcome, RunCell
+from adapt.utils.confine import remove_tree
 from adapt.utils.io import atomic_write_json
+from adapt.utils.lock import exclusive
 
 
 def select_cells(grid: Grid, only: str | None = None) -> list[Cell]:
@@ -93,14 +94,21 @@ def _set_aside_outdated(cell: Cell) -> None:
     if recorded == cell.config_hash and checkpointed in (None, to_yaml(cell.cfg)):
         return
     aside = cell.run_dir.with_name(cell.run_dir.name + ".outdated")
-    shutil.rmtree(aside, ignore_errors=True)
+    remove_tree(aside, cell.cfg.out_dir)
     cell.run_dir.rename(aside)
     print(f"{cell.id}: config changed since its last run; previous run moved to {aside}", flush=True)
 
 
 def _run_one(grid: Grid, cell: Cell, run_cell: RunCell) -> Outcome:
-    _set_aside_outdated(cell)
-    cell.run_dir.mkdir(parents=True, exist_ok=True)
+    """One attempt at ``cell``, holding its run dir's lock throughout (a second grid on the
+    same cell stops at once with the holder's PID; ``run_cell``'s own hold is nested)."""
+    with exclusive(cell.run_dir):
+        _set_aside_outdated(cell)  # the lock file moves aside with the old run
+    with exclusive(cell.run_dir):
+        return _attempt(grid, cell, run_cell)
+
+
+def _attempt(grid: Grid, cell: Cell, run_cell: RunCell) -> Outcome:
     (cell.run_dir / "error.json").unlink(missing_ok=True)
     # meta.json records this as the run's command: it reruns exactly this cell
     argv = ["adapt", "grid", str(grid.path), "--only", cell.id]

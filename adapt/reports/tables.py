@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from adapt.runs import read_json
+from adapt.runs import check_results_config, read_json
 from adapt.utils.io import atomic_write_text
 
 
@@ -26,6 +26,7 @@ def recall_rows(run_dirs: list[Path]) -> pd.DataFrame:
     rows = []
     for run_dir in run_dirs:
         m = read_json(Path(run_dir) / "metrics.json")
+        check_results_config(Path(run_dir), m)
         for qname, q in m["queries"].items():
             recalls = {k: v for k, v in q.items() if k.startswith("R@")}
             rows.append(

@@ -17,7 +17,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import shutil
 from pathlib import Path
 
 from adapt.config import read_overrides, load_config, to_yaml
@@ -106,15 +105,16 @@ def route_config(store: RouteStore, config_path: str | None, overrides: list[str
 def adapt_route(store: RouteStore, config_path: str | None = None, overrides: list[str] = (), argv: list[str] | None = None) -> tuple[Path, bool]:
     """Adapt the route's model; returns (model dir, whether it was trained now)."""
     cfg, info = route_config(store, config_path, list(overrides))
-    done = store.model_dir / "route.json"
-    if done.is_file() and json.loads(done.read_text()).get("key") == info["key"]:
-        return store.model_dir, False
-    log.info("adapting route '%s' (%s); evaluation: %s", store.name, ", ".join(info["traversals"]), info["evaluation"])
-    run_dir = fit(cfg, argv)
-    info["checkpoint_sha1"] = sha1_file(run_dir / "model.pt")
-    atomic_write_json(run_dir / "route.json", info)
-    # the resume state (optimiser, teacher, DINO head) is several times model.pt and is of no
-    # use once the run has finished
-    shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
-    store.publish(run_dir, store.model_dir, replace=True)
-    return store.model_dir, True
+    with store.writer():
+        done = store.model_dir / "route.json"
+        if done.is_file() and json.loads(done.read_text()).get("key") == info["key"]:
+            return store.model_dir, False
+        log.info("adapting route '%s' (%s); evaluation: %s", store.name, ", ".join(info["traversals"]), info["evaluation"])
+        run_dir = fit(cfg, argv)
+        info["checkpoint_sha1"] = sha1_file(run_dir / "model.pt")
+        atomic_write_json(run_dir / "route.json", info)
+        # the resume state (optimiser, teacher, DINO head) is several times model.pt and is of
+        # no use once the run has finished
+        store.discard(run_dir / "checkpoints")
+        store.publish(run_dir, store.model_dir, replace=True)
+        return store.model_dir, True

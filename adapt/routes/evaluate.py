@@ -19,9 +19,12 @@ from adapt.evaluation.run import eval_options
 from adapt.routes import dataset
 from adapt.routes.model import load_adapted, off_the_shelf
 from adapt.routes.store import RouteStore
+from adapt.utils.confine import check_name
 
 
 def evaluate_route(store: RouteStore, query: str, database: str, split: str | None = None) -> dict:
+    check_name(query, "--query")
+    check_name(database, "--database")
     if query == database:
         raise ConfigError("--query and --database name the same traversal; Recall@K needs two")
     store.require()

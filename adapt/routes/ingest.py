@@ -24,6 +24,7 @@ from adapt.errors import ConfigError, DataError
 from adapt.routes.sampling import Sampler, Sampling, Track
 from adapt.routes.sources import BAG_KINDS, CorruptFrame, Source, open_source, source_kind
 from adapt.routes.store import RouteStore
+from adapt.utils.confine import check_name
 
 log = logging.getLogger(__name__)
 
@@ -132,30 +133,33 @@ def ingest(
     name: str | None = None,
 ) -> list[tuple[str, bool]]:
     """Ingest each source as a traversal; returns (traversal name, newly written) per source."""
-    if name is not None and len(paths) > 1:
-        raise ConfigError("--name names one traversal; give a single SOURCE with it")
+    if name is not None:
+        check_name(name, "--name")
+        if len(paths) > 1:
+            raise ConfigError("--name names one traversal; give a single SOURCE with it")
     for p in paths:  # every source must at least exist before the first one is written
         source_kind(Path(p))
-    out = []
-    for p in paths:
-        source = open_source(Path(p), topic, pose_topic)
-        if topic is not None and source.kind not in BAG_KINDS:
-            log.info("%s is a %s: --topic does not apply", p, source.kind)
-        fp = fingerprint(source, sampling)
-        done = store.find_fingerprint(fp)
-        if done is not None:
-            out.append((done, False))
-            continue
-        if name is not None and name in store.traversal_names():
-            raise DataError(f"route '{store.name}' already has a traversal '{name}' from another source or sampling; choose another --name")
-        tname = name or store.free_name(Path(p).stem if Path(p).is_file() else Path(p).name)
-        staged = store.staging()
-        try:
-            meta = write_traversal(source, staged, sampling, zone=store.utm_zone(), desc=f"ingest {tname}")
-            meta = {"name": tname, "condition": "", **meta, "fingerprint": fp, "ingested": datetime.now(timezone.utc).isoformat()}
-            (staged / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
-            store.publish(staged, store.traversals_dir / tname)
-        finally:
-            shutil.rmtree(staged, ignore_errors=True)
-        out.append((tname, True))
-    return out
+    with store.writer():
+        return [_ingest_one(store, Path(p), topic, pose_topic, sampling, name) for p in paths]
+
+
+def _ingest_one(store: RouteStore, p: Path, topic: str | None, pose_topic: str | None, sampling: Sampling, name: str | None) -> tuple[str, bool]:
+    source = open_source(p, topic, pose_topic)
+    if topic is not None and source.kind not in BAG_KINDS:
+        log.info("%s is a %s: --topic does not apply", p, source.kind)
+    fp = fingerprint(source, sampling)
+    done = store.find_fingerprint(fp)
+    if done is not None:
+        return done, False
+    if name is not None and name in store.traversal_names():
+        raise DataError(f"route '{store.name}' already has a traversal '{name}' from another source or sampling; choose another --name")
+    tname = name or store.free_name(p.stem if p.is_file() else p.name)
+    staged = store.staging()
+    try:
+        meta = write_traversal(source, staged, sampling, zone=store.utm_zone(), desc=f"ingest {tname}")
+        meta = {"name": tname, "condition": "", **meta, "fingerprint": fp, "ingested": datetime.now(timezone.utc).isoformat()}
+        (staged / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+        store.publish(staged, store.traversals_dir / tname)
+    finally:
+        store.discard(staged)
+    return tname, True

@@ -26,6 +26,7 @@ from adapt.routes.model import load_adapted
 from adapt.routes.sampling import Sampling
 from adapt.routes.sources import open_source
 from adapt.routes.store import RouteStore
+from adapt.utils.confine import check_name
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,8 @@ def localize(
     inspection recording at that path."""
     if k < 1:
         raise ConfigError(f"--top-k: must be >= 1, got {k}")
+    if map_traversal is not None:
+        check_name(map_traversal, "--map")
     store.require()
     cfg, model, sha = load_adapted(store)
     m = load_map(store, map_traversal, sha)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -26,6 +25,7 @@ from adapt.evaluation.search import build_index
 from adapt.routes.dataset import read_traversal
 from adapt.routes.model import load_adapted
 from adapt.routes.store import RouteStore
+from adapt.utils.confine import check_name
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +40,13 @@ class Map:
 
 def build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
     """Write ``maps/<traversal>/``; returns (its folder, whether it was (re)built now)."""
-    folder = store.require().traversal_dir(traversal)
+    check_name(traversal, "--traversal")
+    with store.require().writer():
+        return _build_map(store, traversal)
+
+
+def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
+    folder = store.traversal_dir(traversal)
     out = store.maps_dir / traversal
     cfg, model, sha = load_adapted(store)
     fingerprint = store.meta(traversal).get("fingerprint")
@@ -78,7 +84,7 @@ def build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
         (staged / "map.json").write_text(json.dumps(info, indent=2) + "\n")
         store.publish(staged, out, replace=True)
     finally:
-        shutil.rmtree(staged, ignore_errors=True)
+        store.discard(staged)
     return out, True
 
 

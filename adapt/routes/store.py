@@ -9,24 +9,28 @@
     .staging/                              traversals and maps being written
 
 Every traversal and map is written under ``.staging`` and renamed into place, so a reader
-never sees half of one.
+never sees half of one. A command that writes holds the route's lock (``writer``), which also
+clears what a killed command left in ``.staging``. Names are single folder names
+(``check_name``) and nothing is replaced or deleted outside ``ROOT/NAME/``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import re
-import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
-from adapt.errors import ConfigError, DataError
+from adapt.errors import DataError
+from adapt.utils.confine import check_name, confined, remove_tree
+from adapt.utils.lock import exclusive
 
 DEFAULT_ROOT = "routes"
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
 def safe_name(stem: str) -> str:
@@ -55,8 +59,7 @@ class RouteStore:
     name: str
 
     def __post_init__(self):
-        if not _NAME.match(self.name):
-            raise ConfigError(f"route name '{self.name}': use letters, digits, '.', '_' and '-' (starting with a letter or digit)")
+        check_name(self.name, "route name")
         object.__setattr__(self, "root", Path(self.root))
 
     @property
@@ -125,12 +128,29 @@ class RouteStore:
             name, i = f"{base}-{i}", i + 1
         return name
 
+    @contextlib.contextmanager
+    def writer(self) -> Iterator[RouteStore]:
+        """Hold the route's lock for a writing command; first drop the staging folders and
+        temp files a killed command left (no other writer can be using them now)."""
+        with exclusive(self.dir):
+            stale = self.dir / ".staging"
+            for p in sorted(stale.iterdir()) if stale.is_dir() else []:
+                remove_tree(p, self.dir)
+            yield self
+
     def staging(self) -> Path:
         (self.dir / ".staging").mkdir(parents=True, exist_ok=True)
         return Path(tempfile.mkdtemp(dir=self.dir / ".staging"))
 
+    def discard(self, path: Path) -> None:
+        """Delete ``path`` (a staged folder, a finished run's resume state), never outside the route."""
+        remove_tree(path, self.dir)
+
     def publish(self, staged: Path, target: Path, replace: bool = False) -> None:
-        """Rename ``staged`` to ``target`` (an existing one is swapped out first when ``replace``)."""
+        """Rename ``staged`` to ``target`` (an existing one is swapped out first when ``replace``);
+        both must lie inside the route's folder."""
+        confined(staged, self.dir)
+        confined(target, self.dir)
         target.parent.mkdir(parents=True, exist_ok=True)
         old = None
         if target.exists():
@@ -140,7 +160,7 @@ class RouteStore:
             os.replace(target, old / target.name)
         os.replace(staged, target)
         if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+            self.discard(old)
 
     def model_file(self) -> Path:
         path = self.model_dir / "model.pt"

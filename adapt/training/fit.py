@@ -16,6 +16,7 @@ same config is resumed from it, so a killed run (or grid cell) continues where i
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from pathlib import Path
 
@@ -35,6 +36,7 @@ from adapt.training.loop import Stage, StageRunner
 from adapt.training.model import Teacher
 from adapt.utils.device import resolve_device
 from adapt.utils.io import atomic_path
+from adapt.utils.lock import exclusive
 
 log = logging.getLogger(__name__)
 
@@ -105,7 +107,16 @@ def start_process(cfg: Config):
 
 
 def fit(cfg: Config, argv: list[str] | None = None) -> Path:
+    """Train and evaluate ``cfg`` in ``<out_dir>/<name>/``, holding the run dir's lock (the
+    main rank) for the whole run."""
     device, world = start_process(cfg)
+    run_dir = Path(cfg.out_dir) / cfg.name
+    with exclusive(run_dir) if world.main else contextlib.nullcontext():
+        _fit(cfg, argv, device, world, run_dir)
+    return run_dir
+
+
+def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path) -> None:
     route = build.build_route(cfg.data)
     database, queries = build.select_traversals(route, cfg.data, cfg.eval.split)
     stages = stages_for(cfg)
@@ -116,13 +127,12 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     student = build.build_student(cfg, model, distill).to(device)
     teacher = Teacher(student).to(device) if distill else None
     data = TrainFrames(train_traversals(route, cfg))
-    run_dir = Path(cfg.out_dir) / cfg.name
-    if world.main:
-        run_dir = prepare_run_dir(cfg, argv)
-    distributed.barrier(world)
-
     ckpt_path = run_dir / "checkpoints" / "last.pt"
+    # before the first write: a refused rerun leaves the run as it was, still resumable
     state = resume_state(ckpt_path, cfg)
+    if world.main:
+        prepare_run_dir(cfg, argv)
+    distributed.barrier(world)
     precision = "bf16" if cfg.train.precision == "auto" else cfg.train.precision
     if state is None and (hasattr(model.head, "fit") or hasattr(model.head, "init_from_features")):
         init_head_from_features(model.head, model.backbone, data.frames, cfg.data.image_size, cfg.data.crop_ratio, device, precision)
@@ -162,7 +172,6 @@ def fit(cfg: Config, argv: list[str] | None = None) -> Path:
         )
     distributed.barrier(world)
     distributed.shutdown(world)
-    return run_dir
 
 
 def evaluated_network(network: str, student, teacher) -> VPRModel:

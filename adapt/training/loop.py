@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,8 +30,13 @@ from adapt.training.step import LossParams, distill_loss, retrieval_loss
 from adapt.utils.device import autocast
 
 
+# the weights' L2 norm may grow to this many times its value at the run's start; beyond,
+# the run has diverged (its next loss would be huge or NaN)
+WEIGHT_GROWTH = 20.0
+
+
 class TrainingDiverged(AdaptError):
-    """A non-finite loss: the run stops and keeps its last good checkpoint."""
+    """A non-finite loss or exploding weights: the run stops and keeps its last good checkpoint."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +73,12 @@ class StageRunner:
         self.student, self.teacher, self.data, self.planner = student, teacher, data, planner
         self.device, self.precision, self.world = device, precision, world
         self.run_dir, self.ckpt_path = run_dir, ckpt_path
+        # a new checkpoint waits here until the next step's loss is finite: one whose weights
+        # give a NaN at once is no "last good" checkpoint, a resume would diverge right away
+        self.unconfirmed = ckpt_path.with_name("unconfirmed.pt")
+        self.awaiting = False
+        self.weight_norm0 = None  # the weights' norm at the run's start (kept by checkpoints)
+        self.lr = 0.0  # of the last step, for the divergence message
         self.log_path = run_dir / "train_log.jsonl"
         self.monitor_path = run_dir / "monitor.jsonl"
         self.monitor, self.monitor_every = monitor, monitor_every
@@ -100,12 +112,23 @@ class StageRunner:
         self.init_center()
         self._tick = time.perf_counter()
         start = (0, 0, 0)
+        if self.world.main:
+            # a killed run's unconfirmed checkpoint: last.pt resumes exactly all the same
+            self.unconfirmed.unlink(missing_ok=True)
         if state is not None:
             self._restore(state)
             start = (state["stage"], state["epoch"], state["step"])
         elif self.world.main:
             self.log_path.unlink(missing_ok=True)
             self.monitor_path.unlink(missing_ok=True)
+        self.weight_norm0 = (state or {}).get("weight_norm0") or self._weight_norm()
+        try:
+            self._run_stages(stages, state, start)
+        finally:
+            # its weights were checked; only a diverging loss (which discarded it) disowns it
+            self._confirm()
+
+    def _run_stages(self, stages: list[Stage], state: dict | None, start: tuple[int, int, int]) -> None:
         if self.monitored_step < 0:
             self._monitor("start", 0)
         for i, stage in enumerate(stages):
@@ -237,12 +260,12 @@ class StageRunner:
                 group["weight_decay"] = float(sched["wd"][it])
         terms, weights, teacher_mean = self.losses(stage, batch, float(sched["teacher_temp"][it]), cache)
         total, logged = combine_losses(terms, weights)
+        self.lr = float(sched["lr"][it])
         if not all(math.isfinite(v) for v in logged.values()):
             values = ", ".join(f"{k}={v}" for k, v in logged.items())
-            raise TrainingDiverged(
-                f"non-finite loss in stage {stage.name}, epoch {epoch}, step {batch['step']} ({values}); "
-                f"last good checkpoint: {self.ckpt_path if self.ckpt_path.exists() else 'none yet'}"
-            )
+            self._discard()
+            raise TrainingDiverged(f"non-finite loss in stage {stage.name}, epoch {epoch}, step {batch['step']} ({values}); {self._advice()}")
+        self._confirm()
         optimizer.zero_grad(set_to_none=True)
         if self.scaler is not None:
             self.scaler.scale(total).backward()
@@ -296,12 +319,49 @@ class StageRunner:
             self._log(row, self.monitor_path)
         self.monitored_step = self.global_step
 
+    def _weight_norm(self) -> float:
+        return float(torch.linalg.vector_norm(torch.stack([p.detach().float().norm() for p in self.student.parameters()])))
+
+    def _advice(self) -> str:
+        """What was in force, where the last good checkpoint is, and what to change."""
+        t = self.t
+        tries = ["a lower train.lr", f"train.clip_grad below {t.clip_grad:g}" if t.clip_grad else "train.clip_grad=1.0"]
+        if self.precision != "fp32":
+            tries.append("train.precision=fp32")
+        last = self.ckpt_path if self.ckpt_path.exists() else "none yet"
+        return (
+            f"lr {self.lr:.3g} (train.lr={t.lr:g} at train.lr_batch={t.lr_batch}), "
+            f"train.clip_grad={t.clip_grad:g}{' (off)' if not t.clip_grad else ''}, precision {self.precision}; "
+            f"last good checkpoint: {last} (resuming this config diverges here again); "
+            f"try {', '.join(tries)} under another name="
+        )
+
+    def _confirm(self) -> None:
+        """The waiting checkpoint becomes last.pt."""
+        if self.awaiting and self.world.main:
+            os.replace(self.unconfirmed, self.ckpt_path)
+        self.awaiting = False
+
+    def _discard(self) -> None:
+        if self.world.main:
+            self.unconfirmed.unlink(missing_ok=True)
+        self.awaiting = False
+
     def _checkpoint(self, stage: int, epoch: int, step: int, optimizer) -> None:
-        """Position (stage, epoch, step) is the next step to run."""
+        """Position (stage, epoch, step) is the next step to run. Weights beyond
+        ``WEIGHT_GROWTH`` times the start's norm (or not finite) stop the run instead."""
+        norm = self._weight_norm()  # every rank: they hold the same weights and stop together
+        if not math.isfinite(norm) or norm > WEIGHT_GROWTH * self.weight_norm0:
+            self._discard()
+            raise TrainingDiverged(
+                f"weights diverged before stage {stage}, epoch {epoch}, step {step}: their norm is {norm:.4g}, "
+                f"over {WEIGHT_GROWTH:g}x the run's start ({self.weight_norm0:.4g}); {self._advice()}"
+            )
+        self._confirm()  # a checkpoint at a stage's end before the next stage's first step
         if not self.world.main:
             return
         save_checkpoint(
-            self.ckpt_path,
+            self.unconfirmed,
             {
                 "config": to_yaml(self.cfg),
                 "stage": stage,
@@ -315,8 +375,10 @@ class StageRunner:
                 "optimizer": optimizer.state_dict() if optimizer is not None else None,
                 "scaler": self.scaler.state_dict() if self.scaler is not None else None,
                 "rng": rng_state(),
+                "weight_norm0": self.weight_norm0,
             },
         )
+        self.awaiting = True
 
     def _restore(self, state: dict) -> None:
         self.student.load_state_dict(state["student"])

@@ -13,6 +13,7 @@ command again).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -32,6 +33,7 @@ from adapt.training.fit import check_training, resume_state, stages_for, start_p
 from adapt.training.loop import StageRunner
 from adapt.training.model import Teacher
 from adapt.utils.io import atomic_write_json
+from adapt.utils.lock import exclusive
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +97,13 @@ def _record_session(run_dir: Path, argv: list[str] | None, corpus: dict, validat
 def pretrain(cfg: Config, argv: list[str] | None = None) -> Path:
     check_pretrain(cfg)
     device, world = start_process(cfg)
+    run_dir = Path(cfg.out_dir) / cfg.name
+    with exclusive(run_dir) if world.main else contextlib.nullcontext():
+        _pretrain(cfg, argv, device, world, run_dir)
+    return run_dir
+
+
+def _pretrain(cfg: Config, argv: list[str] | None, device, world, run_dir: Path) -> None:
     route = build.build_route(cfg.data)
     data = build.pretrain_frames(route, cfg.data)
     stages = stages_for(cfg)
@@ -104,11 +113,10 @@ def pretrain(cfg: Config, argv: list[str] | None = None) -> Path:
     teacher = Teacher(student).to(device)
     monitor = build.build_monitor(cfg, teacher.backbone, device)
     planner = build.build_plan_maker(cfg, data, world)
-    run_dir = Path(cfg.out_dir) / cfg.name
     ckpt_path = run_dir / "checkpoints" / "last.pt"
     state = resume_state(ckpt_path, cfg, "pretrain")
     if world.main:
-        run_dir = prepare_run_dir(cfg, argv)
+        prepare_run_dir(cfg, argv)
         validation = {"root": cfg.pretrain.val_root, "database": monitor.database.name, "queries": [q.name for q in monitor.queries],
                       "frames": len(monitor.database) + sum(len(q) for q in monitor.queries)}
         _record_session(run_dir, argv, describe_corpus(Path(cfg.data.root), data.traversals), validation, fresh=state is None)
@@ -122,7 +130,6 @@ def pretrain(cfg: Config, argv: list[str] | None = None) -> Path:
         export(cfg, run_dir, teacher.backbone.vit, shlex.join(argv or ["adapt", "pretrain"]))
     distributed.barrier(world)
     distributed.shutdown(world)
-    return run_dir
 
 
 def export(cfg: Config, run_dir: Path, vit: torch.nn.Module, command: str) -> Path:

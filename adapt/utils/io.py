@@ -39,6 +39,15 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+def remove_orphaned_temps(folder: str | os.PathLike) -> list[Path]:
+    """Delete what ``atomic_path`` left under ``folder`` when a process died mid-write (the
+    ``.NAME.xxxx.tmp`` files); returns them. Only a folder's single writer may call this."""
+    orphans = [p for p in Path(folder).rglob(".*.tmp") if p.is_file() and not p.is_symlink()]
+    for p in orphans:
+        p.unlink(missing_ok=True)
+    return orphans
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)

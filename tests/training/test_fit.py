@@ -119,7 +119,9 @@ def test_nan_loss_stops_with_step_and_terms_and_keeps_checkpoint(train_route, tm
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "non-finite loss in stage joint, epoch 0, step 2" in err and "loss_ret=nan" in err and "loss_dist=" in err
     state = torch.load(tmp_path / "nan" / "checkpoints" / "last.pt", weights_only=True)
-    assert (state["epoch"], state["step"]) == (0, 2)
+    # the checkpoint before step 2 holds the weights that gave the NaN: the one before it is kept
+    assert (state["epoch"], state["step"]) == (0, 1)
+    assert not (tmp_path / "nan" / "checkpoints" / "unconfirmed.pt").exists()
     assert not (tmp_path / "nan" / "metrics.json").exists()
 
 

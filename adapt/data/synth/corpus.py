@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
-import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,7 @@ from adapt.data.synth.families import FAMILIES
 from adapt.data.synth.sky import SKYLINES
 from adapt.data.synth.world import Variety, WorldParams, build_world
 from adapt.errors import ConfigError, DataError
+from adapt.utils.confine import remove_tree
 from adapt.utils.io import atomic_path, atomic_write_json
 
 SOURCE = "adapt synth corpus"
@@ -134,7 +134,7 @@ def _clear_stale(out: Path, keep: set[str]) -> None:
             ours = False
         if not ours:
             raise DataError(f"{d}: not a corpus traversal; render the corpus into its own folder (the generic reader would mix them)")
-        shutil.rmtree(d)
+        remove_tree(d, out)
 
 
 def render_corpus(out_dir, seeds: Sequence[int], frames_per_route: int = 120, image_size: tuple[int, int] = (224, 224), progress: bool = True) -> list[Path]:

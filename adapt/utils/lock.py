@@ -1,0 +1,73 @@
+"""One writer per run dir or route: an exclusive ``fcntl.flock`` on ``FOLDER/.lock``, held
+for the whole command, with the holder's PID written in it.
+
+A second process fails at once naming that PID. The same process may take the lock again
+(a grid cell's ``fit`` inside the grid's hold of the cell): the inner hold is a no-op. The
+kernel drops the lock when the holder exits, however it exits, so a killed run never leaves
+its dir locked.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+from pathlib import Path
+from typing import Iterator
+
+from adapt.errors import AdaptError
+
+LOCK_NAME = ".lock"
+
+_held: dict[str, int] = {}  # lock file (absolute) -> this process's open descriptor on it
+
+
+class Busy(AdaptError):
+    """Another process holds the folder's lock."""
+
+
+def _holds(fd: int, path: Path) -> bool:
+    """Whether ``fd`` is still the file at ``path`` (a folder moved aside keeps its lock file)."""
+    try:
+        a, b = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+def _holder(path: Path) -> str:
+    try:
+        pid = path.read_text().strip()
+    except OSError:
+        pid = ""
+    return f"PID {pid}" if pid.isdigit() else "a process that is starting"
+
+
+@contextlib.contextmanager
+def exclusive(folder: str | os.PathLike) -> Iterator[Path]:
+    """Hold ``folder``'s lock (creating the folder) for the ``with`` block; Busy if taken."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder.resolve() / LOCK_NAME
+    key = str(path)
+    outer = _held.get(key)
+    if outer is not None and _holds(outer, path):
+        yield folder
+        return
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise Busy(f"{folder} is in use by another adapt command ({_holder(path)}, lock {path}); wait for it or stop it") from None
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    _held[key] = fd
+    try:
+        yield folder
+    finally:
+        if outer is None:
+            del _held[key]
+        else:
+            _held[key] = outer
+        os.close(fd)
