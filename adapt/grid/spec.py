@@ -56,13 +56,13 @@ from typing import Any, Callable
 
 from adapt.config import Config, load_config, read_overrides, read_yaml, to_yaml
 from adapt.errors import ConfigError
+from adapt.utils.confine import NAME, NAME_MAX
 
 _GRID_KEYS = ("base", "name", "out_dir", "report_dir", "overrides", "axes", "tables", "plots")
 _TABLE_KEYS = ("title", "rows", "columns", "metrics", "baseline")
 _PLOT_KEYS = ("by", "lines")
 # results.csv columns that a label of the same name would shadow
 _RESERVED_LABELS = {"cell", "status", "route", "query", "database", "queries", "config_hash", "git_sha", "wall_s", "error"}
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _METRIC = re.compile(r"^R@\d+$")
 
 RunCell = Callable[[Config, list[str]], Path]
@@ -145,7 +145,7 @@ class _Where:
         return tuple(value)
 
     def name(self, value, key: str) -> str:
-        if not isinstance(value, str) or not _NAME.match(value) or "__" in value:
+        if not isinstance(value, str) or not NAME.fullmatch(value) or len(value) > NAME_MAX or "__" in value:
             self.fail(key, f"expected a name of letters, digits, '.', '-', '_' (no '__'), got {value!r}")
         return value
 

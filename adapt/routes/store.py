@@ -130,12 +130,12 @@ class RouteStore:
 
     @contextlib.contextmanager
     def writer(self) -> Iterator[RouteStore]:
-        """Hold the route's lock for a writing command; first drop the staging folders and
-        temp files a killed command left (no other writer can be using them now)."""
+        """Hold the route's lock for a writing command; first drop the staging folders a
+        killed command left (no other writer can be using them now)."""
         with exclusive(self.dir):
             stale = self.dir / ".staging"
             for p in sorted(stale.iterdir()) if stale.is_dir() else []:
-                remove_tree(p, self.dir)
+                self.discard(p)
             yield self
 
     def staging(self) -> Path:

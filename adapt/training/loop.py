@@ -354,10 +354,9 @@ class StageRunner:
         if not math.isfinite(norm) or norm > WEIGHT_GROWTH * self.weight_norm0:
             self._discard()
             raise TrainingDiverged(
-                f"weights diverged before stage {stage}, epoch {epoch}, step {step}: their norm is {norm:.4g}, "
-                f"over {WEIGHT_GROWTH:g}x the run's start ({self.weight_norm0:.4g}); {self._advice()}"
+                f"weights diverged by global step {self.global_step} (stage {stage}, epoch {epoch}, step {step} would run next): "
+                f"their norm is {norm:.4g}, over {WEIGHT_GROWTH:g}x the run's start ({self.weight_norm0:.4g}); {self._advice()}"
             )
-        self._confirm()  # a checkpoint at a stage's end before the next stage's first step
         if not self.world.main:
             return
         save_checkpoint(
