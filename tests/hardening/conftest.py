@@ -1,0 +1,33 @@
+"""A second process that holds a folder's lock, as a concurrent adapt command would."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from contextlib import contextmanager
+
+import pytest
+
+from adapt.utils.paths import REPO_ROOT
+
+HOLD = "import sys\nfrom adapt.utils.lock import exclusive\nwith exclusive(sys.argv[1]):\n    print('held', flush=True)\n    sys.stdin.read()\n"
+
+
+@contextmanager
+def held(folder):
+    """Hold ``folder``'s lock from another process (``adapt.utils.lock`` only: no torch import);
+    yields that process."""
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(folder)], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "held"
+        yield proc
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.fixture
+def hold():
+    return held
