@@ -1,4 +1,5 @@
-"""A second process that holds a folder's lock, as a concurrent adapt command would."""
+"""What a command touched (a tree snapshot), and a second process that holds a folder's lock,
+as a concurrent adapt command would."""
 
 from __future__ import annotations
 
@@ -12,6 +13,17 @@ import pytest
 from adapt.utils.paths import REPO_ROOT
 
 HOLD = "import sys\nfrom adapt.utils.lock import exclusive\nwith exclusive(sys.argv[1]):\n    print('held', flush=True)\n    sys.stdin.read()\n"
+
+
+def tree_of(root) -> dict[str, tuple[int, int]]:
+    """Every path under ``root`` with its size and mtime: what a command wrote or deleted."""
+    out = {}
+    for dirpath, dirs, files in os.walk(root):
+        for n in dirs + files:
+            p = os.path.join(dirpath, n)
+            st = os.lstat(p)
+            out[os.path.relpath(p, root)] = (st.st_size, st.st_mtime_ns)
+    return out
 
 
 @contextmanager

@@ -14,7 +14,7 @@ from adapt.cli import main
 from adapt.utils.lock import LOCK_NAME, Busy, exclusive
 from adapt.utils.paths import REPO_ROOT
 from tests.conftest import TINY_MODEL, place_image, write_image
-from tests.hardening.test_paths import _tree
+from tests.hardening.conftest import tree_of
 from tests.training.conftest import train_args
 
 
@@ -54,11 +54,11 @@ CASES = {
 def test_a_held_lock_stops_every_writer_at_once(route, hold, capsys, command):
     folder, argv = CASES[command]
     with hold(route / folder) as holder:
-        before = _tree(route)
+        before = tree_of(route)
         assert main(argv(route)) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and f"PID {holder.pid}" in err[0] and str(route / folder) in err[0]
-        assert _tree(route) == before
+        assert tree_of(route) == before
 
 
 def test_second_cli_process_fails_naming_the_first(train_route, tmp_path):

@@ -14,19 +14,9 @@ from adapt.grid import load_grid
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name, confined, remove_tree
 from tests.conftest import place_image, write_image
+from tests.hardening.conftest import tree_of
 
 HOSTILE = ["..", "../x", "../../../escaped", "ABS", "sub/dir", "", ".", "a\x00b", "näme", " space", ".hidden", "x" * 201, "ok\n", "a\\b"]
-
-
-def _tree(root):
-    """Every path under ``root`` with its size and mtime: what a command wrote or deleted."""
-    out = {}
-    for dirpath, dirs, files in os.walk(root):
-        for n in dirs + files:
-            p = os.path.join(dirpath, n)
-            st = os.lstat(p)
-            out[os.path.relpath(p, root)] = (st.st_size, st.st_mtime_ns)
-    return out
 
 
 @pytest.fixture
@@ -82,12 +72,12 @@ WHAT = {"ingest --route": "route name", "adapt NAME": "route name", "map NAME": 
 @pytest.mark.parametrize("name", HOSTILE, ids=lambda n: repr(n)[:12])
 def test_hostile_names_exit_2_with_one_line_and_touch_nothing(box, tmp_path, capsys, command, name):
     name = box["abs"] if name == "ABS" else name
-    before = _tree(tmp_path)
+    before = tree_of(tmp_path)
     assert main(_commands(box, name)[command]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("adapt: error: ")
     assert f"{WHAT.get(command, 'name')} {name!r}" in err[0]
-    assert _tree(tmp_path) == before
+    assert tree_of(tmp_path) == before
     assert not os.path.lexists(tmp_path.parent / "escaped")
 
 
@@ -99,10 +89,10 @@ def test_grid_names_are_one_folder_name(tmp_path, name, where):
     grid = tmp_path / "g.yaml"
     spec = {"base": "base.yaml", "name": name, "axes": {"a": {"s1": {}}}} if where == "name" else {"base": "base.yaml", "axes": {"a": {name: {}}}}
     grid.write_text(json.dumps(spec))
-    before = _tree(tmp_path)
+    before = tree_of(tmp_path)
     with pytest.raises(ConfigError):
         load_grid(grid)
-    assert _tree(tmp_path) == before
+    assert tree_of(tmp_path) == before
 
 
 @pytest.mark.parametrize("name", ["day", "night-2", "0.10", "a_b.c-d", "x" * 200])

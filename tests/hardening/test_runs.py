@@ -17,13 +17,13 @@ from adapt.training import loop
 from adapt.training.fit import fit
 from adapt.utils.lock import LOCK_NAME
 from tests.conftest import TINY_MODEL, place_image, write_image
-from tests.hardening.test_paths import _tree
+from tests.hardening.conftest import tree_of
 from tests.training.conftest import train_args
 
 
 def _files(run_dir):
     """The run dir as a reader sees it (the lock file only records who last held it)."""
-    return {k: v for k, v in _tree(run_dir).items() if k != LOCK_NAME}
+    return {k: v for k, v in tree_of(run_dir).items() if k != LOCK_NAME}
 
 
 def _eval(root, tmp_path, *extra):
