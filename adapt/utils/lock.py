@@ -45,8 +45,11 @@ def _holder(path: Path) -> str:
 
 @contextlib.contextmanager
 def exclusive(folder: str | os.PathLike) -> Iterator[Path]:
-    """Hold ``folder``'s lock (creating the folder) for the ``with`` block; Busy if taken."""
+    """Hold ``folder``'s lock (creating the folder) for the ``with`` block; Busy if taken.
+    A folder this call created and the block left empty goes again, with the lock file: a
+    command that failed before writing leaves nothing behind."""
     folder = Path(folder)
+    created = [p for p in [folder, *folder.parents] if not p.exists()]
     folder.mkdir(parents=True, exist_ok=True)
     path = folder.resolve() / LOCK_NAME
     key = str(path)
@@ -70,4 +73,16 @@ def exclusive(folder: str | os.PathLike) -> Iterator[Path]:
             del _held[key]
         else:
             _held[key] = outer
+        if created and _holds(fd, path) and os.listdir(folder) == [LOCK_NAME]:
+            path.unlink()  # still held: no other process can be writing here
+            _remove_empty(created)
         os.close(fd)
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """rmdir ``folders`` (deepest first) until one is not empty (another command's by now)."""
+    for p in folders:
+        try:
+            p.rmdir()
+        except OSError:
+            return
