@@ -98,3 +98,16 @@ def test_the_holder_may_lock_again_but_not_a_moved_folder(tmp_path, hold):
             with pytest.raises(Busy):
                 with exclusive(run):
                     pass
+
+
+def test_a_folder_the_lock_created_goes_again_unless_written_to(tmp_path):
+    with exclusive(tmp_path / "runs" / "failed"):
+        pass  # a command that stopped before its first write
+    assert not (tmp_path / "runs").exists()
+    with exclusive(tmp_path / "runs" / "ran"):
+        (tmp_path / "runs" / "ran" / "config.yaml").write_text("name: ran\n")
+    assert sorted(p.name for p in (tmp_path / "runs" / "ran").iterdir()) == [LOCK_NAME, "config.yaml"]
+    (tmp_path / "old").mkdir()
+    with exclusive(tmp_path / "old"):
+        pass
+    assert (tmp_path / "old" / LOCK_NAME).is_file()  # an existing folder keeps its lock file
