@@ -45,7 +45,7 @@ CASES = {
     "pretrain": ("runs/x", lambda t: ["pretrain", f"out_dir={t / 'runs'}", "name=x", "train.regime=backbone", "pretrain.val_root=v", *TINY_MODEL]),
     "grid cell": ("runs/gem", lambda t: ["grid", _grid(t)]),
     "route ingest": ("routes/r", lambda t: ["route", "ingest", str(t / "src"), "--route", "r", "--root", str(t / "routes")]),
-    "route adapt": ("routes/r", lambda t: ["route", "adapt", "r", "--root", str(t / "routes"), *TINY_MODEL]),
+    "route adapt": ("routes/r", lambda t: ["route", "adapt", "--root", str(t / "routes"), "r", *TINY_MODEL]),
     "route map": ("routes/r", lambda t: ["route", "map", "r", "--traversal", "day", "--root", str(t / "routes")]),
 }
 
