@@ -23,6 +23,7 @@ import yaml
 
 from adapt.config_rules import at_least, between, each, either, nonempty, ordered, positive, rule, sums_to_one, validate
 from adapt.errors import ConfigError
+from adapt.utils.confine import check_name
 
 # sane ceilings: beyond them a typo (depth=1000, epochs=1e20) would only exhaust memory or time
 MAX_DEPTH = 48
@@ -407,6 +408,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
     cfg = _build(Config, tree, "")
     validate(cfg)
     _check_consistent(cfg)
+    check_name(cfg.name, "name")  # <out_dir>/<name> is the run dir: one folder, never a path
     return cfg
 
 
