@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from adapt.errors import AdaptError, ConfigError
+from adapt.utils.io import no_space_message, out_of_space
 
 SYNTH_TRAVERSALS = "day,day_offset,night"  # the demo target world's traversals
 
@@ -287,6 +288,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def one_line(message: str) -> str:
+    """A message on one line: a reason quoted from a library may span several."""
+    return "; ".join(line.strip() for line in message.splitlines() if line.strip()) or "unknown error"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
@@ -305,7 +311,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except AdaptError as e:
-        print(f"adapt: error: {e}", file=sys.stderr)
+        print(f"adapt: error: {one_line(str(e))}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        # a full disk outside an atomic write (a frame, a log line) is the user's to fix too
+        if not out_of_space(e):
+            raise
+        print(f"adapt: error: {no_space_message(e.filename or '?')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("adapt: interrupted", file=sys.stderr)

@@ -1,8 +1,10 @@
 """Batched descriptor extraction with an on-disk cache.
 
 The cache key covers everything that determines a descriptor: the model's weights
-fingerprint, the input size, the precision and the exact frame files (path, size, mtime),
-so re-evaluating an unchanged model reads the descriptors back instead of running the ViT.
+fingerprint, the input size, the precision, the bad-image policy and the exact frame files
+(path, size, mtime), so re-evaluating an unchanged model reads the descriptors back instead
+of running the ViT. An entry is trusted only when its stored frame count, frame names and
+checksum match; anything else is recomputed.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import copy
 import hashlib
 import json
 import logging
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,16 +47,70 @@ class ExtractOptions:
 FORWARD_VERSION = 3
 
 
-def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0) -> str:
+def frame_stamp(frame) -> bytes:
+    """What identifies one frame file's content for a cache: resolved path, size and mtime.
+    The path goes in as the file system's bytes, so a name that is not UTF-8 still hashes."""
+    path = Path(frame).resolve()
+    st = path.stat()
+    return os.fsencode(path) + f"|{st.st_size}|{st.st_mtime_ns}\n".encode()
+
+
+def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0, skip_bad: bool = False) -> str:
     h = hashlib.sha1()
     h.update(json.dumps({
         "model": fingerprint, "size": list(size), "crop": crop_ratio, "precision": precision,
         "forward": FORWARD_VERSION, "torch": torch.__version__,
+        # an entry written under on_bad_image=skip holds zero rows for the frames it skipped:
+        # an ``error`` run must decode them again and fail, not read that entry back
+        "on_bad_image": "skip" if skip_bad else "error",
     }).encode())
     for f in frames:
-        st = Path(f).stat()
-        h.update(f"{Path(f).resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+        h.update(frame_stamp(f))
     return h.hexdigest()
+
+
+def _checksum(*arrays: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).view(np.uint8).ravel())
+    return h.hexdigest()
+
+
+def _frame_names(frames) -> np.ndarray:
+    return np.array([os.fsencode(Path(f).resolve()) for f in frames], dtype=np.bytes_)
+
+
+def save_cache_entry(path: Path, frames, desc: np.ndarray, ok: np.ndarray) -> None:
+    """The descriptors with what ``read_cache_entry`` verifies: the frame count, the frames'
+    names, the skipped frames (``ok``) and a checksum of the arrays."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, desc=desc, ok=ok, count=np.int64(len(frames)), frames=_frame_names(frames), checksum=np.array(_checksum(desc, ok)))
+
+
+def read_cache_entry(path: Path, frames, skip_bad: bool) -> tuple[np.ndarray, np.ndarray] | None:
+    """(desc, ok) of a cache entry that is complete and belongs to ``frames``, else None with a
+    warning saying why: the key alone is no proof (a stale, truncated or tampered entry)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            desc, ok, count, names, checksum = (z[k] for k in ("desc", "ok", "count", "frames", "checksum"))
+    except Exception as e:  # noqa: BLE001 - whatever is wrong with the file, it is recomputed
+        return _reject(path, f"unreadable ({type(e).__name__})")
+    n = len(frames)
+    if int(count) != n or desc.ndim != 2 or len(desc) != n or ok.shape != (n,) or ok.dtype != bool:
+        return _reject(path, f"holds {len(desc)} descriptors for {int(count)} frames, not the {n} asked for")
+    if names.shape != (n,) or (names != _frame_names(frames)).any():
+        return _reject(path, "lists other frames")
+    if str(checksum) != _checksum(desc, ok):
+        return _reject(path, "checksum mismatch")
+    if not skip_bad and not ok.all():
+        return _reject(path, "skipped frames, and on_bad_image is 'error'")
+    return desc, ok
+
+
+def _reject(path: Path, reason: str) -> None:
+    log.warning("descriptor cache %s %s: recomputing", path, reason)
+    return None
 
 
 # the one compiled backbone kept: freezing makes its weights constants of the graph, so it
@@ -121,11 +178,12 @@ def extract_descriptors(
     cache_file = None
     if opts.cache_dir:
         fingerprint = fingerprint or model.fingerprint()
-        cache_file = Path(opts.cache_dir) / f"{cache_key(fingerprint, frames, opts.size, opts.precision, opts.crop_ratio)}.npz"
-        if cache_file.is_file():
-            with np.load(cache_file, allow_pickle=False) as z:
-                log.info("%s: %d descriptors from cache %s", desc, len(z["desc"]), cache_file.name)
-                return z["desc"], z["ok"]
+        key = cache_key(fingerprint, frames, opts.size, opts.precision, opts.crop_ratio, opts.skip_bad)
+        cache_file = Path(opts.cache_dir) / f"{key}.npz"
+        cached = read_cache_entry(cache_file, frames, opts.skip_bad) if cache_file.is_file() else None
+        if cached is not None:
+            log.info("%s: %d descriptors from cache %s", desc, len(cached[0]), cache_file.name)
+            return cached
     model.eval().to(opts.device)
     forward = inference_forward(model, opts.device, opts.precision, opts.compile, fingerprint)
     loader = torch.utils.data.DataLoader(
@@ -145,7 +203,5 @@ def extract_descriptors(
         oks.append(ok.numpy())
     desc_arr, ok_arr = np.concatenate(chunks), np.concatenate(oks).astype(bool)
     if cache_file is not None:
-        with atomic_path(cache_file) as tmp:
-            with open(tmp, "wb") as f:
-                np.savez(f, desc=desc_arr, ok=ok_arr)
+        save_cache_entry(cache_file, frames, desc_arr, ok_arr)
     return desc_arr, ok_arr

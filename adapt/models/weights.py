@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from adapt.errors import DataError
+from adapt.utils.io import first_line, load_torch_file
 
 log = logging.getLogger(__name__)
 
@@ -40,18 +41,17 @@ def loud_warning(message: str) -> None:
 def _read_object(path: str | os.PathLike) -> dict:
     """The top-level dict of a local checkpoint (a state dict or a training checkpoint)."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(f"model.weights: checkpoint file not found: {path}")
-    try:
-        if path.suffix == ".safetensors":
+    if path.suffix != ".safetensors":
+        obj = load_torch_file(path, "model.weights", [argparse.Namespace])
+    else:
+        if not path.is_file():
+            raise DataError(f"model.weights: checkpoint file not found: {path}")
+        try:
             from safetensors.torch import load_file
 
             obj = load_file(str(path), device="cpu")
-        else:
-            with torch.serialization.safe_globals([argparse.Namespace]):
-                obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any failure to parse is a bad file for the user
-        raise DataError(f"model.weights: cannot read checkpoint {path}: {str(e).splitlines()[0]}") from None
+        except Exception as e:  # noqa: BLE001 - any failure to parse is a bad file for the user
+            raise DataError(f"model.weights: cannot read checkpoint {path}: {first_line(e)}") from None
     if not isinstance(obj, dict):
         raise DataError(f"model.weights: {path} holds a {type(obj).__name__}, not a state dict")
     return obj
@@ -145,8 +145,17 @@ def load_state_into(vit: nn.Module, state: dict[str, torch.Tensor], source: str)
     reporting missing and unexpected keys; a checkpoint that matches almost nothing is an error."""
     from timm.models.vision_transformer import checkpoint_filter_fn
 
-    state = checkpoint_filter_fn(state, vit)
     own = vit.state_dict()
+    try:
+        state = checkpoint_filter_fn(state, vit)
+    except Exception as e:  # noqa: BLE001 - timm resamples and converts before any shape check
+        bad = next((k for k, v in state.items() if k in own and own[k].shape != v.shape), None)
+        if bad is None:
+            raise DataError(f"model.weights: {source} does not convert to the backbone's layout: {first_line(e)}") from None
+        raise DataError(
+            f"model.weights: {source}: shape of '{bad}' is {tuple(state[bad].shape)}, the model "
+            f"expects {tuple(own[bad].shape)} (wrong architecture for model.backbone?)"
+        ) from None
     shape_bad = [k for k, v in state.items() if k in own and own[k].shape != v.shape]
     if shape_bad:
         k = shape_bad[0]

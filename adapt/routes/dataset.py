@@ -21,11 +21,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from adapt.data.correspondence import IndexWindow, Radius
 from adapt.data.formats import generic
-from adapt.data.formats.common import require_dir
+from adapt.data.formats.common import numeric_column, read_csv_table, require_dir
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import ConfigError, DataError
 from adapt.routes.store import read_meta
@@ -40,10 +39,10 @@ def read_traversal(folder: Path) -> Traversal:
     t = generic.read_traversal(folder)
     stamps = folder / "timestamps.csv"
     if t.positions is None and stamps.is_file():
-        table = pd.read_csv(stamps)
+        table = read_csv_table(stamps, ("frame", "t"))
         if list(table["frame"].astype(str)) != [f.name for f in t.frames]:
             raise DataError(f"{stamps}: frames do not match {folder / 'frames'}")
-        t = replace(t, timestamps=table["t"].to_numpy(np.float64), clock=True)
+        t = replace(t, timestamps=numeric_column(table, "t", stamps), clock=True)
     return t
 
 

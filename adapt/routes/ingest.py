@@ -68,6 +68,7 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
     times: list[float] = []
     size = None
     outside = 0
+    first_corrupt = ""
     with tqdm(total=source.image_count, desc=desc, unit="img", leave=False) as bar:
         for item in source.images():
             bar.update(1)
@@ -78,8 +79,9 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
                 continue
             try:
                 image = item.decode()
-            except CorruptFrame:
+            except CorruptFrame as e:
                 source.count("corrupt_frames")
+                first_corrupt = first_corrupt or str(e)
                 continue
             if size is None:
                 size = image.shape[:2]
@@ -94,9 +96,10 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
     skipped = {k: v for k, v in {**source.stats, "outside_positions": outside}.items() if v}
     if not times:
         why = f" ({', '.join(f'{k} {v}' for k, v in skipped.items())})" if skipped else ""
-        raise DataError(f"{source.path}: no frame could be read{why}")
+        raise DataError(f"{source.path}: no frame could be read{why}{'; first: ' + first_corrupt if first_corrupt else ''}")
     if skipped:
-        log.warning("%s: kept %d frames; skipped %s", source.path, len(times), ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in skipped.items()))
+        log.warning("%s: kept %d frames; skipped %s%s", source.path, len(times), ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in skipped.items()),
+                    f" (first corrupt: {first_corrupt})" if first_corrupt else "")
     t = np.asarray(times)
     names = [f"{i:06d}.jpg" for i in range(len(t))]
     if track is not None:

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 from tabulate import tabulate
 
-from adapt.data.images import IMAGE_EXTS
-from adapt.errors import ConfigError, DataError
+from adapt.data.images import IMAGE_EXTS, load_rgb
+from adapt.errors import BadImageError, ConfigError, DataError
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.run import eval_options
 from adapt.evaluation.search import search
@@ -58,6 +58,15 @@ def _num(v) -> float | None:
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
 
+def _why_unreadable(file: Path, label: str) -> str:
+    """The decoder's reason for one unreadable query (extraction with skip_bad only flags it)."""
+    try:
+        load_rgb(file)
+    except BadImageError as e:
+        return f"{label}: {e}"
+    return label
+
+
 def localize(
     store: RouteStore,
     queries: list[Path],
@@ -86,7 +95,7 @@ def localize(
         desc, ok = extract_descriptors(model, [q.file for q in items], opts, desc="localize")
         bad = [q.label for q, good in zip(items, ok) if not good]
         if len(bad) == len(items):
-            raise DataError(f"no query image could be read (first: {bad[0]})")
+            raise DataError(f"no query image could be read (first: {_why_unreadable(items[0].file, bad[0])})")
         keep = np.flatnonzero(ok)
         scores, ids = search(m.index, desc[keep], min(k, m.index.ntotal))
         results = []

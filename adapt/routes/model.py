@@ -3,14 +3,13 @@ and the off-the-shelf model it started from."""
 
 from __future__ import annotations
 
-import torch
-
 from adapt.build import build_model
 from adapt.config import Config, load_config
 from adapt.errors import DataError
 from adapt.models.vpr import VPRModel
 from adapt.routes.store import RouteStore, sha1_file
 from adapt.runs import seed_everything
+from adapt.utils.io import first_line, load_torch_file
 
 
 def off_the_shelf(cfg: Config) -> VPRModel:
@@ -25,9 +24,9 @@ def load_adapted(store: RouteStore) -> tuple[Config, VPRModel, str]:
     cfg = load_config(store.model_dir / "config.yaml")
     sha = sha1_file(path)
     model = off_the_shelf(cfg)
+    state = load_torch_file(path, "route model")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
         model.load_state_dict(state)
-    except (RuntimeError, OSError, EOFError, ValueError) as e:
-        raise DataError(f"cannot load {path} into the model of {path.parent / 'config.yaml'}: {str(e).splitlines()[0]}") from None
+    except (RuntimeError, TypeError, AttributeError, ValueError) as e:
+        raise DataError(f"cannot load {path} into the model of {path.parent / 'config.yaml'}: {first_line(e)}") from None
     return cfg, model.eval(), sha

@@ -15,7 +15,6 @@ never sees half of one.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import re
 import shutil
@@ -24,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from adapt.errors import ConfigError, DataError
+from adapt.utils.io import read_json_object
 
 DEFAULT_ROOT = "routes"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
@@ -43,10 +43,7 @@ def sha1_file(path: Path) -> str:
 
 
 def read_meta(folder: Path) -> dict:
-    try:
-        return json.loads((folder / "meta.json").read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise DataError(f"{folder / 'meta.json'}: unreadable ({e})") from None
+    return read_json_object(folder / "meta.json")
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,12 @@ import numpy as np
 import torch
 
 from adapt.errors import DataError
-from adapt.utils.io import atomic_path
+from adapt.utils.io import atomic_path, load_torch_file
+
+
+RNG_KEYS = ("python", "numpy", "torch", "cuda")
+# what StageRunner._restore and resume_state read from a checkpoint
+RESUME_KEYS = ("config", "stage", "epoch", "step", "global_step", "elapsed_s", "student", "teacher", "center", "optimizer", "scaler", "rng")
 
 
 def rng_state() -> dict:
@@ -44,8 +49,16 @@ def save_checkpoint(path: Path, state: dict) -> None:
         torch.save(state, tmp)
 
 
-def load_checkpoint(path: Path) -> dict:
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - a damaged checkpoint is the user's to know about
-        raise DataError(f"cannot read checkpoint {path}: {str(e).splitlines()[0]}") from None
+def load_checkpoint(path: Path, required: tuple[str, ...] = ()) -> dict:
+    """A training checkpoint that holds every key in ``required`` (and a complete ``rng`` when
+    that is required), else a DataError naming the file and the first key missing."""
+    state = load_torch_file(path, "checkpoint")
+    if not isinstance(state, dict):
+        raise DataError(f"checkpoint: {path} holds a {type(state).__name__}, not a training checkpoint")
+    missing = [k for k in required if k not in state]
+    if not missing and "rng" in required:
+        rng = state["rng"]
+        missing = [f"rng.{k}" for k in RNG_KEYS if not isinstance(rng, dict) or k not in rng]
+    if missing:
+        raise DataError(f"checkpoint: {path} has no '{missing[0]}' (not a complete checkpoint of this version); start the run afresh")
+    return state

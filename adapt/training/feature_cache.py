@@ -1,11 +1,14 @@
 """Frozen-backbone token cache: with the backbone frozen and the retrieval transform
 deterministic, every frame's CLS and patch tokens are computed once, stored in fp16 (in memory
-or in a memory-mapped file on disk), and head epochs never run the ViT again."""
+or in a memory-mapped file on disk), and head epochs never run the ViT again. A file on disk
+is reused only when its record (frame count, frame names, shape, checksum) matches."""
 
 from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import os
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +16,44 @@ import torch
 from tqdm import tqdm
 
 from adapt.data.images import FrameDataset
-from adapt.evaluation.extract import FORWARD_VERSION
+from adapt.evaluation.extract import FORWARD_VERSION, frame_stamp
 from adapt.utils.device import autocast
-from adapt.utils.io import atomic_path
+from adapt.utils.io import atomic_path, atomic_write_json
+
+log = logging.getLogger(__name__)
+
+
+def _record(path: Path) -> Path:
+    return path.with_suffix(".json")
+
+
+def _names(frames) -> list[str]:
+    # surrogateescape keeps a name that is not UTF-8 representable in JSON, one-to-one
+    return [os.fsdecode(os.fsencode(Path(f).resolve())) for f in frames]
+
+
+def _sha256(array: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(array).view(np.uint8).ravel()).hexdigest()
+
+
+def _entry_matches(path: Path, frames, shape) -> bool:
+    """Whether the token file at ``path`` is the complete entry for ``frames``: its record
+    names the same frame count, frames and shape, and the bytes have the recorded checksum."""
+    why = None
+    try:
+        rec = json.loads(_record(path).read_text())
+    except (OSError, ValueError) as e:
+        why = f"has no readable record ({type(e).__name__})"
+    else:
+        if not isinstance(rec, dict) or rec.get("frames") != len(frames) or rec.get("shape") != list(shape):
+            why = f"record does not describe {len(frames)} frames of tokens {list(shape)}"
+        elif rec.get("names") != _names(frames):
+            why = "record lists other frames"
+        elif path.stat().st_size != np.prod(shape) * 2 or rec.get("sha256") != _sha256(np.fromfile(path, dtype=np.float16)):
+            why = "checksum mismatch"
+    if why:
+        log.warning("token cache %s %s: recomputing", path, why)
+    return why is None
 
 
 class FeatureCache:
@@ -48,9 +86,11 @@ class FeatureCache:
         shape = (len(frames), 1 + h * w, backbone.embed_dim)
         path = None
         if disk_dir:
-            key = hashlib.sha1(json.dumps([fingerprint, list(size), crop_ratio, precision, FORWARD_VERSION, [str(f) for f in frames]]).encode())
+            key = hashlib.sha1(json.dumps([fingerprint, list(size), crop_ratio, precision, FORWARD_VERSION]).encode())
+            for f in frames:
+                key.update(frame_stamp(f))
             path = Path(disk_dir) / f"{key.hexdigest()}.f16"
-            if path.is_file() and path.stat().st_size == np.prod(shape) * 2:
+            if path.is_file() and _entry_matches(path, frames, shape):
                 return cls(np.memmap(path, dtype=np.float16, mode="r", shape=shape), (h, w))
         backbone.eval().to(device)
         loader = torch.utils.data.DataLoader(FrameDataset(frames, size, crop_ratio=crop_ratio), batch_size=batch_size)
@@ -62,6 +102,9 @@ class FeatureCache:
         tokens = torch.cat(chunks)
         if path is None:
             return cls(tokens, (h, w))
+        array = tokens.numpy()
         with atomic_path(path) as tmp:
-            tokens.numpy().tofile(tmp)
+            array.tofile(tmp)
+        # written after the tokens: an entry without its record is never trusted
+        atomic_write_json(_record(path), {"frames": len(frames), "names": _names(frames), "shape": list(shape), "sha256": _sha256(array)})
         return cls(np.memmap(path, dtype=np.float16, mode="r", shape=shape), (h, w))

@@ -29,7 +29,7 @@ from adapt.evaluation.run import evaluate_and_save
 from adapt.models.vpr import VPRModel
 from adapt.runs import prepare_run_dir, read_json, seed_everything
 from adapt.training import distributed
-from adapt.training.checkpoint import load_checkpoint
+from adapt.training.checkpoint import RESUME_KEYS, load_checkpoint
 from adapt.training.data import TrainFrames
 from adapt.training.loop import Stage, StageRunner
 from adapt.training.model import Teacher
@@ -183,9 +183,9 @@ def step_counts(stages: list[Stage], planner) -> dict[str, int]:
 
 def resume_state(path: Path, cfg: Config, command: str = "train") -> dict | None:
     """The checkpoint to continue from, if the run dir has one for this very config."""
-    if not path.is_file():
+    if not path.exists():
         return None
-    state = load_checkpoint(path)
+    state = load_checkpoint(path, RESUME_KEYS)
     if state.get("config") != to_yaml(cfg):
         raise ConfigError(
             f"{path} belongs to a different config; resume with `adapt {command} --resume {path.parent.parent}` "

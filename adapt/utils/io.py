@@ -7,10 +7,12 @@ half-written file where a reader expects a complete one.
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import json
 import os
 import pickle
+import re
 import tempfile
 from pathlib import Path
 from typing import Iterator
@@ -35,8 +37,66 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, path)
+    except (OSError, RuntimeError) as e:
+        if out_of_space(e, tmp):
+            raise DataError(no_space_message(path)) from None
+        raise
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def out_of_space(error: BaseException, written: Path | None = None) -> bool:
+    """Whether ``error`` is a full disk: ENOSPC, or torch's zip writer failing ("enforce fail
+    at inline_container.cc") on a file system left with no free blocks. The free space is read
+    while the partial ``written`` file still holds it."""
+    if isinstance(error, OSError):
+        return error.errno in (errno.ENOSPC, errno.EDQUOT)
+    if "inline_container" not in str(error) and "PytorchStreamWriter" not in str(error):
+        return False
+    try:
+        st = os.statvfs(written.parent if written is not None else ".")
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < 1 << 20
+
+
+def _mount_point(path: Path) -> Path:
+    path = Path(os.path.abspath(path))
+    while not path.exists() or not os.path.ismount(path):
+        if path.parent == path:
+            break
+        path = path.parent
+    return path
+
+
+def no_space_message(path: str | os.PathLike) -> str:
+    """"no space left on DEVICE while writing FILE", DEVICE the file system holding FILE."""
+    mount = _mount_point(Path(path).parent)
+    device = str(mount)
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/mounts").read_text().splitlines():
+            fields = line.split()
+            if len(fields) > 1 and fields[1] == str(mount):
+                device = f"{fields[0]} (mounted on {mount})"
+    return f"no space left on {device} while writing {path}"
+
+
+def require_writable(folder: str | os.PathLike, what: str) -> None:
+    """Fail before any work when ``folder`` (or, if it does not exist yet, its nearest existing
+    parent) cannot be written: a read-only out or cache dir is otherwise found only when the
+    first result is saved, after the expensive part."""
+    folder = Path(folder)
+    probe = folder
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise DataError(f"{what}: {probe} is a file, not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".adapt-write-check.", dir=probe)
+    except OSError as e:
+        raise DataError(f"{what}: cannot write in {probe} ({e.strerror or e})") from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
@@ -109,4 +169,61 @@ def load_object_npy(path: str | os.PathLike):
     except (pickle.UnpicklingError, ValueError, EOFError, OSError) as e:
         raise DataError(f"{path}: not a safe ground-truth .npy ({e})") from None
     _check_contents(obj, path)
+    return obj
+
+
+def first_line(error: BaseException) -> str:
+    """The first non-empty line of an exception's message, or its type name when it has none
+    (EOFError of an empty file has an empty message)."""
+    for line in str(error).splitlines():
+        if line.strip():
+            return line.strip()
+    return type(error).__name__
+
+
+def load_torch_file(path: str | os.PathLike, what: str, safe_globals=()) -> object:
+    """``torch.load(weights_only=True)`` of an untrusted file, every failure one DataError that
+    names ``what`` and ``path``: missing, a folder, empty, truncated or holding a pickle
+    payload. Torch's advice to retry with weights_only=False is never shown: that would run
+    the payload."""
+    import torch
+
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"{what}: checkpoint file not found: {path}")
+    if not path.is_file():
+        raise DataError(f"{what}: {path} is not a file")
+    if path.stat().st_size == 0:
+        raise DataError(f"{what}: {path} is empty")
+    try:
+        with torch.serialization.safe_globals(list(safe_globals)):
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any failure to parse is a bad file for the user
+        payload = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
+        if payload:
+            reason = f"it holds a pickled object ({payload.group(1)}), which is never loaded; only tensors and plain containers are"
+        elif isinstance(e, pickle.UnpicklingError) or "weights_only" in str(e):
+            detail = re.search(r"WeightsUnpickler error: ([^\n]+)", str(e))
+            reason = f"not a torch checkpoint, or a damaged one ({detail.group(1).strip() if detail else type(e).__name__})"
+        else:
+            reason = first_line(e)
+        raise DataError(f"{what}: cannot read checkpoint {path}: {reason}") from None
+
+
+def read_json_object(path: str | os.PathLike) -> dict:
+    """The JSON object (a dict at the top level) in ``path``, or a DataError naming the file:
+    missing, not UTF-8, not JSON, or another top-level type."""
+    path = Path(path)
+    try:
+        obj = json.loads(path.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise DataError(f"{path}: file not found") from None
+    except UnicodeDecodeError as e:
+        raise DataError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    except ValueError as e:
+        raise DataError(f"{path}: invalid JSON ({e})") from None
+    except OSError as e:
+        raise DataError(f"{path}: unreadable ({e.strerror or e})") from None
+    if not isinstance(obj, dict):
+        raise DataError(f"{path}: expected a JSON object at the top level, got {type(obj).__name__}")
     return obj

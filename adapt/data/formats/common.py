@@ -6,12 +6,40 @@ import logging
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from adapt.data.correspondence import Correspondence, GroundTruth, IndexWindow, Radius
 from adapt.errors import ConfigError, DataError
-from adapt.utils.io import load_object_npy
+from adapt.utils.io import first_line, load_object_npy
 
 log = logging.getLogger(__name__)
+
+
+def read_csv_table(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
+    """A CSV with at least ``columns`` and one row, or a DataError naming the file: empty, not
+    UTF-8, malformed or short of a column."""
+    try:
+        table = pd.read_csv(path, encoding="utf-8")
+    except pd.errors.EmptyDataError:
+        raise DataError(f"{path}: empty file (expected a header {','.join(columns)} and one row per frame)") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as e:
+        raise DataError(f"{path}: malformed CSV ({first_line(e)})") from None
+    missing = set(columns) - set(table.columns)
+    if missing:
+        raise DataError(f"{path}: missing columns {', '.join(sorted(missing))}")
+    if table.empty:
+        raise DataError(f"{path}: no rows")
+    return table
+
+
+def numeric_column(table: pd.DataFrame, column: str, path: Path) -> np.ndarray:
+    """``table[column]`` as finite float64, or a DataError naming the first bad row: a NaN
+    position matches no place and would turn Recall@K into nan."""
+    values = pd.to_numeric(table[column], errors="coerce").to_numpy(np.float64)
+    bad = np.flatnonzero(~np.isfinite(values))
+    if len(bad):
+        raise DataError(f"{path}: column '{column}' is not a finite number in {len(bad)} of {len(values)} rows (first: row {bad[0] + 1}, {table[column].iloc[bad[0]]!r})")
+    return values
 
 
 def require_dir(path: Path, what: str = "data.root") -> Path:

@@ -9,28 +9,22 @@ Frames are ordered by poses.csv when present, else by natural sort of the file n
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
-from adapt.data.formats.common import correspondence, require_dir
+from adapt.data.formats.common import correspondence, numeric_column, read_csv_table, require_dir
 from adapt.data.images import list_images
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import DataError
+from adapt.utils.io import read_json_object
 
 
 def read_traversal(folder: Path) -> Traversal:
     frames_dir = folder / "frames"
     if not frames_dir.is_dir():
         raise DataError(f"traversal folder {folder} has no frames/ folder")
-    meta = {}
-    if (folder / "meta.json").is_file():
-        try:
-            meta = json.loads((folder / "meta.json").read_text())
-        except json.JSONDecodeError as e:
-            raise DataError(f"{folder / 'meta.json'}: invalid JSON ({e})") from None
+    meta = read_json_object(folder / "meta.json") if (folder / "meta.json").is_file() else {}
     files = list_images(frames_dir)
     if not files:
         raise DataError(f"traversal '{folder.name}' has no images in {frames_dir}")
@@ -39,17 +33,18 @@ def read_traversal(folder: Path) -> Traversal:
     order = "natural sort"
     poses_csv = folder / "poses.csv"
     if poses_csv.is_file():
-        poses = pd.read_csv(poses_csv)
-        missing = {"frame", "t", "x", "y"} - set(poses.columns)
-        if missing:
-            raise DataError(f"{poses_csv}: missing columns {', '.join(sorted(missing))}")
+        poses = read_csv_table(poses_csv, ("frame", "t", "x", "y"))
         by_name = {p.name: p for p in files}
-        unknown = [f for f in poses["frame"].astype(str) if f not in by_name]
+        names = poses["frame"].astype(str)
+        unknown = [f for f in names if f not in by_name]
         if unknown:
             raise DataError(f"{poses_csv}: frame '{unknown[0]}' is not in {frames_dir}")
-        files = [by_name[f] for f in poses["frame"].astype(str)]
-        timestamps = poses["t"].to_numpy(np.float64)
-        positions = poses[["x", "y"]].to_numpy(np.float64)
+        repeated = names[names.duplicated()]
+        if len(repeated):
+            raise DataError(f"{poses_csv}: frame '{repeated.iloc[0]}' has more than one row ({len(repeated)} repeated rows)")
+        files = [by_name[f] for f in names]
+        timestamps = numeric_column(poses, "t", poses_csv)
+        positions = np.stack([numeric_column(poses, c, poses_csv) for c in ("x", "y")], axis=1)
         order = "poses.csv"
     return Traversal(
         name=folder.name,

@@ -86,7 +86,7 @@ def decode_image(msg, type_name: str) -> np.ndarray:
         try:
             with Image.open(io.BytesIO(_bytes(msg.data).tobytes())) as im:
                 return np.asarray(im.convert("RGB"))
-        except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
+        except (OSError, UnidentifiedImageError, SyntaxError, ValueError, Image.DecompressionBombError) as e:
             raise CorruptFrame(f"undecodable {msg.format or 'compressed'} image: {e}") from None
     enc = msg.encoding.lower()
     if enc not in _ENCODINGS:
