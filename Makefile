@@ -28,7 +28,7 @@ browser:
 		|| echo "chromium could not be installed: the browser test will skip"
 
 data/synth/world.json: | $(VENV)/.installed
-	$(BIN)/adapt synth --out data/synth --montage reports/demo/montage.png
+	$(BIN)/adapt synth --out data/synth --overwrite --montage reports/demo/montage.png
 
 demo: $(VENV)/.installed data/synth/world.json
 	$(BIN)/python experiments/offtheshelf.py configs/demo.yaml --out reports/demo/offtheshelf
@@ -38,7 +38,7 @@ demo: $(VENV)/.installed data/synth/world.json
 # the generic ViT-S/16 of configs/backbones/generic_vits16.yaml, from scratch (see README.md);
 # the validation world (seed 500) and the corpus (seeds 1000-1199) share no seed with the demo
 data/pretrain/val/world.json: | $(VENV)/.installed
-	$(BIN)/adapt synth --out data/pretrain/val --seed 500 --frames 120 --size 112
+	$(BIN)/adapt synth --out data/pretrain/val --overwrite --seed 500 --frames 120 --size 112
 
 data/pretrain/corpus/corpus.json: | $(VENV)/.installed
 	$(BIN)/adapt synth corpus --out data/pretrain/corpus --seeds 1000-1199 --frames 120 --size 112

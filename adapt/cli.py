@@ -110,14 +110,22 @@ def cmd_pretrain(args) -> int:
 
 def cmd_synth(args) -> int:
     from adapt.data.synth import montage, render_route
+    from adapt.data.synth.export import claim_world_dir
 
+    _check_synth_args(args)
     if args.what == "corpus":
         return _synth_corpus(args)
     if args.seeds is not None:
         raise ConfigError("--seeds is for 'adapt synth corpus'; one world takes --seed")
+    if args.seed < 0:
+        raise ConfigError(f"--seed: must be >= 0, got {args.seed}")
     traversals = tuple(t.strip() for t in args.traversals.split(",") if t.strip())
-    size = (args.size or 224, args.size or 224)
-    render_route(args.out, seed=args.seed, frames=args.frames or 300, traversals=traversals, image_size=size)
+    if not traversals:
+        raise ConfigError(f"--traversals: no traversal named in '{args.traversals}' (e.g. {SYNTH_TRAVERSALS})")
+    frames = 300 if args.frames is None else args.frames
+    size = (224, 224) if args.size is None else (args.size, args.size)
+    claim_world_dir(args.out, args.seed, frames, traversals, size, overwrite=args.overwrite)
+    render_route(args.out, seed=args.seed, frames=frames, traversals=traversals, image_size=size)
     if args.montage:
         montage(args.out, args.montage)
         print(f"montage in {args.montage}")
@@ -125,11 +133,23 @@ def cmd_synth(args) -> int:
     return 0
 
 
+def _check_synth_args(args) -> None:
+    """What both world and corpus take: a folder to write, and sizes that render something."""
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ConfigError(f"--out: {args.out} is a file, not a folder")
+    if args.frames is not None and args.frames < 2:
+        raise ConfigError(f"--frames: a traversal needs at least 2 frames, got {args.frames}")
+    if args.size is not None and args.size < 8:
+        raise ConfigError(f"--size: frames must be at least 8 pixels square, got {args.size}")
+
+
 def _synth_corpus(args) -> int:
     from adapt.data.synth.corpus import corpus_montage, parse_seeds, render_corpus
 
     if args.seed != 0 or args.traversals != SYNTH_TRAVERSALS:
         raise ConfigError("'adapt synth corpus' draws each route's world and conditions from --seeds; drop --seed/--traversals")
+    if args.overwrite:
+        raise ConfigError("--overwrite is for one world; 'adapt synth corpus' replaces only the route folders it wrote itself")
     seeds = parse_seeds(args.seeds if args.seeds is not None else "1000-1199")
     size = args.size or 224
     dirs = render_corpus(args.out, seeds, frames_per_route=args.frames or 120, image_size=(size, size))
@@ -254,6 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--traversals", default=SYNTH_TRAVERSALS, help="comma-separated presets (world only)")
     p.add_argument("--size", type=int, default=None, help="square frame size in pixels (default 224, as the demo's world: a corpus rendered smaller differs from its downsampled frames)")
     p.add_argument("--montage", default="", help="also write a montage PNG (world: the same places; corpus: one frame per traversal)")
+    p.add_argument("--overwrite", action="store_true", help="world only: replace the world adapt synth wrote in a non-empty --out (its other files stay)")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("report", help="Recall@K table (markdown + CSV) from run directories")

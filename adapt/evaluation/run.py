@@ -11,7 +11,7 @@ from adapt.evaluation.evaluate import EvalResult, SearchOptions, evaluate
 from adapt.evaluation.extract import ExtractOptions
 from adapt.runs import prepare_run_dir, seed_everything
 from adapt.utils.device import resolve_device
-from adapt.utils.io import atomic_path, atomic_write_json
+from adapt.utils.io import atomic_path, atomic_write_json, require_writable
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +38,15 @@ def eval_options(cfg: Config) -> tuple[ExtractOptions, SearchOptions]:
         index_kwargs={"ivf_lists": e.ivf_lists, "ivf_probe": e.ivf_probe, "pq_m": e.pq_m},
     )
     return extract, search
+
+
+def require_output_dirs(cfg: Config) -> None:
+    """A read-only out_dir or cache dir fails now, not after the first traversal's extraction."""
+    require_writable(cfg.out_dir, "out_dir")
+    if cfg.eval.cache_dir:
+        require_writable(cfg.eval.cache_dir, "eval.cache_dir")
+    if cfg.train.feature_cache == "disk" and cfg.train.feature_cache_dir:
+        require_writable(cfg.train.feature_cache_dir, "train.feature_cache_dir")
 
 
 def save_result(run_dir: Path, result: EvalResult, extra: dict) -> None:
@@ -92,6 +101,7 @@ def run_eval(cfg: Config, argv: list[str] | None = None) -> tuple[Path, EvalResu
     route = build_route(cfg.data)
     database, queries = select_traversals(route, cfg.data, cfg.eval.split)
     eval_options(cfg)  # bad eval settings fail before the model is built
+    require_output_dirs(cfg)
     model, weights = build_model(cfg)
     run_dir = prepare_run_dir(cfg, argv)
     return run_dir, evaluate_and_save(cfg, model, route, database, queries, run_dir, weights)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from adapt.runs import read_json
-from adapt.utils.io import atomic_write_text
+from adapt.errors import DataError
+from adapt.utils.io import atomic_write_text, read_json_object
 
 
 def write_table(df: pd.DataFrame, out_stem: str | Path, command: str, title: str, floatfmt: str = ".3f") -> tuple[Path, Path]:
@@ -21,11 +21,31 @@ def write_table(df: pd.DataFrame, out_stem: str | Path, command: str, title: str
     return md_path, csv_path
 
 
+def _run_metrics(run_dir: Path) -> dict:
+    """A finished run's metrics.json, or a DataError saying what the folder is instead."""
+    if not run_dir.is_dir():
+        raise DataError(f"{run_dir}: run directory not found")
+    path = run_dir / "metrics.json"
+    if not path.is_file():
+        hint = "an unfinished run (training or evaluation did not complete)" if (run_dir / "config.yaml").is_file() else "not a run directory"
+        raise DataError(f"{path}: missing; {run_dir} is {hint}")
+    m = read_json_object(path)
+    missing = [k for k in ("backbone", "weights", "head", "database", "queries") if k not in m]
+    if missing:
+        raise DataError(f"{path}: no '{missing[0]}' (not the metrics.json of an adapt run)")
+    if not isinstance(m["queries"], dict) or not m["queries"]:
+        raise DataError(f"{path}: 'queries' holds no query traversal's results")
+    for qname, q in m["queries"].items():
+        if not isinstance(q, dict) or "queries" not in q or not any(k.startswith("R@") for k in q):
+            raise DataError(f"{path}: queries.{qname} has no Recall@K values")
+    return m
+
+
 def recall_rows(run_dirs: list[Path]) -> pd.DataFrame:
     """One row per (run, query traversal) from each run's metrics.json."""
     rows = []
     for run_dir in run_dirs:
-        m = read_json(Path(run_dir) / "metrics.json")
+        m = _run_metrics(Path(run_dir))
         for qname, q in m["queries"].items():
             recalls = {k: v for k, v in q.items() if k.startswith("R@")}
             rows.append(

@@ -25,7 +25,7 @@ import torch
 from adapt import build
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
-from adapt.evaluation.run import evaluate_and_save
+from adapt.evaluation.run import evaluate_and_save, require_output_dirs
 from adapt.models.vpr import VPRModel
 from adapt.runs import prepare_run_dir, read_json, seed_everything
 from adapt.training import distributed
@@ -105,6 +105,7 @@ def start_process(cfg: Config):
 
 
 def fit(cfg: Config, argv: list[str] | None = None) -> Path:
+    require_output_dirs(cfg)
     device, world = start_process(cfg)
     route = build.build_route(cfg.data)
     database, queries = build.select_traversals(route, cfg.data, cfg.eval.split)

@@ -163,9 +163,9 @@ def load_object_npy(path: str | os.PathLike):
             shape, fortran, dtype = read_header(f)
             if dtype != object:
                 f.seek(0)
-                return np.load(f, allow_pickle=False)
-            payload = f.read()
-        obj = _RestrictedUnpickler(io.BytesIO(payload)).load()
+                obj = np.load(f, allow_pickle=False)
+            else:
+                obj = _RestrictedUnpickler(io.BytesIO(f.read())).load()
     except (pickle.UnpicklingError, ValueError, EOFError, OSError) as e:
         raise DataError(f"{path}: not a safe ground-truth .npy ({e})") from None
     _check_contents(obj, path)

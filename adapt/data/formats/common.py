@@ -72,14 +72,25 @@ def read_vprbench_gt(path: Path, n_query: int, n_db: int) -> list[np.ndarray]:
     end are errors, since they mean the file belongs to another dataset.
     """
     raw = load_object_npy(path)
+    if (isinstance(raw, np.ndarray) and raw.ndim == 0) or not isinstance(raw, (np.ndarray, list, tuple)):
+        raise DataError(f"{path}: expected rows of (query index, [database indices]), got a single {type(raw).__name__}")
+    if len(raw) == 0:
+        raise DataError(f"{path}: no ground-truth rows")
     rows: list[np.ndarray] = [np.empty(0, dtype=np.int64) for _ in range(n_query)]
+    seen: set[int] = set()
     total = past_end = 0
     for entry in raw:
-        if len(entry) != 2:
+        if np.ndim(entry) == 0 or len(entry) != 2 or np.ndim(entry[0]) != 0:
             raise DataError(f"{path}: expected rows of (query index, [database indices]), got {entry!r}")
-        q, dbs = int(entry[0]), np.asarray(list(np.ravel(entry[1])), dtype=np.int64)
+        try:
+            q, dbs = int(entry[0]), np.asarray(list(np.ravel(entry[1])), dtype=np.int64)
+        except OverflowError:
+            raise DataError(f"{path}: an index of the row for query {entry[0]} does not fit in 64 bits") from None
         if not 0 <= q < n_query:
             raise DataError(f"{path}: query index {q} outside the query traversal (0..{n_query - 1})")
+        if q in seen:
+            raise DataError(f"{path}: query index {q} has more than one row")
+        seen.add(q)
         if (dbs < 0).any():
             raise DataError(f"{path}: negative database index for query {q}")
         total += len(dbs)

@@ -8,6 +8,7 @@ leaves a truncated JPEG or CSV that a loader would trust.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 from collections.abc import Sequence
@@ -22,7 +23,7 @@ from adapt.data.synth.render import render_frame, scene
 from adapt.data.synth.scene import FPS
 from adapt.data.synth.world import build_world
 from adapt.errors import ConfigError, DataError
-from adapt.utils.io import atomic_path, atomic_write_json, atomic_write_text
+from adapt.utils.io import atomic_path, atomic_write_json, atomic_write_text, read_json_object
 
 SOURCE = "adapt synth"
 JPEG_QUALITY = 90
@@ -97,6 +98,64 @@ def render_route(
         "fps": int(FPS), "frame_spacing_m": world.params.frame_spacing_m, "world": world.describe(),
     })
     return dirs
+
+
+def _written_by_synth(folder: Path) -> bool:
+    """A traversal folder (not a link) whose meta.json names ``adapt synth`` as its source."""
+    if folder.is_symlink() or (folder / "frames").is_symlink():
+        return False
+    try:
+        return read_json_object(folder / "meta.json").get("source") == SOURCE
+    except DataError:
+        return False
+
+
+def _remove_synth_traversal(folder: Path) -> None:
+    """Delete what ``write_traversals`` writes in ``folder``, nothing else; the folders go
+    only when that leaves them empty."""
+    frames = folder / "frames"
+    if frames.is_dir():
+        for f in frames.iterdir():
+            if _FRAME_RE.match(f.name) and f.is_file():
+                f.unlink()
+    for name in ("poses.csv", "meta.json"):
+        (folder / name).unlink(missing_ok=True)
+    for d in (frames, folder):
+        with contextlib.suppress(OSError):  # something else is in it: it stays
+            d.rmdir()
+
+
+def claim_world_dir(out_dir, seed: int, frames: int, traversals: Sequence[str], image_size: tuple[int, int], overwrite: bool = False) -> None:
+    """Make ``out_dir`` ready for ``render_route``, never mixing two worlds in one folder.
+
+    An absent or empty folder, or one holding exactly the world these arguments render
+    (rendering it again writes the same bytes), is used as it is. Any other content is
+    refused unless ``overwrite``, which removes only what ``adapt synth`` wrote there (its
+    world.json and traversal folders) and refuses, before deleting anything, when a traversal
+    folder it did not write would stay beside the new world."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} is a file, not a folder")
+    entries = sorted(out.iterdir()) if out.is_dir() else []
+    if not entries:
+        return
+    try:
+        info = read_json_object(out / "world.json")
+    except DataError:
+        info = {}
+    wanted = {"source": SOURCE, "seed": seed, "frames": frames, "traversals": list(traversals), "image_size": list(image_size)}
+    if all(info.get(k) == v for k, v in wanted.items()) and all(e.name == "world.json" or e.name in traversals for e in entries):
+        return
+    listed = ", ".join(e.name for e in entries[:5]) + (", ..." if len(entries) > 5 else "")
+    if not overwrite:
+        raise ConfigError(f"--out: {out} is not empty ({listed}) and does not hold this world; give --overwrite to replace what adapt synth wrote there, or choose an empty folder")
+    foreign = [e for e in entries if (e / "frames").is_dir() and not _written_by_synth(e)]
+    if foreign:
+        raise ConfigError(f"--out: {foreign[0]} holds frames adapt synth did not write; --overwrite would leave them in the new world: move them, or choose an empty folder")
+    for e in entries:
+        if e.is_dir() and _written_by_synth(e):
+            _remove_synth_traversal(e)
+    (out / "world.json").unlink(missing_ok=True)
 
 
 def montage_tile(path: Path) -> Image.Image:

@@ -2,7 +2,9 @@
 
 Timestamps are the frames' presentation times. A packet the decoder rejects is skipped and
 counted; a file that ends early (an interrupted recording) keeps the frames before the break,
-and the shortfall against the container's frame count is reported.
+and the shortfall against the container's frame count is reported. That holds for mkv and
+for mp4 written with its index first (faststart); an mp4 whose index (moov atom) is at the
+end, the default of most recorders, is unreadable once truncated.
 """
 
 from __future__ import annotations
@@ -17,14 +19,25 @@ from adapt.errors import DataError
 from adapt.routes.sources.base import ImageItem, Source
 
 
+# an mp4/mov index (moov atom) written at the end is lost with the end of the file
+_INDEX_AT_END = (".mp4", ".mov", ".m4v", ".3gp")
+
+
+def _truncation_hint(path: Path) -> str:
+    if path.suffix.lower() not in _INDEX_AT_END:
+        return ""
+    return ("; if the recording was cut short: an mp4 whose index (moov atom) is at the end is unreadable once "
+            "truncated (mkv and faststart mp4 keep the frames before the break)")
+
+
 def _open(path: Path):
     try:
         container = av.open(str(path))
     except (av.error.FFmpegError, OSError) as e:
-        raise DataError(f"cannot read video {path}: {e.strerror or e}") from None
+        raise DataError(f"cannot read video {path}: {e.strerror or e}{_truncation_hint(path)}") from None
     if not container.streams.video:
         container.close()
-        raise DataError(f"{path} has no video stream")
+        raise DataError(f"{path} has no video stream{_truncation_hint(path)}")
     return container
 
 
