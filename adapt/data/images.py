@@ -63,8 +63,8 @@ def load_rgb(path: Path, size: tuple[int, int] | None = None, crop_ratio: float 
                 im.draft("RGB", cover_size(im.size, size, crop_ratio))
             im = im.convert("RGB")
             im.load()
-    except Image.DecompressionBombError:
-        raise BadImageError(path, f"more pixels than PIL's decompression-bomb limit of {Image.MAX_IMAGE_PIXELS} (PIL.Image.MAX_IMAGE_PIXELS)") from None
+    except Image.DecompressionBombError as e:
+        raise BadImageError(path, f"{e} (PIL's decompression-bomb guard; the limit is set by PIL.Image.MAX_IMAGE_PIXELS = {Image.MAX_IMAGE_PIXELS})") from None
     except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
         raise BadImageError(path, str(e) or type(e).__name__) from None
     if size is None:

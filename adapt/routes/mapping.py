@@ -19,6 +19,7 @@ import faiss
 import numpy as np
 import pandas as pd
 
+from adapt.data.formats.common import read_csv_table
 from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.run import eval_options
@@ -26,6 +27,7 @@ from adapt.evaluation.search import build_index
 from adapt.routes.dataset import read_traversal
 from adapt.routes.model import load_adapted
 from adapt.routes.store import RouteStore
+from adapt.utils.io import first_line, read_json_object
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +47,7 @@ def build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
     cfg, model, sha = load_adapted(store)
     fingerprint = store.meta(traversal).get("fingerprint")
     if (out / "map.json").is_file():
-        old = json.loads((out / "map.json").read_text())
+        old = read_json_object(out / "map.json")
         if old.get("checkpoint_sha1") == sha and old.get("traversal_fingerprint") == fingerprint:
             return out, False
     trav = read_traversal(folder)
@@ -97,14 +99,17 @@ def load_map(store: RouteStore, traversal: str | None, checkpoint_sha1: str) -> 
     folder = store.maps_dir / traversal
     if traversal not in names:
         raise DataError(f"route '{store.name}' has no map of '{traversal}'; build it with `adapt route map {store.name} --traversal {traversal}`")
-    info = json.loads((folder / "map.json").read_text())
+    info = read_json_object(folder / "map.json")
     if info.get("checkpoint_sha1") != checkpoint_sha1:
         raise DataError(
             f"map '{traversal}' of route '{store.name}' is stale: built with checkpoint {str(info.get('checkpoint_sha1'))[:12]}, "
             f"the route's model is {checkpoint_sha1[:12]}; rebuild it with `adapt route map {store.name} --traversal {traversal}`"
         )
-    frames = pd.read_csv(folder / "frames.csv")
-    index = faiss.read_index(str(folder / "index.faiss"))
+    frames = read_csv_table(folder / "frames.csv", ("id", "frame", "t", "x", "y"))
+    try:
+        index = faiss.read_index(str(folder / "index.faiss"))
+    except RuntimeError as e:
+        raise DataError(f"{folder / 'index.faiss'}: unreadable FAISS index ({first_line(e)}); rebuild it with `adapt route map {store.name} --traversal {traversal}`") from None
     if index.ntotal != len(frames):
         raise DataError(f"{folder}: index.faiss has {index.ntotal} entries, frames.csv {len(frames)} rows")
     return Map(traversal, index, frames, info)
