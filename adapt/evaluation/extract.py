@@ -21,7 +21,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from adapt.data.images import FrameDataset
+from adapt.data.images import FrameDataset, load_rgb
+from adapt.errors import BadImageError
 from adapt.utils.device import autocast
 from adapt.utils.io import atomic_path
 
@@ -186,14 +187,20 @@ def extract_descriptors(
             return cached
     model.eval().to(opts.device)
     forward = inference_forward(model, opts.device, opts.precision, opts.compile, fingerprint)
+    # workers flag a bad frame instead of raising: a worker's exception reaches this process
+    # as a RuntimeError carrying the worker's traceback, not as the one-line BadImageError
     loader = torch.utils.data.DataLoader(
-        FrameDataset(frames, opts.size, skip_bad=opts.skip_bad, crop_ratio=opts.crop_ratio),
+        FrameDataset(frames, opts.size, skip_bad=True, crop_ratio=opts.crop_ratio),
         batch_size=opts.batch_size,
         num_workers=opts.num_workers,
         pin_memory=opts.device.type == "cuda",
     )
     chunks, oks = [], []
-    for images, _, ok in tqdm(loader, desc=desc, unit="batch", leave=False):
+    for images, index, ok in tqdm(loader, desc=desc, unit="batch", leave=False):
+        if not opts.skip_bad and not ok.all():
+            bad = frames[int(index[~ok][0])]
+            load_rgb(bad, opts.size, opts.crop_ratio)  # raises, naming the file and why
+            raise BadImageError(bad, "undecodable in the loader, decodable on a second read (changed while read?)")
         n = len(images)
         if opts.compile and n < opts.batch_size:
             # the compiled graph has one static batch shape: pad the last batch, not recompile

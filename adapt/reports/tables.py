@@ -26,7 +26,7 @@ def _run_metrics(run_dir: Path) -> dict:
     if not run_dir.is_dir():
         raise DataError(f"{run_dir}: run directory not found")
     path = run_dir / "metrics.json"
-    if not path.is_file():
+    if not path.exists():
         hint = "an unfinished run (training or evaluation did not complete)" if (run_dir / "config.yaml").is_file() else "not a run directory"
         raise DataError(f"{path}: missing; {run_dir} is {hint}")
     m = read_json_object(path)

@@ -63,7 +63,7 @@ def _why_unreadable(file: Path, label: str) -> str:
     try:
         load_rgb(file)
     except BadImageError as e:
-        return f"{label}: {e}"
+        return str(e) if label == str(file) else f"{label}: {e}"
     return label
 
 

@@ -171,10 +171,11 @@ def test_bad_ground_truth(case, tmp_path, capsys):
 
 # ---- images ------------------------------------------------------------------------------
 
-def test_decompression_bomb_in_eval(route, tmp_path, capsys, eval_args):
+@pytest.mark.parametrize("workers", [0, 1])
+def test_decompression_bomb_in_eval(workers, route, tmp_path, capsys, eval_args):
     bomb = route / "day" / "frames" / "000003.jpg"
     bomb.write_bytes(BOMB)
-    line = fails(capsys, [bomb, "MAX_IMAGE_PIXELS"], "eval", *eval_args)
+    line = fails(capsys, [bomb, "MAX_IMAGE_PIXELS"], "eval", *eval_args, f"eval.num_workers={workers}")
     assert "decompression bomb" in line
 
 
@@ -448,15 +449,15 @@ def test_truncated_video(tmp_path, capsys):
 def test_subprocess_one_line_exit_2(route, tmp_path, eval_args):
     """``python -m adapt``: the whole stderr of a failing command is one line, exit 2."""
     (route / "night" / "poses.csv").write_bytes(b"")
-    (tmp_path / "empty.pth").write_bytes(b"")
-    (tmp_path / "bomb.png").write_bytes(BOMB)
+    (tmp_path / "bombs").mkdir()
+    (tmp_path / "bombs" / "000000.png").write_bytes(BOMB)
     (tmp_path / "FILE").write_text("x")
     cases = [
         (["report", tmp_path / "absent", "--out", tmp_path / "t"], tmp_path / "absent"),
         (["synth", "--frames", "0", "--out", tmp_path / "w"], "--frames"),
         (["synth", "--out", tmp_path / "FILE"], tmp_path / "FILE"),
         (["data", "show", *eval_args], route / "night" / "poses.csv"),
-        (["route", "ingest", tmp_path / "bomb.png", "--route", "r", "--root", tmp_path / "routes"], tmp_path / "bomb.png"),
+        (["route", "ingest", tmp_path / "bombs", "--route", "r", "--root", tmp_path / "routes"], tmp_path / "bombs" / "000000.png"),
     ]
     for argv, name in cases:
         p = run_cli(*argv, cwd=tmp_path)
