@@ -27,6 +27,7 @@ from adapt.routes.model import off_the_shelf
 from adapt.training.checkpoint import RESUME_KEYS, save_checkpoint
 from adapt.utils.io import atomic_path
 from tests.conftest import TINY_MODEL, place_image, write_generic_traversal, write_image
+from tests.training.conftest import train_args
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -284,8 +285,8 @@ def _checkpoint(case: str, cfg, marker: Path):
 
 
 @pytest.mark.parametrize("case", ["empty", "folder", "payload", "garbage", "no_rng", "rng_incomplete", "no_student", "a_list"])
-def test_bad_last_checkpoint_fails_before_training(case, route, tmp_path, capsys, eval_args):
-    args = [*eval_args, "name=run", "train.regime=head", "train.epochs=1"]
+def test_bad_last_checkpoint_fails_before_training(case, train_route, tmp_path, capsys, tiny_weights):
+    args = [*train_args(train_route, tmp_path / "runs", "run", "train.regime=head", "head.name=salad"), f"model.weights={tiny_weights}"]
     cfg = load_config(None, args)
     last = tmp_path / "runs" / "run" / "checkpoints" / "last.pt"
     last.parent.mkdir(parents=True)
