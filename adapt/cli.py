@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from adapt.errors import AdaptError, ConfigError
+from adapt.utils.io import no_space_message, out_of_space
 
 SYNTH_TRAVERSALS = "day,day_offset,night"  # the demo target world's traversals
 
@@ -109,14 +110,22 @@ def cmd_pretrain(args) -> int:
 
 def cmd_synth(args) -> int:
     from adapt.data.synth import montage, render_route
+    from adapt.data.synth.export import claim_world_dir
 
+    _check_synth_args(args)
     if args.what == "corpus":
         return _synth_corpus(args)
     if args.seeds is not None:
         raise ConfigError("--seeds is for 'adapt synth corpus'; one world takes --seed")
+    if args.seed < 0:
+        raise ConfigError(f"--seed: must be >= 0, got {args.seed}")
     traversals = tuple(t.strip() for t in args.traversals.split(",") if t.strip())
-    size = (args.size or 224, args.size or 224)
-    render_route(args.out, seed=args.seed, frames=args.frames or 300, traversals=traversals, image_size=size)
+    if not traversals:
+        raise ConfigError(f"--traversals: no traversal named in '{args.traversals}' (e.g. {SYNTH_TRAVERSALS})")
+    frames = 300 if args.frames is None else args.frames
+    size = (224, 224) if args.size is None else (args.size, args.size)
+    claim_world_dir(args.out, args.seed, frames, traversals, size, overwrite=args.overwrite)
+    render_route(args.out, seed=args.seed, frames=frames, traversals=traversals, image_size=size)
     if args.montage:
         montage(args.out, args.montage)
         print(f"montage in {args.montage}")
@@ -124,11 +133,23 @@ def cmd_synth(args) -> int:
     return 0
 
 
+def _check_synth_args(args) -> None:
+    """What both world and corpus take: a folder to write, and sizes that render something."""
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ConfigError(f"--out: {args.out} is a file, not a folder")
+    if args.frames is not None and args.frames < 2:
+        raise ConfigError(f"--frames: a traversal needs at least 2 frames, got {args.frames}")
+    if args.size is not None and args.size < 8:
+        raise ConfigError(f"--size: frames must be at least 8 pixels square, got {args.size}")
+
+
 def _synth_corpus(args) -> int:
     from adapt.data.synth.corpus import corpus_montage, parse_seeds, render_corpus
 
     if args.seed != 0 or args.traversals != SYNTH_TRAVERSALS:
         raise ConfigError("'adapt synth corpus' draws each route's world and conditions from --seeds; drop --seed/--traversals")
+    if args.overwrite:
+        raise ConfigError("--overwrite is for one world; 'adapt synth corpus' replaces only the route folders it wrote itself")
     seeds = parse_seeds(args.seeds if args.seeds is not None else "1000-1199")
     size = args.size or 224
     dirs = render_corpus(args.out, seeds, frames_per_route=args.frames or 120, image_size=(size, size))
@@ -253,6 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--traversals", default=SYNTH_TRAVERSALS, help="comma-separated presets (world only)")
     p.add_argument("--size", type=int, default=None, help="square frame size in pixels (default 224, as the demo's world: a corpus rendered smaller differs from its downsampled frames)")
     p.add_argument("--montage", default="", help="also write a montage PNG (world: the same places; corpus: one frame per traversal)")
+    p.add_argument("--overwrite", action="store_true", help="world only: replace the world adapt synth wrote in a non-empty --out (its other files stay)")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("report", help="Recall@K table (markdown + CSV) from run directories")
@@ -287,6 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def one_line(message: str) -> str:
+    """A message on one line: a reason quoted from a library may span several."""
+    return "; ".join(line.strip() for line in message.splitlines() if line.strip()) or "unknown error"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
@@ -305,7 +332,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except AdaptError as e:
-        print(f"adapt: error: {e}", file=sys.stderr)
+        print(f"adapt: error: {one_line(str(e))}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        # a full disk outside an atomic write (a frame, a log line) is the user's to fix too
+        if not out_of_space(e):
+            raise
+        print(f"adapt: error: {no_space_message(e.filename or '?')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("adapt: interrupted", file=sys.stderr)

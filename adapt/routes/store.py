@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import os
 import re
 import tempfile
@@ -28,6 +27,7 @@ from typing import Iterator
 
 from adapt.errors import DataError
 from adapt.utils.confine import check_name, confined, remove_tree
+from adapt.utils.io import read_json_object
 from adapt.utils.lock import exclusive
 
 DEFAULT_ROOT = "routes"
@@ -47,10 +47,7 @@ def sha1_file(path: Path) -> str:
 
 
 def read_meta(folder: Path) -> dict:
-    try:
-        return json.loads((folder / "meta.json").read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise DataError(f"{folder / 'meta.json'}: unreadable ({e})") from None
+    return read_json_object(folder / "meta.json")
 
 
 @dataclass(frozen=True)

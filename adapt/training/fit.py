@@ -26,11 +26,11 @@ import torch
 from adapt import build
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
-from adapt.evaluation.run import evaluate_and_save
+from adapt.evaluation.run import evaluate_and_save, require_output_dirs
 from adapt.models.vpr import VPRModel
 from adapt.runs import prepare_run_dir, read_json, seed_everything
 from adapt.training import distributed
-from adapt.training.checkpoint import load_checkpoint
+from adapt.training.checkpoint import RESUME_KEYS, load_checkpoint
 from adapt.training.data import TrainFrames
 from adapt.training.loop import Stage, StageRunner
 from adapt.training.model import Teacher
@@ -109,6 +109,7 @@ def start_process(cfg: Config):
 def fit(cfg: Config, argv: list[str] | None = None) -> Path:
     """Train and evaluate ``cfg`` in ``<out_dir>/<name>/``, holding the run dir's lock (the
     main rank) for the whole run."""
+    require_output_dirs(cfg)
     device, world = start_process(cfg)
     run_dir = Path(cfg.out_dir) / cfg.name
     with exclusive(run_dir) if world.main else contextlib.nullcontext():
@@ -192,9 +193,9 @@ def step_counts(stages: list[Stage], planner) -> dict[str, int]:
 
 def resume_state(path: Path, cfg: Config, command: str = "train") -> dict | None:
     """The checkpoint to continue from, if the run dir has one for this very config."""
-    if not path.is_file():
+    if not path.exists():
         return None
-    state = load_checkpoint(path)
+    state = load_checkpoint(path, RESUME_KEYS)
     if state.get("config") != to_yaml(cfg):
         raise ConfigError(
             f"{path} belongs to a different config; resume with `adapt {command} --resume {path.parent.parent}` "
