@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -19,6 +18,7 @@ import faiss
 import numpy as np
 import pandas as pd
 
+from adapt.data.formats.common import read_csv_table
 from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.run import eval_options
@@ -26,6 +26,8 @@ from adapt.evaluation.search import build_index
 from adapt.routes.dataset import read_traversal
 from adapt.routes.model import load_adapted
 from adapt.routes.store import RouteStore
+from adapt.utils.confine import check_name
+from adapt.utils.io import first_line, read_json_object
 
 log = logging.getLogger(__name__)
 
@@ -40,12 +42,18 @@ class Map:
 
 def build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
     """Write ``maps/<traversal>/``; returns (its folder, whether it was (re)built now)."""
-    folder = store.require().traversal_dir(traversal)
+    check_name(traversal, "--traversal")
+    with store.require().writer():
+        return _build_map(store, traversal)
+
+
+def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
+    folder = store.traversal_dir(traversal)
     out = store.maps_dir / traversal
     cfg, model, sha = load_adapted(store)
     fingerprint = store.meta(traversal).get("fingerprint")
     if (out / "map.json").is_file():
-        old = json.loads((out / "map.json").read_text())
+        old = read_json_object(out / "map.json")
         if old.get("checkpoint_sha1") == sha and old.get("traversal_fingerprint") == fingerprint:
             return out, False
     trav = read_traversal(folder)
@@ -78,7 +86,7 @@ def build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
         (staged / "map.json").write_text(json.dumps(info, indent=2) + "\n")
         store.publish(staged, out, replace=True)
     finally:
-        shutil.rmtree(staged, ignore_errors=True)
+        store.discard(staged)
     return out, True
 
 
@@ -97,14 +105,17 @@ def load_map(store: RouteStore, traversal: str | None, checkpoint_sha1: str) -> 
     folder = store.maps_dir / traversal
     if traversal not in names:
         raise DataError(f"route '{store.name}' has no map of '{traversal}'; build it with `adapt route map {store.name} --traversal {traversal}`")
-    info = json.loads((folder / "map.json").read_text())
+    info = read_json_object(folder / "map.json")
     if info.get("checkpoint_sha1") != checkpoint_sha1:
         raise DataError(
             f"map '{traversal}' of route '{store.name}' is stale: built with checkpoint {str(info.get('checkpoint_sha1'))[:12]}, "
             f"the route's model is {checkpoint_sha1[:12]}; rebuild it with `adapt route map {store.name} --traversal {traversal}`"
         )
-    frames = pd.read_csv(folder / "frames.csv")
-    index = faiss.read_index(str(folder / "index.faiss"))
+    frames = read_csv_table(folder / "frames.csv", ("id", "frame", "t", "x", "y"))
+    try:
+        index = faiss.read_index(str(folder / "index.faiss"))
+    except RuntimeError as e:
+        raise DataError(f"{folder / 'index.faiss'}: unreadable FAISS index ({first_line(e)}); rebuild it with `adapt route map {store.name} --traversal {traversal}`") from None
     if index.ntotal != len(frames):
         raise DataError(f"{folder}: index.faiss has {index.ntotal} entries, frames.csv {len(frames)} rows")
     return Map(traversal, index, frames, info)
