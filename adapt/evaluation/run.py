@@ -101,6 +101,7 @@ def evaluate_and_save(
 
 def run_eval(cfg: Config, argv: list[str] | None = None) -> tuple[Path, EvalResult]:
     run_dir = Path(cfg.out_dir) / cfg.name
+    require_output_dirs(cfg)  # before the lock creates the run dir inside out_dir
     with exclusive(run_dir):
         if (run_dir / "checkpoints").exists():
             raise ConfigError(f"name={cfg.name}: {run_dir} holds a training run (checkpoints/) that eval would overwrite; choose another name=")
@@ -108,7 +109,6 @@ def run_eval(cfg: Config, argv: list[str] | None = None) -> tuple[Path, EvalResu
         route = build_route(cfg.data)
         database, queries = select_traversals(route, cfg.data, cfg.eval.split)
         eval_options(cfg)  # bad eval settings fail before the model is built
-        require_output_dirs(cfg)
         model, weights = build_model(cfg)
         prepare_run_dir(cfg, argv)
         return run_dir, evaluate_and_save(cfg, model, route, database, queries, run_dir, weights)

@@ -68,7 +68,8 @@ def pretrain_check(grids: dict[str, Grid]) -> list[str]:
                 continue
             bar = PRETRAIN_BAR.get(q)
             met = "-" if bar is None or key != T else ("yes" if m["delta"] >= bar else "no")
-            lines.append(f"| {world} | {q} | {m['r1_a']:.3f} | {m['r1_b']:.3f} | {m['delta']:+.3f} ± {m['std']:.3f} | {m['p']:.3g} | "
+            std = "" if m["std"] != m["std"] else f" ± {m['std']:.3f}"  # one seed: no spread to state
+            lines.append(f"| {world} | {q} | {m['r1_a']:.3f} | {m['r1_b']:.3f} | {m['delta']:+.3f}{std} | {m['p']:.3g} | "
                          f"{'-' if bar is None else f'+{bar:.2f}'} | {met} |")
     return lines
 

@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 from typing import Iterator
 
-from adapt.errors import AdaptError
+from adapt.errors import AdaptError, DataError
 
 LOCK_NAME = ".lock"
 
@@ -50,7 +50,10 @@ def exclusive(folder: str | os.PathLike) -> Iterator[Path]:
     command that failed before writing leaves nothing behind."""
     folder = Path(folder)
     created = [p for p in [folder, *folder.parents] if not p.exists()]
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise DataError(f"{folder}: cannot create the folder ({e.strerror or e})") from None
     path = folder.resolve() / LOCK_NAME
     key = str(path)
     outer = _held.get(key)

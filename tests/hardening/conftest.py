@@ -16,10 +16,14 @@ HOLD = "import sys\nfrom adapt.utils.lock import exclusive\nwith exclusive(sys.a
 
 
 def tree_of(root) -> dict[str, tuple[int, int]]:
-    """Every path under ``root`` with its size and mtime: what a command wrote or deleted."""
+    """Every path under ``root``, files with their size and mtime: what a command wrote or
+    deleted. A folder's own mtime is left out: the up-front writability probe creates and
+    removes a temp file in the out dir, which changes nothing in it."""
     out = {}
     for dirpath, dirs, files in os.walk(root):
-        for n in dirs + files:
+        for n in dirs:
+            out[os.path.relpath(os.path.join(dirpath, n), root)] = (-1, -1)
+        for n in files:
             p = os.path.join(dirpath, n)
             st = os.lstat(p)
             out[os.path.relpath(p, root)] = (st.st_size, st.st_mtime_ns)

@@ -56,7 +56,9 @@ def fails(capsys, names, *argv) -> str:
 
 
 def run_cli(*argv, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    # no progress bars: a bar the error interrupts stays on a pipe's stderr as its own line,
+    # while the rule under test is about the error line
+    env = {**os.environ, "PYTHONPATH": str(REPO), "TQDM_DISABLE": "1"}
     return subprocess.run([sys.executable, "-m", "adapt", *map(str, argv)], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
 
 

@@ -53,9 +53,10 @@ CASES = {
 @pytest.mark.parametrize("command", list(CASES))
 def test_a_held_lock_stops_every_writer_at_once(route, hold, capsys, command):
     folder, argv = CASES[command]
+    args = argv(route)  # the grid case writes its grid file here, before the snapshot
     with hold(route / folder) as holder:
         before = tree_of(route)
-        assert main(argv(route)) == 2
+        assert main(args) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and f"PID {holder.pid}" in err[0] and str(route / folder) in err[0]
         assert tree_of(route) == before

@@ -48,7 +48,8 @@ def test_refused_rerun_changes_nothing_and_the_run_still_resumes(train_route, tm
     before = _files(run_dir)
     capsys.readouterr()
     assert main(["train", *args, "train.lr=0.001"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    # the random-init banner of model.weights=none comes first; the refusal is one line
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if line.startswith("adapt: error")]
     assert len(err) == 1 and "belongs to a different config" in err[0]
     assert _files(run_dir) == before
     # what a kill mid-write leaves, cleared when the same run starts again
