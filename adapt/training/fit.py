@@ -106,13 +106,20 @@ def start_process(cfg: Config):
     return device, world
 
 
-def fit(cfg: Config, argv: list[str] | None = None) -> Path:
-    """Train and evaluate ``cfg`` in ``<out_dir>/<name>/``, holding the run dir's lock (the
-    main rank) for the whole run."""
+@contextlib.contextmanager
+def locked_run_dir(cfg: Config, world):
+    """``<out_dir>/<name>``, checked writable, its lock held by the main rank for the block:
+    one writer per run dir for every training command."""
     require_output_dirs(cfg)
-    device, world = start_process(cfg)
     run_dir = Path(cfg.out_dir) / cfg.name
     with exclusive(run_dir) if world.main else contextlib.nullcontext():
+        yield run_dir
+
+
+def fit(cfg: Config, argv: list[str] | None = None) -> Path:
+    """Train and evaluate ``cfg`` in ``<out_dir>/<name>/`` under the run dir's lock."""
+    device, world = start_process(cfg)
+    with locked_run_dir(cfg, world) as run_dir:
         _fit(cfg, argv, device, world, run_dir)
     return run_dir
 

@@ -13,7 +13,6 @@ command again).
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import logging
@@ -29,11 +28,10 @@ from adapt.models.weights import save_backbone
 from adapt.reports.pretrain import MONITOR_PNG, final_recalls, read_monitor, write_model_card, write_report
 from adapt.runs import prepare_run_dir, read_json
 from adapt.training import distributed
-from adapt.training.fit import check_training, resume_state, stages_for, start_process
+from adapt.training.fit import check_training, locked_run_dir, resume_state, stages_for, start_process
 from adapt.training.loop import StageRunner
 from adapt.training.model import Teacher
 from adapt.utils.io import atomic_write_json
-from adapt.utils.lock import exclusive
 
 log = logging.getLogger(__name__)
 
@@ -97,8 +95,7 @@ def _record_session(run_dir: Path, argv: list[str] | None, corpus: dict, validat
 def pretrain(cfg: Config, argv: list[str] | None = None) -> Path:
     check_pretrain(cfg)
     device, world = start_process(cfg)
-    run_dir = Path(cfg.out_dir) / cfg.name
-    with exclusive(run_dir) if world.main else contextlib.nullcontext():
+    with locked_run_dir(cfg, world) as run_dir:
         _pretrain(cfg, argv, device, world, run_dir)
     return run_dir
 
