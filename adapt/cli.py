@@ -314,6 +314,16 @@ def one_line(message: str) -> str:
     return "; ".join(line.strip() for line in message.splitlines() if line.strip()) or "unknown error"
 
 
+def _fail(message: str) -> None:
+    """The error on a line of its own: a progress bar that the error cut short would otherwise
+    keep the line, and the message would trail after it."""
+    from tqdm import tqdm
+
+    for bar in list(getattr(tqdm, "_instances", ())):
+        bar.close()
+    print(message, file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
@@ -332,14 +342,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except AdaptError as e:
-        print(f"adapt: error: {one_line(str(e))}", file=sys.stderr)
+        _fail(f"adapt: error: {one_line(str(e))}")
         return 2
     except OSError as e:
         # a full disk outside an atomic write (a frame, a log line) is the user's to fix too
         if not out_of_space(e):
             raise
-        print(f"adapt: error: {no_space_message(e.filename or '?')}", file=sys.stderr)
+        _fail(f"adapt: error: {no_space_message(e.filename or '?')}")
         return 2
     except KeyboardInterrupt:
-        print("adapt: interrupted", file=sys.stderr)
+        _fail("adapt: interrupted")
         return 130

@@ -21,9 +21,20 @@ from typing import Any, Literal
 
 import yaml
 
-from adapt.config_rules import at_least, between, each, either, nonempty, ordered, positive, rule, sums_to_one, validate
+from adapt.config_rules import (
+    at_least,
+    between,
+    each,
+    either,
+    folder_name,
+    nonempty,
+    ordered,
+    positive,
+    rule,
+    sums_to_one,
+    validate,
+)
 from adapt.errors import ConfigError
-from adapt.utils.confine import check_name
 
 # sane ceilings: beyond them a typo (depth=1000, epochs=1e20) would only exhaust memory or time
 MAX_DEPTH = 48
@@ -40,9 +51,9 @@ class DataConfig:
     # dataset folder; relative paths resolve from the working directory
     root: str = "data/synth"
     # traversal that serves as the map (database)
-    database: str = "day"
+    database: str = rule("day", folder_name())
     # traversals localised against the database (comma-separated on the command line)
-    queries: tuple[str, ...] = rule(("day_offset", "night"), nonempty())
+    queries: tuple[str, ...] = rule(("day_offset", "night"), nonempty(), each(folder_name()))
     # how traversals correspond: auto (radius when every traversal has positions, else index),
     # index (+-window frames), radius (within radius_m metres), gt (the dataset's ground truth)
     match: Literal["auto", "index", "radius", "gt"] = "auto"
@@ -177,7 +188,7 @@ class TrainConfig:
     # two_stage (backbone, then head) | joint (both, l_ret * InfoNCE + l_dist * distillation)
     regime: Literal["none", "backbone", "head", "two_stage", "joint"] = "none"
     # traversals trained on (their train blocks); empty means every traversal of the route
-    traversals: tuple[str, ...] = ()
+    traversals: tuple[str, ...] = rule((), each(folder_name()))
     # epochs of training (of the backbone stage in two_stage)
     epochs: int = rule(20, between(0, MAX_EPOCHS))
     # linear learning-rate warm-up epochs
@@ -312,7 +323,7 @@ class PretrainConfig:
     val_root: str = ""
     # its map traversal and the traversals localised against it, all frames of each
     val_database: str = "day"
-    val_queries: tuple[str, ...] = rule(("day_offset", "night"), nonempty())
+    val_queries: tuple[str, ...] = rule(("day_offset", "night"), nonempty(), each(folder_name()))
     # evaluate the current EMA teacher every N optimiser steps (also before the first step and
     # after the last); 0 monitors only before the first and after the last
     monitor_every: int = rule(250, at_least(0))
@@ -331,7 +342,7 @@ class PretrainConfig:
 @dataclass(frozen=True)
 class Config:
     # run name: results go to <out_dir>/<name>/
-    name: str = "run"
+    name: str = rule("run", folder_name())
     # folder that holds run directories
     out_dir: str = "runs"
     # global seed for python, numpy and torch
@@ -408,7 +419,6 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
     cfg = _build(Config, tree, "")
     validate(cfg)
     _check_consistent(cfg)
-    check_name(cfg.name, "name")  # <out_dir>/<name> is the run dir: one folder, never a path
     return cfg
 
 

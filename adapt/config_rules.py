@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from adapt.errors import ConfigError
+from adapt.utils.confine import NAME, NAME_MAX
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,14 @@ def ordered() -> Check:
 
 def sums_to_one() -> Check:
     return Check("fractions summing to 1", lambda v: abs(sum(v) - 1.0) <= 1e-6)
+
+
+def folder_name() -> Check:
+    """A traversal or run name becomes a folder under its root: one safe path component."""
+    return Check(
+        "one folder name of letters, digits, '.', '_' and '-' (starting with a letter or digit)",
+        lambda v: isinstance(v, str) and NAME.fullmatch(v) is not None and len(v) <= NAME_MAX,
+    )
 
 
 def _shown(value):

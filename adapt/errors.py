@@ -17,5 +17,9 @@ class BadImageError(DataError):
     """An image file that cannot be decoded."""
 
     def __init__(self, path, reason: str):
-        self.path = path
+        self.path, self.reason = path, reason
         super().__init__(f"cannot read image {path}: {reason}")
+
+    def __reduce__(self):
+        # pickled out of a DataLoader worker: rebuilt from both arguments, not the message
+        return type(self), (self.path, self.reason)

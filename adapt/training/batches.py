@@ -18,6 +18,7 @@ import torch
 from PIL import Image
 
 from adapt.data.images import load_rgb, normalize, to_unit
+from adapt.errors import AdaptError
 
 
 @dataclass(frozen=True)
@@ -110,7 +111,16 @@ class StepBatches(torch.utils.data.Dataset):
         return im
 
     def __getitem__(self, item: int) -> dict:
-        step = self.start + item
+        try:
+            return self._batch(self.start + item)
+        except AdaptError as e:
+            if torch.utils.data.get_worker_info() is None:
+                raise
+            # raised in a worker, it would reach the training process as a RuntimeError that
+            # carries the worker's traceback: hand it over instead, for the loop to raise
+            return {"step": self.start + item, "error": e}
+
+    def _batch(self, step: int) -> dict:
         seed = self.plan.step_seed(step)
         out: dict = {"step": step}
         g = torch.Generator().manual_seed(seed)

@@ -203,6 +203,8 @@ class StageRunner:
                 # a frozen backbone computes features, as at evaluation: no drop path
                 self.student.backbone.eval()
             for batch in loader:
+                if "error" in batch:  # a bad frame met in a worker (see StepBatches)
+                    raise batch["error"]
                 step = batch["step"]
                 it = epoch * steps + step
                 logged = self._step(stage, batch, optimizer, params, sched, it, epoch, cache)

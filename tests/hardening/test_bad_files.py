@@ -182,6 +182,18 @@ def test_decompression_bomb_in_eval(workers, route, tmp_path, capsys, eval_args)
     assert "decompression bomb" in line
 
 
+@pytest.mark.parametrize("workers", [0, 1])
+def test_decompression_bomb_in_training(workers, train_route, tmp_path, capsys, tiny_weights):
+    """Training reads its frames in DataLoader workers too: the bomb is named, not a worker traceback."""
+    frames = train_route / "day_offset" / "frames"
+    for f in frames.iterdir():  # every frame: the first that training reads is a bomb
+        f.write_bytes(BOMB)
+    args = [*train_args(train_route, tmp_path / "runs", "run", "train.regime=joint", f"train.num_workers={workers}"), f"model.weights={tiny_weights}"]
+    line = fails(capsys, [frames, "MAX_IMAGE_PIXELS"], "train", *args)
+    assert "decompression bomb" in line
+    assert not (tmp_path / "runs" / "run" / "model.pt").exists()
+
+
 def test_decompression_bomb_in_ingest(tmp_path, capsys):
     src = tmp_path / "src"
     src.mkdir()

@@ -59,6 +59,9 @@ def _commands(box, name):
         "train name=": ["train", *run],
         "eval name=": ["eval", *run],
         "pretrain name=": ["pretrain", *run],
+        "eval data.database=": ["eval", f"out_dir={out}", "data.root=" + box["root"], f"data.database={name}"],
+        "eval data.queries=": ["eval", f"out_dir={out}", "data.root=" + box["root"], f"data.queries={name}"],
+        "train train.traversals=": ["train", f"out_dir={out}", "data.root=" + box["root"], f"train.traversals={name}"],
     }
 
 
@@ -68,15 +71,21 @@ WHAT = {"ingest --route": "route name", "adapt NAME": "route name", "map NAME": 
         "eval --query": "--query", "eval --database": "--database"}
 
 
-@pytest.mark.parametrize("command", COMMANDS)
-@pytest.mark.parametrize("name", HOSTILE, ids=lambda n: repr(n)[:12])
+LISTS = {"eval data.queries=", "train train.traversals="}  # comma-separated items are stripped: ' space' is 'space'
+CASES = [(c, n) for n in HOSTILE for c in COMMANDS if not (c in LISTS and n.strip() != n)]
+
+
+@pytest.mark.parametrize("command, name", CASES, ids=[f"{c}-{n!r:.12}" for c, n in CASES])
 def test_hostile_names_exit_2_with_one_line_and_touch_nothing(box, tmp_path, capsys, command, name):
     name = box["abs"] if name == "ABS" else name
     before = tree_of(tmp_path)
     assert main(_commands(box, name)[command]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("adapt: error: ")
-    assert f"{WHAT.get(command, 'name')} {name!r}" in err[0]
+    if "=" in command:  # a config key: its rule names the key (an item of a list by its index)
+        assert command.split()[-1].rstrip("=") in err[0], err[0]
+    else:
+        assert f"{WHAT[command]} {name!r}" in err[0], err[0]
     assert tree_of(tmp_path) == before
     assert not os.path.lexists(tmp_path.parent / "escaped")
 

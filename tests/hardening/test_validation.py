@@ -31,12 +31,13 @@ FIELDS = list(constrained_fields())
 KEYS = [key for key, *_ in FIELDS]
 
 EDGE_INTS = [-(2**63), -(10**20), -2, -1, 0, 1, 2, 3, 14, 16, 47, 48, 49, 1000, 10**6, 10**6 + 1, 2**32, 10**20]
+HOSTILE_NAMES = ["", ".", "..", "../x", "/abs", "a/b", ".hidden", "-flag", "a" * 201]
 EDGE_FLOATS = [-math.inf, -1e300, -1.0, -1e-9, 0.0, 1e-9, 0.5, 1.0, 1.0000001, 2.0, 1e300, math.inf, math.nan]
 
 
 def scalars(tp):
-    if tp is str:
-        return st.text(alphabet="abz_", min_size=1, max_size=5)
+    if tp is str:  # the str fields with rules are folder names: paths and hidden names must fail
+        return st.one_of(st.sampled_from(HOSTILE_NAMES), st.text(alphabet="abz_./-", max_size=6))
     if tp is int:
         return st.one_of(st.sampled_from(EDGE_INTS), st.integers(), st.integers(-5, 300))
     return st.one_of(st.sampled_from(EDGE_FLOATS), st.floats(), st.floats(-2, 2))
@@ -62,8 +63,8 @@ def finite(value) -> bool:
 
 def spelled(value) -> str:
     """The command-line spelling: repr of floats (1e-05, nan, inf) goes through the float parser."""
-    if isinstance(value, tuple):
-        return "[" + ",".join(map(spelled, value)) + "]"
+    if isinstance(value, tuple):  # list items are YAML: quoted, so '' stays an empty name
+        return "[" + ",".join(f"'{v}'" if isinstance(v, str) else spelled(v) for v in value) + "]"
     return value if isinstance(value, str) else repr(value)
 
 
