@@ -9,8 +9,9 @@ export PIP_DISABLE_PIP_VERSION_CHECK := 1
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
-$(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -e .
+# demo, pretrain and study draw plots: the [plots] extra; test takes [dev], which holds every extra
+$(VENV)/.installed: pyproject.toml setup.py | $(BIN)/python
+	$(BIN)/pip install -e ".[plots]"
 	touch $@
 
 $(VENV)/.installed-dev: $(VENV)/.installed

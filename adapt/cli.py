@@ -9,13 +9,18 @@ import sys
 from pathlib import Path
 
 from adapt.errors import AdaptError, ConfigError
+from adapt.utils.extras import require_extra, version
 from adapt.utils.io import no_space_message, out_of_space
 
 SYNTH_TRAVERSALS = "day,day_offset,night"  # the demo target world's traversals
+PRESETS_HELP = (
+    "CONFIG and GRID may name a shipped preset instead of a file: corridor, datasets/corridor, "
+    "grids/demo ('adapt config show NAME' prints one; an unknown name lists them all)"
+)
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("config", nargs="?", help="YAML config (overrides of the defaults)")
+    p.add_argument("config", nargs="?", help="YAML config (overrides of the defaults), or a preset name, e.g. corridor")
     p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. data.window=2 eval.batch_size=16")
 
 
@@ -98,6 +103,7 @@ def cmd_pretrain(args) -> int:
             raise ConfigError("--resume RUN_DIR continues a run with its saved config; give no CONFIG or overrides")
         path = resume_config(Path(args.resume))
     cfg = load_config(path, overrides)
+    require_extra("plots", "adapt pretrain's monitor and loss plots")
     if args.report_only:
         run_dir = Path(args.resume) if args.resume else Path(cfg.out_dir) / cfg.name
         paths = report_only(cfg, run_dir, args.command_line)
@@ -181,6 +187,7 @@ def cmd_grid(args) -> int:
         return 0
     if args.dry_run or args.check:
         return _grid_checks(grid, select_cells(grid, args.only), dry_run=args.dry_run)
+    require_extra("plots", "adapt grid's Recall@K and loss plots")  # before hours of cells, not after
     command = shlex.join(["adapt", "grid", args.grid])
     outcomes = []
     if not args.report_only:
@@ -225,6 +232,7 @@ def _grid_checks(grid, cells, dry_run: bool) -> int:
 
 
 def cmd_inspect(args) -> int:
+    require_extra("viz", "adapt inspect")
     from adapt.visualization.record import inspect
 
     web_port = args.web_port if args.serve else None
@@ -233,8 +241,9 @@ def cmd_inspect(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="adapt", description=__doc__)
+    parser = argparse.ArgumentParser(prog="adapt", description=__doc__, epilog=PRESETS_HELP)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("--version", action="version", version=f"adapt {version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("eval", help="evaluate a model on a route (Recall@K)")
@@ -283,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--title", default="Off-the-shelf Recall@K")
     p.set_defaults(func=cmd_report)
     p = sub.add_parser("grid", help="run an ablation grid (configs/grids/*.yaml), then write its reports")
-    p.add_argument("grid", help="grid YAML")
+    p.add_argument("grid", help="grid YAML, or a shipped grid's name, e.g. demo")
     p.add_argument("--only", default=None, metavar="PATTERNS", help="comma-separated globs on cell ids")
     p.add_argument("--dry-run", action="store_true", help="list the cells and their overrides, flag cells whose step plan is infeasible; run nothing")
     p.add_argument("--check", action="store_true", help="build every cell's model, data plan and first batch, run one forward pass; train nothing")

@@ -21,11 +21,12 @@ import torch
 from adapt.config import Config, to_yaml
 from adapt.errors import DataError
 from adapt.utils.confine import remove_tree
+from adapt.utils.extras import version
 from adapt.utils.io import atomic_write_json, atomic_write_text, remove_orphaned_temps
 
 log = logging.getLogger(__name__)
 
-PACKAGES = ("adapt", "torch", "torchvision", "timm", "faiss-cpu", "numpy", "pandas", "rerun-sdk", "pillow")
+PACKAGES = ("torch", "torchvision", "timm", "faiss-cpu", "numpy", "pandas", "rerun-sdk", "pillow")
 # what a run wrote under its config; a run of another config in the same dir moves them aside
 RUN_OUTPUTS = ("config.yaml", "meta.json", "metrics.json", "per_query.jsonl", "model.pt", "train_log.jsonl", "monitor.jsonl", "pretrain.json")
 SUPERSEDED = "superseded"
@@ -43,7 +44,8 @@ def git_sha(repo: Path | None = None) -> str:
 
 
 def package_versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
+    # the index's "adapt" is another project: this package's version is read under its own name
+    out = {"python": platform.python_version(), "adapt": version()}
     for name in PACKAGES:
         try:
             out[name] = metadata.version(name)

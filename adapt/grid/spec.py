@@ -54,6 +54,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from adapt import presets
 from adapt.config import Config, load_config, read_overrides, read_yaml, to_yaml
 from adapt.errors import ConfigError
 from adapt.utils.confine import NAME, NAME_MAX
@@ -253,8 +254,9 @@ def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = ()) -> Grid
     """Parse and validate a grid file and resolve every cell's config (so errors surface now).
 
     ``extra`` are ``a.b=c`` overrides applied to every cell after its own (``adapt grid
-    --set``), e.g. to check a grid cheaply; they may not set name or out_dir."""
-    path = Path(path)
+    --set``), e.g. to check a grid cheaply; they may not set name or out_dir. ``path`` may name
+    a shipped grid (``demo``: ``adapt.presets``)."""
+    path = presets.resolve(path, "grid")
     extra = list(extra)
     for o in extra:
         key, sep, _ = o.partition("=")

@@ -1,7 +1,8 @@
 """Report figures: Recall@K curves per dataset and loss curves per training run (PNG).
 
 Figures are drawn on ``matplotlib.figure.Figure`` (the Agg canvas) rather than pyplot, so
-report writing never touches a display or global pyplot state.
+report writing never touches a display or global pyplot state. matplotlib is the ``plots``
+extra: every figure starts in ``new_figure``, which says how to install it when it is missing.
 """
 
 from __future__ import annotations
@@ -9,18 +10,27 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
-from matplotlib.figure import Figure
 
 from adapt.errors import DataError
+from adapt.utils.extras import require
 from adapt.utils.io import atomic_path
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 _METRIC = re.compile(r"^R@(\d+)$")
 
 
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.-]+", "_", text).strip("_").lower() or "all"
+
+
+def new_figure(**kwargs) -> Figure:
+    """A pyplot-free ``Figure(**kwargs)``."""
+    return require("matplotlib.figure", "drawing report plots", "plots").Figure(**kwargs)
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -43,7 +53,7 @@ def plot_recall_curves(results: pd.DataFrame, out_dir: Path, by: tuple[str, ...]
         for query in queries:
             part = sub[sub["query"] == query]
             title = " / ".join(map(str, key)) + (f" ({query})" if len(queries) > 1 or not key else "")
-            fig = Figure(figsize=(5, 3.6))
+            fig = new_figure(figsize=(5, 3.6))
             ax = fig.add_subplot()
             for line, runs in part.groupby(list(lines), sort=False) if lines else [(("all",), part)]:
                 mean = runs[cols].mean().to_numpy(float)
@@ -86,7 +96,7 @@ def plot_loss_curve(log_path: Path, out_path: Path, title: str) -> Path | None:
         return None
     # the training loop's ``step`` restarts every epoch; ``global_step`` does not
     x = "global_step" if "global_step" in log else "step"
-    fig = Figure(figsize=(5, 3.6))
+    fig = new_figure(figsize=(5, 3.6))
     ax = fig.add_subplot()
     for key in keys:
         series = log[[x, key]].dropna()

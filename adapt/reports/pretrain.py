@@ -12,9 +12,8 @@ import os
 from pathlib import Path
 
 import pandas as pd
-from matplotlib.figure import Figure
 
-from adapt.reports.plots import _save, plot_loss_curve, read_train_log
+from adapt.reports.plots import _save, new_figure, plot_loss_curve, read_train_log
 from adapt.utils.io import atomic_write_text
 
 MONITOR_PNG = "monitor_r1.png"
@@ -42,7 +41,7 @@ def plot_monitor(rows: pd.DataFrame, out_path: Path, title: str) -> Path | None:
     series = _series(rows, 1)
     if rows.empty or not series:
         return None
-    fig = Figure(figsize=(6, 3.8))
+    fig = new_figure(figsize=(6, 3.8))
     ax = fig.add_subplot()
     queries = list(dict.fromkeys(q for _, _, q in series))
     heads = list(dict.fromkeys(h for _, h, _ in series))

@@ -27,7 +27,7 @@ import pandas as pd
 from adapt.evaluation.stats import sign_flip_test
 from adapt.grid import Cell, Grid, cell_state
 from adapt.reports.paired import per_query_r1
-from adapt.reports.plots import _save, read_train_log
+from adapt.reports.plots import _save, new_figure, read_train_log
 
 ALPHA = 0.05
 VERDICTS = ("reproduced", "not reproduced", "inconclusive")
@@ -155,12 +155,10 @@ def monitor_curves(grid: Grid, settings: dict[str, tuple[str, ...]], metric: str
 
 def plot_curves(curves: pd.DataFrame, out_path, title: str, ylabel: str = "R@1 (mean over seeds)"):
     """One panel per query traversal, one line (with a ±std band) per setting."""
-    from matplotlib.figure import Figure
-
     if curves.empty:
         return None
     queries = list(dict.fromkeys(curves["query"]))
-    fig = Figure(figsize=(5 * len(queries), 3.8))
+    fig = new_figure(figsize=(5 * len(queries), 3.8))
     for i, q in enumerate(queries):
         ax = fig.add_subplot(1, len(queries), i + 1)
         for j, (setting, g) in enumerate(curves[curves["query"] == q].groupby("setting", sort=False)):
@@ -175,9 +173,7 @@ def plot_curves(curves: pd.DataFrame, out_path, title: str, ylabel: str = "R@1 (
 
 def plot_losses(grid: Grid, settings: dict[str, tuple[str, ...]], out_path, title: str, window: int = 16):
     """Every setting's total loss against the step (seed 0, running mean over ``window`` steps)."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6, 3.8))
+    fig = new_figure(figsize=(6, 3.8))
     ax = fig.add_subplot()
     drawn = False
     for j, (label, parts) in enumerate(settings.items()):

@@ -15,6 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
+from adapt.utils.extras import require_extra
 from adapt.utils.io import atomic_write_text
 
 
@@ -71,6 +72,8 @@ def cmd_map(args) -> int:
 def cmd_localize(args) -> int:
     from adapt.routes.localize import format_table, localize
 
+    if args.rerun:
+        require_extra("viz", "adapt route localize --rerun")
     result = localize(
         _store(args), [Path(q) for q in args.queries], map_traversal=args.map, k=args.top_k,
         topic=args.topic, pose_topic=args.pose_topic, sampling=_sampling(args), rerun=args.rerun and Path(args.rerun),

@@ -7,9 +7,11 @@ from pathlib import Path
 
 from adapt.errors import DataError
 from adapt.routes.sources.base import CorruptFrame, ImageItem, PoseSamples, Source
+from adapt.utils.extras import require
 
 VIDEO_EXTS = (".mp4", ".m4v", ".mkv", ".avi", ".mov", ".webm", ".mpg", ".mpeg", ".ts", ".wmv", ".flv")
 BAG_KINDS = ("mcap", "rosbag1")
+_NEEDS = {"video": ("av",), "mcap": ("mcap", "mcap_ros2"), "rosbag1": ("rosbags",)}
 
 
 def source_kind(path: Path) -> str:
@@ -34,7 +36,9 @@ def open_source(path: Path, topic: str | None = None, pose_topic: str | None = N
     """The reader for ``path``; ``topic``/``pose_topic`` choose a bag's image and position
     topics and are ignored by videos and folders, which have neither."""
     kind = source_kind(path)
-    # each reader imports its decoding library only when that kind of source is opened
+    # each reader imports its decoding library (the ``ros`` extra) only when that kind of source is opened
+    for module in _NEEDS.get(kind, ()):
+        require(module, f"reading {path.name} ({kind})", "ros")
     if kind == "video":
         from adapt.routes.sources.video import VideoSource
 
