@@ -18,10 +18,21 @@ from adapt.data.formats import FORMATS
 from adapt.data.splits import split_blocks
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import ConfigError, DataError
-from adapt.models.backbone import ViTBackbone
+from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD
+from adapt.models.aliases import BACKBONE_ALIASES, release_for, resolve_backbone, where_to_get
+from adapt.models.backbone import ViTBackbone, create_vit
 from adapt.models.heads import HEADS
 from adapt.models.vpr import VPRModel
-from adapt.models.weights import cached_timm_file, download_timm_file, hub_reachable, load_state_into, loud_warning, read_checkpoint
+from adapt.models.weights import (
+    cached_timm_file,
+    download_timm_file,
+    hub_endpoint,
+    hub_offline,
+    hub_reachable,
+    load_state_into,
+    loud_warning,
+    read_checkpoint,
+)
 
 log = logging.getLogger(__name__)
 
@@ -33,12 +44,12 @@ def lookup(registry: Mapping, name: str, key: str):
     return registry[name]
 
 
-def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module:
-    """Aggregation head for a backbone of width ``dim`` giving ``patches`` tokens per image
-    (when known, SALAD warns where they are too few for its dustbin)."""
-    cls = lookup(HEADS, h.name, "head.name")
+def head_args(h: HeadConfig) -> tuple[str, dict]:
+    """The head's registry name and its constructor arguments after the backbone width: what
+    ``build_head`` passes and an adapted ``model.pt`` records to rebuild the head."""
+    lookup(HEADS, h.name, "head.name")
     if h.name == "gem":
-        return cls(dim, p=h.gem_p, learn_p=h.gem_learn_p)
+        return h.name, dict(p=h.gem_p, learn_p=h.gem_learn_p)
     if h.name in ("salad", "crisalad"):
         salad = dict(
             clusters=h.clusters,
@@ -52,16 +63,23 @@ def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module
             few_patches=h.dustbin_when_few_patches,
             dustbin_min_share=h.dustbin_min_share,
         )
-        if patches is not None and patches <= h.clusters:
-            warn_few_patches(h, patches)
         if h.name == "crisalad":
-            return cls(dim, cross_layers=h.cross_layers, cross_heads=h.cross_heads, **salad)
-        return cls(dim, **salad)
+            return h.name, dict(cross_layers=h.cross_layers, cross_heads=h.cross_heads, **salad)
+        return h.name, salad
     if h.name == "netvlad":
-        return cls(dim, clusters=h.netvlad_clusters, alpha=h.netvlad_alpha, normalize_input=h.normalize_patches)
+        return h.name, dict(clusters=h.netvlad_clusters, alpha=h.netvlad_alpha, normalize_input=h.normalize_patches)
     if h.name == "vlad":
-        return cls(dim, clusters=h.vlad_clusters, normalize_input=h.normalize_patches)
-    return cls(dim)
+        return h.name, dict(clusters=h.vlad_clusters, normalize_input=h.normalize_patches)
+    return h.name, {}
+
+
+def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module:
+    """Aggregation head for a backbone of width ``dim`` giving ``patches`` tokens per image
+    (when known, SALAD warns where they are too few for its dustbin)."""
+    name, kwargs = head_args(h)
+    if name in ("salad", "crisalad") and patches is not None and patches <= h.clusters:
+        warn_few_patches(h, patches)
+    return HEADS[name](dim, **kwargs)
 
 
 def warn_few_patches(h: HeadConfig, n: int) -> None:
@@ -126,37 +144,60 @@ def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversa
     return cut[0], cut[1:]
 
 
-def build_backbone(m: ModelConfig, drop_path: float = 0.0) -> tuple[ViTBackbone, str]:
-    """The ViT and a label saying where its weights came from (for tables and run metadata).
-    ``drop_path`` is timm's stochastic-depth rate; it acts in train mode only."""
-    import timm
-
-    kwargs = dict(pretrained=False, num_classes=0, dynamic_img_size=True, drop_path_rate=drop_path)
+def backbone_args(m: ModelConfig) -> tuple[str, dict]:
+    """The timm architecture of ``model.backbone`` (aliases resolved) and the arguments that
+    shape it: what ``build_backbone`` creates and an adapted ``model.pt`` records."""
+    kwargs: dict = dict(num_classes=0, dynamic_img_size=True)
     if m.depth:
         kwargs["depth"] = m.depth
+    return resolve_backbone(m.backbone), kwargs
+
+
+def build_backbone(m: ModelConfig, drop_path: float = 0.0) -> tuple[ViTBackbone, str]:
+    """The ViT and a label saying where its weights came from (for tables and run metadata).
+    ``drop_path`` is timm's stochastic-depth rate; it acts in train mode only. Random init
+    only where ``model.weights=none`` says so: missing weights are an error saying where the
+    release is."""
+    name, kwargs = backbone_args(m)
     try:
-        vit = timm.create_model(m.backbone, **kwargs)
-    except RuntimeError as e:
-        raise ConfigError(f"model.backbone: {e}") from None
-    if not hasattr(vit, "patch_embed") or not hasattr(vit, "blocks"):
-        raise ConfigError(f"model.backbone: '{m.backbone}' is not a ViT with patch tokens")
+        vit = create_vit(name, drop_path_rate=drop_path, **kwargs)
+    except (RuntimeError, ValueError) as e:
+        raise ConfigError(f"model.backbone: {e}; valid: {', '.join(BACKBONE_ALIASES)} or a timm ViT name (e.g. vit_small_patch16_224.dino)") from None
     if m.weights == "none":
         loud_warning(f"model.weights=none: {m.backbone} is RANDOMLY INITIALISED")
         return ViTBackbone(vit), "random init"
     if m.weights in ("auto", "timm"):
+        release = release_for(m.backbone)
+        if release is not None and "." not in release.timm_name:
+            raise DataError(f"model.weights={m.weights}: {release.title} is not on the timm hub{where_to_get(m.backbone)}")
         path = cached_timm_file(vit.pretrained_cfg)
         if path is None and hub_reachable():
             path = download_timm_file(vit.pretrained_cfg)
         if path is None:
-            why = f"no pretrained weights for '{m.backbone}' in the hub cache and the hub is unreachable"
-            if m.weights == "timm":
-                raise DataError(f"model.weights=timm: {why}")
-            loud_warning(f"{why}; the backbone is RANDOMLY INITIALISED (results are not those of a pretrained model)")
-            return ViTBackbone(vit), "random init"
+            why = "HF_HUB_OFFLINE is set" if hub_offline() else f"{hub_endpoint()} is unreachable"
+            raise DataError(f"model.weights={m.weights}: no pretrained weights for '{m.backbone}' in the hub cache and {why}{where_to_get(m.backbone)}")
         load_state_into(vit, read_checkpoint(path), f"timm:{m.backbone}")
         return ViTBackbone(vit), f"timm:{vit.pretrained_cfg.get('tag') or m.backbone}"
+    if not Path(m.weights).exists():
+        raise DataError(f"model.weights: checkpoint file not found: {m.weights}{where_to_get(m.backbone, m.weights)}")
     load_state_into(vit, read_checkpoint(m.weights), m.weights)
     return ViTBackbone(vit), Path(m.weights).name
+
+
+def model_spec(cfg: Config, weights: str = "") -> dict:
+    """What an adapted ``model.pt`` holds besides its weights to rebuild and feed the network
+    with nothing else at hand (``adapt.models.portable``): the timm architecture and its
+    arguments, the head and its arguments, the evaluation preprocessing and precision, and
+    ``weights``, the label of what the backbone started from."""
+    backbone, backbone_kwargs = backbone_args(cfg.model)
+    head, head_kwargs = head_args(cfg.head)
+    return {
+        "backbone": {"name": backbone, "kwargs": backbone_kwargs},
+        "head": {"name": head, "kwargs": head_kwargs},
+        "preprocess": {"size": list(cfg.data.image_size), "crop_ratio": cfg.data.crop_ratio, "mean": list(IMAGENET_MEAN), "std": list(IMAGENET_STD)},
+        "precision": "bf16" if cfg.eval.precision == "auto" else cfg.eval.precision,
+        "started_from": weights,
+    }
 
 
 def build_model(cfg: Config) -> tuple[VPRModel, str]:

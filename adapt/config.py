@@ -85,10 +85,11 @@ class DataConfig:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    # timm architecture name (with or without a pretrained tag, e.g. vit_small_patch16_224.dino)
+    # timm architecture name (with or without a pretrained tag, e.g. vit_small_patch16_224.dino),
+    # or an alias of adapt.models.aliases: dino_vits16, dinov2_vits14, dora_vits16
     backbone: str = "vit_small_patch16_224.dino"
-    # auto: timm pretrained weights if the hub cache (or network) has them, else random init
-    # with a warning; timm: the same but missing weights are an error; none: random init;
+    # auto (= timm): the timm tag's pretrained weights from the hub cache, downloaded when the
+    # hub answers, missing ones an error naming the release; none: an explicit random init;
     # otherwise a local .pth/.pt/.safetensors file (DINO, DoRA, DINOv2 or timm layout)
     weights: str = "auto"
     # number of transformer blocks; 0 keeps the architecture's own (tests use 2-4)

@@ -6,6 +6,17 @@ import torch
 from torch import nn
 
 
+def create_vit(name: str, **kwargs) -> nn.Module:
+    """A timm ViT ``name`` without its pretrained weights; timm's own error for an unknown name
+    (RuntimeError) and a ValueError for a model without patch tokens."""
+    import timm
+
+    vit = timm.create_model(name, pretrained=False, **kwargs)
+    if not hasattr(vit, "patch_embed") or not hasattr(vit, "blocks"):
+        raise ValueError(f"'{name}' is not a ViT with patch tokens")
+    return vit
+
+
 class ViTBackbone(nn.Module):
     """A timm VisionTransformer built with ``dynamic_img_size`` so any H x W divisible by the
     patch size works (positional embeddings are interpolated on the fly)."""

@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import socket
 import sys
+import urllib.error
+import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -194,13 +195,29 @@ def save_backbone(vit: nn.Module, path: str | os.PathLike, metadata: dict[str, s
     return hashlib.sha256(data).hexdigest()
 
 
-def hub_reachable(host: str = "huggingface.co", timeout: float = 3.0) -> bool:
-    if os.environ.get("HF_HUB_OFFLINE", "0").lower() in ("1", "true", "yes"):
+def hub_offline() -> bool:
+    """``HF_HUB_OFFLINE`` as huggingface_hub reads it, at call time."""
+    return os.environ.get("HF_HUB_OFFLINE", "0").strip().lower() in ("1", "true", "yes", "on")
+
+
+def hub_endpoint() -> str:
+    """The hub ``HF_ENDPOINT`` names (a mirror), else huggingface.co."""
+    return os.environ.get("HF_ENDPOINT", "").strip().rstrip("/") or "https://huggingface.co"
+
+
+def hub_reachable(timeout: float = 3.0) -> bool:
+    """Whether the hub answers: never tried offline; an HTTP request to ``HF_ENDPOINT``
+    through urllib's opener, so ``HTTPS_PROXY`` / ``HTTP_PROXY`` / ``NO_PROXY`` apply as they
+    do to the download itself (a raw socket to huggingface.co:443 ignored all three)."""
+    if hub_offline():
         return False
+    request = urllib.request.Request(hub_endpoint(), method="HEAD")
     try:
-        with socket.create_connection((host, 443), timeout=timeout):
+        with urllib.request.build_opener().open(request, timeout=timeout):
             return True
-    except OSError:
+    except urllib.error.HTTPError:
+        return True  # it answered, if only with an error status
+    except (OSError, ValueError):
         return False
 
 
@@ -226,7 +243,7 @@ def download_timm_file(pretrained_cfg: dict) -> str | None:
     if not repo:
         return None
     try:
-        return hf_hub_download(repo, "model.safetensors")
+        return hf_hub_download(repo, "model.safetensors", endpoint=hub_endpoint())
     except Exception as e:  # noqa: BLE001 - network/hub failures all mean "not available"
         log.warning("download of %s failed: %s", repo, e)
         return None

@@ -1,6 +1,7 @@
 """Checkpoint layouts the real releases use, written by the tests themselves."""
 
 import argparse
+import re
 
 import pytest
 import timm
@@ -10,6 +11,7 @@ from safetensors.torch import save_file
 from adapt.build import build_backbone
 from adapt.config import load_config
 from adapt.errors import ConfigError, DataError
+from adapt.models.aliases import DINO_URL, DINOV2_URL, DORA_URL
 
 TINY = ["model.backbone=vit_small_patch16_224", "model.depth=2"]
 
@@ -78,12 +80,41 @@ def test_timm_tag_through_hub_cache(tmp_path, monkeypatch):
     assert_same(backbone, ref)
 
 
-def test_missing_weights_random_init_is_loud(capsys):
-    backbone, source = build_backbone(model_cfg("model.weights=auto"))
+def test_random_init_only_when_asked_and_loud(capsys):
+    backbone, source = build_backbone(model_cfg("model.weights=none"))
     assert source == "random init"
     assert "RANDOMLY INITIALISED" in capsys.readouterr().err
-    with pytest.raises(DataError, match="model.weights=timm: no pretrained weights for 'vit_small_patch16_224'"):
-        build_backbone(model_cfg("model.weights=timm"))
+
+
+@pytest.mark.parametrize("weights", ["auto", "timm"])
+@pytest.mark.parametrize(("backbone", "url"), [
+    ("vit_small_patch16_224.dino", DINO_URL),
+    ("dino_vits16", DINO_URL),
+    ("dinov2_vits14", DINOV2_URL),
+    ("vit_small_patch16_224", None),
+])
+def test_missing_hub_weights_are_an_error_saying_where_to_get_them(tmp_path, monkeypatch, capsys, backbone, url, weights):
+    import huggingface_hub.constants as hub_constants
+
+    monkeypatch.setattr(hub_constants, "HF_HUB_CACHE", str(tmp_path / "empty-hub"))
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    with pytest.raises(DataError) as e:
+        build_backbone(load_config(None, [f"model.backbone={backbone}", "model.depth=2", f"model.weights={weights}"]).model)
+    message = str(e.value)
+    assert "\n" not in message and f"model.weights={weights}: no pretrained weights for '{backbone}'" in message
+    assert "HF_HUB_OFFLINE is set" in message and "model.weights=none" in message
+    assert (url in message) if url else "download" not in message
+    assert "RANDOMLY" not in capsys.readouterr().err
+
+
+def test_dora_is_not_on_the_hub_and_its_missing_file_names_the_release(tmp_path):
+    with pytest.raises(DataError, match=re.escape(f"DoRA ViT-S/16 is not on the timm hub; download DoRA ViT-S/16 from {DORA_URL}")):
+        build_backbone(model_cfg("model.backbone=dora_vits16"))
+    missing = tmp_path / "dora_vits16_wt_venice.pth"
+    with pytest.raises(DataError, match=re.escape(f"checkpoint file not found: {missing}; download DoRA ViT-S/16 from {DORA_URL}")):
+        build_backbone(model_cfg(f"model.weights={missing}"))
+    with pytest.raises(DataError, match=re.escape(f"not found: {tmp_path / 'mine.pth'}; point model.weights at a local checkpoint")):
+        build_backbone(model_cfg(f"model.weights={tmp_path / 'mine.pth'}"))
 
 
 def test_missing_and_unexpected_keys_are_reported(tmp_path, caplog):
