@@ -67,8 +67,13 @@ def load_rgb(path: Path, size: tuple[int, int] | None = None, crop_ratio: float 
         raise BadImageError(path, f"{e} (PIL's decompression-bomb guard; the limit is set by PIL.Image.MAX_IMAGE_PIXELS = {Image.MAX_IMAGE_PIXELS})") from None
     except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
         raise BadImageError(path, str(e) or type(e).__name__) from None
-    if size is None:
-        return im
+    return im if size is None else fit_image(im, size, crop_ratio)
+
+
+def fit_image(im: Image.Image, size: tuple[int, int], crop_ratio: float = 1.0) -> Image.Image:
+    """``im`` resized with its aspect ratio kept until it covers (height, width) = ``size`` /
+    ``crop_ratio``, then centre-cropped to ``size`` (``load_rgb``'s transform)."""
+    _check_crop_ratio(crop_ratio)
     h, w = size
     big = cover_size(im.size, size, crop_ratio)
     if im.size != big:

@@ -6,27 +6,21 @@ read like an ingested recording (same sampling options) into a temporary folder 
 
 from __future__ import annotations
 
-import math
 import tempfile
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 from tabulate import tabulate
 
 from adapt.data.images import IMAGE_EXTS, load_rgb
+from adapt.config import load_config
 from adapt.errors import BadImageError, ConfigError, DataError
-from adapt.evaluation.extract import extract_descriptors
-from adapt.evaluation.run import eval_options
-from adapt.evaluation.search import search
 from adapt.routes.dataset import read_traversal
 from adapt.routes.ingest import write_traversal
-from adapt.routes.mapping import load_map
-from adapt.routes.model import load_adapted
+from adapt.routes.localizer import Localizer
 from adapt.routes.sampling import Sampling
 from adapt.routes.sources import open_source
 from adapt.routes.store import RouteStore
-from adapt.utils.confine import check_name
 
 
 @dataclass(frozen=True)
@@ -55,12 +49,8 @@ def query_frames(paths: list[Path], tmp: Path, topic: str | None, pose_topic: st
     return out
 
 
-def _num(v) -> float | None:
-    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
-
-
 def _why_unreadable(file: Path, label: str) -> str:
-    """The decoder's reason for one unreadable query (extraction with skip_bad only flags it)."""
+    """The decoder's reason for one unreadable query (localisation with skip_bad only flags it)."""
     try:
         load_rgb(file)
     except BadImageError as e:
@@ -81,40 +71,30 @@ def localize(
 ) -> dict:
     """{"route", "map", "checkpoint_sha1", "queries": [{"query", "t", "position", "matches":
     [{"rank", "id", "frame", "score", "t", "x", "y"}]}], "unreadable"}; with ``rerun`` also an
-    inspection recording at that path."""
+    inspection recording at that path. One Localizer serves every query frame: the model and
+    the map are read once."""
     if k < 1:
         raise ConfigError(f"--top-k: must be >= 1, got {k}")
-    if map_traversal is not None:
-        check_name(map_traversal, "--map")
     store.require()
-    cfg, model, sha = load_adapted(store)
-    m = load_map(store, map_traversal, sha)
-    extract, _ = eval_options(cfg)
+    cfg = load_config(store.model_dir / "config.yaml")
+    localizer = Localizer(store, map=map_traversal, device=cfg.eval.device, batch_size=cfg.eval.batch_size)
+    sha, m = localizer.model.checkpoint_sha1, localizer.map
     # query frames decoded from videos and bags live in ``tmp`` until the recording is written
     with tempfile.TemporaryDirectory(prefix="adapt-localize-") as tmp:
         items = query_frames(queries, Path(tmp), topic, pose_topic, sampling, zone=store.utm_zone())
         # query frames are new every call: never cached, and a bad one is reported, not fatal
-        opts = replace(extract, skip_bad=True, cache_dir=None)
-        desc, ok = extract_descriptors(model, [q.file for q in items], opts, desc="localize")
-        bad = [q.label for q, good in zip(items, ok) if not good]
+        found = localizer.localize([q.file for q in items], k, skip_bad=True)
+        bad = [q.label for q, matches in zip(items, found) if matches is None]
         if len(bad) == len(items):
             raise DataError(f"no query image could be read (first: {_why_unreadable(items[0].file, bad[0])})")
-        keep = np.flatnonzero(ok)
-        scores, ids = search(m.index, desc[keep], min(k, m.index.ntotal))
-        results = []
-        for q, s, r in zip(keep, scores, ids):
-            matches = []
-            for rank, (score, i) in enumerate(zip(s, r), start=1):
-                f = m.frames.iloc[int(i)]
-                matches.append({"rank": rank, "id": int(f["id"]), "frame": str(f["frame"]), "score": float(score),
-                                "t": _num(f["t"]), "x": _num(f["x"]), "y": _num(f["y"])})
-            results.append({"query": items[q].label, "t": items[q].t, "position": items[q].xy, "matches": matches})
+        results = [{"query": q.label, "t": q.t, "position": q.xy, "matches": matches} for q, matches in zip(items, found) if matches is not None]
         result = {"route": store.name, "map": m.traversal, "checkpoint_sha1": sha, "queries": results, "unreadable": bad}
         if rerun is not None:
             from adapt.routes.recording import record_localization
 
             map_frames = store.traversal_dir(m.traversal) / "frames"
-            record_localization(rerun, result, [items[q].file for q in keep], map_frames, m.frames[["x", "y"]].to_numpy(float), cfg.data.image_size)
+            files = [q.file for q, matches in zip(items, found) if matches is not None]
+            record_localization(rerun, result, files, map_frames, m.frames[["x", "y"]].to_numpy(float), localizer.model.transform.size)
     return result
 
 

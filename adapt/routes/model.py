@@ -5,11 +5,10 @@ from __future__ import annotations
 
 from adapt.build import build_model
 from adapt.config import Config, load_config
-from adapt.errors import DataError
+from adapt.models.adapted import AdaptedModel
 from adapt.models.vpr import VPRModel
-from adapt.routes.store import RouteStore, sha1_file
+from adapt.routes.store import RouteStore
 from adapt.runs import seed_everything
-from adapt.utils.io import first_line, load_torch_file
 
 
 def off_the_shelf(cfg: Config) -> VPRModel:
@@ -18,15 +17,12 @@ def off_the_shelf(cfg: Config) -> VPRModel:
     return build_model(cfg)[0].eval()
 
 
-def load_adapted(store: RouteStore) -> tuple[Config, VPRModel, str]:
-    """(config, adapted model, sha1 of model.pt)."""
+def load_adapted(store: RouteStore, device: str = "cpu") -> tuple[Config, AdaptedModel, str]:
+    """(config, adapted model, sha1 of model.pt): the model is rebuilt from model.pt alone,
+    never from the backbone checkpoint it started from."""
+    from adapt.loading import load
+
     path = store.model_file()
     cfg = load_config(store.model_dir / "config.yaml")
-    sha = sha1_file(path)
-    model = off_the_shelf(cfg)
-    state = load_torch_file(path, "route model")
-    try:
-        model.load_state_dict(state)
-    except (RuntimeError, TypeError, AttributeError, ValueError) as e:
-        raise DataError(f"cannot load {path} into the model of {path.parent / 'config.yaml'}: {first_line(e)}") from None
-    return cfg, model.eval(), sha
+    model = load(path, device=device)
+    return cfg, model, model.checkpoint_sha1

@@ -27,6 +27,7 @@ from adapt import build
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.run import evaluate_and_save, require_output_dirs
+from adapt.models.portable import save_model
 from adapt.models.vpr import VPRModel
 from adapt.runs import prepare_run_dir, read_json, seed_everything
 from adapt.training import distributed
@@ -35,7 +36,6 @@ from adapt.training.data import TrainFrames
 from adapt.training.loop import Stage, StageRunner
 from adapt.training.model import Teacher
 from adapt.utils.device import resolve_device
-from adapt.utils.io import atomic_path
 from adapt.utils.lock import exclusive
 
 log = logging.getLogger(__name__)
@@ -162,8 +162,7 @@ def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path) -> N
     if len(set(fingerprints)) > 1:
         raise DataError(f"ranks diverged after training: weight fingerprints {fingerprints}")
     if world.main:
-        with atomic_path(run_dir / "model.pt") as tmp:
-            torch.save({k: v.cpu() for k, v in evaluated.state_dict().items()}, tmp)
+        save_model(run_dir / "model.pt", evaluated, build.model_spec(cfg, weights))
         evaluate_and_save(
             cfg,
             evaluated,

@@ -29,7 +29,6 @@ from adapt.evaluation.run import eval_options
 from adapt.models.heads.salad import SALAD
 from adapt.runs import seed_everything
 from adapt.utils.device import autocast
-from adapt.utils.io import first_line, load_torch_file
 from adapt.visualization.attention import cls_attention
 
 log = logging.getLogger(__name__)
@@ -132,14 +131,12 @@ def rebuild_frames(run: Run) -> Frames:
 
 
 def load_model(run: Run):
+    if (run.path / "model.pt").is_file():
+        from adapt.loading import load
+
+        return load(run.path)
     model, weights = build_model(run.cfg)
-    state = run.path / "model.pt"
-    if state.is_file():
-        try:
-            model.load_state_dict(load_torch_file(state, "run model"))
-        except (RuntimeError, TypeError, AttributeError, ValueError) as e:
-            raise DataError(f"cannot load {state} into the model of {run.path / 'config.yaml'}: {first_line(e)}") from None
-    elif weights != run.metrics.get("weights"):
+    if weights != run.metrics.get("weights"):
         log.warning("%s was evaluated with weights '%s' but they rebuild as '%s': maps and similarities may differ", run.path, run.metrics.get("weights"), weights)
     return model.eval()
 

@@ -89,9 +89,9 @@ def test_eval_before_and_after(route, recordings, capsys):
 
 def test_map_of_another_checkpoint_is_refused(route, capsys):
     build_map(route, "drive")
-    state = torch.load(route.model_dir / "model.pt", weights_only=True)
-    state = {k: v + 1e-3 if v.is_floating_point() else v for k, v in state.items()}
-    torch.save(state, route.model_dir / "model.pt")  # as a re-adaptation would leave it
+    saved = torch.load(route.model_dir / "model.pt", weights_only=True)
+    saved["state_dict"] = {k: v + 1e-3 if v.is_floating_point() else v for k, v in saved["state_dict"].items()}
+    torch.save(saved, route.model_dir / "model.pt")  # as a re-adaptation would leave it
     with pytest.raises(DataError, match=r"map 'drive' of route 'drive' is stale: built with checkpoint \w{12}, the route's model is \w{12}"):
         localize(route, [route.traversals_dir / "drive" / "frames" / "000000.jpg"], map_traversal="drive")
     args = ["route", "localize", "drive", str(route.traversals_dir / "drive" / "frames" / "000000.jpg"), "--map", "drive", "--root", str(route.root)]

@@ -15,6 +15,7 @@ from adapt.build import build_model
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.errors import ConfigError
+from adapt.models.portable import read_model_file
 from adapt.training import loop
 from adapt.training.fit import fit
 from adapt.utils.paths import REPO_ROOT
@@ -22,7 +23,7 @@ from tests.training.conftest import train_args
 
 
 def weights(run_dir):
-    return torch.load(run_dir / "model.pt", weights_only=True)
+    return read_model_file(run_dir / "model.pt")[1]
 
 
 def assert_same_weights(a, b, atol=1e-5):

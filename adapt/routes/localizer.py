@@ -1,0 +1,127 @@
+"""``adapt.Localizer``: a route's model and map loaded once, then any number of queries.
+
+The descriptor backend is whatever ``model`` is: by default the route's ``model.pt`` through
+``adapt.load``, or any object with ``transform(image) -> (3, H, W) tensor``,
+``describe(batch) -> (B, D) float32 array`` on stacked transformed images, and
+``checkpoint_sha1`` (the sha1 of the ``model.pt`` its weights come from, which the map must
+have been built with), e.g. an exported network."""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import threading
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from adapt.errors import BadImageError, ConfigError
+from adapt.evaluation.search import search
+from adapt.routes.mapping import load_map
+from adapt.routes.store import RouteStore
+from adapt.utils.confine import check_name
+
+# decoded batches waiting for the network: enough to hide decoding, little memory
+PREFETCH = 2
+
+
+def _num(v) -> float | None:
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+
+
+def prefetch_batches(images: Sequence, transform, batch_size: int, skip_bad: bool) -> Iterator[tuple[torch.Tensor | None, list[bool]]]:
+    """(stacked decodable images or None, per-image decodable flags), a batch at a time,
+    decoded and transformed in a background thread while the caller runs the network on the
+    previous batch. An undecodable file raises its BadImageError unless ``skip_bad``."""
+    ready: queue.Queue = queue.Queue(maxsize=PREFETCH)
+    stop = threading.Event()
+    done = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                ready.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def work() -> None:
+        try:
+            for start in range(0, len(images), batch_size):
+                tensors, ok = [], []
+                for image in images[start : start + batch_size]:
+                    try:
+                        tensors.append(transform(image))
+                        ok.append(True)
+                    except BadImageError:
+                        if not skip_bad:
+                            raise
+                        ok.append(False)
+                if not put((torch.stack(tensors) if tensors else None, ok)):
+                    return
+            put(done)
+        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+            put(e)
+
+    thread = threading.Thread(target=work, name="adapt-prefetch", daemon=True)
+    thread.start()
+    try:
+        while (item := ready.get()) is not done:
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        thread.join()
+
+
+class Localizer:
+    """``Localizer("routes/campus").localize(["a.jpg", pil_image], top_k=5)``: per image, its
+    top-k map frames as dicts {rank, id, frame, score, t, x, y} (t, x, y None where the map
+    has none), best first.
+
+    ``route`` is a route folder (``<root>/<name>``) or a RouteStore; ``map`` the mapped
+    traversal (default: the route's only map); ``model`` another descriptor backend (see the
+    module docstring); ``device``, ``precision`` and ``batch_size`` go to ``adapt.load``."""
+
+    def __init__(self, route: str | os.PathLike | RouteStore, *, map: str | None = None, model=None,
+                 device: str = "auto", precision: str | None = None, batch_size: int = 32):
+        from adapt.loading import load
+
+        store = route if isinstance(route, RouteStore) else RouteStore(Path(route).parent, Path(route).name)
+        if map is not None:
+            check_name(map, "--map")
+        self.store = store.require()
+        self.model = model if model is not None else load(store.model_file(), device=device, precision=precision, batch_size=batch_size)
+        self.batch_size = batch_size
+        self.map = load_map(store, map, self.model.checkpoint_sha1)
+
+    def localize(self, images, top_k: int = 5, *, skip_bad: bool = False) -> list[list[dict] | None]:
+        """The matches of each of ``images`` (file paths, PIL images, uint8 arrays; one image
+        or a list), in order; with ``skip_bad`` an undecodable file gets None instead of
+        raising its one-line error."""
+        if top_k < 1:
+            raise ConfigError(f"--top-k: must be >= 1, got {top_k}")
+        images = [images] if not isinstance(images, (list, tuple)) else list(images)
+        k = min(top_k, self.map.index.ntotal)
+        out: list[list[dict] | None] = []
+        for batch, ok in prefetch_batches(images, self.model.transform, self.batch_size, skip_bad):
+            if batch is None:
+                out.extend(None for _ in ok)
+                continue
+            scores, ids = search(self.map.index, self.model.describe(batch), k)
+            rows = iter(zip(scores, ids))
+            out.extend(self._matches(*next(rows)) if good else None for good in ok)
+        return out
+
+    def _matches(self, scores: np.ndarray, ids: np.ndarray) -> list[dict]:
+        matches = []
+        for rank, (score, i) in enumerate(zip(scores, ids), start=1):
+            f = self.map.frames.iloc[int(i)]
+            matches.append({"rank": rank, "id": int(f["id"]), "frame": str(f["frame"]), "score": float(score),
+                            "t": _num(f["t"]), "x": _num(f["x"]), "y": _num(f["y"])})
+        return matches

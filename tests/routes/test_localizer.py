@@ -1,0 +1,150 @@
+"""adapt.Localizer: a route's model and map read once, query images decoded in a background
+thread, and a route that still localises once moved away from the checkpoint it started from."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+import adapt
+from adapt.build import build_model, model_spec
+from adapt.config import load_config, to_yaml
+from adapt.errors import BadImageError, ConfigError, DataError
+from adapt.models.portable import save_model
+from adapt.routes.ingest import ingest
+from adapt.routes.localize import localize
+from adapt.routes.localizer import prefetch_batches
+from adapt.routes.mapping import build_map
+from adapt.routes.store import RouteStore
+from tests.conftest import TINY_MODEL, place_image, write_image
+
+REPO = Path(__file__).resolve().parents[2]
+FRAMES = 12
+
+
+def make_route(tmp_path: Path, legacy: bool = False) -> tuple[RouteStore, Path]:
+    """A route of one 12-frame traversal whose model (GeM over a 2-block ViT started from a
+    checkpoint file) is written as `adapt route adapt` writes it, and mapped."""
+    rec = tmp_path / "rec"
+    for i in range(FRAMES):
+        write_image(rec / f"{i:06d}.jpg", place_image(i, size=(40, 56)))
+    store = RouteStore(tmp_path / "routes", "campus")
+    ingest(store, [rec])
+    ckpt = tmp_path / "backbone.pth"
+    torch.manual_seed(4)
+    torch.save(build_model(load_config(None, TINY_MODEL))[0].backbone.vit.state_dict(), ckpt)
+    cfg = load_config(None, [*TINY_MODEL, f"model.weights={ckpt}", "head.name=gem", "eval.device=cpu"])
+    model, source = build_model(cfg)
+    store.model_dir.mkdir(parents=True)
+    if legacy:
+        torch.save(model.state_dict(), store.model_dir / "model.pt")
+    else:
+        save_model(store.model_dir / "model.pt", model, model_spec(cfg, source))
+    (store.model_dir / "config.yaml").write_text(to_yaml(cfg))
+    build_map(store, "rec")
+    return store, ckpt
+
+
+@pytest.fixture
+def route(tmp_path) -> tuple[RouteStore, Path]:
+    return make_route(tmp_path)
+
+
+def test_localize_images_of_every_kind(route):
+    store, _ = route
+    loc = adapt.Localizer(store.dir)
+    frames = sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))
+    pil = Image.open(frames[7])
+    found = loc.localize([frames[3], str(frames[5]), pil, np.asarray(pil.convert("RGB"))], top_k=4)
+    assert [m[0]["id"] for m in found] == [3, 5, 7, 7]
+    for matches in found:
+        assert [m["rank"] for m in matches] == [1, 2, 3, 4]
+        scores = [m["score"] for m in matches]
+        assert scores == sorted(scores, reverse=True) and scores[0] == pytest.approx(1.0, abs=2e-3)
+        assert all(m["x"] is None and m["t"] is not None for m in matches)  # a folder of frames: a clock, no positions
+    assert len(loc.localize(frames[0], top_k=99)[0]) == FRAMES
+    with pytest.raises(ConfigError, match="--top-k: must be >= 1"):
+        loc.localize(frames[0], top_k=0)
+    with pytest.raises(DataError, match="route 'campus' has no map of 'other'"):
+        adapt.Localizer(store.dir, map="other")
+
+
+def test_unreadable_images_raise_or_are_skipped(route, tmp_path):
+    store, _ = route
+    loc = adapt.Localizer(store.dir, batch_size=2)
+    good = sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))
+    bad = tmp_path / "broken.jpg"
+    bad.write_bytes(b"not a jpeg")
+    with pytest.raises(BadImageError, match="broken.jpg"):
+        loc.localize([good[0], bad])
+    found = loc.localize([bad, good[1], bad, bad, good[2]], top_k=1, skip_bad=True)
+    assert [None if m is None else m[0]["id"] for m in found] == [None, 1, None, None, 2]
+
+
+def test_the_cli_reads_model_and_map_once_for_many_queries(route, monkeypatch):
+    import adapt.models.portable
+    import adapt.routes.localizer
+
+    store, _ = route
+    counts = {"rebuild": 0, "load_map": 0}
+
+    def counted(name, fn):
+        def wrapper(*a, **k):
+            counts[name] += 1
+            return fn(*a, **k)
+        return wrapper
+
+    monkeypatch.setattr(adapt.models.portable, "rebuild", counted("rebuild", adapt.models.portable.rebuild))
+    monkeypatch.setattr(adapt.routes.localizer, "load_map", counted("load_map", adapt.routes.localizer.load_map))
+    frames = sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))
+    result = localize(store, frames, k=2)
+    assert counts == {"rebuild": 1, "load_map": 1}
+    assert [q["matches"][0]["id"] for q in result["queries"]] == list(range(FRAMES))
+
+
+def test_prefetch_decodes_in_the_background_in_order():
+    threads = set()
+
+    def transform(i):
+        threads.add(threading.current_thread().name)
+        if i < 0:
+            raise BadImageError(Path(f"bad{i}.jpg"), "broken")
+        return torch.full((3, 2, 2), float(i))
+
+    items = [0, 1, -1, 3, -2, -3, 6]
+    got = list(prefetch_batches(items, transform, 3, skip_bad=True))
+    assert [ok for _, ok in got] == [[True, True, False], [True, False, False], [True]]
+    assert [b[:, 0, 0, 0].tolist() for b, _ in got] == [[0, 1], [3], [6]]
+    assert threads == {"adapt-prefetch"}
+    with pytest.raises(BadImageError, match="bad-1.jpg"):
+        list(prefetch_batches(items, transform, 2, skip_bad=False))
+    # a consumer that stops early leaves no decoding thread behind
+    for _ in prefetch_batches(list(range(50)), transform, 1, skip_bad=False):
+        break
+    assert not any(t.name == "adapt-prefetch" for t in threading.enumerate())
+
+
+@pytest.mark.parametrize("legacy", [False, True], ids=["model.pt", "old bare state dict + config.yaml"])
+def test_a_moved_route_localises_without_its_starting_checkpoint(tmp_path, legacy):
+    store, ckpt = make_route(tmp_path / "made", legacy=legacy)
+    moved = tmp_path / "elsewhere" / "routes"
+    shutil.copytree(store.dir, moved / "campus")
+    shutil.rmtree(store.dir)
+    ckpt.unlink()
+    query = sorted((moved / "campus" / "traversals" / "rec" / "frames").glob("*.jpg"))[6]
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1",
+           "HF_HOME": str(tmp_path / "empty-hf"), "ADAPT_CACHE": str(tmp_path / "empty-cache"), "TQDM_DISABLE": "1"}
+    out = subprocess.run([sys.executable, "-m", "adapt", "route", "localize", "campus", str(query), "--root", str(moved), "-k", "2"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "000006.jpg" in out.stdout.splitlines()[2]
+    assert "RANDOMLY" not in out.stderr and "backbone.pth" not in out.stderr
