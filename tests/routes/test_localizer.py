@@ -78,6 +78,29 @@ def test_localize_images_of_every_kind(route):
         adapt.Localizer(store.dir, map="other")
 
 
+def test_another_descriptor_backend_plugs_in(route):
+    """What an exported network would give: a transform, batch descriptors and the sha1 of
+    the model.pt it came from; a backend of another checkpoint is refused by the map."""
+    store, _ = route
+    inner = adapt.load(store.dir)
+    calls = []
+
+    class Backend:
+        transform = inner.transform
+        checkpoint_sha1 = inner.checkpoint_sha1
+
+        def describe(self, batch):
+            calls.append(tuple(batch.shape))
+            return inner.describe(batch)
+
+    frames = sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))
+    found = adapt.Localizer(store.dir, model=Backend(), batch_size=4).localize(frames[:6], top_k=1)
+    assert [m[0]["id"] for m in found] == list(range(6)) and calls == [(4, 3, 32, 32), (2, 3, 32, 32)]
+    Backend.checkpoint_sha1 = "0" * 40
+    with pytest.raises(DataError, match="map 'rec' of route 'campus' is stale"):
+        adapt.Localizer(store.dir, model=Backend())
+
+
 def test_unreadable_images_raise_or_are_skipped(route, tmp_path):
     store, _ = route
     loc = adapt.Localizer(store.dir, batch_size=2)
