@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from torch import nn
 
-from adapt.config import Config, DataConfig, HeadConfig, ModelConfig, TrainConfig
+from adapt.config import Config, DataConfig, HeadConfig, ModelConfig, TrainConfig, unknown_name
 from adapt.data.formats import FORMATS
 from adapt.data.splits import split_blocks
 from adapt.data.traversal import Route, Traversal
@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 def lookup(registry: Mapping, name: str, key: str):
     """``registry[name]``, or a ConfigError naming the key and listing the valid names."""
     if name not in registry:
-        raise ConfigError(f"{key}: unknown name '{name}'; valid: {', '.join(sorted(registry))}")
+        raise unknown_name(key, name, registry)
     return registry[name]
 
 

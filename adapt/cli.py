@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from adapt.errors import AdaptError, ConfigError
+from adapt.utils.console import is_main_process, notice
 from adapt.utils.io import no_space_message, out_of_space
 
 SYNTH_TRAVERSALS = "day,day_offset,night"  # the demo target world's traversals
@@ -17,6 +18,11 @@ SYNTH_TRAVERSALS = "day,day_offset,night"  # the demo target world's traversals
 def _config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", nargs="?", help="YAML config (overrides of the defaults)")
     p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. data.window=2 eval.batch_size=16")
+
+
+def _overwrite_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a run of another config in the run dir (it moves to RUN_DIR/superseded/)")
 
 
 def _split_config(args) -> tuple[str | None, list[str]]:
@@ -68,7 +74,7 @@ def cmd_eval(args) -> int:
     from adapt.evaluation.run import run_eval
 
     path, overrides = _split_config(args)
-    run_dir, _ = run_eval(load_config(path, overrides), args.command_line)
+    run_dir, _ = run_eval(load_config(path, overrides), args.command_line, overwrite=args.overwrite)
     print(f"results in {run_dir}")
     return 0
 
@@ -82,8 +88,8 @@ def cmd_train(args) -> int:
         if path or overrides:
             raise ConfigError("--resume RUN_DIR continues a run with its saved config; give no CONFIG or overrides")
         path = resume_config(Path(args.resume))
-    run_dir = fit(load_config(path, overrides), args.command_line)
-    print(f"results in {run_dir}")
+    run_dir = fit(load_config(path, overrides), args.command_line, overwrite=args.overwrite)
+    notice(f"results in {run_dir}", sys.stdout)
     return 0
 
 
@@ -103,8 +109,8 @@ def cmd_pretrain(args) -> int:
         paths = report_only(cfg, run_dir, args.command_line)
         print(f"reports in {paths[-1].parent}/ ({len(paths)} files)")
         return 0
-    run_dir = pretrain(cfg, args.command_line)
-    print(f"run in {run_dir}; checkpoint {cfg.pretrain.export}; reports in {cfg.pretrain.report_dir}/")
+    run_dir = pretrain(cfg, args.command_line, overwrite=args.overwrite)
+    notice(f"run in {run_dir}; checkpoint {cfg.pretrain.export}; reports in {cfg.pretrain.report_dir}/", sys.stdout)
     return 0
 
 
@@ -161,10 +167,10 @@ def _synth_corpus(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from adapt.reports.tables import recall_rows, write_table
+    from adapt.reports.tables import recall_rows, recall_title, write_table
 
     df = recall_rows([Path(r) for r in args.runs])
-    md, csv = write_table(df, args.out, shlex.join(args.command_line), args.title)
+    md, csv = write_table(df, args.out, shlex.join(args.command_line), args.title or recall_title(df))
     print(md.read_text())
     print(f"tables in {md} and {csv}")
     return 0
@@ -239,17 +245,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="evaluate a model on a route (Recall@K)")
     _config_args(p)
+    _overwrite_arg(p)
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("train", help="train one regime (none|backbone|head|two_stage|joint), then evaluate")
     _config_args(p)
     p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
+    _overwrite_arg(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("pretrain", help="self-supervised pretraining of a ViT from scratch on a corpus, monitored and exported")
     _config_args(p)
     p.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its last checkpoint")
     p.add_argument("--report-only", action="store_true", help="only redraw the plots and README from the run dir's logs")
+    _overwrite_arg(p)
     p.set_defaults(func=cmd_pretrain)
 
     p = sub.add_parser("config", help="configuration tools")
@@ -280,7 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="Recall@K table (markdown + CSV) from run directories")
     p.add_argument("runs", nargs="+", help="run directories with metrics.json")
     p.add_argument("--out", required=True, help="output path without extension")
-    p.add_argument("--title", default="Off-the-shelf Recall@K")
+    p.add_argument("--title", default=None, help="table title (default: how many runs, their regimes and blocks)")
     p.set_defaults(func=cmd_report)
     p = sub.add_parser("grid", help="run an ablation grid (configs/grids/*.yaml), then write its reports")
     p.add_argument("grid", help="grid YAML")
@@ -316,12 +325,12 @@ def one_line(message: str) -> str:
 
 def _fail(message: str) -> None:
     """The error on a line of its own: a progress bar that the error cut short would otherwise
-    keep the line, and the message would trail after it."""
+    keep the line, and the message would trail after it. Under torchrun rank 0 says it once."""
     from tqdm import tqdm
 
     for bar in list(getattr(tqdm, "_instances", ())):
         bar.close()
-    print(message, file=sys.stderr)
+    notice(message)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -330,7 +339,8 @@ def main(argv: list[str] | None = None) -> int:
     # the command as a user would retype it, recorded in run metadata and table headers
     args.command_line = ["adapt", *argv]
     logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
+        # under torchrun the other ranks log nothing below an error: rank 0 says it once
+        level=(logging.DEBUG if args.verbose else logging.INFO) if is_main_process() else logging.ERROR,
         format="%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )

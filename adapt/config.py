@@ -12,7 +12,10 @@ together. Limits that only the built backbone knows (its patch size) are checked
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import hashlib
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -158,8 +161,9 @@ class EvalConfig:
     ivf_probe: int = rule(8, at_least(1))
     # sub-quantisers of ivfpq (must divide the descriptor size)
     pq_m: int = rule(32, at_least(1))
-    # descriptor cache folder; empty disables caching
-    cache_dir: str = "cache/descriptors"
+    # descriptor cache folder; auto is <user cache>/descriptors (adapt.utils.paths.user_cache:
+    # $ADAPT_CACHE, else $XDG_CACHE_HOME/adapt or ~/.cache/adapt), empty disables caching
+    cache_dir: str = "auto"
     # auto | cpu | cuda
     device: str = "auto"
     # auto (bf16 on CPU and CUDA), bf16, fp16 (CUDA) or fp32
@@ -299,8 +303,8 @@ class TrainConfig:
     lowlight_noise: float = rule(0.03, at_least(0))
     # frozen-backbone patch-token cache for head training: memory | disk | none
     feature_cache: Literal["memory", "disk", "none"] = "memory"
-    # folder of the disk feature cache
-    feature_cache_dir: str = "cache/features"
+    # folder of the disk feature cache; auto is <user cache>/features (as eval.cache_dir)
+    feature_cache_dir: str = "auto"
     # checkpoint every N optimiser steps (and always at the end of each epoch); 0: epochs only
     checkpoint_every: int = rule(0, at_least(0))
     # auto (bf16 autocast on CPU and CUDA), bf16, fp16 (CUDA, with a grad scaler) or fp32
@@ -341,8 +345,10 @@ class PretrainConfig:
 
 @dataclass(frozen=True)
 class Config:
-    # run name: results go to <out_dir>/<name>/
-    name: str = rule("run", folder_name())
+    # run name: results go to <out_dir>/<name>/; empty: <config file stem, else data.root's
+    # folder>-<head>[-<regime>]-<6 hex of the resolved config>, so another config or override
+    # never lands in the same run dir and an identical rerun (or --resume) does
+    name: str = rule("", either("", folder_name()))
     # folder that holds run directories
     out_dir: str = "runs"
     # global seed for python, numpy and torch
@@ -418,8 +424,47 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
         _apply_override(tree, item)
     cfg = _build(Config, tree, "")
     validate(cfg)
+    _check_names(cfg)
     _check_consistent(cfg)
+    if not cfg.name:
+        cfg = dataclasses.replace(cfg, name=default_name(cfg, path))
     return cfg
+
+
+def default_name(cfg: Config, path: str | Path | None = None) -> str:
+    """``<readable>-<hash6>``: the config file's stem (else data.root's folder), the head and
+    a regime that trains, then a hash of the resolved config without its name and out_dir
+    (where a run goes is no part of what it is)."""
+    stem = Path(path).stem if path else Path(cfg.data.root).resolve().name
+    parts = [stem, cfg.head.name] + ([cfg.train.regime] if cfg.train.regime != "none" else [])
+    readable = re.sub(r"[^A-Za-z0-9._-]+", "_", "-".join(parts)).lstrip("._-")[:80] or "run"
+    digest = hashlib.sha1(to_yaml(dataclasses.replace(cfg, name="", out_dir="")).encode()).hexdigest()[:6]
+    return f"{readable}-{digest}"
+
+
+def unknown_name(key: str, value, valid) -> ConfigError:
+    """The error of a name that is not one of ``valid``: the closest valid name first, then all."""
+    valid = sorted(valid)
+    near = difflib.get_close_matches(str(value), valid, n=1)
+    hint = f" (did you mean '{near[0]}'?)" if near else ""
+    return ConfigError(f"{key}: unknown name {value!r}{hint}; valid: {', '.join(valid)}")
+
+
+def _check_names(cfg: Config) -> None:
+    """Names that pick a class from a registry, checked before anything is built (a typo in
+    head.name must not cost a backbone load first). The registries are imported here, late,
+    as they import torch."""
+    from adapt.build import MONITOR_HEADS
+    from adapt.data.formats import FORMATS
+    from adapt.models.heads import HEADS
+
+    if cfg.head.name not in HEADS:
+        raise unknown_name("head.name", cfg.head.name, HEADS)
+    if cfg.data.format not in FORMATS:
+        raise unknown_name("data.format", cfg.data.format, FORMATS)
+    for name in cfg.pretrain.monitor_heads:
+        if name not in MONITOR_HEADS:
+            raise unknown_name("pretrain.monitor_heads", name, MONITOR_HEADS)
 
 
 def _check_consistent(cfg: Config) -> None:
@@ -536,7 +581,9 @@ def _build(cls, tree, prefix: str):
     names = [f.name for f in dataclasses.fields(cls)]
     for k in tree:
         if k not in hints:
-            raise ConfigError(f"unknown key '{prefix}{k}'; valid keys of {where}: {', '.join(names)}")
+            near = difflib.get_close_matches(str(k), names, n=1)
+            hint = f" (did you mean '{prefix}{near[0]}'?)" if near else ""
+            raise ConfigError(f"unknown key '{prefix}{k}'{hint}; valid keys of {where}: {', '.join(names)}")
     kwargs = {}
     for name in names:
         if name not in tree:

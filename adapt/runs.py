@@ -19,15 +19,16 @@ import numpy as np
 import torch
 
 from adapt.config import Config, to_yaml
-from adapt.errors import DataError
+from adapt.errors import ConfigError, DataError
 from adapt.utils.confine import remove_tree
 from adapt.utils.io import atomic_write_json, atomic_write_text, remove_orphaned_temps
 
 log = logging.getLogger(__name__)
 
 PACKAGES = ("adapt", "torch", "torchvision", "timm", "faiss-cpu", "numpy", "pandas", "rerun-sdk", "pillow")
-# what a run wrote under its config; a run of another config in the same dir moves them aside
-RUN_OUTPUTS = ("config.yaml", "meta.json", "metrics.json", "per_query.jsonl", "model.pt", "train_log.jsonl", "monitor.jsonl", "pretrain.json")
+# what a run wrote under its config; --overwrite by a run of another config moves them aside
+RUN_OUTPUTS = ("config.yaml", "meta.json", "metrics.json", "per_query.jsonl", "model.pt", "train_log.jsonl", "monitor.jsonl",
+               "pretrain.json", "checkpoints")
 SUPERSEDED = "superseded"
 
 
@@ -63,34 +64,57 @@ def config_sha1(config_yaml: str) -> str:
     return hashlib.sha1(config_yaml.encode()).hexdigest()
 
 
-def _supersede(run_dir: Path, config_yaml: str) -> None:
-    """A run dir holds one run: another config's outputs move to ``superseded/`` (replacing
-    an older one), so no result is ever read beside a config it was not made with."""
-    old = run_dir / "config.yaml"
-    if not old.is_file() or old.read_text() == config_yaml:
-        return
+def run_dir_of(cfg: Config) -> Path:
+    """``<out_dir>/<name>``; a config that did not come through ``load_config`` may still
+    lack the name it would have chosen."""
+    if not cfg.name:
+        raise ConfigError("name: empty; load the config with adapt.config.load_config, which names the run")
+    return Path(cfg.out_dir) / cfg.name
+
+
+def holds_other_config(run_dir: Path, cfg: Config) -> bool:
+    """Whether ``run_dir`` holds a run whose config.yaml is not ``cfg``'s."""
+    old = Path(run_dir) / "config.yaml"
+    return old.is_file() and old.read_text() != to_yaml(cfg)
+
+
+def claim_run_dir(run_dir: Path, cfg: Config, overwrite: bool, command: str) -> None:
+    """The rule of every command that writes a run dir: one that holds another config's run
+    is refused, unless ``overwrite`` (``--overwrite``), which moves that run to ``superseded/``
+    when the new run starts. A run of the same config reruns, or resumes, in place."""
+    if holds_other_config(run_dir, cfg) and not overwrite:
+        raise ConfigError(
+            f"{run_dir} holds a run of another config; choose another name=, or `adapt {command} ... --overwrite` "
+            f"to move it to {Path(run_dir) / SUPERSEDED}/"
+        )
+
+
+def supersede(run_dir: Path) -> None:
+    """Move the run in ``run_dir`` to ``superseded/`` (replacing an older one), so no result
+    is ever read beside a config it was not made with."""
     aside = run_dir / SUPERSEDED
     remove_tree(aside, run_dir)
     aside.mkdir()
     for name in RUN_OUTPUTS:
         if (run_dir / name).exists():
             os.replace(run_dir / name, aside / name)
-    log.warning("%s held a run of another config: its config and results moved to %s", run_dir, aside)
+    log.warning("%s held another run: its config and results moved to %s", run_dir, aside)
 
 
-def prepare_run_dir(cfg: Config, argv: list[str] | None = None) -> Path:
+def prepare_run_dir(cfg: Config, argv: list[str] | None = None, overwrite: bool = False, command: str = "train") -> Path:
     """Create ``<out_dir>/<name>/`` with config.yaml and meta.json (git sha, versions, command).
 
     The caller holds the run dir's lock (``adapt.utils.lock.exclusive``) and has already
     checked that a checkpoint there may be resumed: this is the first write of the run. It
-    removes the temp files of writes a killed process left, and a run of another config
-    first moves the previous one's outputs aside."""
-    run_dir = Path(cfg.out_dir) / cfg.name
+    removes the temp files of writes a killed process left; a run of another config there is
+    refused, or with ``overwrite`` moved aside first (``claim_run_dir``)."""
+    run_dir = run_dir_of(cfg)
+    claim_run_dir(run_dir, cfg, overwrite, command)
     run_dir.mkdir(parents=True, exist_ok=True)
     remove_orphaned_temps(run_dir)
-    config_yaml = to_yaml(cfg)
-    _supersede(run_dir, config_yaml)
-    atomic_write_text(run_dir / "config.yaml", config_yaml)
+    if holds_other_config(run_dir, cfg):
+        supersede(run_dir)
+    atomic_write_text(run_dir / "config.yaml", to_yaml(cfg))
     argv = sys.argv if argv is None else argv
     atomic_write_json(
         run_dir / "meta.json",

@@ -1,4 +1,3 @@
 # `make demo`: the generic ViT-S/16 pretrained here (configs/backbones/generic_vits16.yaml) off the
 # shelf on the procedural world, test blocks of every traversal.
 _base_: [datasets/synth.yaml, backbones/generic_vits16.yaml]
-name: demo

@@ -30,7 +30,7 @@ def main() -> int:
     jobs += [(f"offtheshelf_random_{h}", h, ["model.weights=none"]) for h in random_heads]
     runs = []
     for name, head, extra in jobs:
-        rc = adapt_main(["eval", args.config, *args.overrides, *extra, f"head.name={head}", f"name={name}"])
+        rc = adapt_main(["eval", args.config, *args.overrides, *extra, f"head.name={head}", f"name={name}", "--overwrite"])
         if rc:
             return rc
         runs.append(out_dir / name)

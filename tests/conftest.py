@@ -80,6 +80,8 @@ def corridor_root() -> Path:
 
 
 @pytest.fixture(autouse=True)
-def _offline(monkeypatch):
-    """No test may touch the network: the hub is 'unreachable' unless a test fakes its cache."""
+def _offline(monkeypatch, tmp_path):
+    """No test may touch the network: the hub is 'unreachable' unless a test fakes its cache;
+    nor the user's home: caches (adapt.utils.paths.user_cache) go to the test's tmp folder."""
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("ADAPT_CACHE", str(tmp_path / "adapt-cache"))

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from adapt.data.images import FrameDataset, load_rgb
 from adapt.errors import BadImageError
+from adapt.utils.console import progress_bar
 from adapt.utils.device import autocast
 from adapt.utils.io import atomic_path
 
@@ -196,7 +196,7 @@ def extract_descriptors(
         pin_memory=opts.device.type == "cuda",
     )
     chunks, oks = [], []
-    for images, index, ok in tqdm(loader, desc=desc, unit="batch", leave=False):
+    for images, index, ok in progress_bar(loader, desc=desc, unit="batch", leave=False):
         if not opts.skip_bad and not ok.all():
             bad = frames[int(index[~ok][0])]
             load_rgb(bad, opts.size, opts.crop_ratio)  # raises, naming the file and why

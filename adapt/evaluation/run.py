@@ -10,10 +10,12 @@ from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError
 from adapt.evaluation.evaluate import EvalResult, SearchOptions, evaluate
 from adapt.evaluation.extract import ExtractOptions
-from adapt.runs import config_sha1, prepare_run_dir, seed_everything
+from adapt.runs import claim_run_dir, config_sha1, prepare_run_dir, run_dir_of, seed_everything, supersede
+from adapt.utils.console import notice
 from adapt.utils.device import resolve_device
 from adapt.utils.io import atomic_path, atomic_write_json, require_writable
 from adapt.utils.lock import exclusive
+from adapt.utils.paths import cache_dir
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +32,7 @@ def eval_options(cfg: Config) -> tuple[ExtractOptions, SearchOptions]:
         num_workers=e.num_workers,
         skip_bad=cfg.data.on_bad_image == "skip",
         crop_ratio=cfg.data.crop_ratio,
-        cache_dir=e.cache_dir or None,
+        cache_dir=cache_dir(e.cache_dir, "descriptors"),
         compile=e.compile,
     )
     search = SearchOptions(
@@ -45,10 +47,11 @@ def eval_options(cfg: Config) -> tuple[ExtractOptions, SearchOptions]:
 def require_output_dirs(cfg: Config) -> None:
     """A read-only out_dir or cache dir fails now, not after the first traversal's extraction."""
     require_writable(cfg.out_dir, "out_dir")
-    if cfg.eval.cache_dir:
-        require_writable(cfg.eval.cache_dir, "eval.cache_dir")
-    if cfg.train.feature_cache == "disk" and cfg.train.feature_cache_dir:
-        require_writable(cfg.train.feature_cache_dir, "train.feature_cache_dir")
+    if descriptors := cache_dir(cfg.eval.cache_dir, "descriptors"):
+        require_writable(descriptors, "eval.cache_dir")
+    features = cache_dir(cfg.train.feature_cache_dir, "features")
+    if cfg.train.feature_cache == "disk" and features:
+        require_writable(features, "train.feature_cache_dir")
 
 
 def save_result(run_dir: Path, result: EvalResult, extra: dict) -> None:
@@ -79,6 +82,8 @@ def evaluate_and_save(
     ``network`` says which network ``model`` is (student or EMA teacher) and the step counts
     how many optimiser steps trained each branch: every results table shows them."""
     extract, search = eval_options(cfg)
+    for line in split_lines(route, database, queries, cfg.eval.split):
+        notice(line)
     result = evaluate(model, route, database, queries, extract, search)
     summary = {
         "name": cfg.name,
@@ -99,18 +104,42 @@ def evaluate_and_save(
     return result
 
 
-def run_eval(cfg: Config, argv: list[str] | None = None) -> tuple[Path, EvalResult]:
-    run_dir = Path(cfg.out_dir) / cfg.name
+def split_lines(route, database, queries, split: str) -> list[str]:
+    """What is evaluated, one line per query traversal: the block's frames of the whole."""
+    def full(t) -> int:
+        return len(route.traversal(t.name))
+
+    if split == "all":
+        return [f"{q.name} -> {database.name}: all frames, {len(q)} queries, database {len(database)}" for q in queries]
+    return [
+        f"{q.name} -> {database.name}: {split} blocks, {len(q)} of {full(q)} queries, database {len(database)} of {full(database)}"
+        " (eval.split=all evaluates every frame)"
+        for q in queries
+    ]
+
+
+def run_eval(cfg: Config, argv: list[str] | None = None, overwrite: bool = False) -> tuple[Path, EvalResult]:
+    """Evaluate ``cfg`` into ``<out_dir>/<name>/``; a run dir of another config, or of a
+    training run, is refused unless ``overwrite`` moves that run to ``superseded/``."""
+    run_dir = run_dir_of(cfg)
     require_output_dirs(cfg)  # before the lock creates the run dir inside out_dir
     with exclusive(run_dir):
-        if (run_dir / "checkpoints").exists():
-            raise ConfigError(f"name={cfg.name}: {run_dir} holds a training run (checkpoints/) that eval would overwrite; choose another name=")
+        claim_run_dir(run_dir, cfg, overwrite, "eval")
+        training_run = (run_dir / "checkpoints").exists()
+        if training_run and not overwrite:
+            raise ConfigError(
+                f"name={cfg.name}: {run_dir} holds a training run (checkpoints/) that eval would overwrite; "
+                "choose another name=, or --overwrite to move it to superseded/"
+            )
+        notice(f"run dir: {run_dir}")
         seed_everything(cfg.seed)
         route = build_route(cfg.data)
         database, queries = select_traversals(route, cfg.data, cfg.eval.split)
         eval_options(cfg)  # bad eval settings fail before the model is built
         model, weights = build_model(cfg)
-        prepare_run_dir(cfg, argv)
+        if training_run:
+            supersede(run_dir)
+        prepare_run_dir(cfg, argv, overwrite, "eval")
         return run_dir, evaluate_and_save(cfg, model, route, database, queries, run_dir, weights)
 
 

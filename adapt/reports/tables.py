@@ -43,7 +43,8 @@ def _run_metrics(run_dir: Path) -> dict:
 
 
 def recall_rows(run_dirs: list[Path]) -> pd.DataFrame:
-    """One row per (run, query traversal) from each run's metrics.json."""
+    """One row per (run, query traversal) from each run's metrics.json, named by its run and
+    regime."""
     rows = []
     for run_dir in run_dirs:
         m = _run_metrics(Path(run_dir))
@@ -52,13 +53,24 @@ def recall_rows(run_dirs: list[Path]) -> pd.DataFrame:
             recalls = {k: v for k, v in q.items() if k.startswith("R@")}
             rows.append(
                 {
+                    "run": m.get("name", Path(run_dir).name),
+                    "regime": m.get("regime", "none"),
                     "backbone": m["backbone"],
                     "weights": m["weights"],
                     "head": m["head"],
                     "query": qname,
                     "database": m["database"],
+                    "split": m.get("split", "test"),
                     **recalls,
                     "queries": q["queries"],
                 }
             )
     return pd.DataFrame(rows)
+
+
+def recall_title(df: pd.DataFrame) -> str:
+    """What a table of ``recall_rows`` holds: its datasets' blocks and its runs' regimes."""
+    regimes = sorted(set(df["regime"]))
+    what = "off the shelf" if regimes == ["none"] else f"regimes {', '.join(regimes)}"
+    runs = df["run"].nunique()
+    return f"Recall@K of {runs} run{'s' if runs != 1 else ''} ({what}), {', '.join(sorted(set(df['split'])))} blocks"

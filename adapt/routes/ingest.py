@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 from PIL import Image
-from tqdm import tqdm
 
 from adapt.errors import ConfigError, DataError
 from adapt.routes.sampling import Sampler, Sampling, Track
 from adapt.routes.sources import BAG_KINDS, CorruptFrame, Source, open_source, source_kind
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name
+from adapt.utils.console import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +70,7 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
     size = None
     outside = 0
     first_corrupt = ""
-    with tqdm(total=source.image_count, desc=desc, unit="img", leave=False) as bar:
+    with progress_bar(total=source.image_count, desc=desc, unit="img", leave=False) as bar:
         for item in source.images():
             bar.update(1)
             if track is not None and not track.covers(item.t):

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from adapt.data.images import FrameDataset
 from adapt.evaluation.extract import FORWARD_VERSION, frame_stamp
+from adapt.utils.console import progress_bar
 from adapt.utils.device import autocast
 from adapt.utils.io import atomic_path, atomic_write_json
 
@@ -95,7 +95,7 @@ class FeatureCache:
         backbone.eval().to(device)
         loader = torch.utils.data.DataLoader(FrameDataset(frames, size, crop_ratio=crop_ratio), batch_size=batch_size)
         chunks = []
-        for images, _, _ in tqdm(loader, desc="feature cache", unit="batch", leave=False):
+        for images, _, _ in progress_bar(loader, desc="feature cache", unit="batch", leave=False):
             with autocast(device, precision):
                 c, p, _ = backbone(images.to(device))
             chunks.append(torch.cat([c[:, None], p], 1).to(torch.float16).cpu())

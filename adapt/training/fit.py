@@ -28,12 +28,13 @@ from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.run import evaluate_and_save, require_output_dirs
 from adapt.models.vpr import VPRModel
-from adapt.runs import prepare_run_dir, read_json, seed_everything
+from adapt.runs import claim_run_dir, holds_other_config, prepare_run_dir, read_json, run_dir_of, seed_everything
 from adapt.training import distributed
 from adapt.training.checkpoint import RESUME_KEYS, load_checkpoint
 from adapt.training.data import TrainFrames
 from adapt.training.loop import Stage, StageRunner
 from adapt.training.model import Teacher
+from adapt.utils.console import notice
 from adapt.utils.device import resolve_device
 from adapt.utils.io import atomic_path
 from adapt.utils.lock import exclusive
@@ -107,24 +108,28 @@ def start_process(cfg: Config):
 
 
 @contextlib.contextmanager
-def locked_run_dir(cfg: Config, world):
+def locked_run_dir(cfg: Config, world, overwrite: bool = False, command: str = "train"):
     """``<out_dir>/<name>``, checked writable, its lock held by the main rank for the block:
-    one writer per run dir for every training command."""
+    one writer per run dir for every training command. A dir of another config's run is
+    refused here, before anything is built, unless ``overwrite``."""
     require_output_dirs(cfg)
-    run_dir = Path(cfg.out_dir) / cfg.name
+    run_dir = run_dir_of(cfg)
     with exclusive(run_dir) if world.main else contextlib.nullcontext():
+        claim_run_dir(run_dir, cfg, overwrite, command)
+        notice(f"run dir: {run_dir}")
         yield run_dir
 
 
-def fit(cfg: Config, argv: list[str] | None = None) -> Path:
-    """Train and evaluate ``cfg`` in ``<out_dir>/<name>/`` under the run dir's lock."""
+def fit(cfg: Config, argv: list[str] | None = None, overwrite: bool = False) -> Path:
+    """Train and evaluate ``cfg`` in ``<out_dir>/<name>/`` under the run dir's lock; a run of
+    another config there is refused, or with ``overwrite`` moved to ``superseded/``."""
     device, world = start_process(cfg)
-    with locked_run_dir(cfg, world) as run_dir:
-        _fit(cfg, argv, device, world, run_dir)
+    with locked_run_dir(cfg, world, overwrite) as run_dir:
+        _fit(cfg, argv, device, world, run_dir, overwrite)
     return run_dir
 
 
-def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path) -> None:
+def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, overwrite: bool) -> None:
     route = build.build_route(cfg.data)
     database, queries = build.select_traversals(route, cfg.data, cfg.eval.split)
     stages = stages_for(cfg)
@@ -137,10 +142,13 @@ def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path) -> N
     data = TrainFrames(train_traversals(route, cfg))
     ckpt_path = run_dir / "checkpoints" / "last.pt"
     # before the first write: a refused rerun leaves the run as it was, still resumable
-    state = resume_state(ckpt_path, cfg)
+    state = resume_state(ckpt_path, cfg, overwrite=overwrite and holds_other_config(run_dir, cfg))
     if world.main:
-        prepare_run_dir(cfg, argv)
+        prepare_run_dir(cfg, argv, overwrite)
     distributed.barrier(world)
+    if not stages:
+        notice(f"train.regime=none: nothing is trained; evaluating {cfg.model.backbone} with head {cfg.head.name} as built"
+               + (" (its vocabulary fitted to the train blocks)" if hasattr(model.head, "fit") or hasattr(model.head, "init_from_features") else ""))
     precision = "bf16" if cfg.train.precision == "auto" else cfg.train.precision
     if state is None and (hasattr(model.head, "fit") or hasattr(model.head, "init_from_features")):
         init_head_from_features(model.head, model.backbone, data.frames, cfg.data.image_size, cfg.data.crop_ratio, device, precision)
@@ -198,15 +206,16 @@ def step_counts(stages: list[Stage], planner) -> dict[str, int]:
     return out
 
 
-def resume_state(path: Path, cfg: Config, command: str = "train") -> dict | None:
-    """The checkpoint to continue from, if the run dir has one for this very config."""
-    if not path.exists():
+def resume_state(path: Path, cfg: Config, command: str = "train", overwrite: bool = False) -> dict | None:
+    """The checkpoint to continue from, if the run dir has one for this very config; none
+    when ``overwrite`` moves the run dir's other run aside (its checkpoint with it)."""
+    if not path.exists() or overwrite:
         return None
     state = load_checkpoint(path, RESUME_KEYS)
     if state.get("config") != to_yaml(cfg):
         raise ConfigError(
-            f"{path} belongs to a different config; resume with `adapt {command} --resume {path.parent.parent}` "
-            "or choose another name="
+            f"{path} belongs to a different config; resume with `adapt {command} --resume {path.parent.parent}`, "
+            "choose another name= or add --overwrite"
         )
     log.info("resuming %s from stage %d epoch %d step %d", cfg.name, state["stage"], state["epoch"], state["step"])
     return state

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from adapt.config import Config, to_yaml
 from adapt.errors import AdaptError
@@ -27,7 +26,9 @@ from adapt.training.feature_cache import FeatureCache
 from adapt.training.model import make_optimizer, set_trainable
 from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
 from adapt.training.step import LossParams, distill_loss, retrieval_loss
+from adapt.utils.console import notice, progress_bar
 from adapt.utils.device import autocast
+from adapt.utils.paths import cache_dir
 
 
 # the weights' L2 norm may grow to this many times its value at the run's start; beyond,
@@ -90,6 +91,7 @@ class StageRunner:
         self.scaler = torch.amp.GradScaler("cuda") if precision == "fp16" else None
         self.center = None
         self.global_step = 0
+        self.last_losses: dict[str, float] = {}  # of the last step, for the end-of-training line
         from adapt import build
 
         self.multicrop = build.build_multicrop(cfg.train)
@@ -127,6 +129,14 @@ class StageRunner:
         finally:
             # its weights were checked; only a diverging loss (which discarded it) disowns it
             self._confirm()
+        notice(self.summary(stages))
+
+    def summary(self, stages: list[Stage]) -> str:
+        """One line at the end: steps, final losses and the time spent training (summed over
+        every session of a resumed run)."""
+        losses = ", ".join(f"{k} {v:.4g}" for k, v in self.last_losses.items()) or "no step ran in this session"
+        names = " + ".join(s.name for s in stages)
+        return f"trained {names}: {self.global_step} steps in {self._clock():.1f} s; final {losses}"
 
     def _run_stages(self, stages: list[Stage], state: dict | None, start: tuple[int, int, int]) -> None:
         if self.monitored_step < 0:
@@ -170,7 +180,7 @@ class StageRunner:
             device=self.device,
             precision=self.precision,
             batch_size=self.cfg.eval.batch_size,
-            disk_dir=t.feature_cache_dir if t.feature_cache == "disk" else None,
+            disk_dir=cache_dir(t.feature_cache_dir, "features") if t.feature_cache == "disk" else None,
             fingerprint=self.student.vpr().fingerprint() if t.feature_cache == "disk" else "",
         )
 
@@ -191,7 +201,7 @@ class StageRunner:
         sched = self._schedules(stage, steps)
         cache = self._feature_cache(stage)
         lowlight = LowLight(t.lowlight_prob, t.lowlight_gamma, t.lowlight_gain, t.lowlight_noise) if t.lowlight_aug else None
-        bar = tqdm(total=stage.epochs * steps, initial=epoch0 * steps + step0, desc=stage.name, disable=not self.world.main, leave=False)
+        bar = progress_bar(total=stage.epochs * steps, initial=epoch0 * steps + step0, desc=stage.name, disable=not self.world.main, leave=False)
         for epoch in range(epoch0, stage.epochs):
             plan = self.planner.plan(index, epoch, stage.retrieval, stage.distill)
             batches = self.batches(stage, plan, cache, lowlight, step0 if epoch == epoch0 else 0)
@@ -210,7 +220,8 @@ class StageRunner:
                 logged = self._step(stage, batch, optimizer, params, sched, it, epoch, cache)
                 self.global_step += 1
                 bar.update(1)
-                bar.set_postfix({k: f"{v:.3f}" for k, v in logged.items() if k.startswith("loss")})
+                self.last_losses = {k: v for k, v in logged.items() if k.startswith("loss")}
+                bar.set_postfix({k: f"{v:.3f}" for k, v in self.last_losses.items()})
                 self._log({"stage": stage.name, "epoch": epoch, "step": step, "global_step": self.global_step, **logged})
                 if self.monitor_every and self.global_step % self.monitor_every == 0:
                     # before the checkpoint of the same step: a run resumed from that

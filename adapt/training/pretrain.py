@@ -26,7 +26,7 @@ from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.models.weights import save_backbone
 from adapt.reports.pretrain import MONITOR_PNG, final_recalls, read_monitor, write_model_card, write_report
-from adapt.runs import prepare_run_dir, read_json
+from adapt.runs import holds_other_config, prepare_run_dir, read_json
 from adapt.training import distributed
 from adapt.training.fit import check_training, locked_run_dir, resume_state, stages_for, start_process
 from adapt.training.loop import StageRunner
@@ -92,15 +92,15 @@ def _record_session(run_dir: Path, argv: list[str] | None, corpus: dict, validat
     return record
 
 
-def pretrain(cfg: Config, argv: list[str] | None = None) -> Path:
+def pretrain(cfg: Config, argv: list[str] | None = None, overwrite: bool = False) -> Path:
     check_pretrain(cfg)
     device, world = start_process(cfg)
-    with locked_run_dir(cfg, world) as run_dir:
-        _pretrain(cfg, argv, device, world, run_dir)
+    with locked_run_dir(cfg, world, overwrite, "pretrain") as run_dir:
+        _pretrain(cfg, argv, device, world, run_dir, overwrite)
     return run_dir
 
 
-def _pretrain(cfg: Config, argv: list[str] | None, device, world, run_dir: Path) -> None:
+def _pretrain(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, overwrite: bool) -> None:
     route = build.build_route(cfg.data)
     data = build.pretrain_frames(route, cfg.data)
     stages = stages_for(cfg)
@@ -111,9 +111,9 @@ def _pretrain(cfg: Config, argv: list[str] | None, device, world, run_dir: Path)
     monitor = build.build_monitor(cfg, teacher.backbone, device)
     planner = build.build_plan_maker(cfg, data, world)
     ckpt_path = run_dir / "checkpoints" / "last.pt"
-    state = resume_state(ckpt_path, cfg, "pretrain")
+    state = resume_state(ckpt_path, cfg, "pretrain", overwrite and holds_other_config(run_dir, cfg))
     if world.main:
-        prepare_run_dir(cfg, argv)
+        prepare_run_dir(cfg, argv, overwrite, "pretrain")
         validation = {"root": cfg.pretrain.val_root, "database": monitor.database.name, "queries": [q.name for q in monitor.queries],
                       "frames": len(monitor.database) + sum(len(q) for q in monitor.queries)}
         _record_session(run_dir, argv, describe_corpus(Path(cfg.data.root), data.traversals), validation, fresh=state is None)

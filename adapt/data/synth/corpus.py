@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
-from tqdm import tqdm
 
 from adapt.data.synth.conditions import TRAVERSALS, TraversalSpec
 from adapt.data.synth.export import montage_tile, write_traversals
@@ -31,6 +30,7 @@ from adapt.data.synth.sky import SKYLINES
 from adapt.data.synth.world import Variety, WorldParams, build_world
 from adapt.errors import ConfigError, DataError
 from adapt.utils.confine import remove_tree
+from adapt.utils.console import progress_bar
 from adapt.utils.io import atomic_path, atomic_write_json
 
 SOURCE = "adapt synth corpus"
@@ -148,7 +148,7 @@ def render_corpus(out_dir, seeds: Sequence[int], frames_per_route: int = 120, im
     out.mkdir(parents=True, exist_ok=True)
     _clear_stale(out, {f"r{d.seed:05d}_{t.name}" for d in draws for t in d.traversals})
     dirs = []
-    for d in tqdm(draws, desc="synth corpus", disable=not progress, unit="route"):
+    for d in progress_bar(draws, desc="synth corpus", disable=not progress, unit="route"):
         world = build_world(d.seed, frames_per_route, d.params, d.variety)
         folders = [f"r{d.seed:05d}_{t.name}" for t in d.traversals]
         dirs += write_traversals(out, world, d.traversals, folders, (h, w), False, SOURCE, {"route": d.describe()})

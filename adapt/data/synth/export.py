@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
-from tqdm import tqdm
 
 from adapt.data.synth.conditions import traversal_spec
 from adapt.data.synth.render import render_frame, scene
 from adapt.data.synth.scene import FPS
 from adapt.data.synth.world import build_world
 from adapt.errors import ConfigError, DataError
+from adapt.utils.console import progress_bar
 from adapt.utils.io import atomic_path, atomic_write_json, atomic_write_text, read_json_object
 
 SOURCE = "adapt synth"
@@ -51,7 +51,7 @@ def write_traversals(out: Path, world, specs, folders, size: tuple[int, int], pr
         d = out / folder
         (d / "frames").mkdir(parents=True, exist_ok=True)
         _drop_stale_frames(d / "frames", frames)
-        for i in tqdm(range(frames), desc=f"synth {spec.name}", disable=not progress, unit="frame"):
+        for i in progress_bar(range(frames), desc=f"synth {spec.name}", disable=not progress, unit="frame"):
             _write_jpeg(d / "frames" / f"{i:06d}.jpg", render_frame(world, spec, i, (h, w)))
         poses = scene(world, spec).poses
         yaw = (poses["yaw"] + np.pi) % (2 * np.pi) - np.pi

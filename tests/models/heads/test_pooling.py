@@ -33,5 +33,5 @@ def test_cls_and_mean():
 
 
 def test_unknown_head_lists_valid_names():
-    with pytest.raises(ConfigError, match="head.name: unknown name 'gme'; valid: .*cls.*gem.*mean"):
+    with pytest.raises(ConfigError, match="head.name: unknown name 'gme' \\(did you mean 'gem'\\?\\); valid: .*cls.*gem.*mean"):
         build_head(load_config(None, ["head.name=gme"]).head, 384)
