@@ -83,8 +83,9 @@ def claim_run_dir(run_dir: Path, cfg: Config, overwrite: bool, command: str) -> 
     is refused, unless ``overwrite`` (``--overwrite``), which moves that run to ``superseded/``
     when the new run starts. A run of the same config reruns, or resumes, in place."""
     if holds_other_config(run_dir, cfg) and not overwrite:
+        resume = f" resume it with `adapt {command} --resume {run_dir}`," if command != "eval" else ""
         raise ConfigError(
-            f"{run_dir} holds a run of another config; choose another name=, or `adapt {command} ... --overwrite` "
+            f"{run_dir} holds a run of another config;{resume} choose another name=, or add --overwrite "
             f"to move it to {Path(run_dir) / SUPERSEDED}/"
         )
 

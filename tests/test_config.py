@@ -1,3 +1,6 @@
+import dataclasses
+import re
+
 import pytest
 import yaml
 
@@ -8,9 +11,81 @@ from adapt.errors import ConfigError
 
 def test_defaults_are_frozen():
     cfg = load_config()
-    assert cfg == Config()
+    assert dataclasses.replace(cfg, name="") == Config()
     with pytest.raises(Exception):
         cfg.seed = 3
+
+
+def test_default_run_names_differ_per_config_and_repeat_for_the_same(tmp_path):
+    (tmp_path / "gardens point.yaml").write_text("data:\n  root: x/gardens_point_walking\n")
+    named = {
+        "file": load_config(tmp_path / "gardens point.yaml").name,
+        "no file": load_config(None, ["data.root=../data/corridor"]).name,
+        "override": load_config(None, ["data.root=../data/corridor", "head.name=salad"]).name,
+        "regime": load_config(None, ["data.root=../data/corridor", "train.regime=joint"]).name,
+        "seed": load_config(None, ["data.root=../data/corridor", "seed=1"]).name,
+    }
+    assert named["file"].startswith("gardens_point-gem-")
+    assert named["no file"].startswith("corridor-gem-") and named["override"].startswith("corridor-salad-")
+    assert named["regime"].startswith("corridor-gem-joint-")
+    assert len(set(named.values())) == len(named)
+    assert all(re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*-[0-9a-f]{6}", n) for n in named.values())
+    # an identical rerun lands in the same dir, wherever its out_dir is; an explicit name stays
+    assert load_config(None, ["data.root=../data/corridor", "out_dir=elsewhere"]).name == named["no file"]
+    assert load_config(None, ["data.root=../data/corridor", "name=mine"]).name == "mine"
+    # the saved config names its run: --resume and a reload find the same dir
+    saved = tmp_path / "config.yaml"
+    saved.write_text(to_yaml(load_config(None, ["data.root=../data/corridor"])))
+    assert load_config(saved).name == named["no file"]
+
+
+@pytest.mark.parametrize(
+    "override, suggestion",
+    [
+        ("nmae=x", "'name'"),
+        ("trian.lr=1", "'train'"),
+        ("data.windw=2", "'data.window'"),
+        ("train.batch_rt=4", "'train.batch_ret'"),
+        ("head.clustrs=8", "'head.clusters'"),
+        ("pretrain.monitor_evry=3", "'pretrain.monitor_every'"),
+    ],
+)
+def test_an_unknown_key_gets_a_suggestion_at_every_level(override, suggestion):
+    with pytest.raises(ConfigError) as e:
+        load_config(None, [override])
+    message = str(e.value)
+    assert f"did you mean {suggestion}?" in message and "\n" not in message and "valid keys of" in message
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("head.name=salda", "head.name: unknown name 'salda' (did you mean 'salad'?); valid: cls, crisalad, gem"),
+        ("head.name=zzz", "head.name: unknown name 'zzz'; valid: cls, crisalad, gem"),
+        ("data.format=generc", "data.format: unknown name 'generc' (did you mean 'generic'?)"),
+        ("pretrain.monitor_heads=[gem,clss]", "pretrain.monitor_heads: unknown name 'clss' (did you mean 'cls'?)"),
+    ],
+)
+def test_registry_names_are_checked_at_load_before_any_model_is_built(override, message, monkeypatch):
+    import adapt.build
+
+    def no_build(*a, **k):
+        raise AssertionError("a backbone was built")
+
+    monkeypatch.setattr(adapt.build, "build_backbone", no_build)
+    with pytest.raises(ConfigError) as e:
+        load_config(None, [override])
+    assert message in str(e.value)
+
+
+def test_train_with_an_unknown_head_fails_in_one_line_before_the_backbone(tmp_path, capsys, monkeypatch):
+    import adapt.build
+
+    monkeypatch.setattr(adapt.build, "build_backbone", lambda *a, **k: (_ for _ in ()).throw(AssertionError("built")))
+    assert main(["train", f"out_dir={tmp_path}", "head.name=saladd"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["adapt: error: head.name: unknown name 'saladd' (did you mean 'salad'?); valid: cls, crisalad, gem, mean, netvlad, salad, vlad"]
+    assert not any(tmp_path.iterdir())
 
 
 def test_base_inheritance_and_overrides(tmp_path):

@@ -124,13 +124,13 @@ def run_eval(cfg: Config, argv: list[str] | None = None, overwrite: bool = False
     run_dir = run_dir_of(cfg)
     require_output_dirs(cfg)  # before the lock creates the run dir inside out_dir
     with exclusive(run_dir):
-        claim_run_dir(run_dir, cfg, overwrite, "eval")
         training_run = (run_dir / "checkpoints").exists()
         if training_run and not overwrite:
             raise ConfigError(
                 f"name={cfg.name}: {run_dir} holds a training run (checkpoints/) that eval would overwrite; "
-                "choose another name=, or --overwrite to move it to superseded/"
+                "choose another name=, or add --overwrite to move it to superseded/"
             )
+        claim_run_dir(run_dir, cfg, overwrite, "eval")
         notice(f"run dir: {run_dir}")
         seed_everything(cfg.seed)
         route = build_route(cfg.data)

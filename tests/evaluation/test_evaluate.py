@@ -39,6 +39,37 @@ def test_eval_writes_run_directory(generic_route, tmp_path, capsys):
     assert {"query_x", "query_y"} <= set(rows.columns)
 
 
+def test_without_a_name_each_config_gets_its_own_run_dir_and_a_rerun_the_same(generic_route, tmp_path, capsys):
+    runs = tmp_path / "runs"
+    dirs = []
+    for extra in ([], ["head.name=mean"], ["data.queries=[night]"], []):
+        assert main(eval_args(generic_route, tmp_path, *extra)) == 0
+        said = [line for line in capsys.readouterr().err.splitlines() if line.startswith("run dir: ")]
+        assert len(said) == 1
+        dirs.append(said[0].removeprefix("run dir: "))
+    assert dirs[0] == dirs[3] and len(set(dirs)) == 3
+    assert sorted(p.name for p in runs.iterdir()) == sorted({d.rsplit("/", 1)[1] for d in dirs})
+    assert all(name.startswith("route-") for name in (p.name for p in runs.iterdir()))
+    assert any(p.name.startswith("route-mean-") for p in runs.iterdir())
+    # each dir holds the results of its own config
+    for d in set(dirs):
+        assert json.loads((tmp_path / "runs" / d.rsplit("/", 1)[1] / "metrics.json").read_text())["name"] == d.rsplit("/", 1)[1]
+
+
+@pytest.mark.parametrize(
+    "split, lines",
+    [
+        ("test", ["day_offset -> day: test blocks, 3 of 30 queries, database 3 of 30 (eval.split=all evaluates every frame)",
+                  "night -> day: test blocks, 3 of 30 queries, database 3 of 30 (eval.split=all evaluates every frame)"]),
+        ("all", ["day_offset -> day: all frames, 30 queries, database 30", "night -> day: all frames, 30 queries, database 30"]),
+    ],
+)
+def test_eval_says_which_frames_it_evaluates(generic_route, tmp_path, capsys, split, lines):
+    assert main(eval_args(generic_route, tmp_path, f"eval.split={split}", "name=s")) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert [line for line in err if " -> day: " in line] == lines
+
+
 def test_test_split_only_sees_test_blocks(generic_route, tmp_path):
     assert main(eval_args(generic_route, tmp_path, "name=r2", "eval.save_top_k=3", "eval.recall_ks=[1,2]")) == 0
     rows = pd.read_json(tmp_path / "runs" / "r2" / "per_query.jsonl", lines=True)

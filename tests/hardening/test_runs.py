@@ -50,7 +50,7 @@ def test_refused_rerun_changes_nothing_and_the_run_still_resumes(train_route, tm
     assert main(["train", *args, "train.lr=0.001"]) == 2
     # the random-init banner of model.weights=none comes first; the refusal is one line
     err = [line for line in capsys.readouterr().err.strip().splitlines() if line.startswith("adapt: error")]
-    assert len(err) == 1 and "belongs to a different config" in err[0]
+    assert len(err) == 1 and "holds a run of another config; resume it with `adapt train --resume" in err[0]
     assert _files(run_dir) == before
     # what a kill mid-write leaves, cleared when the same run starts again
     (run_dir / "checkpoints" / ".last.pt.k1ll3d.tmp").write_bytes(b"half a checkpoint")
@@ -60,19 +60,36 @@ def test_refused_rerun_changes_nothing_and_the_run_still_resumes(train_route, tm
     assert json.loads((run_dir / "metrics.json").read_text())["queries"]
     left = {p.name for p in run_dir.rglob("*")}
     assert not {".last.pt.k1ll3d.tmp", "unconfirmed.pt", ".metrics.json.abc123.tmp"} & left
+    # --overwrite: the other config's run, its checkpoint too, moves aside and a fresh run starts
+    finished = {n: (run_dir / n).read_bytes() for n in ("config.yaml", "metrics.json", "model.pt")}
+    assert main(["train", *args, "train.lr=0.001", "--overwrite"]) == 0
+    assert {n: (run_dir / SUPERSEDED / n).read_bytes() for n in finished} == finished
+    assert (run_dir / SUPERSEDED / "checkpoints" / "last.pt").is_file()
+    assert "lr: 0.001" in (run_dir / "config.yaml").read_text()
+    assert json.loads((run_dir / "metrics.json").read_text())["queries"]
 
 
-def test_a_new_config_moves_the_old_results_aside_before_it_runs(generic_route, tmp_path, monkeypatch):
-    """A failing eval of another config leaves no old metrics beside its config.yaml."""
+def test_a_new_config_is_refused_without_overwrite_and_moves_the_old_results_aside_with_it(generic_route, tmp_path, monkeypatch, capsys):
+    """Refused, the run dir stays as it was; with --overwrite, a failing eval of another
+    config leaves no old metrics beside its config.yaml."""
     assert main(_eval(generic_route, tmp_path)) == 0
     run_dir = tmp_path / "runs" / "e"
+    before = _files(run_dir)
+    capsys.readouterr()
+    assert main(_eval(generic_route, tmp_path, "head.name=cls")) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{run_dir} holds a run of another config" in err[0] and "--overwrite" in err[0]
+    assert _files(run_dir) == before
+    # the same config reruns in place, nothing moved aside
+    assert main(_eval(generic_route, tmp_path)) == 0
+    assert not (run_dir / SUPERSEDED).exists()
     old = {n: (run_dir / n).read_bytes() for n in ("config.yaml", "metrics.json", "per_query.jsonl")}
 
     def fails(*a, **k):
         raise DataError("the evaluation failed")
 
     monkeypatch.setattr(adapt.evaluation.run, "evaluate", fails)
-    assert main(_eval(generic_route, tmp_path, "head.name=cls")) == 2
+    assert main([*_eval(generic_route, tmp_path, "head.name=cls"), "--overwrite"]) == 2
     assert "name: cls" in (run_dir / "config.yaml").read_text()
     assert not (run_dir / "metrics.json").exists() and not (run_dir / "per_query.jsonl").exists()
     assert {n: (run_dir / SUPERSEDED / n).read_bytes() for n in old} == old
@@ -99,7 +116,7 @@ def test_eval_refuses_a_training_run_dir(tmp_path, capsys):
     before = _files(run_dir)
     assert main(["eval", f"out_dir={tmp_path / 'runs'}", "name=t", *TINY_MODEL]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "holds a training run" in err[0]
+    assert len(err) == 1 and "holds a training run" in err[0] and "--overwrite" in err[0]
     assert _files(run_dir) == before
 
 
