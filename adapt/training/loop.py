@@ -134,9 +134,12 @@ class StageRunner:
     def summary(self, stages: list[Stage]) -> str:
         """One line at the end: steps, final losses and the time spent training (summed over
         every session of a resumed run)."""
-        losses = ", ".join(f"{k} {v:.4g}" for k, v in self.last_losses.items()) or "no step ran in this session"
         names = " + ".join(s.name for s in stages)
-        return f"trained {names}: {self.global_step} steps in {self._clock():.1f} s; final {losses}"
+        head = f"trained {names}: {self.global_step} steps in {self._clock():.1f} s"
+        if "loss" not in self.last_losses:
+            return f"{head}; no step ran in this session"
+        terms = ", ".join(f"{k} {v:.4g}" for k, v in self.last_losses.items() if k != "loss")
+        return f"{head}; final loss {self.last_losses['loss']:.4g} ({terms})"
 
     def _run_stages(self, stages: list[Stage], state: dict | None, start: tuple[int, int, int]) -> None:
         if self.monitored_step < 0:

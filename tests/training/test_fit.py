@@ -38,9 +38,18 @@ def assert_same_weights(a, b, atol=1e-5):
     ("head", "netvlad", ["head.netvlad_clusters=4"]),
     ("none", "vlad", ["head.vlad_clusters=4"]),
 ])
-def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, extra):
+def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, extra, capsys):
     args = train_args(train_route, tmp_path, regime, f"train.regime={regime}", f"head.name={head}", *extra)
     run_dir = fit(load_config(None, args))
+    err = capsys.readouterr().err.splitlines()
+    # it says plainly when nothing trains, and otherwise ends training with one summary line
+    nothing = [line for line in err if line.startswith("train.regime=none: nothing is trained")]
+    summary = [line for line in err if line.startswith("trained ")]
+    assert len(nothing) == (regime == "none") and len(summary) == (regime != "none")
+    if summary:
+        steps = {"two_stage": 12}.get(regime, 6)
+        assert f" {steps} steps in " in summary[0] and "; final loss " in summary[0]
+        assert ("loss_ret" in summary[0]) == (regime in ("joint", "head", "two_stage"))
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["regime"] == regime and set(metrics["queries"]) == {"day_offset", "night"}
     assert all(0 <= q["R@1"] <= q["R@10"] <= 1 for q in metrics["queries"].values())
@@ -150,7 +159,7 @@ def test_sigkill_mid_epoch_then_resume_equals_uninterrupted(train_route, tmp_pat
 def test_resume_refuses_a_different_config(train_route, tmp_path):
     args = train_args(train_route, tmp_path, "r", "train.regime=joint", "head.name=salad", "train.steps_per_epoch=1")
     fit(load_config(None, args))
-    with pytest.raises(ConfigError, match="belongs to a different config"):
+    with pytest.raises(ConfigError, match="holds a run of another config; resume it with"):
         fit(load_config(None, [*args, "train.l_ret=0.5"]))
 
 

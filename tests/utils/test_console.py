@@ -1,0 +1,52 @@
+"""Notices and progress bars: once per command (rank 0 under torchrun), bars on a terminal only."""
+
+from __future__ import annotations
+
+import io
+import logging
+
+import pytest
+
+from adapt.cli import main
+from adapt.utils import console
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize("rank, world, shown", [(None, None, True), ("0", "4", True), ("1", "4", False), ("3", "4", False)])
+def test_notices_print_on_rank_0_only(monkeypatch, rank, world, shown):
+    for key, value in (("RANK", rank), ("WORLD_SIZE", world)):
+        if value is None:
+            monkeypatch.delenv(key, raising=False)
+        else:
+            monkeypatch.setenv(key, value)
+    out = io.StringIO()
+    console.notice("run dir: runs/x", out)
+    assert out.getvalue() == ("run dir: runs/x\n" if shown else "")
+    bar = console.progress_bar(range(3), file=Terminal())
+    assert bar.disable == (not shown)
+    bar.close()
+
+
+@pytest.mark.parametrize("rank, lines", [("0", 1), ("2", 0)])
+def test_an_error_prints_once_under_torchrun(monkeypatch, capsys, tmp_path, rank, lines):
+    monkeypatch.setenv("RANK", rank)
+    monkeypatch.setenv("WORLD_SIZE", "4")
+    monkeypatch.setattr(logging.root, "handlers", [])  # basicConfig configures afresh, as in a new process
+    assert main(["config", "show", "head.nmae=gem"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == lines and all(line.startswith("adapt: error: unknown key 'head.nmae'") for line in err)
+    assert logging.root.level == (logging.INFO if rank == "0" else logging.ERROR)
+
+
+def test_progress_bars_draw_only_on_a_terminal_and_keep_leave_false():
+    piped = console.progress_bar(range(3), file=io.StringIO(), leave=False)
+    assert piped.disable and list(piped) == [0, 1, 2]
+    shown = console.progress_bar(range(3), file=Terminal(), leave=False)
+    assert not shown.disable and shown.leave is False
+    shown.close()
+    # a caller's own disable stays
+    assert console.progress_bar(range(3), file=Terminal(), disable=True).disable
