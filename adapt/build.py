@@ -273,6 +273,14 @@ def build_plan_maker(cfg: Config, data, world):
     )
 
 
+def largest_batches(cfg: Config, data, world_size: int = 1) -> tuple[int, int]:
+    """The largest train.batch_ret and train.batch_dist that ``data``'s train blocks fill."""
+    from adapt.training.data import largest_batches as largest
+
+    t = cfg.train
+    return largest(data, t.pos_window, t.distill in ("temporal_dino", "dora"), t.clip_len, t.clip_stride, t.clip_spacing, world_size)
+
+
 # parameter-free heads the pretraining monitor may read features with (GeM with p fixed)
 MONITOR_HEADS = ("cls", "gem", "mean")
 

@@ -8,6 +8,13 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 
 
+def pair_anchors(ids: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For a traversal's increasing frame ids: the [lo, hi) positions within +-k ids of each
+    frame, and the positions of the frames that have another frame there (the anchors)."""
+    lo, hi = np.searchsorted(ids, ids - k, "left"), np.searchsorted(ids, ids + k, "right")
+    return lo, hi, np.flatnonzero(hi - lo > 1)
+
+
 class TemporalPairSampler:
     """Batch sampler over the frames of one or more traversals; every batch is one traversal's.
 
@@ -68,8 +75,7 @@ class TemporalPairSampler:
         self._windows = []
         self._anchors = []
         for name, ids in zip(names, self.ids):
-            lo, hi = np.searchsorted(ids, ids - k, "left"), np.searchsorted(ids, ids + k, "right")
-            anchors = np.flatnonzero(hi - lo > 1)
+            lo, hi, anchors = pair_anchors(ids, k)
             if len(anchors) < g:
                 raise ValueError(
                     f"traversal {name} is too short for a batch of {g} distinct anchors: {len(anchors)} of its "

@@ -19,11 +19,14 @@ import json
 import logging
 from pathlib import Path
 
+from adapt import build
 from adapt.config import read_overrides, load_config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.routes import dataset
 from adapt.routes.store import RouteStore, sha1_file
-from adapt.training.fit import fit
+from adapt.training.data import TrainFrames
+from adapt.training.fit import fit, stages_for, train_traversals
+from adapt.utils.console import notice
 from adapt.utils.io import atomic_write_json
 
 log = logging.getLogger(__name__)
@@ -60,6 +63,26 @@ def positive_window(store: RouteStore, names: list[str]) -> int | None:
     return max(1, int(POSITIVE_SECONDS * min(rates) + 0.5))
 
 
+def fit_batches(store: RouteStore, cfg, given: set[str]):
+    """``cfg`` with the per-step batches that the user left unset shrunk to what the route's
+    train blocks fill (short recordings cannot fill the defaults), said in one line. A batch
+    the user set stays, and fails as it would anywhere else."""
+    stages = stages_for(cfg)
+    t = cfg.train
+    ret, dist = build.largest_batches(cfg, TrainFrames(train_traversals(build.build_route(cfg.data), cfg)))
+    changes = {}
+    # one pair is no contrast: below two the sampler's own error says why
+    if any(s.retrieval for s in stages) and "train.batch_ret" not in given and 2 <= ret < t.batch_ret:
+        changes["batch_ret"] = ret
+    if any(s.distill for s in stages) and "train.batch_dist" not in given and 1 <= dist < t.batch_dist:
+        changes["batch_dist"] = dist
+    if not changes:
+        return cfg
+    said = ", ".join(f"train.{k} {getattr(t, k)} -> {v}" for k, v in changes.items())
+    notice(f"route '{store.name}' is short: {said} (the most its train blocks fill per step; set them to override)")
+    return dataclasses.replace(cfg, train=dataclasses.replace(t, **changes))
+
+
 def route_config(store: RouteStore, config_path: str | None, overrides: list[str]):
     """(resolved config, what route.json records) for adapting ``store``."""
     names = store.require().traversal_names()
@@ -89,7 +112,7 @@ def route_config(store: RouteStore, config_path: str | None, overrides: list[str
         "name": "pending",  # becomes the run key, a hash of everything else
     }
     route_overrides = [f"{key}={v}" for key, v in defaults.items() if key not in given] + [f"{key}={v}" for key, v in forced.items()]
-    cfg = load_config(config_path, route_overrides + list(overrides))
+    cfg = fit_batches(store, load_config(config_path, route_overrides + list(overrides)), given)
     fingerprints = {n: store.meta(n).get("fingerprint", "") for n in names}
     key = hashlib.sha1((to_yaml(cfg) + json.dumps(fingerprints, sort_keys=True)).encode()).hexdigest()[:12]
     cfg = dataclasses.replace(cfg, name=key)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from adapt.data.clips import clip_frames
-from adapt.data.sampler import TemporalPairSampler
+from adapt.data.sampler import TemporalPairSampler, pair_anchors
 from adapt.data.traversal import Traversal
 from adapt.errors import ConfigError
 from adapt.training.batches import FrameKeys, StepPlan
@@ -37,6 +37,24 @@ class TrainFrames:
 
     def __len__(self) -> int:
         return len(self.frames)
+
+
+def distill_pool(data: TrainFrames, clips: bool, clip_len: int, clip_stride: int, clip_spacing: int) -> np.ndarray:
+    """What one distillation step draws its batch from: frame indices, or clips (rows of
+    ``clip_len`` frame indices) that never cross a traversal."""
+    if not clips:
+        return np.arange(len(data))
+    pools = [off + clip_frames(len(t), clip_len, clip_stride, clip_spacing) for t, off in zip(data.traversals, data.offsets)]
+    return np.concatenate([p for p in pools if len(p)]) if any(len(p) for p in pools) else np.empty((0, clip_len), int)
+
+
+def largest_batches(data: TrainFrames, pos_window: int, clips: bool, clip_len: int, clip_stride: int, clip_spacing: int,
+                    world_size: int = 1) -> tuple[int, int]:
+    """(retrieval pairs, distillation frames or clips) per rank and step that the train
+    blocks can fill: the shortest traversal's anchors and the distillation pool, shared by
+    ``world_size`` ranks."""
+    anchors = min((len(pair_anchors(t.ids, pos_window)[2]) for t in data.traversals), default=0)
+    return anchors // world_size, len(distill_pool(data, clips, clip_len, clip_stride, clip_spacing)) // world_size
 
 
 class PlanMaker:
@@ -84,11 +102,7 @@ class PlanMaker:
                 )
         except ValueError as e:
             raise ConfigError(f"train.batch_ret/train.pos_window: {e}") from None
-        if clips:
-            pools = [off + clip_frames(len(t), clip_len, clip_stride, clip_spacing) for t, off in zip(data.traversals, data.offsets)]
-            self.pool = np.concatenate([p for p in pools if len(p)]) if any(len(p) for p in pools) else np.empty((0, clip_len), int)
-        else:
-            self.pool = np.arange(len(data))
+        self.pool = distill_pool(data, clips, clip_len, clip_stride, clip_spacing)
         if len(self.pool) < batch_dist * world_size:
             what = f"{clip_len}-frame clips" if clips else "frames"
             raise ConfigError(f"train.batch_dist: {batch_dist * world_size} {what} per step, only {len(self.pool)} in the train blocks")

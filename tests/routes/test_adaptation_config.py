@@ -51,3 +51,47 @@ def test_clockless_route_keeps_the_configured_window(tmp_path):
     assert cfg.train.pos_window == 3 and cfg.data.database == "frames.even" and "self-check" in info["evaluation"]
     with pytest.raises(DataError, match="no route 'other'"):
         route_config(RouteStore(tmp_path / "routes", "other"), None, [])
+
+
+def _short_route(tmp_path, frames: int = 20) -> RouteStore:
+    """Three short recordings (image folders of ``frames`` frames): far fewer frames than the
+    default batches of a step."""
+    from tests.conftest import place_image, write_image
+
+    store = RouteStore(tmp_path / "routes", "short")
+    sources = []
+    for seed in range(3):
+        folder = tmp_path / f"rec{seed}"
+        for i in range(frames):
+            write_image(folder / f"{i:06d}.jpg", place_image(i, size=(16, 16), seed=seed))
+        sources.append(folder)
+    ingest(store, sources)
+    return store
+
+
+def test_a_short_route_fits_its_batches_with_a_notice(tmp_path, capsys):
+    from adapt.build import build_plan_maker
+    from adapt.training.distributed import World
+    from adapt.training.data import TrainFrames
+    from adapt.training.fit import train_traversals
+
+    store = _short_route(tmp_path)
+    cfg, _ = route_config(store, None, ["train.steps_per_epoch=1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("route 'short' is short: train.batch_ret 64 -> ")
+    assert "train.batch_dist 16 -> " in err[0]
+    assert 2 <= cfg.train.batch_ret < 64 and 1 <= cfg.train.batch_dist < 16
+    data = TrainFrames(train_traversals(build_route_of(cfg), cfg))
+    plan = build_plan_maker(cfg, data, World()).plan(0, 0, retrieval=True, distill=True)
+    assert len(plan.retrieval[0]) == cfg.train.batch_ret
+    # a batch the user set is theirs: it stays, and fails naming the key
+    cfg, _ = route_config(store, None, ["train.batch_ret=64"])
+    assert cfg.train.batch_ret == 64
+    with pytest.raises(ConfigError, match="train.batch_ret"):
+        build_plan_maker(cfg, TrainFrames(train_traversals(build_route_of(cfg), cfg)), World())
+
+
+def build_route_of(cfg):
+    from adapt.build import build_route
+
+    return build_route(cfg.data)
