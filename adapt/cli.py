@@ -89,7 +89,7 @@ def cmd_train(args) -> int:
             raise ConfigError("--resume RUN_DIR continues a run with its saved config; give no CONFIG or overrides")
         path = resume_config(Path(args.resume))
     run_dir = fit(load_config(path, overrides), args.command_line, overwrite=args.overwrite)
-    notice(f"results in {run_dir}", sys.stdout)
+    notice(f"results in {run_dir}")
     return 0
 
 
@@ -110,7 +110,7 @@ def cmd_pretrain(args) -> int:
         print(f"reports in {paths[-1].parent}/ ({len(paths)} files)")
         return 0
     run_dir = pretrain(cfg, args.command_line, overwrite=args.overwrite)
-    notice(f"run in {run_dir}; checkpoint {cfg.pretrain.export}; reports in {cfg.pretrain.report_dir}/", sys.stdout)
+    notice(f"run in {run_dir}; checkpoint {cfg.pretrain.export}; reports in {cfg.pretrain.report_dir}/")
     return 0
 
 
@@ -330,7 +330,7 @@ def _fail(message: str) -> None:
 
     for bar in list(getattr(tqdm, "_instances", ())):
         bar.close()
-    notice(message)
+    notice(message, sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:

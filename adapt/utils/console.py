@@ -26,9 +26,10 @@ def is_main_process() -> bool:
 
 
 def notice(message: str, stream=None) -> None:
-    """``message`` on a line of its own (stderr unless ``stream``), on rank 0 only."""
+    """``message`` on a line of its own (stdout unless ``stream``: a failing command's stderr
+    is its one-line error), on rank 0 only."""
     if is_main_process():
-        print(message, file=stream or sys.stderr, flush=True)
+        print(message, file=stream or sys.stdout, flush=True)
 
 
 def progress_bar(iterable=None, **kwargs) -> tqdm:

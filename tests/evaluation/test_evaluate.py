@@ -44,7 +44,7 @@ def test_without_a_name_each_config_gets_its_own_run_dir_and_a_rerun_the_same(ge
     dirs = []
     for extra in ([], ["head.name=mean"], ["data.queries=[night]"], []):
         assert main(eval_args(generic_route, tmp_path, *extra)) == 0
-        said = [line for line in capsys.readouterr().err.splitlines() if line.startswith("run dir: ")]
+        said = [line for line in capsys.readouterr().out.splitlines() if line.startswith("run dir: ")]
         assert len(said) == 1
         dirs.append(said[0].removeprefix("run dir: "))
     assert dirs[0] == dirs[3] and len(set(dirs)) == 3
@@ -66,8 +66,8 @@ def test_without_a_name_each_config_gets_its_own_run_dir_and_a_rerun_the_same(ge
 )
 def test_eval_says_which_frames_it_evaluates(generic_route, tmp_path, capsys, split, lines):
     assert main(eval_args(generic_route, tmp_path, f"eval.split={split}", "name=s")) == 0
-    err = capsys.readouterr().err.splitlines()
-    assert [line for line in err if " -> day: " in line] == lines
+    out = capsys.readouterr().out.splitlines()
+    assert [line for line in out if " -> day: " in line and "R@" not in line] == lines
 
 
 def test_test_split_only_sees_test_blocks(generic_route, tmp_path):

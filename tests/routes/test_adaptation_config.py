@@ -77,7 +77,7 @@ def test_a_short_route_fits_its_batches_with_a_notice(tmp_path, capsys):
 
     store = _short_route(tmp_path)
     cfg, _ = route_config(store, None, ["train.steps_per_epoch=1"])
-    err = capsys.readouterr().err.strip().splitlines()
+    err = capsys.readouterr().out.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("route 'short' is short: train.batch_ret 64 -> ")
     assert "train.batch_dist 16 -> " in err[0]
     assert 2 <= cfg.train.batch_ret < 64 and 1 <= cfg.train.batch_dist < 16

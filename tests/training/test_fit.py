@@ -41,7 +41,7 @@ def assert_same_weights(a, b, atol=1e-5):
 def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, extra, capsys):
     args = train_args(train_route, tmp_path, regime, f"train.regime={regime}", f"head.name={head}", *extra)
     run_dir = fit(load_config(None, args))
-    err = capsys.readouterr().err.splitlines()
+    err = capsys.readouterr().out.splitlines()
     # it says plainly when nothing trains, and otherwise ends training with one summary line
     nothing = [line for line in err if line.startswith("train.regime=none: nothing is trained")]
     summary = [line for line in err if line.startswith("trained ")]
