@@ -72,7 +72,8 @@ WHAT = {"ingest --route": "route name", "adapt NAME": "route name", "map NAME": 
 
 
 LISTS = {"eval data.queries=", "train train.traversals="}  # comma-separated items are stripped: ' space' is 'space'
-CASES = [(c, n) for n in HOSTILE for c in COMMANDS if not (c in LISTS and n.strip() != n)]
+# an empty name= is no hostile name: it is the default, a name derived from the config
+CASES = [(c, n) for n in HOSTILE for c in COMMANDS if not (c in LISTS and n.strip() != n) and not (c.endswith(" name=") and n == "")]
 
 
 @pytest.mark.parametrize("command, name", CASES, ids=[f"{c}-{n!r:.12}" for c, n in CASES])

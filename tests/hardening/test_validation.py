@@ -12,7 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from adapt.cli import main
-from adapt.config import Config, load_config
+from adapt.build import MONITOR_HEADS
+from adapt.config import Config, default_name, load_config
 from adapt.config_rules import validate
 from adapt.errors import ConfigError
 
@@ -28,6 +29,7 @@ def constrained_fields(cls=Config, prefix=""):
 
 
 FIELDS = list(constrained_fields())
+REGISTERED = {"pretrain.monitor_heads"}
 KEYS = [key for key, *_ in FIELDS]
 
 EDGE_INTS = [-(2**63), -(10**20), -2, -1, 0, 1, 2, 3, 14, 16, 47, 48, 49, 1000, 10**6, 10**6 + 1, 2**32, 10**20]
@@ -87,11 +89,14 @@ def test_invalid_values_are_one_line_config_errors(key, tp, checks, default, dat
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(data=st.data())
 def test_valid_values_load_unchanged(key, tp, checks, default, data):
-    value = data.draw(values(tp).filter(lambda v: finite(v) and passes(checks, v)), label=key)
+    # registry names are valid only as one of the registry's names (checked at load)
+    drawn = st.lists(st.sampled_from(MONITOR_HEADS), min_size=1, max_size=3).map(tuple) if key in REGISTERED else values(tp)
+    value = data.draw(drawn.filter(lambda v: finite(v) and passes(checks, v)), label=key)
     cfg = load_config(None, [f"{key}={spelled(value)}"])
     section, _, leaf = key.rpartition(".")
     got = getattr(getattr(cfg, section) if section else cfg, leaf)
-    assert got == value
+    # an empty name is the default: the run names itself after its config
+    assert got == (default_name(cfg) if (key, value) == ("name", "") else value)
 
 
 @pytest.mark.parametrize("key, tp, checks, default", FIELDS, ids=KEYS)
@@ -101,7 +106,7 @@ def test_every_default_passes_its_rule(key, tp, checks, default):
 
 def test_defaults_validate():
     validate(Config())
-    assert load_config() == Config()
+    assert dataclasses.replace(load_config(), name="") == Config()
 
 
 SHIPPED = sorted(p for p in (Path(__file__).resolve().parents[2] / "configs").rglob("*.yaml") if "grids" not in p.parts)
