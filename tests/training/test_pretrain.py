@@ -126,7 +126,7 @@ def test_monitoring_never_changes_what_trains(worlds, tmp_path):
     (["pretrain.val_root="], "pretrain.val_root: required"),
     (["data.splits=[0.6,0.2,0.2]"], "data.splits: pretraining trains on every frame"),
     (["train.regime=joint"], "train.regime: pretraining is self-distillation of the backbone alone"),
-    (["pretrain.monitor_heads=[salad]"], "pretrain.monitor_heads: 'salad' is not a parameter-free head"),
+    (["pretrain.monitor_heads=[salad]"], "pretrain.monitor_heads: unknown name 'salad'; valid: cls, gem, mean"),
     (["pretrain.export=x.pt"], "pretrain.export: must name a .safetensors file"),
 ])
 def test_bad_config_fails_with_one_line(worlds, tmp_path, capsys, extra, message):
