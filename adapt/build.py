@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from torch import nn
 
-from adapt.config import Config, DataConfig, HeadConfig, ModelConfig, TrainConfig
+from adapt.config import Config, DataConfig, HeadConfig, ModelConfig, TrainConfig, unknown_name
 from adapt.data.formats import FORMATS
 from adapt.data.splits import split_blocks
 from adapt.data.traversal import Route, Traversal
@@ -40,7 +40,7 @@ log = logging.getLogger(__name__)
 def lookup(registry: Mapping, name: str, key: str):
     """``registry[name]``, or a ConfigError naming the key and listing the valid names."""
     if name not in registry:
-        raise ConfigError(f"{key}: unknown name '{name}'; valid: {', '.join(sorted(registry))}")
+        raise unknown_name(key, name, registry)
     return registry[name]
 
 
@@ -312,6 +312,14 @@ def build_plan_maker(cfg: Config, data, world):
         # the backbone regime never pairs frames: its routes need not fit a retrieval batch
         retrieval=t.regime != "backbone",
     )
+
+
+def largest_batches(cfg: Config, data, world_size: int = 1) -> tuple[int, int]:
+    """The largest train.batch_ret and train.batch_dist that ``data``'s train blocks fill."""
+    from adapt.training.data import largest_batches as largest
+
+    t = cfg.train
+    return largest(data, t.pos_window, t.distill in ("temporal_dino", "dora"), t.clip_len, t.clip_stride, t.clip_spacing, world_size)
 
 
 # parameter-free heads the pretraining monitor may read features with (GeM with p fixed)
