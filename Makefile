@@ -71,4 +71,4 @@ bench: $(VENV)/.installed-dev data/synth/world.json
 	$(BIN)/python benchmarks/run_all.py
 
 clean:
-	rm -rf runs cache data/synth data/pretrain data/study
+	rm -rf runs data/synth data/pretrain data/study
