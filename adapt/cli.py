@@ -306,6 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
     from adapt.routes.cli import register as register_route_commands
 
     register_route_commands(sub)
+    from adapt.deploy.cli import register as register_export_command
+
+    register_export_command(sub)
     return parser
 
 

@@ -1,0 +1,154 @@
+"""Run an ``adapt export`` folder: images -> (N, D) float32 unit descriptors, with the
+preprocessing its ``model.json`` describes, on OpenVINO or ONNX Runtime. No PyTorch here:
+decoding and resizing are PIL (``adapt.data.decode``), normalisation is numpy, so a robot
+needs only the export, the ``[deploy]`` extra and a route's map.
+
+    model = ExportedModel("routes/NAME/export/openvino")
+    desc = model.describe(["frame.jpg", pil_image])          # (2, model.dim), rows of norm 1
+    desc, ok = model.extract(files, skip_bad=True)           # as extract_descriptors does
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from adapt.data.decode import fit_to, load_rgb
+from adapt.deploy.requirements import require
+from adapt.errors import AdaptError, BadImageError, ConfigError, DataError
+from adapt.utils.confine import check_name
+from adapt.utils.io import first_line, read_json_object
+
+EXPORT_VERSION = 1  # model.json's layout; a reader refuses a newer one
+INPUT, OUTPUT = "images", "descriptors"  # the graph's tensor names
+PRECISIONS = ("default", "f32")  # the runtime's own choice (OpenVINO CPU: bf16 where AMX has it), or fp32
+
+
+class _OpenVINO:
+    def __init__(self, file: Path, precision: str, threads: int | None):
+        ov = require("openvino", "an OpenVINO export")
+        config = {}
+        if precision == "f32":
+            config["INFERENCE_PRECISION_HINT"] = "f32"
+        if threads:
+            config["INFERENCE_NUM_THREADS"] = threads
+        core = ov.Core()
+        self.compiled = core.compile_model(core.read_model(file), "CPU", config)
+        self.precision = str(self.compiled.get_property("INFERENCE_PRECISION_HINT"))
+
+    def __call__(self, batch: np.ndarray) -> np.ndarray:
+        return self.compiled(batch)[0]
+
+
+class _ONNXRuntime:
+    def __init__(self, file: Path, precision: str, threads: int | None):
+        ort = require("onnxruntime", "an ONNX export")
+        options = ort.SessionOptions()
+        if threads:
+            options.intra_op_num_threads = threads
+            options.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(file), options, providers=["CPUExecutionProvider"])
+        self.precision = "f32"  # the CPU provider computes in the graph's fp32
+
+    def __call__(self, batch: np.ndarray) -> np.ndarray:
+        return self.session.run(None, {INPUT: batch})[0]
+
+
+BACKENDS = {"openvino": _OpenVINO, "onnx": _ONNXRuntime}
+
+
+def read_export(folder: str | Path) -> dict:
+    """An export's ``model.json``, checked for what the runtime reads; DataError naming it."""
+    path = Path(folder) / "model.json"
+    if not path.is_file():
+        raise DataError(f"{folder}: not an adapt export (no model.json); write one with `adapt export RUN_OR_ROUTE --format openvino`")
+    meta = read_json_object(path)
+    version = meta.get("adapt_export")
+    if not isinstance(version, int) or version > EXPORT_VERSION:
+        raise DataError(f"{path}: adapt_export {version!r} is not an export layout this adapt reads (1..{EXPORT_VERSION})")
+    if meta.get("format") not in BACKENDS:
+        raise DataError(f"{path}: format {meta.get('format')!r}; valid: {', '.join(BACKENDS)}")
+    try:
+        pre, desc = meta["preprocessing"], meta["descriptor"]
+        h, w = (int(s) for s in pre["size"])
+        float(pre["crop_ratio"]), int(desc["dim"])
+        if len(pre["mean"]) != 3 or len(pre["std"]) != 3:
+            raise ValueError("mean and std need 3 channels each")
+        # the model file lies in the export's folder: a path in model.json reads nothing else
+        check_name(meta["file"], "file")
+    except (KeyError, TypeError, ValueError, AdaptError) as e:
+        raise DataError(f"{path}: incomplete or malformed ({type(e).__name__}: {first_line(e)})") from None
+    return meta
+
+
+class ExportedModel:
+    """An export loaded for inference on the CPU. ``precision="f32"`` asks OpenVINO for fp32
+    arithmetic (its CPU plugin otherwise picks bf16 on AMX machines); ONNX Runtime always runs
+    the graph's fp32. ``threads`` caps the runtime's threads (default: all cores)."""
+
+    def __init__(self, folder: str | Path, *, precision: str = "default", threads: int | None = None):
+        if precision not in PRECISIONS:
+            raise ConfigError(f"precision {precision!r}; valid: {', '.join(PRECISIONS)}")
+        self.folder = Path(folder)
+        self.meta = read_export(self.folder)
+        pre = self.meta["preprocessing"]
+        self.size: tuple[int, int] = tuple(int(s) for s in pre["size"])  # (height, width)
+        self.crop_ratio = float(pre["crop_ratio"])
+        self.dim = int(self.meta["descriptor"]["dim"])
+        self._mean = np.asarray(pre["mean"], dtype=np.float32).reshape(3, 1, 1)
+        self._std = np.asarray(pre["std"], dtype=np.float32).reshape(3, 1, 1)
+        fmt, file = self.meta["format"], self.folder / self.meta["file"]
+        if not file.is_file():
+            raise DataError(f"{self.folder}: model.json names {self.meta['file']}, which is missing")
+        try:
+            self._run = BACKENDS[fmt](file, precision, threads)
+        except (RuntimeError, ValueError, OSError) as e:  # both runtimes raise RuntimeError subclasses on a bad file
+            raise DataError(f"{file}: cannot load the {fmt} model ({first_line(e)})") from None
+        self.precision: str = self._run.precision  # what the runtime computes in
+
+    @property
+    def source(self) -> dict:
+        """Where the weights came from: run dir or route, config and checkpoint sha1."""
+        return self.meta["source"]
+
+    def preprocess(self, image: str | Path | Image.Image) -> np.ndarray:
+        """A file or a decoded PIL image -> (3, H, W) float32, as ``adapt.data.images.to_tensor``
+        of ``load_rgb``: resized to cover, centre-cropped, scaled to [0, 1], mean/std normalised."""
+        im = load_rgb(Path(image), self.size, self.crop_ratio) if not isinstance(image, Image.Image) else fit_to(image.convert("RGB"), self.size, self.crop_ratio)
+        x = np.asarray(im, dtype=np.uint8).transpose(2, 0, 1).astype(np.float32) / np.float32(255)
+        return (x - self._mean) / self._std
+
+    def forward(self, batch: np.ndarray) -> np.ndarray:
+        """(N, 3, H, W) preprocessed float32 -> (N, D) float32 descriptors."""
+        batch = np.ascontiguousarray(batch, dtype=np.float32)
+        if batch.ndim != 4 or batch.shape[1:] != (3, *self.size):
+            raise ValueError(f"expected a (N, 3, {self.size[0]}, {self.size[1]}) batch, got {batch.shape}")
+        return np.asarray(self._run(batch), dtype=np.float32)
+
+    def extract(self, images: Sequence, batch_size: int = 32, skip_bad: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(N, D) descriptors and an (N,) bool mask of the images that decoded. With ``skip_bad``
+        an unreadable file gets a zero row and ``ok=False``; otherwise it raises naming it."""
+        if batch_size < 1:
+            raise ConfigError(f"batch_size: must be >= 1, got {batch_size}")
+        desc = np.zeros((len(images), self.dim), dtype=np.float32)
+        ok = np.ones(len(images), dtype=bool)
+        for start in range(0, len(images), batch_size):
+            rows, arrays = [], []
+            for i, image in enumerate(images[start : start + batch_size], start):
+                try:
+                    arrays.append(self.preprocess(image))
+                    rows.append(i)
+                except BadImageError:
+                    if not skip_bad:
+                        raise
+                    ok[i] = False
+            if arrays:
+                desc[rows] = self.forward(np.stack(arrays))
+        return desc, ok
+
+    def describe(self, images: Sequence, batch_size: int = 32) -> np.ndarray:
+        """(N, D) float32 descriptors of files or PIL images; an unreadable one raises."""
+        return self.extract(images, batch_size)[0]
