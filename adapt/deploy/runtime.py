@@ -11,6 +11,7 @@ needs only the export, the ``[deploy]`` extra and a route's map.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ class _OpenVINO:
             config["INFERENCE_NUM_THREADS"] = threads
         core = ov.Core()
         self.compiled = core.compile_model(core.read_model(file), "CPU", config)
-        self.precision = str(self.compiled.get_property("INFERENCE_PRECISION_HINT"))
+        self.precision = self.compiled.get_property("INFERENCE_PRECISION_HINT").get_type_name()  # "f32", "bf16"
 
     def __call__(self, batch: np.ndarray) -> np.ndarray:
         return self.compiled(batch)[0]
@@ -72,16 +73,41 @@ def read_export(folder: str | Path) -> dict:
     if meta.get("format") not in BACKENDS:
         raise DataError(f"{path}: format {meta.get('format')!r}; valid: {', '.join(BACKENDS)}")
     try:
-        pre, desc = meta["preprocessing"], meta["descriptor"]
-        h, w = (int(s) for s in pre["size"])
-        float(pre["crop_ratio"]), int(desc["dim"])
-        if len(pre["mean"]) != 3 or len(pre["std"]) != 3:
-            raise ValueError("mean and std need 3 channels each")
+        pre = Preprocessing.of(meta)
+        int(meta["descriptor"]["dim"])
+        if len(pre.size) != 2 or len(pre.mean) != 3 or len(pre.std) != 3:
+            raise ValueError("size needs (height, width), mean and std 3 channels each")
         # the model file lies in the export's folder: a path in model.json reads nothing else
         check_name(meta["file"], "file")
     except (KeyError, TypeError, ValueError, AdaptError) as e:
         raise DataError(f"{path}: incomplete or malformed ({type(e).__name__}: {first_line(e)})") from None
     return meta
+
+
+@dataclass(frozen=True)
+class Preprocessing:
+    """A file or a decoded PIL image -> (3, H, W) float32, as ``adapt.data.images.to_tensor``
+    of ``load_rgb`` gives it to the torch model: resized to cover, centre-cropped, scaled to
+    [0, 1], mean/std normalised."""
+
+    size: tuple[int, int]  # (height, width)
+    crop_ratio: float
+    mean: tuple[float, float, float]
+    std: tuple[float, float, float]
+
+    @classmethod
+    def of(cls, meta: dict) -> Preprocessing:
+        pre = meta["preprocessing"]
+        return cls(tuple(int(s) for s in pre["size"]), float(pre["crop_ratio"]), tuple(pre["mean"]), tuple(pre["std"]))
+
+    def __call__(self, image: str | Path | Image.Image) -> np.ndarray:
+        if isinstance(image, Image.Image):
+            im = fit_to(image.convert("RGB"), self.size, self.crop_ratio)
+        else:
+            im = load_rgb(Path(image), self.size, self.crop_ratio)
+        x = np.asarray(im, dtype=np.uint8).transpose(2, 0, 1).astype(np.float32) / np.float32(255)
+        mean, std = (np.asarray(v, dtype=np.float32).reshape(3, 1, 1) for v in (self.mean, self.std))
+        return (x - mean) / std
 
 
 class ExportedModel:
@@ -94,18 +120,17 @@ class ExportedModel:
             raise ConfigError(f"precision {precision!r}; valid: {', '.join(PRECISIONS)}")
         self.folder = Path(folder)
         self.meta = read_export(self.folder)
-        pre = self.meta["preprocessing"]
-        self.size: tuple[int, int] = tuple(int(s) for s in pre["size"])  # (height, width)
-        self.crop_ratio = float(pre["crop_ratio"])
+        self.preprocess = Preprocessing.of(self.meta)
+        self.size = self.preprocess.size  # (height, width)
         self.dim = int(self.meta["descriptor"]["dim"])
-        self._mean = np.asarray(pre["mean"], dtype=np.float32).reshape(3, 1, 1)
-        self._std = np.asarray(pre["std"], dtype=np.float32).reshape(3, 1, 1)
         fmt, file = self.meta["format"], self.folder / self.meta["file"]
         if not file.is_file():
             raise DataError(f"{self.folder}: model.json names {self.meta['file']}, which is missing")
         try:
             self._run = BACKENDS[fmt](file, precision, threads)
-        except (RuntimeError, ValueError, OSError) as e:  # both runtimes raise RuntimeError subclasses on a bad file
+        except AdaptError:
+            raise
+        except Exception as e:  # noqa: BLE001 - ONNX Runtime's load errors derive from Exception only
             raise DataError(f"{file}: cannot load the {fmt} model ({first_line(e)})") from None
         self.precision: str = self._run.precision  # what the runtime computes in
 
@@ -113,13 +138,6 @@ class ExportedModel:
     def source(self) -> dict:
         """Where the weights came from: run dir or route, config and checkpoint sha1."""
         return self.meta["source"]
-
-    def preprocess(self, image: str | Path | Image.Image) -> np.ndarray:
-        """A file or a decoded PIL image -> (3, H, W) float32, as ``adapt.data.images.to_tensor``
-        of ``load_rgb``: resized to cover, centre-cropped, scaled to [0, 1], mean/std normalised."""
-        im = load_rgb(Path(image), self.size, self.crop_ratio) if not isinstance(image, Image.Image) else fit_to(image.convert("RGB"), self.size, self.crop_ratio)
-        x = np.asarray(im, dtype=np.uint8).transpose(2, 0, 1).astype(np.float32) / np.float32(255)
-        return (x - self._mean) / self._std
 
     def forward(self, batch: np.ndarray) -> np.ndarray:
         """(N, 3, H, W) preprocessed float32 -> (N, D) float32 descriptors."""
