@@ -40,6 +40,8 @@ from adapt.utils.io import atomic_write_json, first_line, load_torch_file, read_
 
 MIN_COSINE = 0.9999  # the export must reproduce the torch model's descriptors to this, in fp32
 FILES = {"openvino": "model.xml", "onnx": "model.onnx"}
+# what converting and then checking each format imports: asked for before any work is done
+REQUIRES = {"openvino": ("openvino",), "onnx": ("onnx", "onnxscript", "onnxruntime")}
 
 
 @dataclass(frozen=True)
@@ -93,7 +95,6 @@ def _convert_openvino(program: torch.export.ExportedProgram, size: tuple[int, in
 
 def _convert_onnx(program: torch.export.ExportedProgram, size: tuple[int, int], folder: Path) -> dict:
     onnx = require("onnx", "adapt export --format onnx")
-    require("onnxscript", "adapt export --format onnx")  # torch.onnx's exporter translates with it
     # its optimiser logs every pass at INFO, which the CLI shows
     for name in ("onnx_ir", "onnxscript"):
         logging.getLogger(name).setLevel(logging.WARNING)
@@ -166,6 +167,8 @@ def export_model(source: Source, fmt: str, out: Path | None = None, overwrite: b
     export of the same weights."""
     if fmt not in CONVERTERS:
         raise ConfigError(f"--format {fmt!r}; valid: {', '.join(CONVERTERS)}")
+    for module in REQUIRES[fmt]:
+        require(module, f"adapt export --format {fmt}")
     out = Path(out) if out is not None else default_out(source, fmt)
     old = _check_out(out, source)
     model = source.model.float().eval()

@@ -4,6 +4,7 @@
 import json
 import os
 import shutil
+import sys
 
 import numpy as np
 import pytest
@@ -233,3 +234,10 @@ def test_an_off_the_shelf_run_has_no_checkpoint(tmp_path):
     source = load_source(str(run))
     assert source.checkpoint_sha1 is None and source.name == "eval-run"
     assert json.loads(json.dumps(export_mod.describe_export(source, "onnx", 160, {})))["source"]["checkpoint_sha1"] is None
+
+
+def test_a_missing_package_fails_before_any_work(run_dir, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "onnxscript", None)
+    with pytest.raises(ConfigError, match="adapt export --format onnx needs the 'onnxscript' package .*pip install 'adapt-vpr\\[deploy\\]'"):
+        export_model(load_source(str(run_dir)), "onnx", tmp_path / "out")
+    assert list(tmp_path.iterdir()) == []
