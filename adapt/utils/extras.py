@@ -19,6 +19,7 @@ EXTRAS = {
     "viz": ("rerun", "matplotlib"),
     "plots": ("matplotlib",),
     "ros": ("av", "mcap", "mcap_ros2", "rosbags"),
+    "deploy": ("openvino", "onnxruntime", "onnx", "onnxscript"),
 }
 
 
