@@ -32,11 +32,12 @@ from adapt.data.decode import IMAGENET_MEAN, IMAGENET_STD
 from adapt.utils.extras import require
 from adapt.deploy.runtime import EXPORT_VERSION, INPUT, OUTPUT, ExportedModel, read_export
 from adapt.errors import ConfigError, DataError
+from adapt.loading import load
 from adapt.models.vpr import VPRModel
 from adapt.routes.model import load_adapted, off_the_shelf
-from adapt.routes.store import RouteStore, sha1_file
+from adapt.routes.store import RouteStore
 from adapt.utils.confine import NAME, remove_tree
-from adapt.utils.io import atomic_write_json, first_line, load_torch_file, read_json_object
+from adapt.utils.io import atomic_write_json, read_json_object
 
 MIN_COSINE = 0.9999  # the export must reproduce the torch model's descriptors to this, in fp32
 FILES = {"openvino": "model.xml", "onnx": "model.onnx"}
@@ -62,19 +63,21 @@ def load_source(spec: str, routes_root: str | Path = "routes") -> Source:
         if not (path / "config.yaml").is_file():
             raise DataError(f"{path}: no config.yaml, so not a run directory (a route is given by its name, with --root)")
         cfg = load_config(path / "config.yaml")
-        model, state = off_the_shelf(cfg), path / "model.pt"
-        if not state.is_file():
-            return Source("run", path.resolve().name, path, cfg, model, None)
-        try:
-            model.load_state_dict(load_torch_file(state, "run model"))
-        except (RuntimeError, TypeError, AttributeError, ValueError) as e:
-            raise DataError(f"cannot load {state} into the model of {path / 'config.yaml'}: {first_line(e)}") from None
-        return Source("run", path.resolve().name, path, cfg, model.eval(), sha1_file(state))
+        if not (path / "model.pt").is_file():
+            return Source("run", path.resolve().name, path, cfg, off_the_shelf(cfg), None)
+        # the run's model.pt rebuilds its own network (an older one through config.yaml)
+        adapted = load(path)
+        return Source("run", path.resolve().name, path, cfg, _plain(adapted), adapted.checkpoint_sha1)
     if not NAME.fullmatch(spec):
         raise DataError(f"{spec}: no such run directory (and not a route name)")
     store = RouteStore(Path(routes_root), spec).require()
-    cfg, model, sha = load_adapted(store)
-    return Source("route", spec, store.dir, cfg, model, sha)
+    cfg, adapted, sha = load_adapted(store)
+    return Source("route", spec, store.dir, cfg, _plain(adapted), sha)
+
+
+def _plain(adapted) -> VPRModel:
+    """The network alone, as torch.export traces it (not the describe/transform wrapper)."""
+    return VPRModel(adapted.backbone, adapted.head).float().eval()
 
 
 def default_out(source: Source, fmt: str) -> Path:

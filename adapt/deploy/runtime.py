@@ -139,6 +139,16 @@ class ExportedModel:
         """Where the weights came from: run dir or route, config and checkpoint sha1."""
         return self.meta["source"]
 
+    @property
+    def transform(self) -> Preprocessing:
+        """One image -> (3, H, W) float32: what ``adapt.Localizer`` decodes ahead with."""
+        return self.preprocess
+
+    @property
+    def checkpoint_sha1(self) -> str | None:
+        """The sha1 of the ``model.pt`` exported (None off the shelf): a route's map must match it."""
+        return self.source.get("checkpoint_sha1")
+
     def forward(self, batch: np.ndarray) -> np.ndarray:
         """(N, 3, H, W) preprocessed float32 -> (N, D) float32 descriptors."""
         batch = np.ascontiguousarray(batch, dtype=np.float32)
@@ -167,6 +177,9 @@ class ExportedModel:
                 desc[rows] = self.forward(np.stack(arrays))
         return desc, ok
 
-    def describe(self, images: Sequence, batch_size: int = 32) -> np.ndarray:
-        """(N, D) float32 descriptors of files or PIL images; an unreadable one raises."""
+    def describe(self, images: Sequence | np.ndarray, batch_size: int = 32) -> np.ndarray:
+        """(N, D) float32 descriptors of files or PIL images (an unreadable one raises), or of
+        an (N, 3, H, W) batch that ``transform`` already made."""
+        if isinstance(images, np.ndarray) and images.ndim == 4:
+            return self.forward(images)
         return self.extract(images, batch_size)[0]

@@ -3,7 +3,7 @@
     adapt route ingest SOURCE... --route NAME [--topic T] [--fps F | --every-metres D]
     adapt route adapt NAME [CONFIG] [overrides]
     adapt route map NAME --traversal T
-    adapt route localize NAME QUERY... [--map T] [--top-k K] [--json FILE] [--rerun FILE.rrd]
+    adapt route localize NAME QUERY... [--map T] [--top-k K] [--model EXPORT_DIR] [--json FILE] [--rerun FILE.rrd]
     adapt route eval NAME --query T1 --database T2
 
 Only argparse is imported here; each command imports what it runs.
@@ -77,6 +77,7 @@ def cmd_localize(args) -> int:
     result = localize(
         _store(args), [Path(q) for q in args.queries], map_traversal=args.map, k=args.top_k,
         topic=args.topic, pose_topic=args.pose_topic, sampling=_sampling(args), rerun=args.rerun and Path(args.rerun),
+        export=args.model and Path(args.model),
     )
     print(format_table(result))
     if result["unreadable"]:
@@ -138,6 +139,7 @@ def register(sub) -> None:
     q.add_argument("-k", "--top-k", type=int, default=5, help="matches per query (default: 5)")
     q.add_argument("--json", metavar="FILE", help="also write the matches as JSON")
     q.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording: each query beside its matches")
+    q.add_argument("--model", metavar="EXPORT_DIR", help="run the network from an `adapt export` folder (OpenVINO or ONNX; needs [deploy]) instead of the route's model.pt")
     _sampling_args(q, "query frames")
     q.set_defaults(func=cmd_localize)
 

@@ -68,16 +68,23 @@ def localize(
     pose_topic: str | None = None,
     sampling: Sampling = Sampling(),
     rerun: Path | None = None,
+    export: Path | None = None,
 ) -> dict:
     """{"route", "map", "checkpoint_sha1", "queries": [{"query", "t", "position", "matches":
     [{"rank", "id", "frame", "score", "t", "x", "y"}]}], "unreadable"}; with ``rerun`` also an
     inspection recording at that path. One Localizer serves every query frame: the model and
-    the map are read once."""
+    the map are read once. With ``export`` (an ``adapt export`` folder) the network runs on
+    OpenVINO or ONNX Runtime and no PyTorch model is built: the route needs only its map."""
     if k < 1:
         raise ConfigError(f"--top-k: must be >= 1, got {k}")
     store.require()
-    cfg = load_config(store.model_dir / "config.yaml")
-    localizer = Localizer(store, map=map_traversal, device=cfg.eval.device, batch_size=cfg.eval.batch_size)
+    if export is not None:
+        from adapt.deploy.runtime import ExportedModel
+
+        localizer = Localizer(store, map=map_traversal, model=ExportedModel(export))
+    else:
+        cfg = load_config(store.model_file().parent / "config.yaml")  # no model.pt: says to adapt first
+        localizer = Localizer(store, map=map_traversal, device=cfg.eval.device, batch_size=cfg.eval.batch_size)
     sha, m = localizer.model.checkpoint_sha1, localizer.map
     # query frames decoded from videos and bags live in ``tmp`` until the recording is written
     with tempfile.TemporaryDirectory(prefix="adapt-localize-") as tmp:

@@ -4,7 +4,8 @@ The descriptor backend is whatever ``model`` is: by default the route's ``model.
 ``adapt.load``, or any object with ``transform(image) -> (3, H, W) tensor``,
 ``describe(batch) -> (B, D) float32 array`` on stacked transformed images, and
 ``checkpoint_sha1`` (the sha1 of the ``model.pt`` its weights come from, which the map must
-have been built with), e.g. an exported network."""
+have been built with), e.g. an exported network (``adapt.deploy.runtime.ExportedModel``, whose
+transform gives numpy arrays)."""
 
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ def _num(v) -> float | None:
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
 
-def prefetch_batches(images: Sequence, transform, batch_size: int, skip_bad: bool) -> Iterator[tuple[torch.Tensor | None, list[bool]]]:
+def prefetch_batches(images: Sequence, transform, batch_size: int, skip_bad: bool) -> Iterator[tuple[torch.Tensor | np.ndarray | None, list[bool]]]:
     """(stacked decodable images or None, per-image decodable flags), a batch at a time,
     decoded and transformed in a background thread while the caller runs the network on the
     previous batch. An undecodable file raises its BadImageError unless ``skip_bad``."""
@@ -61,7 +62,9 @@ def prefetch_batches(images: Sequence, transform, batch_size: int, skip_bad: boo
                         if not skip_bad:
                             raise
                         ok.append(False)
-                if not put((torch.stack(tensors) if tensors else None, ok)):
+                # numpy for an exported model's preprocessing, torch for adapt.load's
+                stack = np.stack if tensors and isinstance(tensors[0], np.ndarray) else torch.stack
+                if not put((stack(tensors) if tensors else None, ok)):
                     return
             put(done)
         except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from adapt.build import build_route, select_traversals
+import adapt
+from adapt.build import build_model, build_route, model_spec, select_traversals
 from adapt.cli import main
 from adapt.config import load_config, to_yaml
 from adapt.deploy import export as export_mod
@@ -20,10 +21,13 @@ from adapt.errors import ConfigError, DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.search import build_index, search
+from adapt.models.portable import save_model
 from adapt.routes.model import off_the_shelf
 from adapt.routes.store import sha1_file
+from adapt.utils.extras import MissingExtra
 from adapt.utils.paths import REPO_ROOT, shared_data
 from tests.conftest import write_generic_traversal
+from tests.routes.test_localizer import make_route
 
 for module in ("openvino", "onnxruntime", "onnx", "onnxscript"):
     pytest.importorskip(module, reason=f"{module} is in the [deploy] extra: pip install 'adapt-vpr[deploy]'")
@@ -41,7 +45,8 @@ def write_run(folder, seed: int, overrides=MODEL):
     cfg = load_config(None, [*overrides, f"seed={seed}"])
     folder.mkdir(parents=True)
     (folder / "config.yaml").write_text(to_yaml(cfg))
-    torch.save(off_the_shelf(cfg).state_dict(), folder / "model.pt")
+    model, source = build_model(cfg)
+    save_model(folder / "model.pt", model, model_spec(cfg, source))
     return folder
 
 
@@ -238,6 +243,24 @@ def test_an_off_the_shelf_run_has_no_checkpoint(tmp_path):
 
 def test_a_missing_package_fails_before_any_work(run_dir, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "onnxscript", None)
-    with pytest.raises(ConfigError, match="adapt export --format onnx needs the 'onnxscript' package .*pip install 'adapt-vpr\\[deploy\\]'"):
+    with pytest.raises(MissingExtra, match="adapt export --format onnx needs onnxscript \\(not installed\\): pip install .*\\[deploy\\]'"):
         export_model(load_source(str(run_dir)), "onnx", tmp_path / "out")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_route_localize_runs_from_an_export_with_only_the_map(tmp_path, capsys, fmt):
+    """A route's map plus its export is all a robot needs: with model/ gone, `route localize
+    --model EXPORT_DIR` finds the same top-1 frames as the torch Localizer did."""
+    store, _ = make_route(tmp_path)
+    frames = sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))
+    want = [m[0]["id"] for m in adapt.Localizer(store.dir, precision="fp32").localize(frames)]
+    assert main(["export", "campus", "--root", str(store.root), "--format", fmt]) == 0
+    shutil.rmtree(store.model_dir)
+    out = tmp_path / "found.json"
+    args = ["route", "localize", "campus", *map(str, frames), "--root", str(store.root), "--top-k", "2", "--json", str(out)]
+    assert main([*args, "--model", str(store.dir / "export" / fmt)]) == 0
+    got = [q["matches"][0]["id"] for q in json.loads(out.read_text())["queries"]]
+    assert got == want == list(range(len(frames)))
+    assert main(args) == 2  # without the export the route has no model to run
+    assert "has no adapted model" in capsys.readouterr().err
