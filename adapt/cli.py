@@ -228,7 +228,7 @@ def cmd_inspect(args) -> int:
     from adapt.visualization.record import inspect
 
     web_port = args.web_port if args.serve else None
-    inspect(args.runs, args.queries, args.failures_only, args.top_k, args.out, web_port, args.traversal)
+    inspect(args.runs, args.queries, args.failures_only, args.top_k, args.out, web_port, args.traversal, args.opacity)
     return 0
 
 
@@ -299,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--top-k", type=int, default=5, help="retrievals shown per query")
     p.add_argument("--traversal", default=None, help="query traversal shown (default: the run's first)")
     p.add_argument("--out", default=None, metavar="FILE.rrd", help="recording path (default: RUN_DIR/inspect.rrd)")
+    p.add_argument("--opacity", type=float, default=0.45, help="starting opacity of the cluster overlay, 0..1 (the viewer can change it)")
     p.add_argument("--serve", action="store_true", help="then serve it in the web viewer on localhost (Ctrl-C stops)")
     p.add_argument("--web-port", type=int, default=9090, help="web viewer port for --serve")
     p.set_defaults(func=cmd_inspect)

@@ -114,7 +114,8 @@ def localize(
             from adapt.routes.recording import record_localization
 
             map_frames = store.traversal_dir(m.traversal) / "frames"
-            record_localization(rerun, result, [items[q].file for q in keep], map_frames, m.frames[["x", "y"]].to_numpy(float), cfg.data.image_size)
+            record_localization(rerun, result, [items[q].file for q in keep], map_frames, m.frames[["x", "y"]].to_numpy(float), cfg.data.image_size,
+                                map_t=m.frames["t"].to_numpy(float))
     return result
 
 

@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
+from PIL import Image
 from tqdm import tqdm
 
 from adapt.build import build_model, build_route, select_traversals
 from adapt.config import Config, load_config
-from adapt.data.images import load_rgb, to_tensor
+from adapt.data.images import cover_size, load_rgb, to_tensor
 from adapt.data.traversal import Traversal
 from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
@@ -160,6 +161,17 @@ def similarity(run: Run, model, frames: Frames) -> np.ndarray:
 def display_image(cfg: Config, path) -> np.ndarray:
     """The frame as the network saw it (size and crop), so patch maps align with its pixels."""
     return np.asarray(load_rgb(Path(path), cfg.data.image_size, cfg.data.crop_ratio))
+
+
+def native_image(path, size: tuple[int, int], crop_ratio: float = 1.0) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """The whole frame at its own aspect ratio, scaled as the network's input was before its
+    centre crop (``load_rgb``), and where that crop lies in it: (left, top, width, height)."""
+    im = load_rgb(Path(path))
+    h, w = size
+    big = cover_size(im.size, size, crop_ratio)
+    if im.size != big:
+        im = im.resize(big, Image.BILINEAR)
+    return np.asarray(im), ((big[0] - w) // 2, (big[1] - h) // 2, w, h)
 
 
 @dataclass

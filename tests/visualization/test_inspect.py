@@ -2,6 +2,7 @@
 CLI, one-line errors, compare mode and (slow) the web viewer in headless Chromium."""
 
 import importlib.util
+import io
 import json
 import shutil
 import subprocess
@@ -13,7 +14,10 @@ import numpy as np
 import pytest
 import timm
 import torch
+from PIL import Image
+from rerun.blueprint.components import PlayState
 from rerun.chunk import RrdReader
+from rerun.components import Colormap
 
 from adapt.cli import main
 from adapt.config import load_config
@@ -43,12 +47,30 @@ def runs(tmp_path_factory):
     return made
 
 
-def read(rrd: Path) -> dict[str, list]:
-    """Entity path -> its chunks, through rerun's chunk store."""
+def read(rrd: Path, blueprint: bool = False) -> dict[str, list]:
+    """Entity path -> its chunks, through rerun's chunk store (of the recording, or of its
+    default blueprint)."""
+    reader = RrdReader(rrd)
+    store = reader.blueprints()[0] if blueprint else None
     chunks = defaultdict(list)
-    for c in RrdReader(rrd).stream().collect().stream():
+    for c in reader.stream(store=store).collect().stream():
         chunks[c.entity_path].append(c)
     return chunks
+
+
+def timed(chunks, entity: str, name: str, timeline: str = "query") -> list:
+    """(time, value) of every row of ``entity`` on ``timeline``, in time order."""
+    pairs = []
+    for c in chunks[entity]:
+        batch = c.to_record_batch()
+        pairs += zip(batch.column(timeline).to_pylist(), batch.column(name).to_pylist())
+    return sorted(pairs)
+
+
+def blueprint_value(rrd: Path, name: str) -> list:
+    """Every value the default blueprint holds for one component (e.g. 'TimePanelBlueprint:timeline')."""
+    return [v for cs in read(rrd, blueprint=True).values() for c in cs for b in [c.to_record_batch()]
+            if name in b.schema.names for v in b.column(name).to_pylist()]
 
 
 def rows(chunks, entity: str, static: bool = False) -> int:
@@ -72,7 +94,7 @@ def query_rows(run_dir: Path) -> list[dict]:
 
 def test_salad_recording_has_every_view(runs, tmp_path):
     out = tmp_path / "salad.rrd"
-    assert main(["inspect", str(runs["salad"]), "--top-k", "3", "--out", str(out)]) == 0
+    assert main(["inspect", str(runs["salad"]), "--top-k", "3", "--out", str(out), "--opacity", "0.3"]) == 0
     verify(out)
     chunks = read(out)
     queries = [r for r in query_rows(runs["salad"]) if r["query_traversal"] == "day_offset"]
@@ -83,13 +105,81 @@ def test_salad_recording_has_every_view(runs, tmp_path):
     for entity in ("/query/image/assignment", "/top1/image/assignment"):
         formats = [f[0] for f in column(chunks, entity, "SegmentationImage:format")]
         assert len(formats) == n and {(f["height"], f["width"]) for f in formats} == {GRID}
+        assert all(o[0] == pytest.approx(0.3) for o in column(chunks, entity, "SegmentationImage:opacity"))
     assert len(column(chunks, "/route/queries", "Points2D:positions")[0]) == n
     assert len(column(chunks, "/route/top1", "LineStrips2D:strips")[0]) == n
-    for entity in ("/route/database", "/similarity/matrix", "/similarity/truth", "/recall", "/run", "/"):
+    for entity in ("/route/database", "/similarity/matrix", "/similarity/truth", "/recall", "/run", "/", "/legend/clusters"):
         assert rows(chunks, entity, static=True) == 1, entity
     labels = column(chunks, "/retrieved/0/image/border", "Boxes2D:labels")
     assert all(lab[0].startswith("#1 f") and " fr, " in lab[0] and lab[0].endswith(" m)") for lab in labels)
     assert not any(p.startswith("/geo") for p in chunks)  # the generic format has no lat/lon
+
+
+def test_salad_recording_opens_on_the_first_failure_with_a_query_table(runs, tmp_path):
+    # the last two queries fail (their true match falls to rank 2): the timeline starts there
+    shutil.copytree(runs["salad"], tmp_path / "failing")
+    rows_ = query_rows(runs["salad"])
+    mine = sorted((r for r in rows_ if r["query_traversal"] == "day_offset"), key=lambda r: r["query_id"])
+    for r in mine[-2:]:
+        r["top_ids"][:2], r["top_correct"][:2], r["first_positive_rank"] = r["top_ids"][1::-1], [False, True], 2
+    (tmp_path / "failing" / "per_query.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows_))
+    out = tmp_path / "salad.rrd"
+    assert main(["inspect", str(tmp_path / "failing"), "--out", str(out)]) == 0
+    chunks = read(out)
+    wrong = [r["query_id"] for r in mine if not r["top_correct"][0]]
+    right = [r["query_id"] for r in mine if r["top_correct"][0]]
+    queries = mine
+    assert len(wrong) == 2
+    # the query timeline starts at the first failure: failures in frame order, then the rest
+    assert [v[0] for _, v in timed(chunks, "/table/frame", "Scalars:scalars")] == wrong + right
+    assert [v[0] for _, v in timed(chunks, "/table/correct_at_1", "Scalars:scalars")] == [0.0] * len(wrong) + [1.0] * len(right)
+    assert [t for t, _ in timed(chunks, "/table/frame", "Scalars:scalars")] == list(range(len(queries)))
+    assert [v[0] for _, v in timed(chunks, "/table/frame", "Scalars:scalars", "frame")] == sorted(wrong + right)
+    for name in ("first_true_rank", "top1_similarity", "margin"):
+        assert rows(chunks, f"/table/{name}") == len(queries), name
+    ranks = [v[0] for _, v in timed(chunks, "/table/first_true_rank", "Scalars:scalars")]
+    assert ranks == [2.0] * len(wrong) + [1.0] * len(right)
+    # the blueprint opens paused on the query timeline, with the table as a dataframe view
+    assert blueprint_value(out, "TimePanelBlueprint:timeline") == [["query"]]
+    assert blueprint_value(out, "TimePanelBlueprint:play_state") == [[PlayState.Paused.value]]
+    assert blueprint_value(out, "DataframeQuery:timeline") == [["query"]]
+    assert blueprint_value(out, "DataframeQuery:entity_order") == [[[f"/table/{c}" for c in views.TABLE]]]
+
+
+def test_photos_keep_their_aspect_and_maps_their_colour_range(runs, tmp_path):
+    out = tmp_path / "salad.rrd"
+    assert main(["inspect", str(runs["salad"]), "--out", str(out)]) == 0
+    chunks = read(out)
+    # frames are 48x40: the photo keeps them; the network saw a 48x32 centre crop of it
+    for entity in ("/query/image", "/top1/image", "/truth/image", "/retrieved/0/image"):
+        assert chunks[entity][0].to_record_batch().column("EncodedImage:blob").to_pylist()  # JPEG, not the raw crop
+    sizes = {Image.open(io.BytesIO(bytes(b[0]))).size for b in column(chunks, "/query/image", "EncodedImage:blob")}
+    assert sizes == {(48, 40)}
+    crop = chunks["/query/image/network_input"][0].to_record_batch()
+    assert crop.column("Boxes2D:centers").to_pylist()[0] == [[24.0, 20.0]] and crop.column("Boxes2D:half_sizes").to_pylist()[0] == [[24.0, 16.0]]
+    assert column(chunks, "/query/image/assignment", "Transform3D:translation")[0] == [[0.0, 4.0, 0.0]]
+    # annotation context: cluster ids -> labels and colours, and a legend of swatches
+    context = column(chunks, "/", "AnnotationContext:context")[0][0]
+    clusters = load_config(runs["salad"] / "config.yaml").head.clusters
+    assert [c["class_id"] for c in context] == list(range(clusters))
+    assert [c["class_description"]["info"]["label"] for c in context][:2] == ["cluster 0", "cluster 1"]
+    r, g, b = views.cluster_colour(1)
+    assert context[1]["class_description"]["info"]["color"] == (r << 24) | (g << 16) | (b << 8) | 255
+    assert column(chunks, "/legend/clusters", "Boxes2D:class_ids")[0] == list(range(clusters))
+    # dustbin maps keep their values, on one colormap and one range stretched to the data
+    dustbin = np.concatenate([np.frombuffer(bytes(b[0]), np.float32) for b in column(chunks, "/query/dustbin", "DepthImage:buffer")])
+    ranges = column(chunks, "/query/dustbin", "DepthImage:depth_range")
+    assert len({tuple(r[0]) for r in ranges}) == 1
+    lo, hi = ranges[0][0]
+    assert dustbin.min() <= lo < hi <= dustbin.max() and (hi - lo) < 1.0
+    assert {c[0] for c in column(chunks, "/query/dustbin", "DepthImage:colormap")} == {Colormap.Inferno.value}
+    assert column(chunks, "/query/dustbin/colorbar", "DepthImage:depth_range")[0] == [[lo, hi]]
+    ends = column(chunks, "/query/dustbin/colorbar_labels", "Points2D:labels")[0]
+    assert ends[0] == f"{lo:.3g}" and ends[1].startswith(f"{hi:.3g}")
+    # the route plot has metric axes, and its top-1 lines are faint, thin and beneath the points
+    assert column(chunks, "/route/axes/titles", "Points2D:labels")[0] == ["x (m)", "y (m)"]
+    assert column(chunks, "/route/top1", "LineStrips2D:draw_order")[0][0] < column(chunks, "/route/queries", "Points2D:draw_order")[0][0]
+    assert all(c & 0xFF < 255 for c in column(chunks, "/route/top1", "LineStrips2D:colors")[0])
 
 
 def test_gem_shows_cls_attention_for_chosen_queries(runs, tmp_path):
@@ -98,9 +188,11 @@ def test_gem_shows_cls_attention_for_chosen_queries(runs, tmp_path):
     assert main(["inspect", str(runs["gem"]), "--traversal", "night", "--queries", f"{ids[0]}-{ids[1]}", "--out", str(out)]) == 0
     chunks = read(out)
     assert rows(chunks, "/query/attention") == rows(chunks, "/top1/attention") == 2
-    assert column(chunks, "/query/attention", "Image:format")[0][0]["height"] == GRID[0]
+    assert column(chunks, "/query/attention", "DepthImage:format")[0][0]["height"] == GRID[0]
+    assert rows(chunks, "/query/attention/colorbar", static=True) == 1
     assert "/query/image/assignment" not in chunks
-    assert column(chunks, "/query/image/border", "Boxes2D:labels") == [[f"query f{ids[0]}"], [f"query f{ids[1]}"]]
+    assert sorted(column(chunks, "/query/image/border", "Boxes2D:labels")) == [[f"query f{ids[0]}"], [f"query f{ids[1]}"]]
+    assert "/legend/clusters" not in chunks
 
 
 def test_cls_attention_matches_timm_explicit_softmax():
@@ -121,7 +213,7 @@ def test_cls_attention_matches_timm_explicit_softmax():
 
 
 def test_route_adds_geo_points_when_lat_lon_exist(tmp_path):
-    rec = views.open_recording("geo", views.single_blueprint(2, "dustbin", True, (32, 48)), tmp_path / "geo.rrd")
+    rec = views.open_recording("geo", views.single_blueprint(2, "dustbin", True, (32, 48), "p2-p98"), tmp_path / "geo.rrd")
     db, q = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), np.array([[0.0, 0.5], [2.0, 0.5]])
     latlon = np.array([[51.75, -1.25], [51.7501, -1.25], [51.7502, -1.25]])
     views.log_route(rec, db, q, np.array([True, False]), db[[0, 1]], latlon, latlon[[0, 2]])
@@ -142,22 +234,43 @@ def flip_one(run_a: Path, dest: Path) -> int:
     return first["query_id"]
 
 
-def test_compare_shows_only_disagreements(runs, tmp_path):
+def test_compare_shows_only_disagreements_under_run_names(runs, tmp_path):
     flipped = flip_one(runs["salad"], tmp_path / "worse")
     out = tmp_path / "compare.rrd"
     assert main(["inspect", str(runs["salad"]), str(tmp_path / "worse"), "--top-k", "2", "--out", str(out)]) == 0
     verify(out)
     chunks = read(out)
-    assert rows(chunks, "/a/retrieved/0/image") == rows(chunks, "/b/retrieved/1/image") == rows(chunks, "/query/image") == 1
+    a, b = runs["salad"].name, "worse"
+    assert rows(chunks, f"/{a}/retrieved/0/image") == rows(chunks, f"/{b}/retrieved/1/image") == rows(chunks, "/query/image") == 1
+    assert not any(p.startswith(("/a/", "/b/", "/recall/a", "/recall/b")) for p in chunks)
+    assert rows(chunks, f"/recall/{a}", static=True) == rows(chunks, f"/recall/{b}", static=True) == 1
     assert column(chunks, "/query/image/border", "Boxes2D:labels") == [[f"query f{flipped}"]]
-    assert column(chunks, "/b/retrieved/0/image/border", "Boxes2D:colors")[0] != column(chunks, "/a/retrieved/0/image/border", "Boxes2D:colors")[0]
-    assert column(chunks, "/compare/a_right_b_wrong", "Scalars:scalars")[-1] == [1.0]
-    assert column(chunks, "/compare/a_wrong_b_right", "Scalars:scalars")[-1] == [0.0]
+    assert column(chunks, f"/{b}/retrieved/0/image/border", "Boxes2D:colors")[0] != column(chunks, f"/{a}/retrieved/0/image/border", "Boxes2D:colors")[0]
+    # only the disagreement is on the timeline, so a paused viewer opens on it
+    assert timed(chunks, f"/compare/only_right/{a}", "Scalars:scalars") == [(flipped, [1.0])]
+    assert timed(chunks, f"/compare/only_right/{b}", "Scalars:scalars") == [(flipped, [0.0])]
     summary = column(chunks, "/compare/summary", "TextDocument:text")[0][0]
-    assert "| A right, B wrong | 1 |" in summary and "| A wrong, B right | 0 |" in summary
+    assert f"| {a} right, {b} wrong | 1 |" in summary and f"| {a} wrong, {b} right | 0 |" in summary
     # and the failing copy alone, failures only: exactly that query
     assert main(["inspect", str(tmp_path / "worse"), "--failures-only", "--out", str(tmp_path / "f.rrd")]) == 0
     assert column(read(tmp_path / "f.rrd"), "/query/image/border", "Boxes2D:labels") == [[f"query f{flipped}"]]
+
+
+def test_two_runs_of_one_name_get_told_apart(runs, tmp_path):
+    shutil.copytree(runs["salad"], tmp_path / "other" / runs["salad"].name)
+    out = tmp_path / "same.rrd"
+    assert main(["inspect", str(runs["salad"]), str(tmp_path / "other" / runs["salad"].name), "--out", str(out)]) == 0
+    names = [f"{runs['salad'].name}_{s}" for s in "AB"]
+    assert [rows(read(out), f"/recall/{n}", static=True) for n in names] == [1, 1]
+
+
+@pytest.mark.parametrize("lo, hi", [(0.0, 1.0), (-3.0, 17.0), (0.01, 0.07), (100.0, 2500.0)])
+def test_axis_ticks_are_round_and_inside(lo, hi):
+    t = views.ticks(lo, hi)
+    assert 3 <= len(t) <= 11 and t[0] >= lo - 1e-9 and t[-1] <= hi + 1e-9
+    step = t[1] - t[0]
+    assert np.allclose(np.diff(t), step)
+    assert np.isclose(step / 10 ** np.floor(np.log10(step)), [1, 2, 5]).any()
 
 
 def test_one_line_errors(runs, tmp_path, capsys):
@@ -167,10 +280,11 @@ def test_one_line_errors(runs, tmp_path, capsys):
     assert main(["inspect", str(empty)]) == 2
     assert main(["inspect", str(runs["salad"]), "--queries", "3,999"]) == 2
     assert main(["inspect", str(runs["salad"]), "--queries", "3-x"]) == 2
+    assert main(["inspect", str(runs["salad"]), "--opacity", "1.5"]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert lines[0].startswith("adapt: error:") and "metrics.json, per_query.jsonl" in lines[0]
     assert "--queries: 3 is not a query frame id" in lines[1]
-    assert "not an id or a range" in lines[2] and len(lines) == 3
+    assert "not an id or a range" in lines[2] and "--opacity: must lie in 0..1" in lines[3] and len(lines) == 4
 
 
 def _screenshot_module():
