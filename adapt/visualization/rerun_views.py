@@ -46,6 +46,9 @@ HEAT = "inferno"
 def open_recording(name: str, blueprint: rrb.Blueprint, out: Path) -> rr.RecordingStream:
     rec = rr.RecordingStream("adapt_inspect", recording_id=name)
     rec.save(out, default_blueprint=blueprint)
+    # rerun keeps the time cursor per thread, not per stream: a recording made earlier in this
+    # process would otherwise lend its timelines (a localisation clock) to this one
+    rec.reset_time()
     return rec
 
 
