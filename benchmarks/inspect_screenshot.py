@@ -1,7 +1,9 @@
 """Open an ``adapt inspect`` recording in the web viewer bundled with rerun-sdk, in headless
-Chromium, and save a screenshot once the recording's views are drawn.
+Chromium, and save a screenshot once the recording's views are drawn; or record run(s) and
+shoot the whole layout and then each view alone, one PNG each.
 
     python benchmarks/inspect_screenshot.py RUN_DIR/inspect.rrd reports/inspect/inspect.png
+    python benchmarks/inspect_screenshot.py --runs RUN_DIR [RUN_B] --views reports/inspect/NAME
 
 Needs Debian's chromium (``make browser``) and playwright (the ``dev`` extra). The viewer is
 served by ``rerun --serve-web`` on localhost; nothing leaves the machine.
@@ -39,10 +41,10 @@ def unavailable() -> str | None:
     return None
 
 
-def serve(rrd: Path) -> tuple[subprocess.Popen, str]:
+def serve(rrd: Path, blueprint: Path | None = None) -> tuple[subprocess.Popen, str]:
     """``rerun --serve-web FILE``: the viewer over HTTP plus a gRPC server holding the file."""
     web = free_port()
-    cmd, url = viewer_command(rrd, web, free_port())
+    cmd, url = viewer_command(rrd, web, free_port(), blueprint)
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     for _ in range(100):
         try:
@@ -66,13 +68,13 @@ def varied(png: Path) -> float:
 
 
 def screenshot(rrd: Path, out: Path, width: int = 1800, height: int = 1100, settle: float = 6.0, timeout: float = 70.0,
-               min_varied: float = 0.08) -> float:
+               min_varied: float = 0.08, blueprint: Path | None = None) -> float:
     """Serve, open, wait for the canvas and then for varied pixels; save ``out``. Returns the
     varied-tile fraction; raises when the views never fill in within ``timeout`` seconds."""
     from playwright.sync_api import sync_playwright
 
     out.parent.mkdir(parents=True, exist_ok=True)
-    proc, url = serve(rrd)
+    proc, url = serve(rrd, blueprint)
     try:
         with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
             ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True, args=FLAGS,
@@ -84,12 +86,12 @@ def screenshot(rrd: Path, out: Path, width: int = 1800, height: int = 1100, sett
             time.sleep(settle)  # the wasm viewer fetches the recording after its own start-up
             score = 0.0
             while time.monotonic() < deadline:
-                page.screenshot(path=str(out))
+                page.screenshot(path=str(out), timeout=timeout * 1000)
                 score = varied(out)
                 if score >= min_varied:
                     # one more frame after the first full draw: late-decoded images land too
                     time.sleep(2.0)
-                    page.screenshot(path=str(out))
+                    page.screenshot(path=str(out), timeout=timeout * 1000)
                     ctx.close()
                     return varied(out)
                 time.sleep(2.0)
@@ -100,6 +102,28 @@ def screenshot(rrd: Path, out: Path, width: int = 1800, height: int = 1100, sett
     raise RuntimeError(f"the viewer never drew the recording ({score:.0%} varied tiles); last screenshot in {out}")
 
 
+def shrink(png: Path) -> None:
+    """A 256-colour PNG: screenshots of flat viewer panels lose nothing visible, and stay small."""
+    Image.open(png).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT).save(png, optimize=True)
+
+
+def shoot_views(run_dirs: list[Path], prefix: Path, timeout: float) -> list[Path]:
+    """Record ``run_dirs`` with ``adapt inspect``, then shoot the whole layout and each view
+    alone: PREFIX_layout.png, PREFIX_<view>.png."""
+    from adapt.visualization.record import inspect
+
+    shots = []
+    with tempfile.TemporaryDirectory() as tmp:
+        rrd = inspect([str(d) for d in run_dirs], out=str(Path(tmp) / "views.rrd"), views_dir=Path(tmp))
+        for name, blueprint in [("layout", None), *sorted((p.stem, p) for p in Path(tmp).glob("*.rbl"))]:
+            out = prefix.with_name(f"{prefix.name}_{name}.png")
+            size = (1800, 1100) if blueprint is None else (900, 560)
+            screenshot(rrd, out, *size, timeout=timeout, min_varied=0.02, blueprint=blueprint)
+            shrink(out)
+            shots.append(out)
+    return shots
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("rrd", type=Path, nargs="?", help="recording written by `adapt inspect`")
@@ -107,7 +131,17 @@ def main() -> int:
     p.add_argument("--width", type=int, default=1800)
     p.add_argument("--height", type=int, default=1100)
     p.add_argument("--timeout", type=float, default=70.0, help="seconds to wait for the views")
+    p.add_argument("--runs", type=Path, nargs="+", help="record these run dirs and shoot each view (with --views)")
+    p.add_argument("--views", type=Path, help="PNG path prefix for the per-view screenshots")
     args = p.parse_args()
+    if args.runs:
+        why = unavailable()
+        if why or not args.views:
+            print(f"inspect_screenshot: skipped: {why or '--runs needs --views PREFIX'}")
+            return 0
+        for shot in shoot_views(args.runs, args.views, args.timeout):
+            print(f"screenshot in {shot} ({shot.stat().st_size // 1024} KB)")
+        return 0
     # `make bench` runs every benchmark without arguments: nothing to show then
     why = "no recording given" if args.rrd is None else unavailable()
     if why:

@@ -22,9 +22,12 @@ HEAT_PERCENTILES = (2, 98)
 
 
 def inspect(run_dirs: list[str], queries: str | None = None, failures_only: bool = False, top_k: int = 5,
-            out: str | None = None, web_port: int | None = None, traversal: str | None = None, opacity: float = 0.45) -> Path:
+            out: str | None = None, web_port: int | None = None, traversal: str | None = None, opacity: float = 0.45,
+            views_dir: Path | None = None) -> Path:
     """Record the views into an .rrd (and with ``web_port`` serve it); returns its path.
-    ``opacity`` is the cluster overlay's starting opacity (the viewer can change it)."""
+    ``opacity`` is the cluster overlay's starting opacity (the viewer can change it); with
+    ``views_dir``, each view of the layout is also saved there alone as a blueprint file
+    (benchmarks/inspect_screenshot.py shoots them one by one)."""
     if len(run_dirs) not in (1, 2):
         raise DataError(f"adapt inspect takes one run directory, or two to compare; got {len(run_dirs)}")
     if not 0 <= opacity <= 1:
@@ -45,11 +48,16 @@ def inspect(run_dirs: list[str], queries: str | None = None, failures_only: bool
         geo = frames.database.latlon is not None and frames.query.latlon is not None
         map_kind = "dustbin" if is_salad(model.head) else "attention"
         blueprint = views.single_blueprint(top_k, map_kind, geo, sizes[0], f"colours: p{HEAT_PERCENTILES[0]}-p{HEAT_PERCENTILES[1]} of the shown maps")
+    else:
+        names = run_names(runs)
+        blueprint = views.compare_blueprint(top_k, names, sizes)
+    if views_dir is not None:
+        views.one_view_blueprints(blueprint, Path(views_dir))
+    if len(runs) == 1:
         rec = views.open_recording(runs[0].path.name, blueprint, path)
         record_single(rec, runs[0], rows, frames, model, top_k, opacity)
     else:
-        names = run_names(runs)
-        rec = views.open_recording(f"{names[0]}_vs_{names[1]}", views.compare_blueprint(top_k, names, sizes), path)
+        rec = views.open_recording(f"{names[0]}_vs_{names[1]}", blueprint, path)
         record_compare(rec, runs, names, rows.query_id, frames, top_k)
     views.close(rec)
     print(f"recording in {path}", flush=True)

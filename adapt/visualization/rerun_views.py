@@ -63,12 +63,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def viewer_command(rrd: Path, web_port: int, grpc_port: int) -> tuple[list[str], str]:
-    """The rerun CLI line that serves ``rrd`` with the web viewer bundled in rerun-sdk, on
-    localhost only (rr.serve_web_viewer cannot choose its bind address), and the page's URL."""
+def viewer_command(rrd: Path, web_port: int, grpc_port: int, blueprint: Path | None = None) -> tuple[list[str], str]:
+    """The rerun CLI line that serves ``rrd`` (and a blueprint file to show it with) with the
+    web viewer bundled in rerun-sdk, on localhost only (rr.serve_web_viewer cannot choose its
+    bind address), and the page's URL."""
     # the binary itself, not the `rerun` Python wrapper, so that killing the process stops the server
     exe = Path(rerun_cli.__file__).with_name("rerun")
-    cmd = [str(exe), "--serve-web", str(rrd), "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), "--port", str(grpc_port)]
+    cmd = [str(exe), "--serve-web", str(rrd), *([str(blueprint)] if blueprint else []), "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), "--port", str(grpc_port)]
     uri = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
     return cmd, f"http://127.0.0.1:{web_port}/?url={quote(uri, safe='')}"
 
@@ -338,6 +339,25 @@ def localize_blueprint(top_k: int, positions: bool, timeline: str) -> rrb.Bluepr
            rrb.TextDocumentView(origin="/matches", name="matches")]
     ranks = rrb.Horizontal(*[photo(f"/retrieved/{r}", f"#{r + 1}") for r in range(top_k)])
     return rrb.Blueprint(rrb.Vertical(rrb.Horizontal(*top), ranks, row_shares=[2.0, 1.2]), _time_panel(timeline))
+
+
+def one_view_blueprints(blueprint: rrb.Blueprint, out_dir: Path) -> dict[str, Path]:
+    """Each view of ``blueprint`` alone, saved as a blueprint file (for one screenshot per
+    view); keys are file-safe view names."""
+    found: dict[str, Path] = {}
+
+    def walk(node) -> None:
+        if isinstance(node, rrb.View):
+            key = "".join(c if c.isalnum() else "_" for c in (node.name or node.origin)).strip("_").lower()
+            path = out_dir / f"{key}.rbl"
+            # a fresh view of the same kind and settings: a view object belongs to one blueprint
+            rrb.Blueprint(node, rrb.BlueprintPanel(state="hidden"), rrb.SelectionPanel(state="hidden"), blueprint.time_panel).save("adapt_inspect", path)
+            found[key] = path
+        for child in getattr(node, "contents", None) or []:
+            walk(child)
+
+    walk(blueprint.root_container)
+    return found
 
 
 def _blueprint(root, timeline: str) -> rrb.Blueprint:
