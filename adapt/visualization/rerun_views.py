@@ -38,6 +38,7 @@ import rerun_cli
 from matplotlib import colormaps
 
 GREEN, RED, GREY, ORANGE = (40, 200, 80), (230, 50, 50), (150, 150, 150), (250, 150, 30)
+INK = (70, 70, 70)  # axis and label colour: a label's box takes it, its text stays readable on either theme
 MAX_MATRIX_SIDE = 2048  # larger similarity matrices are strided: a viewer texture stays cheap
 TABLE = ("frame", "correct_at_1", "first_true_rank", "top1_similarity", "margin")
 HEAT = "inferno"
@@ -109,7 +110,7 @@ def log_annotations(rec: rr.RecordingStream, clusters: int) -> None:
     cols = min(clusters, 8)
     ids = np.arange(clusters)
     centres = np.stack([ids % cols + 0.5, ids // cols + 0.5], 1)
-    rec.log("legend/clusters", rr.Boxes2D(centers=centres, sizes=[[0.9, 0.9]], class_ids=ids, show_labels=True), static=True)
+    rec.log("legend/clusters", rr.Boxes2D(centers=centres, sizes=np.full((clusters, 2), 0.9), class_ids=ids, show_labels=True), static=True)
 
 
 def log_photo(rec, entity: str, image: np.ndarray, label: str | None = None, correct: bool | None = None,
@@ -149,7 +150,7 @@ def log_colour_bar(rec, entity: str, lo: float, hi: float, grid: tuple[int, int]
     bar = np.linspace(lo, hi, steps, dtype=np.float32)[None, :]
     rec.log(f"{entity}/colorbar", rr.Transform3D(translation=[0, h + 0.2, 0], scale=[w / steps, 0.35, 1]),
             rr.DepthImage(bar, meter=1.0, colormap=HEAT, depth_range=[lo, hi]), static=True)
-    ends = rr.Points2D([[0, h + 0.85], [w, h + 0.85]], radii=-0.1, colors=[(220, 220, 220)],
+    ends = rr.Points2D([[0, h + 0.85], [w, h + 0.85]], radii=-0.1, colors=[INK],
                        labels=[f"{lo:.3g}", f"{hi:.3g} {what}"], show_labels=True)
     rec.log(f"{entity}/colorbar_labels", ends, static=True)
 
@@ -190,11 +191,11 @@ def log_axes(rec, entity: str, x: tuple[float, float], y: tuple[float, float], x
     ax, ay = x0 - pad, -(y0 - pad)
     lines = [[[ax, ay], [x1 + pad, ay]], [[ax, ay], [ax, -(y1 + pad)]]]
     lines += [[[v, ay], [v, ay + pad / 3]] for v in xt] + [[[ax, -v], [ax - pad / 3, -v]] for v in yt]
-    rec.log(f"{entity}/lines", rr.LineStrips2D(lines, colors=[(200, 200, 200)], radii=-0.7, draw_order=0.5), static=True)
-    labels = rr.Points2D([[v, ay + pad] for v in xt] + [[ax - pad, -v] for v in yt], radii=-0.1, colors=[(200, 200, 200)],
+    rec.log(f"{entity}/lines", rr.LineStrips2D(lines, colors=[GREY], radii=-0.7, draw_order=0.5), static=True)
+    labels = rr.Points2D([[v, ay + pad] for v in xt] + [[ax - pad, -v] for v in yt], radii=-0.1, colors=[INK],
                          labels=[f"{v:g}" for v in xt] + list(yt.values()), show_labels=True)
     rec.log(f"{entity}/ticks", labels, static=True)
-    titles = rr.Points2D([[(x0 + x1) / 2, ay + 2.2 * pad], [ax - 2.5 * pad, -(y1 + pad)]], radii=-0.1, colors=[(240, 240, 240)],
+    titles = rr.Points2D([[(x0 + x1) / 2, ay + 2.2 * pad], [ax - 2.5 * pad, -(y1 + pad)]], radii=-0.1, colors=[INK],
                          labels=[x_label, y_label], show_labels=True)
     rec.log(f"{entity}/titles", titles, static=True)
 

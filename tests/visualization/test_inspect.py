@@ -165,7 +165,9 @@ def test_photos_keep_their_aspect_and_maps_their_colour_range(runs, tmp_path):
     assert [c["class_description"]["info"]["label"] for c in context][:2] == ["cluster 0", "cluster 1"]
     r, g, b = views.cluster_colour(1)
     assert context[1]["class_description"]["info"]["color"] == (r << 24) | (g << 16) | (b << 8) | 255
-    assert column(chunks, "/legend/clusters", "Boxes2D:class_ids")[0] == list(range(clusters))
+    legend = chunks["/legend/clusters"][0].to_record_batch()
+    assert legend.column("Boxes2D:class_ids").to_pylist()[0] == list(range(clusters))
+    assert len(legend.column("Boxes2D:half_sizes").to_pylist()[0]) == clusters  # one swatch each
     # dustbin maps keep their values, on one colormap and one range stretched to the data
     dustbin = np.concatenate([np.frombuffer(bytes(b[0]), np.float32) for b in column(chunks, "/query/dustbin", "DepthImage:buffer")])
     ranges = column(chunks, "/query/dustbin", "DepthImage:depth_range")
