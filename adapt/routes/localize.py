@@ -101,7 +101,8 @@ def localize(
 
             map_frames = store.traversal_dir(m.traversal) / "frames"
             files = [q.file for q, matches in zip(items, found) if matches is not None]
-            record_localization(rerun, result, files, map_frames, m.frames[["x", "y"]].to_numpy(float), localizer.model.transform.size)
+            record_localization(rerun, result, files, map_frames, m.frames[["x", "y"]].to_numpy(float), localizer.model.transform.size,
+                                map_t=m.frames["t"].to_numpy(float))
     return result
 
 
