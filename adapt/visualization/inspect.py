@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import torch
 from PIL import Image
-from tqdm import tqdm
+from adapt.utils.console import progress_bar
 
 from adapt.build import build_model, build_route, select_traversals
 from adapt.config import Config, load_config
@@ -192,7 +192,7 @@ def patch_maps(model, images: list[np.ndarray], precision: str = "fp32", batch_s
     salad = is_salad(model.head)
     parts: dict[str, list[np.ndarray]] = {"assign": [], "dustbin": [], "attention": []}
     grid = (0, 0)
-    for start in tqdm(range(0, len(images), batch_size), desc="patch maps", unit="batch", leave=False):
+    for start in progress_bar(range(0, len(images), batch_size), desc="patch maps", unit="batch", leave=False):
         x = torch.stack([to_tensor(im) for im in images[start : start + batch_size]]).to(device)
         grid = model.backbone.grid(x.shape[-2], x.shape[-1])
         with autocast(device, precision):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from tqdm import tqdm
+from adapt.utils.console import progress_bar
 
 from adapt.config import to_dict
 from adapt.errors import DataError
@@ -119,7 +119,7 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
         views.log_colour_bar(rec, f"{entity}/{kind}", *value_range, maps[entity].grid, "of a patch's mass" if kind == "dustbin" else "CLS attention")
 
     size, crop = run.cfg.data.image_size, run.cfg.data.crop_ratio
-    for n, i in enumerate(tqdm(shown, desc="recording", unit="query")):
+    for n, i in enumerate(progress_bar(shown, desc="recording", unit="query")):
         row = run.rows.iloc[i]
         views.set_query(rec, n, row.query_id)
         for entity, m in maps.items():
@@ -167,7 +167,7 @@ def record_compare(rec, runs: list[Run], names: list[str], shown_ids, frames: Fr
         views.log_compare_counts(rec, running)
     rows = [r.rows.set_index("query_id", drop=False) for r in runs]
     size, crop = a.cfg.data.image_size, a.cfg.data.crop_ratio
-    for q in tqdm(differ.query_id, desc="recording", unit="query"):
+    for q in progress_bar(differ.query_id, desc="recording", unit="query"):
         views.set_query(rec, q, q)
         row_a = rows[0].loc[q]
         views.log_photo(rec, "query", native_image(row_a.query_frame, size, crop)[0], f"query f{q}", None)
