@@ -21,6 +21,7 @@ from adapt.routes.localizer import Localizer
 from adapt.routes.sampling import Sampling
 from adapt.routes.sources import open_source
 from adapt.routes.store import RouteStore
+from adapt.utils.confine import check_name
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,8 @@ def localize(
     OpenVINO or ONNX Runtime and no PyTorch model is built: the route needs only its map."""
     if k < 1:
         raise ConfigError(f"--top-k: must be >= 1, got {k}")
+    if map_traversal is not None:
+        check_name(map_traversal, "--map")  # before anything is read: a bad name is the first error
     store.require()
     if export is not None:
         from adapt.deploy.runtime import ExportedModel
