@@ -33,10 +33,32 @@ def _num(v) -> float | None:
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
 
+def _decode(chunk: Sequence, transform, skip_bad: bool) -> tuple[torch.Tensor | np.ndarray | None, list[bool]]:
+    tensors, ok = [], []
+    for image in chunk:
+        try:
+            tensors.append(transform(image))
+            ok.append(True)
+        except BadImageError:
+            if not skip_bad:
+                raise
+            ok.append(False)
+    # numpy for an exported model's preprocessing, torch for adapt.load's
+    stack = np.stack if tensors and isinstance(tensors[0], np.ndarray) else torch.stack
+    return (stack(tensors) if tensors else None), ok
+
+
 def prefetch_batches(images: Sequence, transform, batch_size: int, skip_bad: bool) -> Iterator[tuple[torch.Tensor | np.ndarray | None, list[bool]]]:
     """(stacked decodable images or None, per-image decodable flags), a batch at a time,
     decoded and transformed in a background thread while the caller runs the network on the
-    previous batch. An undecodable file raises its BadImageError unless ``skip_bad``."""
+    previous batch. An undecodable file raises its BadImageError unless ``skip_bad``.
+
+    Images that fit in one batch (a robot's one frame at a time) are decoded in the caller's
+    thread: there is no network run to overlap, and starting a thread costs milliseconds of
+    latency on a loaded CPU."""
+    if len(images) <= batch_size:
+        yield _decode(images, transform, skip_bad)
+        return
     ready: queue.Queue = queue.Queue(maxsize=PREFETCH)
     stop = threading.Event()
     done = object()
@@ -53,18 +75,7 @@ def prefetch_batches(images: Sequence, transform, batch_size: int, skip_bad: boo
     def work() -> None:
         try:
             for start in range(0, len(images), batch_size):
-                tensors, ok = [], []
-                for image in images[start : start + batch_size]:
-                    try:
-                        tensors.append(transform(image))
-                        ok.append(True)
-                    except BadImageError:
-                        if not skip_bad:
-                            raise
-                        ok.append(False)
-                # numpy for an exported model's preprocessing, torch for adapt.load's
-                stack = np.stack if tensors and isinstance(tensors[0], np.ndarray) else torch.stack
-                if not put((stack(tensors) if tensors else None, ok)):
+                if not put(_decode(images[start : start + batch_size], transform, skip_bad)):
                     return
             put(done)
         except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
@@ -102,6 +113,11 @@ class Localizer:
         self.model = model if model is not None else load(store.model_file(), device=device, precision=precision, batch_size=batch_size)
         self.batch_size = batch_size
         self.map = load_map(store, map, self.model.checkpoint_sha1)
+        # each map frame's fields as plain values, read once: a pandas row lookup per match
+        # costs tens of microseconds, several per query
+        f = self.map.frames
+        self._frames = list(zip(f["id"].astype(int).tolist(), f["frame"].astype(str).tolist(),
+                                *([_num(v) for v in f[c].tolist()] for c in ("t", "x", "y"))))
 
     def localize(self, images, top_k: int = 5, *, skip_bad: bool = False) -> list[list[dict] | None]:
         """The matches of each of ``images`` (file paths, PIL images, uint8 arrays; one image
@@ -123,8 +139,8 @@ class Localizer:
 
     def _matches(self, scores: np.ndarray, ids: np.ndarray) -> list[dict]:
         matches = []
-        for rank, (score, i) in enumerate(zip(scores, ids), start=1):
-            f = self.map.frames.iloc[int(i)]
-            matches.append({"rank": rank, "id": int(f["id"]), "frame": str(f["frame"]), "score": float(score),
-                            "t": _num(f["t"]), "x": _num(f["x"]), "y": _num(f["y"])})
+        # an approximate index pads with id -1 when its probed lists hold fewer than k frames
+        for rank, (score, i) in enumerate(((s, i) for s, i in zip(scores, ids) if i >= 0), start=1):
+            fid, frame, t, x, y = self._frames[int(i)]
+            matches.append({"rank": rank, "id": fid, "frame": frame, "score": float(score), "t": t, "x": x, "y": y})
         return matches

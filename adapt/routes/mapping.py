@@ -68,26 +68,27 @@ def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
     index = build_index(desc[keep], search.index, **search.index_kwargs)
     pos = trav.positions if trav.positions is not None else np.full((len(trav), 2), np.nan)
     frames = pd.DataFrame({"id": trav.ids, "frame": [f.name for f in trav.frames], "t": trav.timestamps, "x": pos[:, 0], "y": pos[:, 1]})
+    info = {"checkpoint_sha1": sha, "traversal_fingerprint": fingerprint, "dim": int(desc.shape[1]), "index": search.index,
+            "image_size": list(cfg.data.image_size)}
+    save_map(store, traversal, index, frames, info)
+    return out, True
+
+
+def save_map(store: RouteStore, traversal: str, index: faiss.Index, frames: pd.DataFrame, info: dict) -> Path:
+    """Publish ``maps/<traversal>/`` (under ``store.writer()``): the index, its frames table
+    (id, frame, t, x, y; row i = index entry i) and ``map.json``, which is ``info``
+    (checkpoint_sha1 at least) with the route, traversal, frame count and build time."""
+    out = store.maps_dir / traversal
     staged = store.staging()
     try:
         faiss.write_index(index, str(staged / "index.faiss"))
-        frames.to_csv(staged / "frames.csv", index=False)
-        info = {
-            "route": store.name,
-            "traversal": traversal,
-            "checkpoint_sha1": sha,
-            "traversal_fingerprint": fingerprint,
-            "frames": len(frames),
-            "dim": int(desc.shape[1]),
-            "index": search.index,
-            "image_size": list(cfg.data.image_size),
-            "built": datetime.now(timezone.utc).isoformat(),
-        }
-        (staged / "map.json").write_text(json.dumps(info, indent=2) + "\n")
+        frames[["id", "frame", "t", "x", "y"]].to_csv(staged / "frames.csv", index=False)
+        meta = {"route": store.name, "traversal": traversal, **info, "frames": len(frames), "built": datetime.now(timezone.utc).isoformat()}
+        (staged / "map.json").write_text(json.dumps(meta, indent=2) + "\n")
         store.publish(staged, out, replace=True)
     finally:
         store.discard(staged)
-    return out, True
+    return out
 
 
 def map_names(store: RouteStore) -> list[str]:

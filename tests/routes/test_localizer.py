@@ -10,7 +10,9 @@ import sys
 import threading
 from pathlib import Path
 
+import faiss
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from PIL import Image
@@ -23,7 +25,7 @@ from adapt.models.portable import save_model
 from adapt.routes.ingest import ingest
 from adapt.routes.localize import localize
 from adapt.routes.localizer import prefetch_batches
-from adapt.routes.mapping import build_map
+from adapt.routes.mapping import build_map, save_map
 from adapt.routes.store import RouteStore
 from tests.conftest import TINY_MODEL, place_image, write_image
 
@@ -154,6 +156,56 @@ def test_prefetch_decodes_in_the_background_in_order():
     for _ in prefetch_batches(list(range(50)), transform, 1, skip_bad=False):
         break
     assert not any(t.name == "adapt-prefetch" for t in threading.enumerate())
+
+
+def test_one_batch_is_decoded_in_the_callers_thread(route, monkeypatch):
+    """A robot's frame at a time has no network run to overlap: no decoding thread is
+    started for it, while a query of several batches still decodes in the background."""
+    import adapt.routes.localizer
+
+    started = []
+
+    class Thread(threading.Thread):
+        def start(self):
+            started.append(self.name)
+            super().start()
+
+    monkeypatch.setattr(adapt.routes.localizer.threading, "Thread", Thread)
+    store, _ = route
+    loc = adapt.Localizer(store.dir, batch_size=4)
+    frames = sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))
+    decoded_in = []
+    transform = loc.model.transform
+    loc.model.transform = lambda image: (decoded_in.append(threading.current_thread().name), transform(image))[1]
+    for n in (1, 3, 4):
+        assert [m[0]["id"] for m in loc.localize(frames[:n], top_k=1)] == list(range(n))
+    assert started == [] and set(decoded_in) == {threading.current_thread().name}
+    decoded_in.clear()
+    assert [m[0]["id"] for m in loc.localize(frames[:9], top_k=1)] == list(range(9))
+    assert started == ["adapt-prefetch"] and set(decoded_in) == {"adapt-prefetch"}
+
+
+def test_an_approximate_map_that_finds_fewer_than_k_frames(route):
+    """IVF probes only some lists: FAISS pads the missing ranks with id -1, which must not
+    come back as the map's last frame."""
+    store, _ = route
+    model = adapt.load(store.dir)
+    frames = sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))
+    desc = model.describe(frames)
+    quantizer = faiss.IndexFlatIP(desc.shape[1])
+    index = faiss.IndexIVFFlat(quantizer, desc.shape[1], 4, faiss.METRIC_INNER_PRODUCT)
+    index.train(desc)
+    index.add(desc)
+    index.nprobe = 1
+    table = pd.DataFrame({"id": range(FRAMES), "frame": [f.name for f in frames], "t": np.arange(FRAMES) * 0.5,
+                          "x": np.arange(FRAMES, dtype=float), "y": np.full(FRAMES, np.nan)})
+    with store.writer():
+        save_map(store, "ivf", index, table, {"checkpoint_sha1": model.checkpoint_sha1})
+    loc = adapt.Localizer(store.dir, map="ivf", model=model)
+    for q, matches in enumerate(loc.localize(frames, top_k=FRAMES)):
+        assert 1 <= len(matches) < FRAMES and matches[0]["id"] == q
+        assert [m["rank"] for m in matches] == list(range(1, len(matches) + 1))
+        assert all(m["x"] == float(m["id"]) and m["t"] == m["id"] * 0.5 and m["y"] is None for m in matches)
 
 
 @pytest.mark.parametrize("legacy", [False, True], ids=["model.pt", "old bare state dict + config.yaml"])
