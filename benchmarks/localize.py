@@ -1,0 +1,277 @@
+"""Localisation as a robot runs it: one image at a time through ``adapt.Localizer``, end to end
+(decode a JPEG file, preprocess, forward, FAISS search), against a map of 10k frames.
+
+    python benchmarks/localize.py [--depth 12] [--size 224] [--map-size 10000] [--images 200] [--rounds 3]
+
+The route is built here as ``adapt route adapt`` and ``adapt route map`` write one: a
+ViT-S/16 + the route model's default head (SALAD, 8448-d) with random weights (the timing
+does not depend on them) saved as ``model/model.pt``, and two maps of ``--map-size`` random
+unit descriptors published by ``adapt.routes.mapping.save_map``, one exact (``flat``) and
+one IVF-PQ with ``eval``'s default list, probe and sub-quantiser counts. Queries are real
+JPEG files: the Gardens Point walking frames (960x540) of ../shared/data when present, else
+the synthetic world's day frames (data/synth, rendered by ``adapt synth``).
+
+Per round and per (model, map): latency of ``localize(file)`` for each image (p50, p95),
+then streaming throughput, ``localize(files)`` over all of them with the decoding in the
+background thread, at batch 1 and batch 32; and, per model, batch extraction of the same
+files at batch 32 (``extract_descriptors``, adapt's extraction path; ``ExportedModel.extract``
+for the export). Rounds interleave the rows so that a load that comes and goes touches all
+alike; figures are medians over rounds. A last pass times each stage of one image's
+latency apart: decode + preprocess, forward, search. With the ``[deploy]`` extra the same
+rows run on an OpenVINO export of the route (``adapt export``), what a robot would run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import shlex
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from _common import ROOT, machine, write
+
+import adapt
+from adapt.build import build_model, model_spec
+from adapt.config import load_config, to_yaml
+from adapt.evaluation.extract import extract_descriptors
+from adapt.evaluation.run import eval_options
+from adapt.evaluation.search import build_index, search
+from adapt.models.portable import save_model
+from adapt.routes.adaptation import ROUTE_DEFAULTS
+from adapt.routes.mapping import save_map
+from adapt.routes.store import RouteStore, sha1_file
+from adapt.utils.paths import shared_data
+
+TARGET_MS = 60  # issue 16: p50 per 224 px image on the 2-core build machine
+INDEXES = ("flat", "ivfpq")
+
+
+def query_images(n: int) -> tuple[list[Path], str]:
+    gp = shared_data("gardens_point_walking")
+    if gp is not None:
+        files = sorted(f for side in ("day_left", "day_right") for f in (gp / side).glob("*.jpg"))
+        label = "Gardens Point walking day frames (960x540 JPEG)"
+    else:
+        files = sorted((ROOT / "data" / "synth" / "day" / "frames").glob("*.jpg"))
+        label = "synthetic world day frames (data/synth JPEG)"
+    if len(files) < n:
+        raise SystemExit(f"localize.py: {n} query JPEGs needed, {len(files)} found (shared/data/gardens_point_walking, or `adapt synth` for data/synth)")
+    return files[:n], label
+
+
+def route_config(depth: int, size: int):
+    return load_config(None, [
+        *(f"{k}={v}" for k, v in ROUTE_DEFAULTS.items()), "model.backbone=vit_small_patch16_224", f"model.depth={depth}",
+        "model.weights=none", f"data.image_size=[{size},{size}]", "eval.device=cpu",
+    ])
+
+
+def make_route(root: Path, cfg, map_size: int) -> RouteStore:
+    """A route whose model.pt is written as ``adapt route adapt`` writes it, with one exact
+    and one IVF-PQ map of ``map_size`` random unit descriptors tied to that model.pt."""
+    store = RouteStore(root, "bench")
+    store.traversals_dir.mkdir(parents=True)  # what makes a folder a route; no traversal is read
+    store.model_dir.mkdir()
+    torch.manual_seed(0)
+    model, source = build_model(cfg)
+    save_model(store.model_dir / "model.pt", model, model_spec(cfg, source))
+    (store.model_dir / "config.yaml").write_text(to_yaml(cfg))
+    sha = sha1_file(store.model_file())
+    dim = model.head.out_dim()
+    rng = np.random.default_rng(0)
+    desc = rng.standard_normal((map_size, dim), dtype=np.float32)
+    desc /= np.linalg.norm(desc, axis=1, keepdims=True)
+    ids = np.arange(map_size)
+    # a frame every 0.1 s and 0.5 m along a line: a mapped traversal with positions
+    frames = pd.DataFrame({"id": ids, "frame": [f"{i:06d}.jpg" for i in ids], "t": ids * 0.1, "x": ids * 0.5, "y": np.zeros(map_size)})
+    with store.writer():
+        for kind in INDEXES:
+            search_opts = eval_options(dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, index=kind)))[1]
+            index = build_index(desc, kind, **search_opts.index_kwargs)
+            save_map(store, kind, index, frames, {"checkpoint_sha1": sha, "dim": dim, "index": kind, "image_size": list(cfg.data.image_size),
+                                                   "index_kwargs": search_opts.index_kwargs if kind != "flat" else {}})
+    return store
+
+
+def models(store: RouteStore, threads: int) -> dict:
+    """label -> descriptor backend: the route's model.pt through ``adapt.load`` and, with the
+    [deploy] extra, its OpenVINO export at the runtime's default precision."""
+    out = {"PyTorch, bf16 weights (adapt.load)": adapt.load(store.dir, device="cpu")}
+    if importlib.util.find_spec("openvino") is not None:
+        from adapt.deploy.export import export_model, load_source
+        from adapt.deploy.runtime import ExportedModel
+
+        folder, _ = export_model(load_source(store.name, store.root), "openvino")
+        # torch's thread count, so both run on the same cores (OpenVINO would otherwise take all)
+        exported = ExportedModel(folder, threads=threads)
+        out[f"OpenVINO export ({exported.precision})"] = exported
+    return out
+
+
+def extraction(model, cfg, batch: int):
+    """``files -> descriptors`` at ``batch``, as adapt's extraction path runs it for this backend."""
+    if isinstance(model, torch.nn.Module):
+        opts = dataclasses.replace(eval_options(cfg)[0], batch_size=batch, cache_dir=None)
+        return lambda fs: extract_descriptors(model, fs, opts, desc="bench extract")
+    return lambda fs: model.extract(fs, batch_size=batch)
+
+
+def latencies(loc: adapt.Localizer, files: list[Path], k: int) -> list[float]:
+    out = []
+    for f in files:
+        t0 = time.perf_counter()
+        loc.localize(f, top_k=k)
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def throughput(fn, files: list[Path]) -> float:
+    t0 = time.perf_counter()
+    fn(files)
+    return len(files) / (time.perf_counter() - t0)
+
+
+def localizers(store: RouteStore, backends: dict, batch: int) -> dict:
+    """(model, map, batch 1 or ``batch``) -> Localizer; those of one model share it, each holds
+    its own map."""
+    return {(name, kind, b): adapt.Localizer(store.dir, map=kind, model=model, batch_size=b)
+            for name, model in backends.items() for kind in INDEXES for b in (1, batch)}
+
+
+def tasks(locs: dict, cfg, backends: dict, files: list[Path], k: int, batch: int) -> dict:
+    """(kind, model, map, batch) -> (run(files) -> figure, warm-up files)."""
+    out = {}
+    for (name, kind, b), loc in locs.items():
+        if b == 1:
+            out[("latency", name, kind, 1)] = (lambda fs, loc=loc: latencies(loc, fs, k), files[:3])
+        out[("stream", name, kind, b)] = (lambda fs, loc=loc: throughput(lambda q: loc.localize(q, top_k=k), fs), files[: b + len(files) % b])
+    for name, model in backends.items():
+        extract = extraction(model, cfg, batch)
+        out[("extract", name, None, batch)] = (lambda fs, run=extract: throughput(run, fs), files[: batch + len(files) % batch])
+    return out
+
+
+def interleaved(by_key: dict, files: list[Path], rounds: int) -> dict:
+    """key -> one figure per round, each task run once per round after one warm-up call; each
+    round starts at the next task, so none always follows the same one."""
+    for run, warm in by_key.values():
+        run(warm)
+    keys = list(by_key)
+    figures = {key: [] for key in keys}
+    for r in range(rounds):
+        for key in keys[r % len(keys):] + keys[: r % len(keys)]:
+            figures[key].append(by_key[key][0](files))
+        print(f"round {r + 1}/{rounds} done", flush=True)
+    return figures
+
+
+def breakdown(backends: dict, maps: dict, files: list[Path], k: int) -> dict:
+    """model -> median ms per image of each stage of ``localize`` at batch 1, timed apart."""
+    out = {}
+    for name, model in backends.items():
+        stages = {"decode + preprocess": [], "forward": [], **{f"search {kind}": [] for kind in maps}}
+        for f in files:
+            t0 = time.perf_counter()
+            x = model.transform(f)
+            t1 = time.perf_counter()
+            d = model.describe((np.stack if isinstance(x, np.ndarray) else torch.stack)([x]))
+            t2 = time.perf_counter()
+            stages["decode + preprocess"].append(t1 - t0)
+            stages["forward"].append(t2 - t1)
+            for kind, index in maps.items():
+                t3 = time.perf_counter()
+                search(index, d, k)
+                stages[f"search {kind}"].append(time.perf_counter() - t3)
+        out[name] = {stage: statistics.median(t) * 1e3 for stage, t in stages.items()}
+    return out
+
+
+def spread(values: list[float], scale: float = 1.0) -> str:
+    return f"{statistics.median(values) * scale:.1f} ({min(values) * scale:.1f}-{max(values) * scale:.1f})"
+
+
+def report(args, command: str, source: str, threads: int, names: list[str], figures: dict, stages: dict, maps: dict) -> None:
+    rows, data = [], []
+    med = statistics.median
+    for name in names:
+        extract = figures[("extract", name, None, args.batch)]
+        for kind in INDEXES:
+            lat = figures[("latency", name, kind, 1)]
+            p50, p95 = [float(np.percentile(r, 50)) for r in lat], [float(np.percentile(r, 95)) for r in lat]
+            s1, sb = figures[("stream", name, kind, 1)], figures[("stream", name, kind, args.batch)]
+            entry = {"model": name, "map": kind, "p50_ms": med(p50) * 1e3, "p95_ms": med(p95) * 1e3, "p50_vs_target": med(p50) * 1e3 / TARGET_MS,
+                     "stream_b1_images_per_s": med(s1), f"stream_b{args.batch}_images_per_s": med(sb),
+                     f"extract_b{args.batch}_images_per_s": med(extract), "stream_b1_vs_extract": med(s1) / med(extract),
+                     f"stream_b{args.batch}_vs_extract": med(sb) / med(extract),
+                     "rounds": {"p50_s": p50, "p95_s": p95, "stream_b1": s1, f"stream_b{args.batch}": sb, "extract": extract}}
+            data.append(entry)
+            rows.append(f"| {name} | {kind} | {spread(p50, 1e3)} | {spread(p95, 1e3)} | **{entry['p50_vs_target']:.2f}** | {spread(s1)} | {spread(sb)} | "
+                        f"{spread(extract)} | {entry['stream_b1_vs_extract']:.2f} | **{entry[f'stream_b{args.batch}_vs_extract']:.2f}** |")
+    split = [f"| {name} | " + " | ".join(f"{stages[name][s]:.2f}" for s in stages[name]) + " |" for name in names]
+    stage_names = list(stages[names[0]])
+    info = machine()
+    versions = {}
+    if importlib.util.find_spec("openvino") is not None:
+        import openvino
+
+        versions["openvino"] = openvino.__version__.split("-")[0]
+    model_name = "ViT-S/16" if args.depth == 12 else f"ViT-S/16 cut to {args.depth} blocks"
+    ivfpq = maps["ivfpq"].get("index_kwargs", {})
+    b = args.batch
+    body = (
+        f"Command: `{command}`. {model_name} + SALAD ({maps['flat']['dim']}-d), **random weights** (timing only), {args.size} px, "
+        f"saved as a route's model.pt and run through `adapt.Localizer`; a map of {args.map_size:,} random unit descriptors, "
+        f"exact (`flat`) or IVF-PQ ({ivfpq}, eval's defaults); top {args.top_k}. Queries: {args.images} {source}, each a file "
+        f"decoded by the Localizer. {args.rounds} interleaved rounds after a warm-up call each; medians (min-max) over rounds; "
+        f"torch threads {threads}" + (f", OpenVINO {versions['openvino']} on as many threads" if versions else ", no OpenVINO (the [deploy] extra is not installed)")
+        + f". Target: p50 at most {TARGET_MS} ms per 224 px image, and streaming within 20 % of batch extraction.\n\n"
+        f"| model | map | p50 ms, batch 1 | p95 ms, batch 1 | p50 / {TARGET_MS} ms | stream img/s, batch 1 | stream img/s, batch {b} | "
+        f"extraction img/s, batch {b} | stream batch 1 / extraction | stream batch {b} / extraction |\n"
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n" + "\n".join(rows) + "\n\n"
+        "p50 and p95: `localize(file)` of one image at a time, end to end (decode, preprocess, forward, search, match rows). "
+        "Stream: `localize(files)` over all of them, decoding in the background thread while the network runs. Extraction: "
+        f"the same files through `extract_descriptors` (the export: `ExportedModel.extract`) at batch {b}, decoding included, no search.\n\n"
+        "Where one image's time goes (median ms per image at batch 1, each stage timed on its own, one pass after the rounds):\n\n"
+        "| model | " + " | ".join(stage_names) + " |\n| --- | " + " | ".join("---" for _ in stage_names) + " |\n" + "\n".join(split) + "\n"
+    )
+    write("localize", "Localisation latency: one image at a time through adapt.Localizer", body,
+          {"machine": info, "versions": versions, "command": command, "depth": args.depth, "size": args.size, "map_size": args.map_size,
+           "images": args.images, "query_source": source, "rounds": args.rounds, "batch": b, "top_k": args.top_k, "target_ms": TARGET_MS,
+           "torch_threads": threads, "maps": maps, "rows": data, "stages_ms": stages})
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--depth", type=int, default=12, help="ViT blocks (12: ViT-S/16; 2 for a quick check)")
+    p.add_argument("--size", type=int, default=224, help="square input size in pixels")
+    p.add_argument("--map-size", type=int, default=10000, help="map frames (random unit descriptors)")
+    p.add_argument("--images", type=int, default=200, help="query JPEG files, each localised on its own")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds (the medians are over these)")
+    p.add_argument("--batch", type=int, default=32, help="batch of the extraction the stream is compared with")
+    p.add_argument("--top-k", type=int, default=5)
+    args = p.parse_args()
+    command = shlex.join(["python", "benchmarks/localize.py", *sys.argv[1:]])
+    files, source = query_images(args.images)
+    cfg = route_config(args.depth, args.size)
+    threads = torch.get_num_threads()
+    with tempfile.TemporaryDirectory(prefix="bench-localize-") as tmp:
+        store = make_route(Path(tmp), cfg, args.map_size)
+        backends = models(store, threads)
+        locs = localizers(store, backends, args.batch)
+        figures = interleaved(tasks(locs, cfg, backends, files, args.top_k, args.batch), files, args.rounds)
+        maps = {kind: locs[(next(iter(backends)), kind, 1)].map for kind in INDEXES}
+        stages = breakdown(backends, {kind: m.index for kind, m in maps.items()}, files, args.top_k)
+    report(args, command, source, threads, list(backends), figures, stages, {kind: m.info for kind, m in maps.items()})
+
+
+if __name__ == "__main__":
+    main()
