@@ -30,10 +30,10 @@ from _common import machine, write
 
 from adapt.config import load_config
 from adapt.deploy.export import Source, export_model
-from adapt.deploy.requirements import require
 from adapt.deploy.runtime import ExportedModel
 from adapt.evaluation.extract import inference_forward
 from adapt.routes.model import off_the_shelf
+from adapt.utils.extras import require
 
 CPU = torch.device("cpu")
 
@@ -58,7 +58,7 @@ def torch_runner(model, precision: str):
 def runners(model, cfg, folder: Path) -> dict:
     """name -> (run(batch) -> descriptors, precision it computes in)."""
     for module in ("openvino", "onnxruntime", "onnx", "onnxscript"):
-        require(module, "benchmarks/runtimes.py")
+        require(module, "benchmarks/runtimes.py", "deploy")
     source = Source("run", "bench", folder, cfg, model, None)
     out = {"PyTorch fp32 eager": (torch_runner(model, "fp32"), "f32"),
            "PyTorch, bf16 weights (adapt's extraction path)": (torch_runner(model, "bf16"), "bf16")}

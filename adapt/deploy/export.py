@@ -29,7 +29,6 @@ import torch
 import adapt
 from adapt.config import Config, load_config, to_yaml
 from adapt.data.decode import IMAGENET_MEAN, IMAGENET_STD
-from adapt.utils.extras import require
 from adapt.deploy.runtime import EXPORT_VERSION, INPUT, OUTPUT, ExportedModel, read_export
 from adapt.errors import ConfigError, DataError
 from adapt.loading import load
@@ -37,6 +36,7 @@ from adapt.models.vpr import VPRModel
 from adapt.routes.model import load_adapted, off_the_shelf
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import NAME, remove_tree
+from adapt.utils.extras import require
 from adapt.utils.io import atomic_write_json, read_json_object
 
 MIN_COSINE = 0.9999  # the export must reproduce the torch model's descriptors to this, in fp32

@@ -18,9 +18,9 @@ import numpy as np
 from PIL import Image
 
 from adapt.data.decode import fit_to, load_rgb
-from adapt.utils.extras import require
 from adapt.errors import AdaptError, BadImageError, ConfigError, DataError
 from adapt.utils.confine import check_name
+from adapt.utils.extras import require
 from adapt.utils.io import first_line, read_json_object
 
 EXPORT_VERSION = 1  # model.json's layout; a reader refuses a newer one

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from tabulate import tabulate
 
-from adapt.data.images import IMAGE_EXTS, load_rgb
 from adapt.config import load_config
+from adapt.data.images import IMAGE_EXTS, load_rgb
 from adapt.errors import BadImageError, ConfigError, DataError
 from adapt.routes.dataset import read_traversal
 from adapt.routes.ingest import write_traversal

@@ -18,7 +18,6 @@ import numpy as np
 import pandas as pd
 import torch
 from PIL import Image
-from adapt.utils.console import progress_bar
 
 from adapt.build import build_model, build_route, select_traversals
 from adapt.config import Config, load_config
@@ -29,6 +28,7 @@ from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.run import eval_options
 from adapt.models.heads.salad import SALAD
 from adapt.runs import seed_everything
+from adapt.utils.console import progress_bar
 from adapt.utils.device import autocast
 from adapt.visualization.attention import cls_attention
 

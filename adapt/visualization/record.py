@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from adapt.utils.console import progress_bar
 
 from adapt.config import to_dict
 from adapt.errors import DataError
 from adapt.evaluation.run import eval_options
+from adapt.utils.console import progress_bar
 from adapt.visualization import rerun_views as views
 from adapt.visualization.inspect import (
     Frames, Run, disagreements, display_image, is_salad, load_model, load_run, native_image, nearest_positive, offset_label,
