@@ -35,7 +35,7 @@ from adapt.loading import load
 from adapt.models.vpr import VPRModel
 from adapt.routes.model import load_adapted, off_the_shelf
 from adapt.routes.store import RouteStore
-from adapt.utils.confine import NAME, remove_tree
+from adapt.utils.confine import NAME, remove_tree, replace_folder
 from adapt.utils.extras import require
 from adapt.utils.io import atomic_write_json, read_json_object
 
@@ -200,7 +200,9 @@ def export_model(source: Source, fmt: str, out: Path | None = None, overwrite: b
         meta["check"] = _check(tmp, model, fmt, (h, w))
         meta["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
         atomic_write_json(tmp / "model.json", meta)
-        _publish(tmp, out)
+        # an export already at ``out`` goes into a sibling temp folder, then away
+        aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", suffix=".tmp", dir=out.parent))
+        replace_folder(tmp, out, out.parent, aside)
     finally:
         remove_tree(tmp, out.parent)
     return out, True
@@ -217,15 +219,3 @@ def _check(folder: Path, model: VPRModel, fmt: str, size: tuple[int, int]) -> di
     if not cos >= MIN_COSINE:
         raise DataError(f"the {fmt} export does not reproduce the torch model: cosine {cos:.6f} < {MIN_COSINE} on random inputs")
     return {"min_cosine_fp32": round(cos, 7), "inputs": "3 random normalised images", "batch_sizes": [2, 3]}
-
-
-def _publish(tmp: Path, out: Path) -> None:
-    """Rename ``tmp`` to ``out``; an export already there is moved aside first, then removed."""
-    old = None
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", suffix=".tmp", dir=out.parent))
-        os.replace(out, old / out.name)
-    os.replace(tmp, out)
-    if old is not None:
-        remove_tree(old, out.parent)
-

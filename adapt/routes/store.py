@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import os
 import re
 import tempfile
 from dataclasses import dataclass
@@ -26,7 +25,7 @@ from pathlib import Path
 from typing import Iterator
 
 from adapt.errors import DataError
-from adapt.utils.confine import check_name, confined, remove_tree
+from adapt.utils.confine import check_name, remove_tree, replace_folder
 from adapt.utils.io import read_json_object
 from adapt.utils.lock import exclusive
 
@@ -146,18 +145,9 @@ class RouteStore:
     def publish(self, staged: Path, target: Path, replace: bool = False) -> None:
         """Rename ``staged`` to ``target`` (an existing one is swapped out first when ``replace``);
         both must lie inside the route's folder."""
-        confined(staged, self.dir)
-        confined(target, self.dir)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        old = None
-        if target.exists():
-            if not replace:
-                raise DataError(f"{target} already exists")
-            old = self.staging()
-            os.replace(target, old / target.name)
-        os.replace(staged, target)
-        if old is not None:
-            self.discard(old)
+        if target.exists() and not replace:
+            raise DataError(f"{target} already exists")
+        replace_folder(staged, target, self.dir, self.staging())
 
     def model_file(self) -> Path:
         path = self.model_dir / "model.pt"

@@ -54,3 +54,17 @@ def remove_tree(target: str | os.PathLike, root: str | os.PathLike) -> None:
         target.unlink()
     else:
         shutil.rmtree(target)
+
+
+def replace_folder(staged: Path, target: Path, root: str | os.PathLike, aside: Path) -> None:
+    """Rename ``staged`` to ``target``, both strictly inside ``root``. A ``target`` already
+    there is first renamed into ``aside`` (an empty temp folder under ``root``, which its
+    owner's next start clears if this process dies) and removed once ``staged`` is in place,
+    so no reader ever sees a half-written or missing folder."""
+    confined(staged, root)
+    confined(target, root)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if target.exists():
+        os.replace(target, Path(aside) / target.name)
+    os.replace(staged, target)
+    remove_tree(aside, root)

@@ -12,7 +12,7 @@ from adapt.cli import main
 from adapt.errors import ConfigError, DataError
 from adapt.grid import load_grid
 from adapt.routes.store import RouteStore
-from adapt.utils.confine import check_name, confined, remove_tree
+from adapt.utils.confine import check_name, confined, remove_tree, replace_folder
 from tests.conftest import place_image, write_image
 from tests.hardening.conftest import tree_of
 
@@ -145,3 +145,21 @@ def test_publish_refuses_targets_outside_the_route(tmp_path):
         with pytest.raises(DataError, match="refusing"):
             store.publish(staged, target, replace=True)
     assert (tmp_path / "victim" / "keep").read_text() == "x" and staged.is_dir()
+
+
+def test_replace_folder_swaps_in_whole_and_stays_inside_its_root(tmp_path):
+    root = tmp_path / "root"
+    target, staged, aside = root / "maps" / "day", root / ".staging" / "new", root / ".staging" / "old"
+    for folder, text in ((target, "old"), (staged, "new")):
+        folder.mkdir(parents=True)
+        (folder / "index").write_text(text)
+    aside.mkdir()
+    replace_folder(staged, target, root, aside)
+    assert (target / "index").read_text() == "new" and not staged.exists() and not aside.exists()
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    again = root / ".staging" / "again"
+    again.mkdir()
+    with pytest.raises(DataError, match="not inside"):
+        replace_folder(again, outside, root, aside)
+    assert again.is_dir() and outside.is_dir()
