@@ -1,14 +1,17 @@
 """Descriptor extraction and the joint training step against this machine's GEMM peak.
 
-    python benchmarks/compute.py [--runs 5]
+    python benchmarks/compute.py [--runs 5] [--only pretrain]
 
 Measures, in one process: the fp32 and bf16 (AMX on CPU) matmul peak; ViT-S/16 + SALAD
 descriptor extraction at 224 px, batch 32, through evaluation's own forward
 (``adapt.evaluation.extract.inference_forward``) in plain fp32, in bf16 and with
 ``eval.compile``; one joint training step (InfoNCE on 16 pairs + DINO on 8 video clips of 1
 global 224 px and 4 local 112 px crops, backward, AdamW, EMA) in plain fp32, in bf16 with the
-fused attention kernel everywhere, in bf16 as adapt trains, and torch.compiled. Each
-throughput is converted to a fraction of the bf16 peak from FLOP counts.
+fused attention kernel everywhere, in bf16 as adapt trains, and torch.compiled; the
+pretraining step of configs/pretrain/generic.yaml (image DINO on 32 images of 2 global 112 px
+and 6 local 48 px crops, drop path 0.1, backward, AdamW, EMA) as ``adapt pretrain`` runs it.
+Each throughput is converted to a fraction of the bf16 peak from FLOP counts.
+``--only pretrain`` measures the peak and the pretraining row and prints them, writing nothing.
 """
 
 from __future__ import annotations
@@ -20,26 +23,13 @@ import subprocess
 import sys
 import time
 
-import timm
 import torch
 
-from _common import dino_head_flops, fmt, gemm_peak, machine, salad_flops, timed, vit_flops, write
+from _common import fmt, gemm_peak, machine, salad_flops, timed, vit_flops, write
+from _step import JOINT, StepShape, build_step, make_batch, pretrain_shape, step_flops, vpr
 
 from adapt.evaluation.extract import inference_forward
 from adapt.models.backbone import ViTBackbone
-from adapt.models.dino_head import DINOHead
-from adapt.models.heads.salad import SALAD
-from adapt.models.vpr import VPRModel
-from adapt.training.ema import ema_update
-from adapt.training.model import Student, Teacher, make_optimizer
-from adapt.training.step import LossParams, distill_loss, retrieval_loss
-from adapt.utils.device import autocast
-
-
-def vpr(device) -> VPRModel:
-    vit = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, dynamic_img_size=True)
-    backbone = ViTBackbone(vit)
-    return VPRModel(backbone, SALAD(backbone.embed_dim, clusters=64, cluster_dim=128, token_dim=256)).to(device)
 
 
 def extraction(device, precision: str, runs: int, compile: bool = False) -> dict:
@@ -74,50 +64,22 @@ class FusedAttentionBackbone(ViTBackbone):
         pass
 
 
-def train_step(device, precision: str, runs: int, dino_out: int = 4096, fused_attention: bool = False, compile: bool = False) -> dict:
-    model = vpr(device)
-    if fused_attention:
-        model.backbone.__class__ = FusedAttentionBackbone
-    student = Student(model.backbone, model.head, DINOHead(384, dino_out, 2048, 256)).to(device).train()
-    teacher = Teacher(student).to(device)
-    optimizer = make_optimizer(student, lr=1e-4)
-    center = torch.zeros(1, dino_out, device=device)
-    pairs, clips = 16, 8
-    batch = {
-        "anchor": torch.randn(pairs, 3, 224, 224),
-        "positive": torch.randn(pairs, 3, 224, 224),
-        "teacher": [torch.randn(clips, 3, 224, 224)],
-        "student": [torch.randn(clips, 3, 224, 224)] + [torch.randn(clips, 3, 112, 112) for _ in range(4)],
-        # frames of one traversal, 10 ids apart: no pair is a near-duplicate, every negative counts
-        "anchor_traversal": torch.zeros(pairs, dtype=torch.long),
-        "positive_traversal": torch.zeros(pairs, dtype=torch.long),
-        "anchor_id": torch.arange(pairs) * 10,
-        "positive_id": torch.arange(pairs) * 10 + 1,
-    }
-    params = LossParams(skip_same_view=False)
-    if compile:
+def train_step(device, precision: str, runs: int, shape: StepShape = JOINT, fused_attention: bool = False, compile: bool = False) -> dict:
+    def prepare(student, teacher):
         for b in (student.backbone, teacher.backbone):
-            b.vit.forward_features = torch.compile(b.vit.forward_features)
+            if fused_attention:
+                b.__class__ = FusedAttentionBackbone
+            if compile:
+                b.vit.forward_features = torch.compile(b.vit.forward_features)
 
-    def run():
-        with autocast(device, precision):
-            ret = retrieval_loss(student, batch, params, None, device)
-            dist, _ = distill_loss(student, teacher, batch, center, 0.04, params, device)
-        optimizer.zero_grad(set_to_none=True)
-        (ret + dist).backward()
-        optimizer.step()
-        ema_update(teacher, student, 0.996)
-
+    step = build_step(device, precision, shape, prepare)
+    batch = make_batch(shape)
     t0 = time.perf_counter()
-    run()
+    step.run(batch)
     first_s = time.perf_counter() - t0
-    t = timed(run, runs=runs, warmup=1, device=device)
-    # forward + backward ~ 3x forward for the student; the teacher only runs forward
-    student_fwd = 2 * pairs * (vit_flops(197) + salad_flops(196)) + clips * (vit_flops(197) + 4 * vit_flops(50) + 5 * dino_head_flops(out_dim=dino_out))
-    teacher_fwd = clips * (vit_flops(197) + dino_head_flops(out_dim=dino_out))
-    flops = 3 * student_fwd + teacher_fwd
-    samples = 2 * pairs + clips
-    return {**t, "samples_per_s": samples / t["median"], "gflops": flops / t["median"] / 1e9, "samples": samples, "first_step_s": first_s}
+    t = timed(lambda: step.run(batch), runs=runs, warmup=1, device=device)
+    samples = 2 * shape.pairs + shape.samples
+    return {**t, "samples_per_s": samples / t["median"], "gflops": step_flops(shape) / t["median"] / 1e9, "samples": samples, "first_step_s": first_s}
 
 
 EXTRACTION = {  # row label -> (precision, eval.compile)
@@ -131,12 +93,27 @@ TRAINING = {  # row label -> (precision, fused SDPA attention everywhere, torch.
     "bf16 (adapt train: matmul attention where backward runs)": ("bf16", False, False),
     "bf16, torch.compile of the ViT": ("bf16", False, True),
 }
+PRETRAINING = {  # row label -> precision
+    "bf16 (adapt pretrain)": "bf16",
+}
+
+
+def pretrain_rows(device, runs: int, bf16_peak: float) -> tuple[dict, list[str]]:
+    shape = pretrain_shape()
+    step = {label: train_step(device, prec, runs, shape) for label, prec in PRETRAINING.items()}
+    crops = f"{shape.samples} images x ({len(shape.teacher)} x {shape.teacher[0]} px + {len(shape.student) - len(shape.teacher)} x {shape.student[-1]} px)"
+    rows = [
+        f"| pretrain step ({crops}), {label} | {fmt(st, 1, ' s')} | {st['samples_per_s']:.1f} img/s | {st['gflops']:.0f} | {st['gflops'] / bf16_peak:.2f} | >= 0.35 (bf16) |"
+        for label, st in step.items()
+    ]
+    return step, rows
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--runs", type=int, default=5)
     p.add_argument("--skip-compiled-training", action="store_true", help="leave out the torch.compile training row (2-3 min of compiling on CPU)")
+    p.add_argument("--only", choices=["pretrain"], help="only the GEMM peak and the pretraining step, printed, no report written")
     p.add_argument("--extraction-json", action="store_true", help=argparse.SUPPRESS)  # the child of default_malloc_extraction
     args = p.parse_args()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -145,6 +122,11 @@ def main() -> None:
         print(json.dumps(extraction(device, "bf16", args.runs)))
         return
     peak = {"fp32": gemm_peak(torch.float32, device), "bf16": gemm_peak(torch.bfloat16, device)}
+    bf16_peak = peak["bf16"]["gflops"]
+    if args.only == "pretrain":
+        print(f"bf16 peak: {bf16_peak:.0f} GFLOP/s ({peak['bf16']['best_shape']})")
+        print("\n".join(pretrain_rows(device, max(3, args.runs - 2), bf16_peak)[1]))
+        return
     ext = {label: extraction(device, prec, args.runs, comp) for label, (prec, comp) in EXTRACTION.items()}
     if device.type == "cpu":
         ext["bf16, glibc malloc defaults (child process)"] = default_malloc_extraction(args.runs)
@@ -153,7 +135,7 @@ def main() -> None:
         for label, (prec, fused, comp) in TRAINING.items()
         if not (comp and args.skip_compiled_training)
     }
-    bf16_peak = peak["bf16"]["gflops"]
+    pre, pre_rows = pretrain_rows(device, max(3, args.runs - 2), bf16_peak)
     rows = [
         "| figure | median (min-max) | throughput | GFLOP/s | fraction of bf16 peak | target |",
         "| --- | --- | --- | --- | --- | --- |",
@@ -165,6 +147,7 @@ def main() -> None:
         rows.append(f"| extraction ViT-S/16+SALAD 224 px b32, {label} | {fmt(e, 1e3, ' ms')} | {e['images_per_s']:.1f} img/s | {e['gflops']:.0f} | {e['gflops'] / bf16_peak:.2f} | >= 0.6 (bf16) |")
     for label, st in step.items():
         rows.append(f"| joint train step (16 pairs + 8 clips), {label} | {fmt(st, 1, ' s')} | {st['samples_per_s']:.1f} samples/s | {st['gflops']:.0f} | {st['gflops'] / bf16_peak:.2f} | >= 0.35 (bf16) |")
+    rows += pre_rows
     e_fp32, e_bf16, e_comp = (ext[k] for k in EXTRACTION)
     malloc_label = "bf16, glibc malloc defaults (child process)"
     s_fp32, s_fused, s_bf16 = (step[k] for k in list(TRAINING)[:3])
@@ -200,12 +183,12 @@ def main() -> None:
     body = f"bf16 peak: {bf16_peak:.0f} GFLOP/s ({peak['bf16']['best_shape']}), fp32 peak: {peak['fp32']['gflops']:.0f} GFLOP/s.\n\n" + "\n".join(rows) + "\n\n" + "\n\n".join(notes) + (
         "\n\nFLOPs are counted from the shapes (2 per multiply-add: ViT blocks, patch embedding, SALAD MLPs and "
         "aggregation, DINO head; backward = 2x forward). A sample of the training step is one retrieval image "
-        "or one distillation clip.\n"
+        "or one distillation clip; one of the pretraining step is an image with all its crops.\n"
     )
     # on a CUDA machine the figures land beside the CPU ones instead of replacing them
     name = "compute" if device.type == "cpu" else "compute_cuda"
     write(name, "Compute: extraction and training step vs the GEMM peak" + ("" if device.type == "cpu" else " (CUDA)"), body, script="compute",
-          data={"machine": machine(), "peak": peak, "extraction": ext, "train_step": step, "speedup": speed})
+          data={"machine": machine(), "peak": peak, "extraction": ext, "train_step": step, "pretrain_step": pre, "speedup": speed})
 
 
 if __name__ == "__main__":
