@@ -1,0 +1,179 @@
+"""What could make the pretraining step faster, each candidate against adapt's own step.
+
+    python benchmarks/pretrain_step.py --candidates compile,tanh_gelu [--steps 20]
+
+The step is that of configs/pretrain/generic.yaml (benchmarks/_step.py). Every candidate and
+the baseline start from the same seeded weights and take the same ``--steps`` seeded batches
+with the same drop-path draws, step by step in turn (interleaved), so one pass gives both the
+speed (median step time after two warm-up steps) and the agreement (the largest |loss
+difference| over the run and the cosine of the final student weights to the baseline's).
+``noise`` is the baseline with other drop-path draws: the scale of a difference that does not
+matter. Each run adds its rows to reports/bench/pretrain_step.json and rewrites the .md from
+all rows, each with the baseline of its own run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+import torch
+from torch import nn
+
+from _common import BENCH, gemm_peak, machine, write
+from _step import build_step, make_batch, pretrain_shape, step_flops
+
+from adapt.models.backbone import ViTBackbone
+
+
+class FusedAttentionBackbone(ViTBackbone):
+    def choose_attention(self, device) -> None:
+        pass
+
+
+def fused_sdpa(student, teacher):
+    """PyTorch's fused attention kernel in the student too (the teacher already has it)."""
+    student.backbone.__class__ = FusedAttentionBackbone
+
+
+def per_crop(student, teacher):
+    """One ViT forward per crop instead of one per resolution (what adapt's batching saves)."""
+    student.distill_outputs = lambda crops: [student.dino_head(student.backbone(c)[0]) for c in crops]
+    teacher.forward = torch.no_grad()(lambda crops: [teacher.dino_head(teacher.backbone(c)[0]) for c in crops])
+
+
+def channels_last(student, teacher):
+    for b in (student.backbone, teacher.backbone):
+        proj = b.vit.patch_embed.proj.to(memory_format=torch.channels_last)
+        proj.register_forward_pre_hook(lambda m, args: (args[0].contiguous(memory_format=torch.channels_last),))
+
+
+def tanh_gelu(student, teacher):
+    """The tanh approximation of GELU in every MLP: other numerics, judged by the agreement."""
+    for b in (student.backbone, teacher.backbone):
+        for block in b.vit.blocks:
+            block.mlp.act = nn.GELU(approximate="tanh")
+
+
+def compiled_blocks(mode: str | None):
+    def prepare(student, teacher):
+        # inductor's own random numbers would change every drop-path draw
+        torch._inductor.config.fallback_random = True
+        torch._dynamo.config.cache_size_limit = 64
+        for b in (student.backbone, teacher.backbone):
+            for block in b.vit.blocks:
+                block.compile(mode=mode)
+
+    return prepare
+
+
+CANDIDATES = {  # name -> (row label, prepare)
+    "noise": ("baseline with other drop-path draws (the noise floor)", None),
+    "per_crop": ("one forward per crop, not per resolution", per_crop),
+    "fused_sdpa": ("fused SDPA attention in the student too", fused_sdpa),
+    "channels_last": ("channels-last patch embedding", channels_last),
+    "tanh_gelu": ("tanh-approximate GELU", tanh_gelu),
+    "compile": ("torch.compile of each block, default mode", compiled_blocks(None)),
+    "compile_autotune": ('torch.compile of each block, mode="max-autotune-no-cudagraphs"', compiled_blocks("max-autotune-no-cudagraphs")),
+}
+
+
+def flat(module: nn.Module) -> torch.Tensor:
+    # float64: in fp32 the cosine of two 22M-long vectors is off by ~1e-3
+    return torch.cat([p.detach().double().flatten() for p in module.parameters()])
+
+
+def cosine(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float(a @ b / (a.norm() * b.norm()))
+
+
+def compare(names: list[str], steps: int, device) -> dict:
+    shape = pretrain_shape()
+    variants = {}
+    for name in ["baseline", *names]:
+        torch.manual_seed(0)
+        variants[name] = build_step(device, "bf16", shape, CANDIDATES[name][1] if name != "baseline" else None)  # the config's precision
+    init = flat(variants["baseline"].student)
+    times = {n: [] for n in variants}
+    losses = {n: [] for n in variants}
+    for i in range(steps):
+        batch = make_batch(shape, torch.Generator().manual_seed(i))
+        for name, step in variants.items():
+            torch.manual_seed(1000 + i + (7919 if name == "noise" else 0))
+            t0 = time.perf_counter()
+            losses[name].append(float(step.run(batch)))
+            times[name].append(time.perf_counter() - t0)
+    base = flat(variants["baseline"].student)  # weights after the run
+    flops = step_flops(shape)
+    out = {}
+    for name, step in variants.items():
+        t = times[name][2:]
+        med = statistics.median(t)
+        out[name] = {
+            "median": med, "min": min(t), "max": max(t), "runs": len(t), "first_steps_s": times[name][:2],
+            "images_per_s": shape.samples / med, "gflops": flops / med / 1e9,
+            "speedup": statistics.median(times["baseline"][2:]) / med,
+            "losses": losses[name],
+            "max_abs_loss_diff": max(abs(a - b) for a, b in zip(losses[name], losses["baseline"])),
+            "weight_cosine": cosine(flat(step.student), base),
+            # the weights barely leave their init in a short run: the updates say more
+            "update_cosine": cosine(flat(step.student) - init, base - init),
+        }
+    return out
+
+
+def report(data: dict) -> None:
+    peak = data["peak"]["gflops"]
+    rows = [
+        "| candidate (run) | step median (min-max) | img/s | fraction of bf16 peak | speed-up vs baseline of its run | max abs loss diff | final weight cosine | weight update cosine | first two steps |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for run in data["runs"]:
+        for name, r in run["results"].items():
+            label = "adapt's step (baseline)" if name == "baseline" else CANDIDATES[name][0]
+            rows.append(
+                f"| {label} ({run['id']}) | {r['median']:.2f} s ({r['min']:.2f}-{r['max']:.2f}) | {r['images_per_s']:.1f} | {r['gflops'] / peak:.2f} | "
+                f"{r['speedup']:.2f}x | {r['max_abs_loss_diff']:.2g} | {r['weight_cosine']:.6f} | {r['update_cosine']:.4f} | {r['first_steps_s'][0]:.1f} s, {r['first_steps_s'][1]:.1f} s |"
+            )
+    shape = data["shape"]
+    body = (
+        f"The step of configs/pretrain/generic.yaml: {shape['samples']} images x ({len(shape['teacher'])} global {shape['teacher'][0]} px + "
+        f"{len(shape['student']) - len(shape['teacher'])} local {shape['student'][-1]} px crops), DINO head {shape['dino']}, drop path "
+        f"{shape['drop_path']}, bf16 autocast, backward, fused AdamW, EMA teacher. bf16 GEMM peak of the last run: {peak:.0f} GFLOP/s.\n\n"
+        + "\n".join(rows)
+        + "\n\nEach run (one command, `--candidates ...`) times its candidates and a fresh baseline step by step in turn over the same "
+        f"{data['steps']} seeded batches with the same drop-path draws; the step time is the median after two warm-up steps. "
+        "Loss difference and weight cosine are against that run's baseline; the noise-floor row shows what other drop-path draws alone do.\n"
+    )
+    commands = "; ".join(f"`{r['command']}`" for r in data["runs"])
+    body += f"\nCommands: {commands}.\n" + data.get("notes", "")
+    write("pretrain_step", "Pretraining step: candidates for a faster step", body, data=data)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--candidates", required=True, help=f"comma-separated, of: {', '.join(CANDIDATES)}")
+    p.add_argument("--steps", type=int, default=20)
+    args = p.parse_args()
+    names = args.candidates.split(",")
+    if unknown := [n for n in names if n not in CANDIDATES]:
+        sys.exit(f"unknown candidates {unknown}; known: {', '.join(CANDIDATES)}")
+    device = torch.device("cpu")
+    path = BENCH / "pretrain_step.json"
+    data = json.loads(path.read_text()) if path.is_file() else {"runs": []}
+    peak = gemm_peak(torch.bfloat16, device)  # before the steps heat the chip
+    results = compare(names, args.steps, device)
+    data["runs"] = [r for r in data["runs"] if r["id"] != args.candidates] + [
+        {"id": args.candidates, "command": "python benchmarks/pretrain_step.py " + " ".join(sys.argv[1:]), "results": results}
+    ]
+    s = pretrain_shape()
+    data |= {"machine": machine(), "peak": peak, "steps": args.steps,
+             "shape": {"samples": s.samples, "teacher": s.teacher, "student": s.student, "dino": s.dino, "drop_path": s.drop_path}}
+    report(data)
+
+
+if __name__ == "__main__":
+    main()
