@@ -51,6 +51,12 @@ def channels_last(student, teacher):
         proj.register_forward_pre_hook(lambda m, args: (args[0].contiguous(memory_format=torch.channels_last),))
 
 
+def patch_conv(student, teacher):
+    """The patch embedding as the convolution it was before ``PatchConv`` (a plain Conv2d)."""
+    for b in (student.backbone, teacher.backbone):
+        b.vit.patch_embed.proj.__class__ = nn.Conv2d
+
+
 def tanh_gelu(student, teacher):
     """The tanh approximation of GELU in every MLP: other numerics, judged by the agreement."""
     for b in (student.backbone, teacher.backbone):
@@ -76,6 +82,7 @@ CANDIDATES = {  # name -> (row label, prepare)
     "fused_sdpa": ("fused SDPA attention in the student too", fused_sdpa),
     "channels_last": ("channels-last patch embedding", channels_last),
     "tanh_gelu": ("tanh-approximate GELU", tanh_gelu),
+    "patch_conv": ("patch embedding as a convolution (adapt before PatchConv)", patch_conv),
     "compile": ("torch.compile of each block, default mode", compiled_blocks(None)),
     "compile_autotune": ('torch.compile of each block, mode="max-autotune-no-cudagraphs"', compiled_blocks("max-autotune-no-cudagraphs")),
 }
@@ -113,6 +120,7 @@ def compare(names: list[str], steps: int, device) -> dict:
         t = times[name][2:]
         med = statistics.median(t)
         out[name] = {
+            "label": "adapt's step (baseline)" if name == "baseline" else CANDIDATES[name][0],
             "median": med, "min": min(t), "max": max(t), "runs": len(t), "first_steps_s": times[name][:2],
             "images_per_s": shape.samples / med, "gflops": flops / med / 1e9,
             "speedup": statistics.median(times["baseline"][2:]) / med,
@@ -133,9 +141,8 @@ def report(data: dict) -> None:
     ]
     for run in data["runs"]:
         for name, r in run["results"].items():
-            label = "adapt's step (baseline)" if name == "baseline" else CANDIDATES[name][0]
             rows.append(
-                f"| {label} ({run['id']}) | {r['median']:.2f} s ({r['min']:.2f}-{r['max']:.2f}) | {r['images_per_s']:.1f} | {r['gflops'] / peak:.2f} | "
+                f"| {r['label']} ({run['id']}) | {r['median']:.2f} s ({r['min']:.2f}-{r['max']:.2f}) | {r['images_per_s']:.1f} | {r['gflops'] / peak:.2f} | "
                 f"{r['speedup']:.2f}x | {r['max_abs_loss_diff']:.2g} | {r['weight_cosine']:.6f} | {r['update_cosine']:.4f} | {r['first_steps_s'][0]:.1f} s, {r['first_steps_s'][1]:.1f} s |"
             )
     shape = data["shape"]

@@ -17,6 +17,31 @@ def create_vit(name: str, **kwargs) -> nn.Module:
     return vit
 
 
+class PatchConv(nn.Conv2d):
+    """timm's patch-embedding convolution (kernel = stride, no padding), computed where
+    ``as_matmul`` says so as one matmul over the unfolded patches: the same weights and sums.
+    On CPU, oneDNN's bf16 weight gradient of this convolution takes ~4x the matmul's (65 vs
+    16 ms for a pretraining step's crops, reports/bench/pretrain_step.md); extraction and
+    export keep the convolution, which exporters and runtimes know."""
+
+    as_matmul = False
+
+    @staticmethod
+    def fits(conv: nn.Module) -> bool:
+        return (
+            type(conv) is nn.Conv2d and conv.kernel_size == conv.stride and conv.padding == (0, 0)
+            and conv.dilation == (1, 1) and conv.groups == 1
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.as_matmul:
+            return super().forward(x)
+        b, c, h, w = x.shape
+        p, q = self.kernel_size
+        patches = x.reshape(b, c, h // p, p, w // q, q).permute(0, 2, 4, 1, 3, 5).flatten(3)
+        return nn.functional.linear(patches, self.weight.flatten(1), self.bias).permute(0, 3, 1, 2)
+
+
 class ViTBackbone(nn.Module):
     """A timm VisionTransformer built with ``dynamic_img_size`` so any H x W divisible by the
     patch size works (positional embeddings are interpolated on the fly)."""
@@ -24,6 +49,9 @@ class ViTBackbone(nn.Module):
     def __init__(self, vit: nn.Module):
         super().__init__()
         self.vit = vit
+        # same parameters and state-dict keys: only the forward can change (choose_kernels)
+        if PatchConv.fits(vit.patch_embed.proj):
+            vit.patch_embed.proj.__class__ = PatchConv
         self.embed_dim: int = vit.embed_dim
         self.patch_size: int = vit.patch_embed.patch_size[0]
         self.num_prefix_tokens: int = vit.num_prefix_tokens
@@ -34,6 +62,14 @@ class ViTBackbone(nn.Module):
 
     def grid(self, height: int, width: int) -> tuple[int, int]:
         return height // self.patch_size, width // self.patch_size
+
+    def choose_kernels(self, device: torch.device) -> None:
+        """``choose_attention``, and the patch embedding as a matmul where its weights train
+        on CPU (``PatchConv``)."""
+        self.choose_attention(device)
+        proj = self.vit.patch_embed.proj
+        if isinstance(proj, PatchConv):
+            proj.as_matmul = torch.is_grad_enabled() and device.type == "cpu" and any(p.requires_grad for p in proj.parameters())
 
     def choose_attention(self, device: torch.device) -> None:
         """Per block: the fused ``scaled_dot_product_attention`` kernel, or timm's matmul-softmax
@@ -50,7 +86,7 @@ class ViTBackbone(nn.Module):
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, tuple[int, int]]:
         """images (B, 3, H, W) -> cls (B, C), patches (B, h*w, C), grid (h, w)."""
-        self.choose_attention(images.device)
+        self.choose_kernels(images.device)
         tokens = self.vit.forward_features(images)
         grid = self.grid(images.shape[-2], images.shape[-1])
         return tokens[:, 0], tokens[:, self.num_prefix_tokens :], grid

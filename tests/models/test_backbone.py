@@ -1,8 +1,10 @@
+import copy
+
 import pytest
 import timm
 import torch
 
-from adapt.models.backbone import ViTBackbone
+from adapt.models.backbone import PatchConv, ViTBackbone
 
 
 @pytest.mark.parametrize("name, size, grid, prefix", [
@@ -95,3 +97,35 @@ def test_last_block_attention_queries_and_keys_from_the_blocks_weights(name, siz
             logits = torch.stack([q_cls @ k_h[j] / d**0.5 for j in range(len(k_h))])
             row = torch.exp(logits - logits.max()) / torch.exp(logits - logits.max()).sum()
             torch.testing.assert_close(attention[b, h], row[p:], rtol=1e-4, atol=1e-6)
+
+
+def test_patch_embedding_is_a_matmul_only_where_its_weights_train_on_cpu():
+    vit = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, depth=1, dynamic_img_size=True)
+    keys = set(vit.state_dict())
+    backbone = ViTBackbone(vit)
+    proj = vit.patch_embed.proj
+    assert isinstance(proj, PatchConv) and set(vit.state_dict()) == keys  # checkpoints load as before
+    x = torch.randn(2, 3, 32, 48)
+    backbone(x)
+    assert proj.as_matmul
+    with torch.no_grad():
+        backbone(x)
+    assert not proj.as_matmul  # extraction and export keep the convolution
+    proj.requires_grad_(False)
+    backbone(x)
+    assert not proj.as_matmul
+
+
+def test_patch_matmul_gives_the_convolutions_outputs_and_gradients():
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(3, 384, 16, 16)
+    matmul = copy.deepcopy(conv)
+    matmul.__class__ = PatchConv
+    matmul.as_matmul = True
+    x = torch.randn(2, 3, 32, 48)
+    want, got = conv(x), matmul(x)
+    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5)
+    want.square().sum().backward()
+    got.square().sum().backward()
+    torch.testing.assert_close(matmul.weight.grad, conv.weight.grad, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(matmul.bias.grad, conv.bias.grad, rtol=1e-4, atol=1e-4)
