@@ -1,6 +1,7 @@
 """What could make the pretraining step faster, each candidate against adapt's own step.
 
     python benchmarks/pretrain_step.py --candidates compile,tanh_gelu [--steps 20]
+    python benchmarks/pretrain_step.py              # the report again from the stored runs
 
 The step is that of configs/pretrain/generic.yaml (benchmarks/_step.py). Every candidate and
 the baseline start from the same seeded weights and take the same ``--steps`` seeded batches
@@ -88,6 +89,34 @@ CANDIDATES = {  # name -> (row label, prepare)
 }
 
 
+NOTES = """
+What the rows say, and what was not a candidate:
+
+- Batching: adapt already sends the crops of one resolution through the ViT together
+  (`Student.distill_outputs`, as DINO's multi-crop wrapper; the teacher's globals likewise), so
+  all 192 local crops are one forward; one forward per crop is the slower row. Crops of two
+  sizes cannot share a forward without padding tokens, which would change the outputs.
+- Attention: in the matmul path that training uses on CPU (`ViTBackbone.choose_attention`),
+  the softmax under bf16 autocast already takes and returns bf16 (the kernel accumulates in
+  fp32): the lower-precision softmax is what runs. The fused SDPA kernel in the student is the
+  slower row at these 50- and 10-token crops too, so the choice stands.
+- Fused QKV: timm's attention already projects q, k and v with one 384x1152 linear. Channels
+  last only touches the patch-embedding convolution (the only 4-D op): no gain, bit-identical.
+- oneDNN linear+GELU fusion: eager PyTorch has none (only inductor fuses, and its weight-freezing
+  path is for inference); the tanh GELU alone is slower in eager bf16, so it was not pursued.
+- torch.compile of the blocks (either mode): a few per cent within the run-to-run spread of
+  the noise-floor row, after ~1 min of compiling on every start, with a loss difference above
+  the noise floor (inductor keeps fused intermediates in fp32): not adopted; training keeps no
+  compile option.
+- Adopted: `PatchConv`, the patch embedding as one matmul where its weights train on CPU (the
+  same sums; oneDNN's bf16 weight gradient of the stride-16 convolution is the slow part).
+- What remains outside the GEMMs (profile of one step): ~14 % in fp32<->bf16 casts of
+  activations and weights around each autocast linear, ~9 % in erf-GELU forward and backward,
+  ~5 % in LayerNorm; cutting the casts means a bf16 residual stream, a change of numerics not
+  tried here.
+"""
+
+
 def flat(module: nn.Module) -> torch.Tensor:
     # float64: in fp32 the cosine of two 22M-long vectors is off by ~1e-3
     return torch.cat([p.detach().double().flatten() for p in module.parameters()])
@@ -134,50 +163,53 @@ def compare(names: list[str], steps: int, device) -> dict:
 
 
 def report(data: dict) -> None:
-    peak = data["peak"]["gflops"]
     rows = [
         "| candidate (run) | step median (min-max) | img/s | fraction of bf16 peak | speed-up vs baseline of its run | max abs loss diff | final weight cosine | weight update cosine | first two steps |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for run in data["runs"]:
+        peak = run.get("peak_gflops")  # measured in the run; the early runs kept none
         for name, r in run["results"].items():
+            fraction = f"{r['gflops'] / peak:.2f}" if peak else "-"
             rows.append(
-                f"| {r['label']} ({run['id']}) | {r['median']:.2f} s ({r['min']:.2f}-{r['max']:.2f}) | {r['images_per_s']:.1f} | {r['gflops'] / peak:.2f} | "
+                f"| {r['label']} ({run['id']}, {run['steps']} steps) | {r['median']:.2f} s ({r['min']:.2f}-{r['max']:.2f}) | {r['images_per_s']:.1f} | {fraction} | "
                 f"{r['speedup']:.2f}x | {r['max_abs_loss_diff']:.2g} | {r['weight_cosine']:.6f} | {r['update_cosine']:.4f} | {r['first_steps_s'][0]:.1f} s, {r['first_steps_s'][1]:.1f} s |"
             )
     shape = data["shape"]
     body = (
         f"The step of configs/pretrain/generic.yaml: {shape['samples']} images x ({len(shape['teacher'])} global {shape['teacher'][0]} px + "
         f"{len(shape['student']) - len(shape['teacher'])} local {shape['student'][-1]} px crops), DINO head {shape['dino']}, drop path "
-        f"{shape['drop_path']}, bf16 autocast, backward, fused AdamW, EMA teacher. bf16 GEMM peak of the last run: {peak:.0f} GFLOP/s.\n\n"
+        f"{shape['drop_path']}, bf16 autocast, backward, fused AdamW, EMA teacher. The fraction of the bf16 peak is of the GEMM peak measured at the start of the same run.\n\n"
         + "\n".join(rows)
         + "\n\nEach run (one command, `--candidates ...`) times its candidates and a fresh baseline step by step in turn over the same "
-        f"{data['steps']} seeded batches with the same drop-path draws; the step time is the median after two warm-up steps. "
+        "seeded batches with the same drop-path draws; the step time is the median after two warm-up steps. "
         "Loss difference and weight cosine are against that run's baseline; the noise-floor row shows what other drop-path draws alone do.\n"
     )
     commands = "; ".join(f"`{r['command']}`" for r in data["runs"])
-    body += f"\nCommands: {commands}.\n" + data.get("notes", "")
+    body += f"\nCommands: {commands}.\n" + NOTES
     write("pretrain_step", "Pretraining step: candidates for a faster step", body, data=data)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--candidates", required=True, help=f"comma-separated, of: {', '.join(CANDIDATES)}")
+    p.add_argument("--candidates", help=f"comma-separated, of: {', '.join(CANDIDATES)}; none: rewrite the report from the stored runs")
     p.add_argument("--steps", type=int, default=20)
     args = p.parse_args()
+    path = BENCH / "pretrain_step.json"
+    data = json.loads(path.read_text()) if path.is_file() else {"runs": []}
+    if not args.candidates:
+        return report(data)
     names = args.candidates.split(",")
     if unknown := [n for n in names if n not in CANDIDATES]:
         sys.exit(f"unknown candidates {unknown}; known: {', '.join(CANDIDATES)}")
     device = torch.device("cpu")
-    path = BENCH / "pretrain_step.json"
-    data = json.loads(path.read_text()) if path.is_file() else {"runs": []}
     peak = gemm_peak(torch.bfloat16, device)  # before the steps heat the chip
     results = compare(names, args.steps, device)
     data["runs"] = [r for r in data["runs"] if r["id"] != args.candidates] + [
-        {"id": args.candidates, "command": "python benchmarks/pretrain_step.py " + " ".join(sys.argv[1:]), "results": results}
+        {"id": args.candidates, "command": "python benchmarks/pretrain_step.py " + " ".join(sys.argv[1:]), "steps": args.steps, "peak_gflops": peak["gflops"], "results": results}
     ]
     s = pretrain_shape()
-    data |= {"machine": machine(), "peak": peak, "steps": args.steps,
+    data |= {"machine": machine(),
              "shape": {"samples": s.samples, "teacher": s.teacher, "student": s.student, "dino": s.dino, "drop_path": s.drop_path}}
     report(data)
 
