@@ -1,7 +1,8 @@
 """What could make the pretraining step faster, each candidate against adapt's own step.
 
     python benchmarks/pretrain_step.py --candidates compile,tanh_gelu [--steps 20]
-    python benchmarks/pretrain_step.py              # the report again from the stored runs
+    python benchmarks/pretrain_step.py              # every group of GROUPS in turn (~10 min)
+    python benchmarks/pretrain_step.py --report     # the report again from the stored runs
 
 The step is that of configs/pretrain/generic.yaml (benchmarks/_step.py). Every candidate and
 the baseline start from the same seeded weights and take the same ``--steps`` seeded batches
@@ -117,6 +118,10 @@ What the rows say, and what was not a candidate:
 """
 
 
+# the runs of `make bench`: a few candidates per run keeps each run near 2 min
+GROUPS = ("noise,per_crop,channels_last", "fused_sdpa,tanh_gelu", "compile", "compile_autotune", "patch_conv,noise")
+
+
 def flat(module: nn.Module) -> torch.Tensor:
     # float64: in fp32 the cosine of two 22M-long vectors is off by ~1e-3
     return torch.cat([p.detach().double().flatten() for p in module.parameters()])
@@ -178,7 +183,7 @@ def report(data: dict) -> None:
     shape = data["shape"]
     body = (
         f"The step of configs/pretrain/generic.yaml: {shape['samples']} images x ({len(shape['teacher'])} global {shape['teacher'][0]} px + "
-        f"{len(shape['student']) - len(shape['teacher'])} local {shape['student'][-1]} px crops), DINO head {shape['dino']}, drop path "
+        f"{len(shape['student']) - len(shape['teacher'])} local {shape['student'][-1]} px crops), DINO head of {'/'.join(map(str, shape['dino']))} prototypes/hidden/bottleneck, drop path "
         f"{shape['drop_path']}, bf16 autocast, backward, fused AdamW, EMA teacher. The fraction of the bf16 peak is of the GEMM peak measured at the start of the same run.\n\n"
         + "\n".join(rows)
         + "\n\nEach run (one command, `--candidates ...`) times its candidates and a fresh baseline step by step in turn over the same "
@@ -192,26 +197,34 @@ def report(data: dict) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--candidates", help=f"comma-separated, of: {', '.join(CANDIDATES)}; none: rewrite the report from the stored runs")
+    p.add_argument("--candidates", help=f"comma-separated, of: {', '.join(CANDIDATES)}; default: each of GROUPS in turn")
+    p.add_argument("--report", action="store_true", help="measure nothing; rewrite the report from the stored runs")
     p.add_argument("--steps", type=int, default=20)
     args = p.parse_args()
     path = BENCH / "pretrain_step.json"
     data = json.loads(path.read_text()) if path.is_file() else {"runs": []}
-    if not args.candidates:
+    if args.report:
         return report(data)
-    names = args.candidates.split(",")
-    if unknown := [n for n in names if n not in CANDIDATES]:
-        sys.exit(f"unknown candidates {unknown}; known: {', '.join(CANDIDATES)}")
+    groups = [args.candidates] if args.candidates else GROUPS
+    for group in groups:
+        if unknown := [n for n in group.split(",") if n not in CANDIDATES]:
+            sys.exit(f"unknown candidates {unknown}; known: {', '.join(CANDIDATES)}")
+    for group in groups:
+        measure(data, group, args.steps)
+    report(data)
+
+
+def measure(data: dict, group: str, steps: int) -> None:
+    """One run: ``group``'s candidates against a fresh baseline; replaces an earlier run of it."""
     device = torch.device("cpu")
     peak = gemm_peak(torch.bfloat16, device)  # before the steps heat the chip
-    results = compare(names, args.steps, device)
-    data["runs"] = [r for r in data["runs"] if r["id"] != args.candidates] + [
-        {"id": args.candidates, "command": "python benchmarks/pretrain_step.py " + " ".join(sys.argv[1:]), "steps": args.steps, "peak_gflops": peak["gflops"], "results": results}
+    results = compare(group.split(","), steps, device)
+    command = f"python benchmarks/pretrain_step.py --candidates {group} --steps {steps}"
+    data["runs"] = [r for r in data["runs"] if r["id"] != group] + [
+        {"id": group, "command": command, "steps": steps, "peak_gflops": peak["gflops"], "results": results}
     ]
     s = pretrain_shape()
-    data |= {"machine": machine(),
-             "shape": {"samples": s.samples, "teacher": s.teacher, "student": s.student, "dino": s.dino, "drop_path": s.drop_path}}
-    report(data)
+    data |= {"machine": machine(), "shape": {"samples": s.samples, "teacher": s.teacher, "student": s.student, "dino": s.dino, "drop_path": s.drop_path}}
 
 
 if __name__ == "__main__":
