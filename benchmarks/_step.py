@@ -28,6 +28,13 @@ def vpr(device, drop_path: float = 0.0) -> VPRModel:
     return VPRModel(backbone, SALAD(backbone.embed_dim, clusters=64, cluster_dim=128, token_dim=256)).to(device)
 
 
+class FusedAttentionBackbone(ViTBackbone):
+    """The backbone as it was before ``choose_attention``: the fused SDPA kernel everywhere."""
+
+    def choose_attention(self, device) -> None:
+        pass
+
+
 @dataclass(frozen=True)
 class StepShape:
     pairs: int  # InfoNCE anchor/positive pairs at 224 px (0: no retrieval branch)

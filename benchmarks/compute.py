@@ -26,10 +26,9 @@ import time
 import torch
 
 from _common import fmt, gemm_peak, machine, salad_flops, timed, vit_flops, write
-from _step import JOINT, StepShape, build_step, make_batch, pretrain_shape, step_flops, vpr
+from _step import JOINT, FusedAttentionBackbone, StepShape, build_step, make_batch, pretrain_shape, step_flops, vpr
 
 from adapt.evaluation.extract import inference_forward
-from adapt.models.backbone import ViTBackbone
 
 
 def extraction(device, precision: str, runs: int, compile: bool = False) -> dict:
@@ -55,13 +54,6 @@ def default_malloc_extraction(runs: int) -> dict:
     env = {**os.environ, "BENCH_DEFAULT_MALLOC": "1"}
     out = subprocess.run([sys.executable, __file__, "--extraction-json", "--runs", str(runs)], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-class FusedAttentionBackbone(ViTBackbone):
-    """The backbone as it was before ``choose_attention``: the fused SDPA kernel everywhere."""
-
-    def choose_attention(self, device) -> None:
-        pass
 
 
 def train_step(device, precision: str, runs: int, shape: StepShape = JOINT, fused_attention: bool = False, compile: bool = False) -> dict:

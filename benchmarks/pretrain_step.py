@@ -26,14 +26,7 @@ import torch
 from torch import nn
 
 from _common import BENCH, gemm_peak, machine, write
-from _step import build_step, make_batch, pretrain_shape, step_flops
-
-from adapt.models.backbone import ViTBackbone
-
-
-class FusedAttentionBackbone(ViTBackbone):
-    def choose_attention(self, device) -> None:
-        pass
+from _step import FusedAttentionBackbone, build_step, make_batch, pretrain_shape, step_flops
 
 
 def fused_sdpa(student, teacher):
