@@ -1,5 +1,5 @@
 """The one thing pyproject.toml cannot say: the presets in configs/ ship inside the wheel as
-adapt/configs (adapt.presets finds them there), from the same files a checkout reads."""
+adapt/configs (adapt.config.presets finds them there), from the same files a checkout reads."""
 
 from pathlib import Path
 

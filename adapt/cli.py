@@ -50,7 +50,7 @@ def _block(b) -> str:
 
 
 def cmd_data_show(args) -> int:
-    from adapt.build import data_summary
+    from adapt.recipes.build import data_summary
     from adapt.config import load_config
 
     path, overrides = _split_config(args)
@@ -76,7 +76,7 @@ def cmd_data_show(args) -> int:
 
 def cmd_eval(args) -> int:
     from adapt.config import load_config
-    from adapt.evaluation.run import run_eval
+    from adapt.recipes.eval import run_eval
 
     path, overrides = _split_config(args)
     run_dir, _ = run_eval(load_config(path, overrides), args.command_line, overwrite=args.overwrite)
@@ -86,7 +86,7 @@ def cmd_eval(args) -> int:
 
 def cmd_train(args) -> int:
     from adapt.config import load_config
-    from adapt.training.fit import fit, resume_config
+    from adapt.recipes.fit import fit, resume_config
 
     path, overrides = _split_config(args)
     if args.resume:
@@ -100,8 +100,8 @@ def cmd_train(args) -> int:
 
 def cmd_pretrain(args) -> int:
     from adapt.config import load_config
-    from adapt.training.fit import resume_config
-    from adapt.training.pretrain import pretrain, report_only
+    from adapt.recipes.fit import resume_config
+    from adapt.recipes.pretrain import pretrain, report_only
 
     path, overrides = _split_config(args)
     if args.resume:
@@ -121,8 +121,8 @@ def cmd_pretrain(args) -> int:
 
 
 def cmd_synth(args) -> int:
-    from adapt.data.synth import montage, render_route
-    from adapt.data.synth.export import claim_world_dir
+    from adapt.world import montage, render_route
+    from adapt.world.export import claim_world_dir
 
     _check_synth_args(args)
     if args.what == "corpus":
@@ -156,7 +156,7 @@ def _check_synth_args(args) -> None:
 
 
 def _synth_corpus(args) -> int:
-    from adapt.data.synth.corpus import corpus_montage, parse_seeds, render_corpus
+    from adapt.world.corpus import corpus_montage, parse_seeds, render_corpus
 
     if args.seed != 0 or args.traversals != SYNTH_TRAVERSALS:
         raise ConfigError("'adapt synth corpus' draws each route's world and conditions from --seeds; drop --seed/--traversals")
@@ -173,7 +173,7 @@ def _synth_corpus(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from adapt.reports.tables import recall_rows, recall_title, write_table
+    from adapt.recipes.reports.tables import recall_rows, recall_title, write_table
 
     df = recall_rows([Path(r) for r in args.runs])
     md, csv = write_table(df, args.out, shlex.join(args.command_line), args.title or recall_title(df))
@@ -183,9 +183,9 @@ def cmd_report(args) -> int:
 
 
 def cmd_grid(args) -> int:
-    from adapt.grid import find_cell, load_grid, run_grid, select_cells, show_cell
-    from adapt.training.fit import fit
-    from adapt.reports.paper_tables import write_reports
+    from adapt.recipes.grid import find_cell, load_grid, run_grid, select_cells, show_cell
+    from adapt.recipes.fit import fit
+    from adapt.recipes.reports.paper_tables import write_reports
 
     grid = load_grid(args.grid, args.set or ())
     if args.show:
@@ -215,8 +215,8 @@ def _grid_checks(grid, cells, dry_run: bool) -> int:
     the data, builds no model); --check: build every cell's model and first batches and run
     one forward pass. Exit 1 if any cell fails."""
     from adapt.errors import DataError
-    from adapt.grid import check_cells, describe
-    from adapt.training.check import check_run, plan_check
+    from adapt.recipes.grid import check_cells, describe
+    from adapt.recipes.check import check_run, plan_check
 
     if dry_run:
         print(describe(cells), end="")
@@ -239,11 +239,38 @@ def _grid_checks(grid, cells, dry_run: bool) -> int:
 
 def cmd_inspect(args) -> int:
     require_extra("viz", "adapt inspect")
-    from adapt.visualization.record import inspect
+    from adapt.recipes.inspect.record import inspect
 
     web_port = args.web_port if args.serve else None
     inspect(args.runs, args.queries, args.failures_only, args.top_k, args.out, web_port, args.traversal, args.opacity)
     return 0
+
+
+def cmd_export(args) -> int:
+    from adapt.recipes.export import export_model
+    from adapt.routes.adaptation import export_source
+
+    source = export_source(args.source, args.root)
+    out, written = export_model(source, args.format, args.out and Path(args.out), overwrite=args.overwrite)
+    if not written:
+        print(f"export in {out} is up to date")
+        return 0
+    from adapt.deploy.runtime import read_export
+
+    meta = read_export(out)
+    print(f"{meta['format']} export of {source.kind} {source.name} in {out}: {meta['descriptor']['dim']}-d descriptors, "
+          f"fp32, min cosine {meta['check']['min_cosine_fp32']:.6f} to the torch model")
+    return 0
+
+
+def _register_export(sub) -> None:
+    p = sub.add_parser("export", help="write a run's or a route's model as an OpenVINO or ONNX inference model (needs [deploy])")
+    p.add_argument("source", metavar="RUN_OR_ROUTE", help="a run directory, or a route name under --root")
+    p.add_argument("--format", required=True, choices=["openvino", "onnx"], help="openvino (OpenVINO IR) or onnx")
+    p.add_argument("--out", default=None, metavar="DIR", help="export folder (default: RUN_DIR/export/FORMAT or ROOT/NAME/export/FORMAT)")
+    p.add_argument("--root", default="routes", help="folder that holds the routes (default: routes)")
+    p.add_argument("--overwrite", action="store_true", help="replace an export of other weights or settings at --out")
+    p.set_defaults(func=cmd_export)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -325,9 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     from adapt.routes.cli import register as register_route_commands
 
     register_route_commands(sub)
-    from adapt.deploy.cli import register as register_export_command
-
-    register_export_command(sub)
+    _register_export(sub)
     return parser
 
 

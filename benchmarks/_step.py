@@ -17,7 +17,7 @@ from adapt.models.dino_head import DINOHead
 from adapt.models.heads.salad import SALAD
 from adapt.models.vpr import VPRModel
 from adapt.training.ema import ema_update
-from adapt.training.model import Student, Teacher, make_optimizer
+from adapt.training.student import Student, Teacher, make_optimizer
 from adapt.training.step import LossParams, distill_loss, retrieval_loss
 from adapt.utils.device import autocast
 

@@ -273,7 +273,7 @@ def main() -> None:
             lines.append(f"| {out_dim} | {label} | {med} | {rng} | {ratio:.2f} | {mib(name)} |")
     lines += [
         "",
-        "65536 prototypes are DINO's setting; 4096 is the documented CPU option (`train.dino_out_dim=4096`): "
+        "65536 prototypes are DINO's setting; 4096 is the documented CPU option (`dino.out_dim=4096`): "
         "the last layer and the loss's softmax scale linearly with the output width, and the weight "
         "normalisation re-normalises the whole (out_dim, 256) matrix on every forward.",
         "",

@@ -40,10 +40,10 @@ import torch
 from _common import ROOT, machine, write
 
 import adapt
-from adapt.build import build_model, model_spec
+from adapt.recipes.build import build_model, model_spec
 from adapt.config import load_config, to_yaml
 from adapt.evaluation.extract import extract_descriptors
-from adapt.evaluation.run import eval_options
+from adapt.recipes.eval import eval_options
 from adapt.evaluation.search import build_index, search
 from adapt.models.portable import save_model
 from adapt.routes.adaptation import ROUTE_DEFAULTS
@@ -71,7 +71,7 @@ def query_images(n: int) -> tuple[list[Path], str]:
 def route_config(depth: int, size: int):
     return load_config(None, [
         *(f"{k}={v}" for k, v in ROUTE_DEFAULTS.items()), "model.backbone=vit_small_patch16_224", f"model.depth={depth}",
-        "model.weights=none", f"data.image_size=[{size},{size}]", "eval.device=cpu",
+        "model.weights=none", f"data.image_size=[{size},{size}]", "runtime.device=cpu",
     ])
 
 
@@ -107,7 +107,7 @@ def models(store: RouteStore, threads: int) -> dict:
     [deploy] extra, its OpenVINO export at the runtime's default precision."""
     out = {"PyTorch, bf16 weights (adapt.load)": adapt.load(store.dir, device="cpu")}
     if importlib.util.find_spec("openvino") is not None:
-        from adapt.deploy.export import export_model, load_source
+        from adapt.recipes.export import export_model, load_source
         from adapt.deploy.runtime import ExportedModel
 
         folder, _ = export_model(load_source(store.name, store.root), "openvino")

@@ -29,7 +29,7 @@ import torch
 from _common import machine, write
 
 from adapt.config import load_config
-from adapt.deploy.export import Source, export_model
+from adapt.recipes.export import Source, export_model
 from adapt.deploy.runtime import ExportedModel
 from adapt.evaluation.extract import inference_forward
 from adapt.routes.model import off_the_shelf

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 from tabulate import tabulate  # noqa: E402
 
-from adapt.data.synth import build_world, render_frame, render_route  # noqa: E402
+from adapt.world import build_world, render_frame, render_route  # noqa: E402
 from adapt.evaluation.recall import recall_at_k  # noqa: E402
 from adapt.utils.io import atomic_write_text  # noqa: E402
 

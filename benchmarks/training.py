@@ -21,14 +21,14 @@ import torch
 
 from _common import ROOT, machine, salad_flops, timed, vit_flops, write
 
-from adapt import build
+from adapt.recipes import build
 from adapt.config import load_config
 from adapt.training.batches import StepBatches
 from adapt.training.distributed import World
 from adapt.training.feature_cache import FeatureCache
-from adapt.training.fit import train_traversals
-from adapt.training.data import TrainFrames
-from adapt.training.model import Student, Teacher, make_optimizer, set_trainable
+from adapt.recipes.build import train_traversals
+from adapt.training.plan import TrainFrames
+from adapt.training.student import Student, Teacher, make_optimizer, set_trainable
 from adapt.training.step import LossParams, distill_loss, retrieval_loss
 from adapt.utils.device import autocast
 
@@ -91,7 +91,7 @@ def pipeline_vs_step(runs: int) -> dict:
     planner = build.build_plan_maker(cfg, data, World())
     plan = planner.plan(0, 0, retrieval=True, distill=True)
     multicrop = build.build_multicrop(cfg.train)
-    batches = StepBatches(plan, data.frames, cfg.data.image_size, multicrop=multicrop, crop_source_side=2 * cfg.train.global_size)
+    batches = StepBatches(plan, data.frames, cfg.data.image_size, multicrop=multicrop, crop_source_side=2 * cfg.crops.global_size)
     samples = 2 * cfg.train.batch_ret + cfg.train.batch_dist
     steps = min(len(batches), 4)
     prepared = [batches[i] for i in range(steps)]
@@ -117,7 +117,7 @@ def peak_rss_of_demo_training() -> dict:
     """Peak resident memory of one joint demo cell, run as a child process in a scratch dir."""
     out = tempfile.mkdtemp(prefix="adapt_bench_")
     cmd = [sys.executable, "-m", "adapt", "train", str(ROOT / "configs" / "demo_train.yaml"), f"data.root={WORLD}",
-           "train.regime=joint", "head.name=salad", "model.weights=none", "name=bench_rss", f"out_dir={out}", "eval.cache_dir="]
+           "train.regime=joint", "head.name=salad", "model.weights=none", "name=bench_rss", f"out_dir={out}", "cache.descriptors_dir="]
     t0 = time.perf_counter()
     try:
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

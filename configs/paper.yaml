@@ -11,7 +11,7 @@
 # says differs (regime, head, +-k window, low-light augmentation).
 # Two choices the paper leaves open, made explicit here:
 # - bs in 5e-4 * bs / 256 is DINO's (the distillation batch, 16), for every stage and regime
-#   (train.lr_batch), so in-context GeM (backbone) and joint rows differ only in what they train;
+#   (optim.lr_batch), so in-context GeM (backbone) and joint rows differ only in what they train;
 # - an epoch is one pass of the distillation pool whenever distillation runs (the retrieval
 #   branch cycles through its pairs alongside), else one pass of the retrieval pairs, so the
 #   backbone and joint regimes run the same number of distillation steps.
@@ -22,23 +22,30 @@ data:
   splits: [0.6, 0.0, 0.4]
 head:
   name: salad
-  clusters: 256
+  salad:
+    clusters: 256
+  crisalad:
+    clusters: 256
 train:
   regime: joint
   distill: dora
   epochs: 20
+  batch_ret: 64
+  batch_dist: 16
+  l_ret: 1.0
+  l_dist: 1.0
+optim:
   warmup_epochs: 10
   lr: 5.0e-4
   lr_batch: 16
   min_lr: 1.0e-6
-  batch_ret: 64
-  batch_dist: 16
+dino:
   ema_momentum: 0.996
   ema_momentum_end: 1.0
-  l_ret: 1.0
-  l_dist: 1.0
-  infonce_temp: 0.07
-  global_crops: 1
-  local_crops: 8
-  local_size: 112
+infonce:
+  temp: 0.07
   pos_window: 3
+crops:
+  n_global: 1
+  n_local: 8
+  local_size: 112

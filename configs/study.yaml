@@ -11,8 +11,9 @@ data:
 train:
   epochs: 10
   head_epochs: 10
-  warmup_epochs: 1
   steps_per_epoch: 16
 eval:
   # the R@1-against-steps curves of reports/study (each pass is one uncached evaluation)
   monitor_every: 32
+optim:
+  warmup_epochs: 1

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from adapt.cli import main as adapt_main
 from adapt.config import load_config
-from adapt.reports.tables import recall_rows, write_table
+from adapt.recipes.reports.tables import recall_rows, write_table
 
 
 def main() -> int:

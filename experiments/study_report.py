@@ -10,8 +10,8 @@ import shlex
 import sys
 from pathlib import Path
 
-from adapt.grid import load_grid
-from adapt.reports.study_report import write_study_report
+from adapt.recipes.grid import load_grid
+from adapt.recipes.reports.study_report import write_study_report
 
 GRIDS = {"val": "configs/grids/study_val.yaml", "target": "configs/grids/study.yaml", "gardens_point": "configs/grids/study_gardens_point.yaml"}
 

@@ -5,7 +5,7 @@ import pytest
 import yaml
 
 from adapt.cli import main
-from adapt.config import Config, load_config, to_yaml
+from adapt.config import MOVED, Config, load_config, to_yaml
 from adapt.errors import ConfigError
 
 
@@ -46,7 +46,9 @@ def test_default_run_names_differ_per_config_and_repeat_for_the_same(tmp_path):
         ("trian.lr=1", "'train'"),
         ("data.windw=2", "'data.window'"),
         ("train.batch_rt=4", "'train.batch_ret'"),
-        ("head.clustrs=8", "'head.clusters'"),
+        ("head.clustrs=8", "'head.salad.clusters'"),
+        ("head.salad.clustrs=8", "'head.salad.clusters'"),
+        ("optim.warmup_epoch=1", "'optim.warmup_epochs'"),
         ("pretrain.monitor_evry=3", "'pretrain.monitor_every'"),
     ],
 )
@@ -67,21 +69,21 @@ def test_an_unknown_key_gets_a_suggestion_at_every_level(override, suggestion):
     ],
 )
 def test_registry_names_are_checked_at_load_before_any_model_is_built(override, message, monkeypatch):
-    import adapt.build
+    import adapt.recipes.build
 
     def no_build(*a, **k):
         raise AssertionError("a backbone was built")
 
-    monkeypatch.setattr(adapt.build, "build_backbone", no_build)
+    monkeypatch.setattr(adapt.recipes.build, "build_backbone", no_build)
     with pytest.raises(ConfigError) as e:
         load_config(None, [override])
     assert message in str(e.value)
 
 
 def test_train_with_an_unknown_head_fails_in_one_line_before_the_backbone(tmp_path, capsys, monkeypatch):
-    import adapt.build
+    import adapt.recipes.build
 
-    monkeypatch.setattr(adapt.build, "build_backbone", lambda *a, **k: (_ for _ in ()).throw(AssertionError("built")))
+    monkeypatch.setattr(adapt.recipes.build, "build_backbone", lambda *a, **k: (_ for _ in ()).throw(AssertionError("built")))
     assert main(["train", f"out_dir={tmp_path}", "head.name=saladd"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["adapt: error: head.name: unknown name 'saladd' (did you mean 'salad'?); valid: cls, crisalad, gem, mean, netvlad, salad, vlad"]
@@ -119,7 +121,7 @@ def test_unknown_key_lists_valid_keys(tmp_path):
         ("data.radius_m=far", "data.radius_m: expected float"),
         ("data.match=nearest", "data.match: expected one of auto | index | radius | gt, got 'nearest'"),
         ("data.image_size=[1,2,3]", "data.image_size: expected list"),
-        ("head.gem_learn_p=3", "head.gem_learn_p: expected bool, got 3"),
+        ("head.gem.learn_p=3", "head.gem.learn_p: expected bool, got 3"),
         ("data=3", "data: expected a section"),
     ],
 )
@@ -171,22 +173,22 @@ FLOAT_SPELLINGS = [
 
 @pytest.mark.parametrize("spelling, value", FLOAT_SPELLINGS)
 def test_float_fields_take_every_python_float(spelling, value, tmp_path):
-    assert load_config(None, [f"head.dustbin_init={spelling}"]).head.dustbin_init == value
-    (tmp_path / "c.yaml").write_text(f"head:\n  dustbin_init: {spelling}\n")
-    assert load_config(tmp_path / "c.yaml").head.dustbin_init == value
+    assert load_config(None, [f"head.salad.dustbin_init={spelling}"]).head.salad.dustbin_init == value
+    (tmp_path / "c.yaml").write_text(f"head:\n  salad:\n    dustbin_init: {spelling}\n")
+    assert load_config(tmp_path / "c.yaml").head.salad.dustbin_init == value
 
 
 @pytest.mark.parametrize("spelling", ["1e-4", "1E-4", "1.e-4", "5e-4", ".001", "3e-05"])
 def test_lr_as_ml_users_type_it(spelling, tmp_path):
-    assert load_config(None, [f"train.lr={spelling}"]).train.lr == float(spelling)
-    (tmp_path / "c.yaml").write_text(f"train:\n  lr: {spelling}\n  min_lr: 1e-6\n")
+    assert load_config(None, [f"optim.lr={spelling}"]).optim.lr == float(spelling)
+    (tmp_path / "c.yaml").write_text(f"optim:\n  lr: {spelling}\n  min_lr: 1e-6\n")
     cfg = load_config(tmp_path / "c.yaml")
-    assert (cfg.train.lr, cfg.train.min_lr) == (float(spelling), 1e-6)
+    assert (cfg.optim.lr, cfg.optim.min_lr) == (float(spelling), 1e-6)
 
 
 def test_float_tuples_take_every_python_float():
-    assert load_config(None, ["train.global_scale=[4e-1,1]"]).train.global_scale == (0.4, 1.0)
-    assert load_config(None, ["train.local_scale=5e-2,4E-1"]).train.local_scale == (0.05, 0.4)
+    assert load_config(None, ["crops.global_scale=[4e-1,1]"]).crops.global_scale == (0.4, 1.0)
+    assert load_config(None, ["crops.local_scale=5e-2,4E-1"]).crops.local_scale == (0.05, 0.4)
     # comma-separated items are parsed by their element type, as a YAML list's are
     assert load_config(None, ["data.image_size=64,96"]).data.image_size == (64, 96)
 
@@ -194,16 +196,16 @@ def test_float_tuples_take_every_python_float():
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("train.lr=nan", "train.lr=nan: must be a finite number"),
-        ("train.lr=.nan", "train.lr=nan: must be a finite number"),
-        ("head.dustbin_init=inf", "head.dustbin_init=inf: must be a finite number"),
-        ("head.dustbin_init=-Infinity", "head.dustbin_init=-inf: must be a finite number"),
-        ("train.lr=1e999", "train.lr=inf: must be a finite number"),
-        ("train.lr=-1e-4", "train.lr=-0.0001: must be > 0"),
-        ("train.lr=1e-4x", "train.lr: expected float, got '1e-4x'"),
-        ("train.lr=1e", "train.lr: expected float, got '1e'"),
-        ("train.lr=true", "train.lr: expected float, got True"),
-        ("train.lr=[1e-4]", "train.lr: expected float, got ['1e-4']"),
+        ("optim.lr=nan", "optim.lr=nan: must be a finite number"),
+        ("optim.lr=.nan", "optim.lr=nan: must be a finite number"),
+        ("head.salad.dustbin_init=inf", "head.salad.dustbin_init=inf: must be a finite number"),
+        ("head.salad.dustbin_init=-Infinity", "head.salad.dustbin_init=-inf: must be a finite number"),
+        ("optim.lr=1e999", "optim.lr=inf: must be a finite number"),
+        ("optim.lr=-1e-4", "optim.lr=-0.0001: must be > 0"),
+        ("optim.lr=1e-4x", "optim.lr: expected float, got '1e-4x'"),
+        ("optim.lr=1e", "optim.lr: expected float, got '1e'"),
+        ("optim.lr=true", "optim.lr: expected float, got True"),
+        ("optim.lr=[1e-4]", "optim.lr: expected float, got ['1e-4']"),
         ("train.epochs=1e3", "train.epochs: expected int, got '1e3'"),
         ("train.epochs=10.0", "train.epochs: expected int, got 10.0"),
         ("train.epochs=true", "train.epochs: expected int, got True"),
@@ -216,11 +218,39 @@ def test_float_parsing_rejects_what_is_not_a_finite_number(override, message):
     assert str(e.value) == message
 
 
-YAML_NOT_NUMBERS = ["epochs: '5'", "epochs: 1e3", "epochs: true", "lr: false", "lr: .inf", "lr: .nan", "lr: 'fast'"]
+YAML_NOT_NUMBERS = ["train.epochs: '5'", "train.epochs: 1e3", "train.epochs: true", "optim.lr: false", "optim.lr: .inf", "optim.lr: .nan", "optim.lr: 'fast'"]
 
 
 @pytest.mark.parametrize("text", YAML_NOT_NUMBERS)
 def test_yaml_file_numbers_are_not_strings_or_bools(text, tmp_path):
-    (tmp_path / "c.yaml").write_text(f"train:\n  {text}\n")
-    with pytest.raises(ConfigError, match=f"^train.{text.split(':')[0]}"):
+    section, entry = text.split(".", 1)
+    (tmp_path / "c.yaml").write_text(f"{section}:\n  {entry}\n")
+    with pytest.raises(ConfigError, match=f"^{text.split(':')[0]}"):
         load_config(tmp_path / "c.yaml")
+
+
+@pytest.mark.parametrize("old", sorted(MOVED))
+def test_an_old_flat_key_fails_naming_its_new_place(old, tmp_path):
+    new = MOVED[old]
+    with pytest.raises(ConfigError, match=rf"^'{re.escape(old)}' has moved to '{re.escape(new)}'"):
+        load_config(None, [f"{old}=1"])
+    section, key = old.split(".")
+    (tmp_path / "old.yaml").write_text(f"{section}:\n  {key}: 1\n")
+    with pytest.raises(ConfigError, match=rf"'{re.escape(old)}' has moved to '{re.escape(new)}'"):
+        load_config(tmp_path / "old.yaml")
+
+
+def test_every_new_place_is_a_key_of_the_schema():
+    # MOVED names real keys: following its advice must load
+    for new in set(MOVED.values()):
+        node = Config()
+        for part in new.split("."):
+            assert hasattr(node, part), new
+            node = getattr(node, part)
+
+
+def test_the_split_sections_hold_what_the_flat_train_section_held():
+    # the old 53-field train section is now train plus eight sections, none of them large
+    sections = {f.name: len(dataclasses.fields(getattr(Config(), f.name))) for f in dataclasses.fields(Config) if dataclasses.is_dataclass(getattr(Config(), f.name))}
+    assert {"train", "optim", "dino", "infonce", "crops", "video", "lowlight", "cache", "runtime"} <= set(sections)
+    assert max(n for name, n in sections.items() if name != "head") <= 20

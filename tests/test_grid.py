@@ -1,6 +1,5 @@
 """Grid files: schema errors, cartesian expansion, resumable runs, failures, --only, --dry-run."""
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -9,11 +8,10 @@ import pytest
 import torch
 import yaml
 
-import adapt.config
 from adapt.cli import main
 from adapt.config import to_yaml
 from adapt.errors import ConfigError
-from adapt.grid import cell_state, load_grid, run_grid
+from adapt.recipes.grid import cell_state, load_grid, run_grid
 from tests.conftest import TINY_MODEL
 
 GRIDS = Path(__file__).resolve().parents[1] / "configs" / "grids"
@@ -21,7 +19,7 @@ GRIDS = Path(__file__).resolve().parents[1] / "configs" / "grids"
 
 def write_grid(tmp_path, **changes) -> Path:
     (tmp_path / "base.yaml").write_text("data:\n  queries: [night]\n")
-    (tmp_path / "gem.yaml").write_text("head:\n  name: gem\n  gem_p: 4.0\n")
+    (tmp_path / "gem.yaml").write_text("head:\n  name: gem\n  gem:\n    p: 4.0\n")
     grid = {
         "base": "base.yaml",
         "name": "g",
@@ -31,7 +29,7 @@ def write_grid(tmp_path, **changes) -> Path:
         "axes": {
             "dataset": {"a": {"dataset": "A"}, "b": {"dataset": "B", "overrides": {"data.queries": ["day_offset", "night"]}}},
             "setting": {
-                "gem": {"features": "GeM", "configs": ["gem.yaml"], "overrides": {"head.gem_p": 2.5}},
+                "gem": {"features": "GeM", "configs": ["gem.yaml"], "overrides": {"head.gem.p": 2.5}},
                 "cls": {"features": "CLS", "overrides": {"head": {"name": "cls"}}},
             },
             "seed": {"key": "seed", "values": [0, 1]},
@@ -69,10 +67,10 @@ def test_expansion_is_the_cartesian_product(tmp_path):
     assert ids == [f"{d}__{s}__seed{k}" for d in "ab" for s in ("gem", "cls") for k in (0, 1)]
     cell = grid.cells[1]
     assert cell.labels == {"dataset": "A", "features": "GeM", "seed": 1}
-    assert cell.sources == ("eval.split=all", "@gem.yaml", "head.gem_p=2.5", "seed=1")
+    assert cell.sources == ("eval.split=all", "@gem.yaml", "head.gem.p=2.5", "seed=1")
     assert cell.overrides[-2:] == (f"name={cell.id}", f"out_dir={tmp_path / 'runs'}")
     # the setting's explicit overrides win over its config files
-    assert cell.cfg.head.name == "gem" and cell.cfg.head.gem_p == 2.5 and cell.cfg.seed == 1
+    assert cell.cfg.head.name == "gem" and cell.cfg.head.gem.p == 2.5 and cell.cfg.seed == 1
     assert cell.run_dir == tmp_path / "runs" / "a__gem__seed1"
     assert grid.cells[4].cfg.data.queries == ("day_offset", "night") and grid.cells[2].cfg.head.name == "cls"
     assert len({c.config_hash for c in grid.cells}) == 8
@@ -198,7 +196,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
 
 def test_two_cell_grid_end_to_end(generic_route, tmp_path, capsys):
     overrides = {o.partition("=")[0]: yaml.safe_load(o.partition("=")[2]) for o in TINY_MODEL}
-    overrides.update({"data.root": str(generic_route), "data.radius_m": 1.5, "eval.cache_dir": str(tmp_path / "cache")})
+    overrides.update({"data.root": str(generic_route), "data.radius_m": 1.5, "cache.descriptors_dir": str(tmp_path / "cache")})
     path = write_grid(tmp_path, overrides=overrides, axes={
         "dataset": {"route": {"dataset": "Route"}},
         "setting": {"gem": {"features": "GeM", "overrides": {"head.name": "gem"}},
@@ -237,12 +235,6 @@ def test_cli_grid_trains_cells_with_fit(train_route, tmp_path, capsys):
     assert status["bad"] == "failed" and status["joint"] != "failed"
 
 
-def _has_training_keys() -> bool:
-    train = getattr(adapt.config, "TrainConfig", None)
-    return train is not None and "regime" in {f.name for f in dataclasses.fields(train)}
-
-
-@pytest.mark.skipif(not _has_training_keys(), reason="TrainConfig has no 'regime' field yet")
 @pytest.mark.parametrize("name, cells", [("table1", 72), ("table2", 96), ("gardens_point_day", 24)])
 def test_paper_grids_dry_run(name, cells, capsys):
     grid = load_grid(GRIDS / f"{name}.yaml")
@@ -257,10 +249,10 @@ def test_paper_grids_dry_run(name, cells, capsys):
         assert by_id["st_lucia__dino_gem__seed0"].model.backbone == "vit_small_patch16_224.dino"
         assert by_id["st_lucia__dino_gem__seed0"].data.format == "utm"
         joint = by_id["places17__dora_salad_joint__seed2"]
-        assert (joint.train.regime, joint.head.name, joint.head.clusters, joint.data.format) == ("joint", "salad", 256, "vprbench")
+        assert (joint.train.regime, joint.head.name, joint.head.salad.clusters, joint.data.format) == ("joint", "salad", 256, "vprbench")
     if name == "table2":
-        assert by_id["oxford__crisalad_lowlight__seed1"].train.lowlight_aug is True
-        assert by_id["gardens__salad_window3__seed0"].train.pos_window == 3
+        assert by_id["oxford__crisalad_lowlight__seed1"].lowlight.enabled is True
+        assert by_id["gardens__salad_window3__seed0"].infonce.pos_window == 3
     if name == "gardens_point_day":
         cfg = by_id["gardens_day__gem__seed0"]
         assert (cfg.data.database, cfg.data.queries, cfg.data.format) == ("day_left", ("day_right",), "gardens_point")
@@ -299,14 +291,14 @@ def test_checkpoint_of_another_config_is_set_aside_even_if_cell_json_agrees(tmp_
 
 def test_show_prints_the_resolved_config_and_its_sources(tmp_path, capsys):
     path = write_grid(tmp_path)
-    assert main(["grid", str(path), "--show", "b__gem__seed1", "--set", "head.gem_p=5.0", "eval.batch_size=8"]) == 0
+    assert main(["grid", str(path), "--show", "b__gem__seed1", "--set", "head.gem.p=5.0", "eval.batch_size=8"]) == 0
     out = capsys.readouterr().out
     text = yaml.safe_load(out)  # the comments keep it valid YAML
-    assert text["name"] == "b__gem__seed1" and text["head"]["gem_p"] == 5.0 and text["eval"]["batch_size"] == 8
+    assert text["name"] == "b__gem__seed1" and text["head"]["gem"]["p"] == 5.0 and text["eval"]["batch_size"] == 8
     assert text["data"]["queries"] == ["day_offset", "night"] and text["seed"] == 1
     sources = [line[4:].strip() for line in out.splitlines() if line.startswith("#   ")]
-    assert sources == ["eval.split=all", 'data.queries=["day_offset", "night"]', "@gem.yaml", "head.gem_p=2.5", "seed=1",
-                       "head.gem_p=5.0", "eval.batch_size=8", "name=b__gem__seed1", f"out_dir={tmp_path / 'runs'}"]
+    assert sources == ["eval.split=all", 'data.queries=["day_offset", "night"]', "@gem.yaml", "head.gem.p=2.5", "seed=1",
+                       "head.gem.p=5.0", "eval.batch_size=8", "name=b__gem__seed1", f"out_dir={tmp_path / 'runs'}"]
     assert "# base: base.yaml" in out
 
 
@@ -317,8 +309,8 @@ def test_show_of_an_unknown_cell_lists_valid_ids(tmp_path, capsys):
 
 
 def test_set_applies_after_every_cell_and_refuses_name(tmp_path):
-    grid = load_grid(write_grid(tmp_path), ["head.gem_p=7.0"])
-    assert {c.cfg.head.gem_p for c in grid.cells} == {7.0}  # wins over the setting's own 2.5
+    grid = load_grid(write_grid(tmp_path), ["head.gem.p=7.0"])
+    assert {c.cfg.head.gem.p for c in grid.cells} == {7.0}  # wins over the setting's own 2.5
     assert grid.cells[0].config_hash != load_grid(write_grid(tmp_path)).cells[0].config_hash
     for bad in ("name=x", "out_dir=y", "novalue"):
         with pytest.raises(ConfigError, match="--set"):
@@ -327,7 +319,7 @@ def test_set_applies_after_every_cell_and_refuses_name(tmp_path):
 
 def test_dry_run_flags_infeasible_cells(train_route, tmp_path, capsys):
     base = {"data.root": str(train_route), "train.distill": "dino", "train.regime": "backbone", "head.name": "gem",
-            "train.batch_ret": 4, "train.pos_window": 1}
+            "train.batch_ret": 4, "infonce.pos_window": 1}
     axes = {"setting": {"ok": {"features": "fits"}, "big": {"features": "too big", "overrides": {"train.batch_dist": 1000}}}}
     path = write_grid(tmp_path, overrides=base, axes=axes, tables={"table1": {"rows": ["features"]}})
     assert main(["grid", str(path), "--dry-run"]) == 1

@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 import adapt
-from adapt.build import build_model, model_spec
+from adapt.recipes.build import build_model, model_spec
 from adapt.config import load_config
 from adapt.models.portable import save_model
 from tests.conftest import TINY_MODEL, place_image, write_image

@@ -10,7 +10,7 @@ import torch
 from PIL import Image
 
 import adapt
-from adapt.build import build_model, model_spec
+from adapt.recipes.build import build_model, model_spec
 from adapt.config import load_config, to_yaml
 from adapt.data.images import load_rgb, to_tensor
 from adapt.errors import DataError
@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture
 def saved(tmp_path):
     """A tiny SALAD model saved as a run dir would hold it, and the VPRModel it came from."""
-    cfg = load_config(None, [*TINY_MODEL, "head.name=salad", "head.clusters=4", "data.image_size=[32,48]", "data.crop_ratio=0.875"])
+    cfg = load_config(None, [*TINY_MODEL, "head.name=salad", "head.salad.clusters=4", "data.image_size=[32,48]", "data.crop_ratio=0.875"])
     torch.manual_seed(0)
     model, source = build_model(cfg)
     run = tmp_path / "run"

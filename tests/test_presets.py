@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from adapt import presets
+from adapt.config import presets
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.errors import ConfigError
-from adapt.grid import load_grid
+from adapt.recipes.grid import load_grid
 from adapt.utils.paths import REPO_ROOT
 
 CONFIGS = REPO_ROOT / "configs"

@@ -15,7 +15,7 @@ are dropped so no +-window positive pair straddles two blocks. With positions, a
 also drops every frame within ``guard_m`` metres of a frame kept in an earlier block: the
 actual distance, not the distance travelled, so a robot that stands still at a boundary or
 loops back to an earlier stretch cannot put a test place within the match radius of a frame
-that adaptation trained on. ``guard_m`` should be at least the match radius (``adapt.build``
+that adaptation trained on. ``guard_m`` should be at least the match radius (``adapt.recipes.build``
 makes ``data.radius_m`` the default). Later blocks may then have holes where the route revisits
 earlier places; the train block, always first, stays contiguous for the +-k positives and clips.
 """

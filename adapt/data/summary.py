@@ -89,7 +89,7 @@ def rule_of(route: Route, query: str, database: str) -> str:
         return f"within {c.metres:g} m"
     if isinstance(c, GroundTruth):
         return "the dataset's ground-truth lists"
-    per_pair = getattr(c, "rule", None)  # routes decide per pair (adapt.routes.dataset.PairRule)
+    per_pair = getattr(c, "rule", None)  # routes decide per pair (adapt.data.formats.route.PairRule)
     return f"{per_pair(query, database) or 'none'} (per pair)" if per_pair else type(c).__name__
 
 
@@ -101,7 +101,7 @@ def summarize(
     route: Route, blocks: Mapping[str, Mapping[str, np.ndarray]], database: str, queries: Sequence[str]
 ) -> tuple[list[TraversalSummary], list[PairSummary]]:
     """Every traversal of ``route`` with its ``blocks`` (frame indices per split, as from
-    ``adapt.build.split_of``), and each query traversal against ``database``."""
+    ``adapt.recipes.build.split_of``), and each query traversal against ``database``."""
     traversals = [traversal_summary(t, blocks[name]) for name, t in route.traversals.items()]
     db = route.traversal(database)
     db_test = db.subset(blocks[database]["test"])

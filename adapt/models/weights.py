@@ -130,7 +130,7 @@ def head_state(state: dict, source: str) -> tuple[dict[str, torch.Tensor] | None
         return None, {}  # e.g. a timm classifier's head.weight / head.bias
     head = {_RENAMES.get(k, k): v for k, v in head.items()}
     if any("running_mean" in k for k in head):
-        raise DataError(f"model.weights: {source}: the DINO head has batch norm (use_bn_in_head), which DINOHead does not implement; set train.dino_head=fresh")
+        raise DataError(f"model.weights: {source}: the DINO head has batch norm (use_bn_in_head), which DINOHead does not implement; set dino.head_init=fresh")
     if "mlp.weight" in head:  # DINO's nlayers=1 head is a bare Linear, not a Sequential
         head = {k.replace("mlp.", "mlp.0.", 1) if k.startswith("mlp.") else k: v for k, v in head.items()}
     linears = sorted(int(k.split(".")[1]) for k in head if k.startswith("mlp.") and k.endswith(".weight"))

@@ -2,7 +2,7 @@
 
 Route defaults (each applies only where the user's CONFIG and overrides leave the key unset):
 ``train.regime=joint``, ``head.name=salad``, and a positive window of the frames within
-``POSITIVE_SECONDS`` of each other at the route's lowest frame rate (``train.pos_window``, also
+``POSITIVE_SECONDS`` of each other at the route's lowest frame rate (``infonce.pos_window``, also
 ``data.window`` so the split guard and index matching use it). The data keys
 (``data.format``, ``data.root``, ``train.traversals``) and the run location are the route's.
 
@@ -19,13 +19,17 @@ import json
 import logging
 from pathlib import Path
 
-from adapt import build
-from adapt.config import read_overrides, load_config, to_yaml
+from adapt.recipes import build
+from adapt.config import Config, load_config, read_overrides, to_yaml
+from adapt.evaluation.adapted import AdaptedModel
 from adapt.errors import ConfigError, DataError
-from adapt.routes import dataset
-from adapt.routes.store import RouteStore, sha1_file
-from adapt.training.data import TrainFrames
-from adapt.training.fit import fit, stages_for, train_traversals
+from adapt.data.formats import route as dataset
+from adapt.routes.store import RouteStore
+from adapt.utils.confine import NAME
+from adapt.utils.io import sha1_file
+from adapt.training.plan import TrainFrames
+from adapt.recipes.fit import fit
+from adapt.recipes.loading import load
 from adapt.utils.console import notice
 from adapt.utils.io import atomic_write_json
 
@@ -67,9 +71,9 @@ def fit_batches(store: RouteStore, cfg, given: set[str]):
     """``cfg`` with the per-step batches that the user left unset shrunk to what the route's
     train blocks fill (short recordings cannot fill the defaults), said in one line. A batch
     the user set stays, and fails as it would anywhere else."""
-    stages = stages_for(cfg)
+    stages = build.stages_for(cfg)
     t = cfg.train
-    ret, dist = build.largest_batches(cfg, TrainFrames(train_traversals(build.build_route(cfg.data), cfg)))
+    ret, dist = build.largest_batches(cfg, TrainFrames(build.train_traversals(build.build_route(cfg.data), cfg)))
     changes = {}
     # one pair is no contrast: below two the sampler's own error says why
     if any(s.retrieval for s in stages) and "train.batch_ret" not in given and 2 <= ret < t.batch_ret:
@@ -95,9 +99,9 @@ def route_config(store: RouteStore, config_path: str | None, overrides: list[str
     defaults = dict(ROUTE_DEFAULTS)
     k = positive_window(store, names)
     if k is not None:
-        defaults.update({"train.pos_window": k, "data.window": k})
+        defaults.update({"infonce.pos_window": k, "data.window": k})
     else:
-        log.info("a traversal has no clock: keeping the configured train.pos_window")
+        log.info("a traversal has no clock: keeping the configured infonce.pos_window")
     single = len(names) == 1
     if single:
         defaults["data.database"], queries = f"{names[0]}.even", [f"{names[0]}.odd"]
@@ -121,7 +125,7 @@ def route_config(store: RouteStore, config_path: str | None, overrides: list[str
         if single
         else f"{', '.join(cfg.data.queries)} against {cfg.data.database} ('{cfg.eval.split}' blocks)"
     )
-    info = {"route": store.name, "key": key, "traversals": fingerprints, "pos_window": cfg.train.pos_window, "evaluation": evaluation}
+    info = {"route": store.name, "key": key, "traversals": fingerprints, "pos_window": cfg.infonce.pos_window, "evaluation": evaluation}
     return cfg, info
 
 
@@ -141,3 +145,27 @@ def adapt_route(store: RouteStore, config_path: str | None = None, overrides: li
         store.discard(run_dir / "checkpoints")
         store.publish(run_dir, store.model_dir, replace=True)
         return store.model_dir, True
+
+
+def load_adapted(store: RouteStore, device: str = "cpu") -> tuple[Config, AdaptedModel, str]:
+    """(config, adapted model, sha1 of model.pt): the model is rebuilt from model.pt alone,
+    never from the backbone checkpoint it started from."""
+    path = store.model_file()
+    cfg = load_config(store.model_dir / "config.yaml")
+    model = load(path, device=device)
+    return cfg, model, model.checkpoint_sha1
+
+
+def export_source(spec: str, routes_root: str | Path = "routes"):
+    """What ``adapt export`` converts: a run dir, else a route's name under ``routes_root``
+    (its adapted model)."""
+    from adapt.recipes.export import Source, plain, run_source
+
+    if Path(spec).is_dir():
+        return run_source(spec)
+    if not NAME.fullmatch(spec):
+        raise DataError(f"{spec}: no such run directory (and not a route name)")
+    store = RouteStore(Path(routes_root), spec).require()
+    cfg, adapted, sha = load_adapted(store)
+    return Source("route", spec, store.dir, cfg, plain(adapted), sha)
+

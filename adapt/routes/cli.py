@@ -90,7 +90,7 @@ def cmd_localize(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from adapt.routes.evaluate import evaluate_route, format_table
+    from adapt.routes.compare import evaluate_route, format_table
 
     result = evaluate_route(_store(args), args.query, args.database, args.split)
     print(format_table(result))

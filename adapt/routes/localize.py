@@ -15,7 +15,7 @@ from tabulate import tabulate
 from adapt.config import load_config
 from adapt.data.images import IMAGE_EXTS, load_rgb
 from adapt.errors import BadImageError, ConfigError, DataError
-from adapt.routes.dataset import read_traversal
+from adapt.data.formats.route import read_traversal
 from adapt.routes.ingest import write_traversal
 from adapt.routes.localizer import Localizer
 from adapt.routes.sampling import Sampling
@@ -87,7 +87,7 @@ def localize(
         localizer = Localizer(store, map=map_traversal, model=ExportedModel(export))
     else:
         cfg = load_config(store.model_file().parent / "config.yaml")  # no model.pt: says to adapt first
-        localizer = Localizer(store, map=map_traversal, device=cfg.eval.device, batch_size=cfg.eval.batch_size)
+        localizer = Localizer(store, map=map_traversal, device=cfg.runtime.device, batch_size=cfg.eval.batch_size)
     sha, m = localizer.model.checkpoint_sha1, localizer.map
     # query frames decoded from videos and bags live in ``tmp`` until the recording is written
     with tempfile.TemporaryDirectory(prefix="adapt-localize-") as tmp:

@@ -104,7 +104,7 @@ class Localizer:
 
     def __init__(self, route: str | os.PathLike | RouteStore, *, map: str | None = None, model=None,
                  device: str = "auto", precision: str | None = None, batch_size: int = 32):
-        from adapt.loading import load
+        from adapt.recipes.loading import load
 
         store = route if isinstance(route, RouteStore) else RouteStore(Path(route).parent, Path(route).name)
         if map is not None:

@@ -21,10 +21,10 @@ import pandas as pd
 from adapt.data.formats.common import read_csv_table
 from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
-from adapt.evaluation.run import eval_options
+from adapt.recipes.eval import eval_options
 from adapt.evaluation.search import build_index
-from adapt.routes.dataset import read_traversal
-from adapt.routes.model import load_adapted
+from adapt.data.formats.route import read_traversal
+from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name
 from adapt.utils.io import first_line, read_json_object

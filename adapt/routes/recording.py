@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from adapt.visualization import rerun_views as views
-from adapt.visualization.inspect import native_image
+from adapt.recipes.inspect.collect import native_image
 
 
 def seconds_from_start(stamps: list[float | None]) -> list[float | None]:

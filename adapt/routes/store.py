@@ -17,7 +17,6 @@ clears what a killed command left in ``.staging``. Names are single folder names
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import re
 import tempfile
 from dataclasses import dataclass
@@ -26,7 +25,7 @@ from typing import Iterator
 
 from adapt.errors import DataError
 from adapt.utils.confine import check_name, remove_tree, replace_folder
-from adapt.utils.io import read_json_object
+from adapt.data.formats.route import read_meta
 from adapt.utils.lock import exclusive
 
 DEFAULT_ROOT = "routes"
@@ -35,18 +34,6 @@ DEFAULT_ROOT = "routes"
 def safe_name(stem: str) -> str:
     """A traversal name from a file name: letters, digits, '.', '_' and '-' only."""
     return re.sub(r"[^A-Za-z0-9._-]+", "_", stem).strip("._-") or "traversal"
-
-
-def sha1_file(path: Path) -> str:
-    h = hashlib.sha1()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def read_meta(folder: Path) -> dict:
-    return read_json_object(folder / "meta.json")
 
 
 @dataclass(frozen=True)

@@ -108,3 +108,13 @@ class FeatureCache:
         # written after the tokens: an entry without its record is never trusted
         atomic_write_json(_record(path), {"frames": len(frames), "names": _names(frames), "shape": list(shape), "sha256": _sha256(array)})
         return cls(np.memmap(path, dtype=np.float16, mode="r", shape=shape), (h, w))
+
+
+@torch.no_grad()
+def init_head_from_features(head, backbone, frames, size, crop_ratio, device, precision, max_frames: int = 256) -> None:
+    """Fit a VLAD vocabulary / NetVLAD centroids on patch tokens of (up to) ``max_frames``
+    evenly spaced training frames, as AnyLoc builds its map-specific vocabulary."""
+    pick = np.unique(np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round().astype(int))
+    cache = FeatureCache.build(backbone, [frames[i] for i in pick], size, crop_ratio=crop_ratio, device=device, precision=precision)
+    patches = torch.as_tensor(cache.tokens[:, 1:]).float().reshape(-1, cache.tokens.shape[-1])
+    head.init_from_features(patches)

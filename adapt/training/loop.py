@@ -15,20 +15,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from adapt.config import Config, to_yaml
 from adapt.errors import AdaptError
 from adapt.losses import combine_losses, update_center
 from adapt.training import distributed
-from adapt.training.batches import LowLight, StepBatches
+from adapt.augment.lowlight import LowLight
+from adapt.training.batches import StepBatches
 from adapt.training.checkpoint import rng_state, save_checkpoint, set_rng_state
 from adapt.training.ema import cancel_last_layer_grads, clip_gradients, ema_update
 from adapt.training.feature_cache import FeatureCache
-from adapt.training.model import make_optimizer, set_trainable
+from adapt.training.student import make_optimizer, set_trainable
 from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
 from adapt.training.step import LossParams, distill_loss, retrieval_loss
 from adapt.utils.console import notice, progress_bar
 from adapt.utils.device import autocast
-from adapt.utils.paths import cache_dir
 
 
 # the weights' L2 norm may grow to this many times its value at the run's start; beyond,
@@ -38,6 +37,55 @@ WEIGHT_GROWTH = 20.0
 
 class TrainingDiverged(AdaptError):
     """A non-finite loss or exploding weights: the run stops and keeps its last good checkpoint."""
+
+
+@dataclass(frozen=True)
+class OptimSettings:
+    """AdamW's schedules: the peak learning rate is ``lr * lr_batch * world size / 256``."""
+
+    lr: float
+    lr_batch: int
+    min_lr: float
+    weight_decay: float
+    weight_decay_end: float
+    clip_grad: float  # per-parameter gradient-norm clip; 0 disables
+
+
+@dataclass(frozen=True)
+class DistillSettings:
+    """The EMA teacher, its temperature schedule and centring, and the DINO head's frozen last layer."""
+
+    ema_momentum: float
+    ema_momentum_end: float
+    teacher_temp: float
+    warmup_teacher_temp: float
+    warmup_teacher_temp_epochs: int
+    center_momentum: float
+    freeze_last_layer_epochs: int
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """Everything the stage loop reads, as plain values (``adapt.recipes.build.loop_settings``
+    makes it from a config)."""
+
+    optim: OptimSettings
+    distill: DistillSettings
+    losses: LossParams
+    multicrop: Callable | None  # the distillation branch's crops (adapt.augment), None without one
+    lowlight: LowLight | None  # the retrieval branch's augmentation, None when off
+    l_ret: float  # loss weights of l_ret * InfoNCE + l_dist * distillation where both run
+    l_dist: float
+    trainable_blocks: int  # blocks trained, counted from the last; -1: the whole backbone
+    checkpoint_every: int  # also checkpoint every N steps inside an epoch; 0: epochs only
+    num_workers: int  # data-loader worker processes
+    image_size: tuple[int, int]  # the retrieval branch's input size
+    crop_ratio: float
+    crop_source_side: int  # frames are decoded this large before multi-crop
+    feature_cache: str  # memory | disk | none: frozen-backbone tokens of head stages
+    feature_cache_dir: Path | None  # the disk cache's folder
+    cache_batch_size: int  # images per forward pass while the token cache fills
+    config_yaml: str  # the resolved config, kept in every checkpoint (resume checks it)
 
 
 @dataclass(frozen=True)
@@ -57,7 +105,7 @@ class StageRunner:
 
     def __init__(
         self,
-        cfg: Config,
+        settings: LoopSettings,
         student,
         teacher,
         data,
@@ -70,7 +118,7 @@ class StageRunner:
         monitor: Callable[[], dict] | None = None,
         monitor_every: int = 0,
     ):
-        self.cfg, self.t = cfg, cfg.train
+        self.s = settings
         self.student, self.teacher, self.data, self.planner = student, teacher, data, planner
         self.device, self.precision, self.world = device, precision, world
         self.run_dir, self.ckpt_path = run_dir, ckpt_path
@@ -92,21 +140,7 @@ class StageRunner:
         self.center = None
         self.global_step = 0
         self.last_losses: dict[str, float] = {}  # of the last step, for the end-of-training line
-        from adapt import build
-
-        self.multicrop = build.build_multicrop(cfg.train)
-        self.params = LossParams(
-            infonce_temp=self.t.infonce_temp,
-            symmetric=self.t.symmetric_infonce,
-            student_temp=self.t.student_temp,
-            skip_same_view=self.multicrop.skip_same_view,
-            mask_window=self.t.pos_window,
-            mask_radius_m=self.t.mask_radius_m if self.t.mask_radius_m >= 0 else cfg.data.radius_m,
-            distill=self.t.distill,
-            dora_objects=self.t.dora_objects,
-            dora_sinkhorn_iters=self.t.dora_sinkhorn_iters,
-            dora_sinkhorn_eps=self.t.dora_sinkhorn_eps,
-        )
+        self.multicrop, self.params = settings.multicrop, settings.losses
 
     # ------------------------------------------------------------------ stages
 
@@ -161,40 +195,41 @@ class StageRunner:
             self.center = torch.zeros(1, self.student.dino_head.out_dim, device=self.device)
 
     def _schedules(self, stage: Stage, steps: int) -> dict[str, np.ndarray]:
-        t = self.t
-        # one scaling rule for every stage (train.lr_batch), whatever its batches are
-        lr = t.lr * t.lr_batch * self.world.size / 256
+        o, d = self.s.optim, self.s.distill
+        # one scaling rule for every stage (lr_batch), whatever its batches are
+        lr = o.lr * o.lr_batch * self.world.size / 256
         return {
-            "lr": cosine_schedule(lr, t.min_lr, stage.epochs, steps, stage.warmup_epochs),
-            "wd": cosine_schedule(t.weight_decay, t.weight_decay_end, stage.epochs, steps),
-            "momentum": cosine_schedule(t.ema_momentum, t.ema_momentum_end, stage.epochs, steps),
-            "teacher_temp": teacher_temp_schedule(t.warmup_teacher_temp, t.teacher_temp, t.warmup_teacher_temp_epochs, stage.epochs, steps),
+            "lr": cosine_schedule(lr, o.min_lr, stage.epochs, steps, stage.warmup_epochs),
+            "wd": cosine_schedule(o.weight_decay, o.weight_decay_end, stage.epochs, steps),
+            "momentum": cosine_schedule(d.ema_momentum, d.ema_momentum_end, stage.epochs, steps),
+            "teacher_temp": teacher_temp_schedule(d.warmup_teacher_temp, d.teacher_temp, d.warmup_teacher_temp_epochs, stage.epochs, steps),
         }
 
     def _feature_cache(self, stage: Stage) -> FeatureCache | None:
-        t = self.t
-        if not stage.retrieval or stage.train_backbone or t.feature_cache == "none" or t.lowlight_aug:
+        s = self.s
+        if not stage.retrieval or stage.train_backbone or s.feature_cache == "none" or s.lowlight is not None:
             return None
+        disk = s.feature_cache == "disk"
         return FeatureCache.build(
             self.student.backbone,
             self.data.frames,
-            self.cfg.data.image_size,
-            crop_ratio=self.cfg.data.crop_ratio,
+            s.image_size,
+            crop_ratio=s.crop_ratio,
             device=self.device,
             precision=self.precision,
-            batch_size=self.cfg.eval.batch_size,
-            disk_dir=cache_dir(t.feature_cache_dir, "features") if t.feature_cache == "disk" else None,
-            fingerprint=self.student.vpr().fingerprint() if t.feature_cache == "disk" else "",
+            batch_size=s.cache_batch_size,
+            disk_dir=s.feature_cache_dir if disk else None,
+            fingerprint=self.student.vpr().fingerprint() if disk else "",
         )
 
     def _run_stage(self, index: int, stage: Stage, epoch0: int, step0: int, state: dict | None) -> None:
-        t = self.t
+        s = self.s
         set_trainable(
             self.student,
             backbone=stage.train_backbone,
             head=stage.retrieval,
             dino_head=stage.distill,
-            last_blocks=t.trainable_blocks,
+            last_blocks=s.trainable_blocks,
         )
         params = [p for p in self.student.parameters() if p.requires_grad]
         optimizer = make_optimizer(self.student)
@@ -203,13 +238,13 @@ class StageRunner:
         steps = self.planner.steps(stage.retrieval, stage.distill)
         sched = self._schedules(stage, steps)
         cache = self._feature_cache(stage)
-        lowlight = LowLight(t.lowlight_prob, t.lowlight_gamma, t.lowlight_gain, t.lowlight_noise) if t.lowlight_aug else None
+        lowlight = s.lowlight
         bar = progress_bar(total=stage.epochs * steps, initial=epoch0 * steps + step0, desc=stage.name, disable=not self.world.main, leave=False)
         for epoch in range(epoch0, stage.epochs):
             plan = self.planner.plan(index, epoch, stage.retrieval, stage.distill)
             batches = self.batches(stage, plan, cache, lowlight, step0 if epoch == epoch0 else 0)
             loader = torch.utils.data.DataLoader(
-                batches, batch_size=None, shuffle=False, num_workers=t.num_workers, generator=torch.Generator().manual_seed(0)
+                batches, batch_size=None, shuffle=False, num_workers=s.num_workers, generator=torch.Generator().manual_seed(0)
             )
             self.student.train()
             if not stage.train_backbone:
@@ -230,7 +265,7 @@ class StageRunner:
                     # before the checkpoint of the same step: a run resumed from that
                     # checkpoint must not owe this row
                     self._monitor(stage.name, epoch)
-                if t.checkpoint_every and (step + 1) % t.checkpoint_every == 0 and step + 1 < steps:
+                if s.checkpoint_every and (step + 1) % s.checkpoint_every == 0 and step + 1 < steps:
                     self._checkpoint(index, epoch, step + 1, optimizer)
             last = epoch + 1 == stage.epochs
             self._checkpoint(index + 1 if last else index, 0 if last else epoch + 1, 0, None if last else optimizer)
@@ -241,12 +276,12 @@ class StageRunner:
         return StepBatches(
             plan,
             self.data.frames,
-            self.cfg.data.image_size,
-            self.cfg.data.crop_ratio,
+            self.s.image_size,
+            self.s.crop_ratio,
             multicrop=self.multicrop if stage.distill else None,
             lowlight=lowlight,
             load_retrieval_images=cache is None,
-            crop_source_side=2 * self.t.global_size,
+            crop_source_side=self.s.crop_source_side,
             start=start,
         )
 
@@ -254,22 +289,21 @@ class StageRunner:
 
     def losses(self, stage: Stage, batch: dict, teacher_temp: float, cache: FeatureCache | None):
         """(loss terms, their weights, the teacher's mean output or None) of one batch."""
-        t = self.t
         terms, weights = {}, {}
         teacher_mean = None
         with autocast(self.device, self.precision):
             if stage.retrieval:
                 terms["loss_ret"] = retrieval_loss(self.student, batch, self.params, cache, self.device)
-                weights["loss_ret"] = t.l_ret if stage.distill else 1.0
+                weights["loss_ret"] = self.s.l_ret if stage.distill else 1.0
             if stage.distill:
                 terms["loss_dist"], teacher_mean = distill_loss(
                     self.student, self.teacher, batch, self.center, teacher_temp, self.params, self.device
                 )
-                weights["loss_dist"] = t.l_dist if stage.retrieval else 1.0
+                weights["loss_dist"] = self.s.l_dist if stage.retrieval else 1.0
         return terms, weights, teacher_mean
 
     def _step(self, stage, batch, optimizer, params, sched, it, epoch, cache) -> dict:
-        t = self.t
+        o, d = self.s.optim, self.s.distill
         for group in optimizer.param_groups:
             group["lr"] = float(sched["lr"][it])
             if group["apply_wd"]:
@@ -289,10 +323,10 @@ class StageRunner:
         else:
             total.backward()
         distributed.average_gradients(params, self.world)
-        if t.clip_grad:
-            clip_gradients(self.student, t.clip_grad)
+        if o.clip_grad:
+            clip_gradients(self.student, o.clip_grad)
         if stage.distill:
-            cancel_last_layer_grads(self.student.dino_head, epoch, t.freeze_last_layer_epochs)
+            cancel_last_layer_grads(self.student.dino_head, epoch, d.freeze_last_layer_epochs)
         if self.scaler is not None:
             self.scaler.step(optimizer)
             self.scaler.update()
@@ -300,7 +334,7 @@ class StageRunner:
             optimizer.step()
         if stage.distill:
             ema_update(self.teacher, self.student, float(sched["momentum"][it]))
-            self.center = update_center(self.center, distributed.mean(teacher_mean, self.world), t.center_momentum)
+            self.center = update_center(self.center, distributed.mean(teacher_mean, self.world), d.center_momentum)
         logged["loss"] = logged.pop("total")
         logged["lr"] = float(sched["lr"][it])
         return logged
@@ -340,14 +374,14 @@ class StageRunner:
 
     def _advice(self) -> str:
         """What was in force, where the last good checkpoint is, and what to change."""
-        t = self.t
-        tries = ["a lower train.lr", f"train.clip_grad below {t.clip_grad:g}" if t.clip_grad else "train.clip_grad=1.0"]
+        o = self.s.optim
+        tries = ["a lower optim.lr", f"optim.clip_grad below {o.clip_grad:g}" if o.clip_grad else "optim.clip_grad=1.0"]
         if self.precision != "fp32":
-            tries.append("train.precision=fp32")
+            tries.append("runtime.precision=fp32")
         last = self.ckpt_path if self.ckpt_path.exists() else "none yet"
         return (
-            f"lr {self.lr:.3g} (train.lr={t.lr:g} at train.lr_batch={t.lr_batch}), "
-            f"train.clip_grad={t.clip_grad:g}{' (off)' if not t.clip_grad else ''}, precision {self.precision}; "
+            f"lr {self.lr:.3g} (optim.lr={o.lr:g} at optim.lr_batch={o.lr_batch}), "
+            f"optim.clip_grad={o.clip_grad:g}{' (off)' if not o.clip_grad else ''}, precision {self.precision}; "
             f"last good checkpoint: {last} (resuming this config diverges here again); "
             f"try {', '.join(tries)} under another name="
         )
@@ -378,7 +412,7 @@ class StageRunner:
         save_checkpoint(
             self.unconfirmed,
             {
-                "config": to_yaml(self.cfg),
+                "config": self.s.config_yaml,
                 "stage": stage,
                 "epoch": epoch,
                 "step": step,

@@ -15,6 +15,10 @@ from adapt.evaluation.extract import ExtractOptions
 from adapt.models.vpr import VPRModel
 
 
+# parameter-free heads the pretraining monitor may read features with (GeM with p fixed)
+MONITOR_HEADS = ("cls", "gem", "mean")
+
+
 class RecallMonitor:
     """``monitor() -> {"R@K/<head>/<query>": recall, ...}`` of ``backbone`` as it is now.
 

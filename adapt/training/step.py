@@ -10,7 +10,7 @@ import torch
 from adapt.errors import ConfigError
 from adapt.losses import dino_loss, dora_loss, info_nce, mask_images, near_duplicate_mask, track_objects
 from adapt.training.feature_cache import FeatureCache
-from adapt.training.model import Student, Teacher
+from adapt.training.student import Student, Teacher
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,7 @@ def _dora_loss(student, teacher, batch, center, teacher_temp, params, device):
     t_out, patches, attention, queries, keys = teacher.track(clips.flatten(0, 1))
     n_heads = attention.shape[1]
     if not 1 <= params.dora_objects <= n_heads:
-        raise ConfigError(f"train.dora_objects: {params.dora_objects} objects need as many attention heads, the ViT has {n_heads}")
+        raise ConfigError(f"video.dora_objects: {params.dora_objects} objects need as many attention heads, the ViT has {n_heads}")
     # one draw per step from the generator that checkpoints save: a resumed run tracks the same heads
     heads = torch.randperm(n_heads)[: params.dora_objects].to(device)
 

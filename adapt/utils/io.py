@@ -10,6 +10,7 @@ import contextlib
 import errno
 import io
 import json
+import hashlib
 import os
 import pickle
 import re
@@ -236,3 +237,12 @@ def read_json_object(path: str | os.PathLike) -> dict:
     if not isinstance(obj, dict):
         raise DataError(f"{path}: expected a JSON object at the top level, got {type(obj).__name__}")
     return obj
+
+
+def sha1_file(path: str | os.PathLike) -> str:
+    """The sha1 of a file's bytes, read in 1 MiB blocks."""
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -1,6 +1,6 @@
 """Every rerun call of the project (``adapt inspect`` and ``adapt route localize --rerun``):
 the entity layout, the logging of each view and the default blueprints. Inputs are plain
-arrays and strings; ``adapt.visualization.record`` and ``adapt.routes.recording`` decide what
+arrays and strings; ``adapt.recipes.inspect.record`` and ``adapt.routes.recording`` decide what
 to show.
 
 Timelines: ``query`` orders the shown queries failures first (0 = the first failure, where a

@@ -40,7 +40,7 @@ axes:
       adaptation: in-context video (SALAD only, low-light aug.)
       training: frozen backbone, SALAD only
       aggregation: SALAD + low-light aug.
-      overrides: {train.regime: head, head.name: salad, train.lowlight_aug: true}
+      overrides: {train.regime: head, head.name: salad, lowlight.enabled: true}
     crisalad_frozen:
       features: ViT-S + CriSALAD (frozen ViT-S)
       adaptation: in-context video (CriSALAD only)

@@ -33,14 +33,14 @@ axes:
       features: DoRA
       adaptation: in-context video
       configs: [../backbones/dora_vits16.yaml]
-      overrides: {head.name: gem, train.regime: backbone, train.pos_window: 1}
+      overrides: {head.name: gem, train.regime: backbone, infonce.pos_window: 1}
     # the text's setting 5: SALAD trained on target frames over the generic, frozen DoRA (the
     # paper prints the same numbers as Table II's two-stage "SALAD (frozen)" row)
     dora_salad_frozen:
       features: DoRA + SALAD (frozen DoRA)
       adaptation: in-context video (SALAD only)
       configs: [../backbones/dora_vits16.yaml]
-      overrides: {head.name: salad, train.regime: head, train.pos_window: 1}
+      overrides: {head.name: salad, train.regime: head, infonce.pos_window: 1}
     # ours: DoRA and SALAD co-trained; +-3 positives as in the paper's training details
     dora_salad_joint:
       features: DoRA aggregated (ours)

@@ -21,23 +21,23 @@ axes:
     gem:
       training: 1st DoRA, 2nd aggregation
       aggregation: GeM (baseline)
-      overrides: {head.name: gem, train.regime: backbone, train.pos_window: 1}
+      overrides: {head.name: gem, train.regime: backbone, infonce.pos_window: 1}
     salad_frozen:
       training: 1st DoRA, 2nd aggregation
       aggregation: SALAD (frozen)
-      overrides: {head.name: salad, train.regime: two_stage, train.pos_window: 1}
+      overrides: {head.name: salad, train.regime: two_stage, infonce.pos_window: 1}
     salad_lowlight:
       training: 1st DoRA, 2nd aggregation
       aggregation: SALAD + low-light aug.
-      overrides: {head.name: salad, train.regime: two_stage, train.lowlight_aug: true, train.pos_window: 1}
+      overrides: {head.name: salad, train.regime: two_stage, lowlight.enabled: true, infonce.pos_window: 1}
     crisalad_frozen:
       training: 1st DoRA, 2nd aggregation
       aggregation: CriSALAD (frozen)
-      overrides: {head.name: crisalad, train.regime: two_stage, train.pos_window: 1}
+      overrides: {head.name: crisalad, train.regime: two_stage, infonce.pos_window: 1}
     crisalad_lowlight:
       training: 1st DoRA, 2nd aggregation
       aggregation: CriSALAD + aug.
-      overrides: {head.name: crisalad, train.regime: two_stage, train.lowlight_aug: true, train.pos_window: 1}
+      overrides: {head.name: crisalad, train.regime: two_stage, lowlight.enabled: true, infonce.pos_window: 1}
     salad_window3:
       training: 1st DoRA, 2nd aggregation
       aggregation: SALAD (± 3 window)
@@ -47,7 +47,7 @@ axes:
       aggregation: SALAD (joint)
       overrides: {head.name: salad, train.regime: joint}
     # the joint row at 320 px: n = (320/16)^2 = 400 patches > m = 256 clusters, where SALAD is
-    # the reference's SALAD (at 224 px n = 196 < m: see head.dustbin_when_few_patches); the
+    # the reference's SALAD (at 224 px n = 196 < m: see head.salad.few_patches); the
     # paper's crop ratio 0.875 keeps its resize/crop proportion (resize 366, centre crop 320);
     # the distillation crops stay 224/112
     salad_joint_320:

@@ -28,6 +28,7 @@ model:
   backbone: vit_small_patch16_224
   # random init, said explicitly: nothing here is downloaded
   weights: none
+  drop_path: 0.1
 data:
   format: generic
   root: data/pretrain/corpus
@@ -39,27 +40,9 @@ eval:
 train:
   regime: backbone
   distill: dino
-  global_crops: 2
-  local_crops: 6
-  global_size: 112
-  local_size: 48
   batch_dist: 32
-  # DINO's linear rule with this batch gives a 6e-5 peak, too small to move a random ViT in a
-  # couple of thousand steps; 2e-3 per 256 samples at lr_batch 32 peaks at 2.5e-4, DINO's rule at
-  # batch 128 (not tuned: the shared CPU had no room for a sweep on the validation world)
-  lr: 2.0e-3
-  lr_batch: 32
-  min_lr: 1.0e-6
   epochs: 7
   steps_per_epoch: 200
-  warmup_epochs: 1
-  freeze_last_layer_epochs: 1
-  dino_head: fresh
-  dino_out_dim: 4096
-  dino_hidden: 1024
-  dino_bottleneck: 256
-  drop_path: 0.1
-  precision: bf16
   # every 100 steps (about 4 min of work) besides the end of every epoch
   checkpoint_every: 100
 pretrain:
@@ -71,3 +54,24 @@ pretrain:
   monitor_size: [112, 112]
   export: experiments/pretrain/generic_vits16.safetensors
   report_dir: reports/pretrain
+crops:
+  n_global: 2
+  n_local: 6
+  global_size: 112
+  local_size: 48
+optim:
+  # DINO's linear rule with this batch gives a 6e-5 peak, too small to move a random ViT in a
+  # couple of thousand steps; 2e-3 per 256 samples at lr_batch 32 peaks at 2.5e-4, DINO's rule at
+  # batch 128 (not tuned: the shared CPU had no room for a sweep on the validation world)
+  lr: 2.0e-3
+  lr_batch: 32
+  min_lr: 1.0e-6
+  warmup_epochs: 1
+dino:
+  freeze_last_layer_epochs: 1
+  head_init: fresh
+  out_dim: 4096
+  hidden: 1024
+  bottleneck: 256
+runtime:
+  precision: bf16

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from adapt.data.clips import ClipMultiCrop, clip_frames
-from adapt.data.multicrop import MultiCrop
+from adapt.augment.clips import ClipMultiCrop, clip_frames
+from adapt.augment.multicrop import MultiCrop
 
 
 def test_clip_frames():

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from adapt.data.formats.generic import load
-from adapt.data.synth import CONDITIONS, Variety, WorldParams, build_world, corpus_montage, draw_route, render_corpus, render_frame
-from adapt.data.synth.corpus import CONDITION_WEIGHTS, parse_seeds
-from adapt.data.synth.families import FAMILIES
-from adapt.data.synth.sky import SKYLINES
+from adapt.world import CONDITIONS, Variety, WorldParams, build_world, corpus_montage, draw_route, render_corpus, render_frame
+from adapt.world.corpus import CONDITION_WEIGHTS, parse_seeds
+from adapt.world.families import FAMILIES
+from adapt.world.sky import SKYLINES
 from adapt.errors import ConfigError, DataError
 
 SEEDS, FRAMES, SIZE = (1000, 1001), 4, (32, 32)

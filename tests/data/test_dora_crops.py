@@ -3,7 +3,7 @@ import pytest
 import torch
 from PIL import Image
 
-from adapt.data.dora_crops import DoRAClipCrops
+from adapt.augment.dora_crops import DoRAClipCrops
 
 
 def shifted_clip(t=4, size=(50, 70)):

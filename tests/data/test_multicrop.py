@@ -3,7 +3,7 @@ import pytest
 import torch
 from PIL import Image
 
-from adapt.data.multicrop import MultiCrop
+from adapt.augment.multicrop import MultiCrop
 
 
 @pytest.fixture

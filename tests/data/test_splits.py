@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from adapt.build import build_route, cut_block
+from adapt.recipes.build import build_route, cut_block
 from adapt.config import load_config
 from adapt.data.splits import split_blocks
 from adapt.errors import ConfigError

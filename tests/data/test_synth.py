@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from adapt.data.synth import TRAVERSALS, build_world, montage, render_frame, render_route
+from adapt.world import TRAVERSALS, build_world, montage, render_frame, render_route
 from adapt.errors import ConfigError
 
 FRAMES, SIZE, SEED = 60, (64, 64), 3

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from adapt.build import build_route
+from adapt.recipes.build import build_route
 from adapt.config import load_config
 from adapt.errors import DataError
 from tests.conftest import place_image, write_image

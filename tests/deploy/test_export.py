@@ -11,19 +11,20 @@ import pytest
 import torch
 
 import adapt
-from adapt.build import build_model, build_route, model_spec, select_traversals
+from adapt.recipes.build import build_model, build_route, model_spec, select_traversals
 from adapt.cli import main
 from adapt.config import load_config, to_yaml
-from adapt.deploy import export as export_mod
-from adapt.deploy.export import export_model, load_source
+from adapt.recipes import export as export_mod
+from adapt.recipes.export import export_model
+from adapt.routes.adaptation import export_source as load_source
 from adapt.deploy.runtime import ExportedModel, read_export
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.search import build_index, search
 from adapt.models.portable import save_model
-from adapt.routes.model import off_the_shelf
-from adapt.routes.store import sha1_file
+from adapt.recipes.loading import off_the_shelf
+from adapt.utils.io import sha1_file
 from adapt.utils.extras import MissingExtra
 from adapt.utils.paths import REPO_ROOT, shared_data
 from tests.conftest import write_generic_traversal
@@ -35,7 +36,7 @@ for module in ("openvino", "onnxruntime", "onnx", "onnxscript"):
 # a 2-block ViT-S with a small SALAD head (the Sinkhorn graph is the hardest to convert), at a
 # non-square size with a centre crop, so height/width order and the crop are both exercised
 MODEL = ["model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none", "data.image_size=[48,64]", "data.crop_ratio=0.875",
-         "head.name=salad", "head.clusters=8", "head.cluster_dim=16", "head.token_dim=32", "head.hidden=64"]
+         "head.name=salad", "head.salad.clusters=8", "head.salad.cluster_dim=16", "head.salad.token_dim=32", "head.salad.hidden=64"]
 FORMATS = ("openvino", "onnx")
 KS = (1, 5, 10)
 

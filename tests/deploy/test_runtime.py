@@ -102,6 +102,6 @@ def test_a_missing_package_says_which_extra_installs_it(monkeypatch, module):
 def test_the_runtime_imports_no_torch():
     """A robot runs an export with numpy, PIL and a runtime: importing the runtime (and the
     CLI's export command) must not pull PyTorch in."""
-    code = "import sys, adapt.deploy.runtime, adapt.deploy.cli; print('torch' in sys.modules)"
+    code = "import sys, adapt.deploy.runtime, adapt.cli; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

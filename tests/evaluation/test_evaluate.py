@@ -16,7 +16,7 @@ from tests.conftest import TINY_MODEL, place_image, write_generic_traversal
 
 
 def eval_args(root, tmp_path, *extra):
-    return ["eval", f"data.root={root}", f"out_dir={tmp_path / 'runs'}", f"eval.cache_dir={tmp_path / 'cache'}", *TINY_MODEL, *extra]
+    return ["eval", f"data.root={root}", f"out_dir={tmp_path / 'runs'}", f"cache.descriptors_dir={tmp_path / 'cache'}", *TINY_MODEL, *extra]
 
 
 def test_eval_writes_run_directory(generic_route, tmp_path, capsys):

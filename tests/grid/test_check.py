@@ -4,6 +4,7 @@ data plan and first batches and runs one forward pass, at toy sizes and without 
 from pathlib import Path
 
 import pytest
+import yaml
 
 from adapt.cli import main
 from adapt.training.loop import StageRunner
@@ -11,10 +12,10 @@ from adapt.training.loop import StageRunner
 GRID = str(Path(__file__).resolve().parents[2] / "configs" / "grids" / "gardens_point_day.yaml")
 # toy sizes for everything but what decides feasibility (batch_ret 64, the +-k windows, splits)
 CHEAP = [
-    "model.weights=none", "model.depth=2", "data.image_size=[32,32]", "eval.batch_size=16", "train.precision=fp32",
-    "train.batch_dist=2", "train.clip_len=2", "train.local_crops=2", "train.global_size=32", "train.local_size=16",
-    "train.dino_out_dim=64", "train.dino_hidden=64", "train.dino_bottleneck=32",
-    "head.clusters=8", "head.cluster_dim=8", "head.token_dim=16", "head.hidden=32",
+    "model.weights=none", "model.depth=2", "data.image_size=[32,32]", "eval.batch_size=16", "runtime.precision=fp32",
+    "train.batch_dist=2", "video.clip_len=2", "crops.n_local=2", "crops.global_size=32", "crops.local_size=16",
+    "dino.out_dim=64", "dino.hidden=64", "dino.bottleneck=32",
+    *(f"head.{h}.{k}" for h in ("salad", "crisalad") for k in ("clusters=8", "cluster_dim=8", "token_dim=16", "hidden=32")),
 ]
 
 
@@ -24,7 +25,7 @@ def test_every_gardens_point_day_setting_passes_the_check(gardens_point_root, mo
     real = StageRunner.losses
 
     def counted(self, stage, batch, *args):
-        forwards.append((self.cfg.name, stage.name, len(batch.get("anchor", ())), len(batch.get("teacher", ()))))
+        forwards.append((yaml.safe_load(self.s.config_yaml)["name"], stage.name, len(batch.get("anchor", ())), len(batch.get("teacher", ()))))
         return real(self, stage, batch, *args)
 
     monkeypatch.setattr(StageRunner, "losses", counted)

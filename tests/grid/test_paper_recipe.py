@@ -1,11 +1,12 @@
 """Every Table I / Table II cell runs the paper's recipe, except where its row says otherwise."""
 
+import functools
 from pathlib import Path
 
 import pytest
 
 from adapt.config import load_config
-from adapt.grid import load_grid
+from adapt.recipes.grid import load_grid
 
 GRIDS = Path(__file__).resolve().parents[2] / "configs" / "grids"
 
@@ -18,36 +19,36 @@ PAPER = {
     "data.splits": (0.6, 0.0, 0.4),  # 40 % test held out
     "eval.split": "test",
     "head.name": "salad",
-    "head.clusters": 256,
+    "head.salad.clusters": 256,
     "train.regime": "joint",
-    "train.global_crops": 1,
-    "train.local_crops": 8,
-    "train.global_size": 224,
-    "train.local_size": 112,
-    "train.lr": 5e-4,
-    "train.lr_batch": 16,  # 5e-4 * bs / 256 with one bs for every regime
-    "train.min_lr": 1e-6,
+    "crops.n_global": 1,
+    "crops.n_local": 8,
+    "crops.global_size": 224,
+    "crops.local_size": 112,
+    "optim.lr": 5e-4,
+    "optim.lr_batch": 16,  # 5e-4 * bs / 256 with one bs for every regime
+    "optim.min_lr": 1e-6,
     "train.batch_dist": 16,
     "train.batch_ret": 64,
     "train.epochs": 20,
-    "train.warmup_epochs": 10,
+    "optim.warmup_epochs": 10,
     "train.head_epochs": 20,
     "train.steps_per_epoch": 0,
-    "train.ema_momentum": 0.996,
-    "train.ema_momentum_end": 1.0,
-    "train.weight_decay": 0.04,
-    "train.weight_decay_end": 0.4,
+    "dino.ema_momentum": 0.996,
+    "dino.ema_momentum_end": 1.0,
+    "optim.weight_decay": 0.04,
+    "optim.weight_decay_end": 0.4,
     "train.l_ret": 1.0,
     "train.l_dist": 1.0,
-    "train.infonce_temp": 0.07,
-    "train.pos_window": 3,
-    "train.lowlight_aug": False,
+    "infonce.temp": 0.07,
+    "infonce.pos_window": 3,
+    "lowlight.enabled": False,
     "eval.network": "auto",
 }
 
 DINO = {"model.backbone": "vit_small_patch16_224.dino", "model.weights": "auto"}
 DINOV2 = {"model.backbone": "vit_small_patch14_dinov2.lvd142m", "model.weights": "auto"}
-FROZEN = {"train.regime": "two_stage", "train.pos_window": 1}  # Table II's "1st DoRA, 2nd aggregation" at +-1
+FROZEN = {"train.regime": "two_stage", "infonce.pos_window": 1}  # Table II's "1st DoRA, 2nd aggregation" at +-1
 
 # what each row of the paper says differs from the recipe, and nothing else
 ALLOWED = {
@@ -55,16 +56,16 @@ ALLOWED = {
         "dino_gem": {**DINO, "head.name": "gem", "train.regime": "none"},
         "dinov2_gem": {**DINOV2, "head.name": "gem", "train.regime": "none"},
         "dora_gem": {"head.name": "gem", "train.regime": "none"},
-        "dora_gem_video": {"head.name": "gem", "train.regime": "backbone", "train.pos_window": 1},
-        "dora_salad_frozen": {"train.regime": "head", "train.pos_window": 1},
+        "dora_gem_video": {"head.name": "gem", "train.regime": "backbone", "infonce.pos_window": 1},
+        "dora_salad_frozen": {"train.regime": "head", "infonce.pos_window": 1},
         "dora_salad_joint": {},
     },
     "table2": {
-        "gem": {"head.name": "gem", "train.regime": "backbone", "train.pos_window": 1},
+        "gem": {"head.name": "gem", "train.regime": "backbone", "infonce.pos_window": 1},
         "salad_frozen": FROZEN,
-        "salad_lowlight": {**FROZEN, "train.lowlight_aug": True},
+        "salad_lowlight": {**FROZEN, "lowlight.enabled": True},
         "crisalad_frozen": {**FROZEN, "head.name": "crisalad"},
-        "crisalad_lowlight": {**FROZEN, "head.name": "crisalad", "train.lowlight_aug": True},
+        "crisalad_lowlight": {**FROZEN, "head.name": "crisalad", "lowlight.enabled": True},
         "salad_window3": {"train.regime": "two_stage"},
         "salad_joint": {},
         "salad_joint_320": {"data.image_size": (320, 320)},
@@ -73,8 +74,7 @@ ALLOWED = {
 
 
 def value(cfg, key: str):
-    section, name = key.split(".")
-    return getattr(getattr(cfg, section), name)
+    return functools.reduce(getattr, key.split("."), cfg)
 
 
 @pytest.mark.parametrize("name", ["table1", "table2"])
@@ -101,7 +101,7 @@ def test_every_dataset_and_seed_is_there():
 def test_the_320_row_has_more_patches_than_clusters():
     for name in ("table2", "gardens_point_day"):
         cells = [c for c in load_grid(GRIDS / f"{name}.yaml").cells if "salad_joint_320" in c.id]
-        assert cells and all(c.cfg.data.image_size == (320, 320) and c.cfg.head.clusters == 256 for c in cells)
+        assert cells and all(c.cfg.data.image_size == (320, 320) and c.cfg.head.salad.clusters == 256 for c in cells)
         assert (320 // 16) ** 2 == 400 > 256
         assert all(c.labels["aggregation"] == "SALAD (joint, 320 px)" for c in cells)
 

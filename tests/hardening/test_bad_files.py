@@ -23,7 +23,7 @@ from safetensors.torch import save_file
 from adapt.cli import main
 from adapt.config import load_config, to_yaml
 from adapt.errors import DataError
-from adapt.routes.model import off_the_shelf
+from adapt.recipes.loading import off_the_shelf
 from adapt.training.checkpoint import RESUME_KEYS, save_checkpoint
 from adapt.utils.io import atomic_path
 from tests.conftest import TINY_MODEL, place_image, write_generic_traversal, write_image
@@ -103,7 +103,7 @@ def route(tmp_path) -> Path:
 def eval_args(route, tmp_path, tiny_weights) -> list[str]:
     """Config overrides of a tiny evaluation of ``route``, everything written under tmp_path."""
     return [*tiny_model(tiny_weights), f"data.root={route}", "data.format=generic", "data.database=day", "data.queries=[night]",
-            "eval.split=all", f"eval.cache_dir={tmp_path / 'cache'}", f"out_dir={tmp_path / 'runs'}"]
+            "eval.split=all", f"cache.descriptors_dir={tmp_path / 'cache'}", f"out_dir={tmp_path / 'runs'}"]
 
 
 # ---- data files --------------------------------------------------------------------------
@@ -188,7 +188,7 @@ def test_decompression_bomb_in_training(workers, train_route, tmp_path, capsys, 
     frames = train_route / "day_offset" / "frames"
     for f in frames.iterdir():  # every frame: the first that training reads is a bomb
         f.write_bytes(BOMB)
-    args = [*train_args(train_route, tmp_path / "runs", "run", "train.regime=joint", f"train.num_workers={workers}"), f"model.weights={tiny_weights}"]
+    args = [*train_args(train_route, tmp_path / "runs", "run", "train.regime=joint", f"runtime.num_workers={workers}"), f"model.weights={tiny_weights}"]
     line = fails(capsys, [frames, "MAX_IMAGE_PIXELS"], "train", *args)
     assert "decompression bomb" in line
     assert not (tmp_path / "runs" / "run" / "model.pt").exists()
@@ -210,7 +210,7 @@ def adapted_route(tmp_path: Path, weights: Path) -> Path:
     for i in range(4):
         write_image(src / f"{i:06d}.png", place_image(i))
     assert main(["route", "ingest", str(src), "--route", "r", "--name", "walk", "--root", str(root)]) == 0
-    cfg = load_config(None, [*tiny_model(weights), "eval.cache_dir="])
+    cfg = load_config(None, [*tiny_model(weights), "cache.descriptors_dir="])
     model_dir = root / "r" / "model"
     model_dir.mkdir(parents=True)
     (model_dir / "config.yaml").write_text(to_yaml(cfg))
@@ -345,7 +345,7 @@ def test_torch_enforce_fail_on_a_full_disk_names_the_file(tmp_path, monkeypatch)
 
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EDQUOT])
 def test_disk_full_outside_an_atomic_write(code, tmp_path, capsys, monkeypatch):
-    import adapt.reports.tables as tables
+    import adapt.recipes.reports.tables as tables
 
     def full(runs):
         raise OSError(code, os.strerror(code), str(tmp_path / "frames" / "000001.jpg"))
@@ -361,7 +361,7 @@ def test_atomic_path_translates_enospc(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-READ_ONLY = [("out_dir", "/proc/adapt-runs"), ("eval.cache_dir", "/proc/adapt-cache"), ("out_dir", "FILE/runs"), ("eval.cache_dir", "FILE")]
+READ_ONLY = [("out_dir", "/proc/adapt-runs"), ("cache.descriptors_dir", "/proc/adapt-cache"), ("out_dir", "FILE/runs"), ("cache.descriptors_dir", "FILE")]
 
 
 @pytest.mark.parametrize("key,value", READ_ONLY)
@@ -378,7 +378,7 @@ def test_unwritable_dirs_fail_before_extraction(key, value, route, tmp_path, cap
 def test_read_only_cache_dir(route, tmp_path, capsys, eval_args):
     (tmp_path / "cache").mkdir()
     (tmp_path / "cache").chmod(0o500)
-    fails(capsys, ["eval.cache_dir", tmp_path / "cache"], "eval", *eval_args)
+    fails(capsys, ["cache.descriptors_dir", tmp_path / "cache"], "eval", *eval_args)
 
 
 # ---- report and synth --------------------------------------------------------------------

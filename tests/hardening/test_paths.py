@@ -10,7 +10,7 @@ import pytest
 
 from adapt.cli import main
 from adapt.errors import ConfigError, DataError
-from adapt.grid import load_grid
+from adapt.recipes.grid import load_grid
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name, confined, remove_tree, replace_folder
 from tests.conftest import place_image, write_image

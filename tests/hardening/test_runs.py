@@ -7,14 +7,14 @@ import json
 
 import pytest
 
-import adapt.evaluation.run
+import adapt.recipes.eval
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.errors import DataError
 from adapt.routes.store import RouteStore
-from adapt.runs import SUPERSEDED, prepare_run_dir
+from adapt.recipes.runs import SUPERSEDED, prepare_run_dir
 from adapt.training import loop
-from adapt.training.fit import fit
+from adapt.recipes.fit import fit
 from adapt.utils.lock import LOCK_NAME
 from tests.conftest import TINY_MODEL, place_image, write_image
 from tests.hardening.conftest import tree_of
@@ -27,7 +27,7 @@ def _files(run_dir):
 
 
 def _eval(root, tmp_path, *extra):
-    return ["eval", f"data.root={root}", f"out_dir={tmp_path / 'runs'}", "name=e", "eval.cache_dir=", *TINY_MODEL, *extra]
+    return ["eval", f"data.root={root}", f"out_dir={tmp_path / 'runs'}", "name=e", "cache.descriptors_dir=", *TINY_MODEL, *extra]
 
 
 def test_refused_rerun_changes_nothing_and_the_run_still_resumes(train_route, tmp_path, monkeypatch, capsys):
@@ -47,7 +47,7 @@ def test_refused_rerun_changes_nothing_and_the_run_still_resumes(train_route, tm
     run_dir = tmp_path / "x"
     before = _files(run_dir)
     capsys.readouterr()
-    assert main(["train", *args, "train.lr=0.001"]) == 2
+    assert main(["train", *args, "optim.lr=0.001"]) == 2
     # the random-init banner of model.weights=none comes first; the refusal is one line
     err = [line for line in capsys.readouterr().err.strip().splitlines() if line.startswith("adapt: error")]
     assert len(err) == 1 and "holds a run of another config; resume it with `adapt train --resume" in err[0]
@@ -62,7 +62,7 @@ def test_refused_rerun_changes_nothing_and_the_run_still_resumes(train_route, tm
     assert not {".last.pt.k1ll3d.tmp", "unconfirmed.pt", ".metrics.json.abc123.tmp"} & left
     # --overwrite: the other config's run, its checkpoint too, moves aside and a fresh run starts
     finished = {n: (run_dir / n).read_bytes() for n in ("config.yaml", "metrics.json", "model.pt")}
-    assert main(["train", *args, "train.lr=0.001", "--overwrite"]) == 0
+    assert main(["train", *args, "optim.lr=0.001", "--overwrite"]) == 0
     assert {n: (run_dir / SUPERSEDED / n).read_bytes() for n in finished} == finished
     assert (run_dir / SUPERSEDED / "checkpoints" / "last.pt").is_file()
     assert "lr: 0.001" in (run_dir / "config.yaml").read_text()
@@ -88,7 +88,7 @@ def test_a_new_config_is_refused_without_overwrite_and_moves_the_old_results_asi
     def fails(*a, **k):
         raise DataError("the evaluation failed")
 
-    monkeypatch.setattr(adapt.evaluation.run, "evaluate", fails)
+    monkeypatch.setattr(adapt.recipes.eval, "evaluate", fails)
     assert main([*_eval(generic_route, tmp_path, "head.name=cls"), "--overwrite"]) == 2
     assert "name: cls" in (run_dir / "config.yaml").read_text()
     assert not (run_dir / "metrics.json").exists() and not (run_dir / "per_query.jsonl").exists()

@@ -2,6 +2,7 @@
 the built backbone knows, at build) and a bad one ends in a one-line ConfigError naming the key."""
 
 import dataclasses
+import functools
 import math
 import typing
 from pathlib import Path
@@ -12,9 +13,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from adapt.cli import main
-from adapt.build import MONITOR_HEADS
+from adapt.training.monitor import MONITOR_HEADS
 from adapt.config import Config, default_name, load_config
-from adapt.config_rules import validate
+from adapt.utils.fields import validate
 from adapt.errors import ConfigError
 
 
@@ -70,6 +71,16 @@ def spelled(value) -> str:
     return value if isinstance(value, str) else repr(value)
 
 
+def consistent(key: str, value) -> bool:
+    """Whether ``value`` also passes its section's own cross-field rule (``cross_check``), the
+    section's other fields at their defaults."""
+    section, _, leaf = key.rpartition(".")
+    node = functools.reduce(getattr, section.split("."), Config()) if section else None
+    if not hasattr(node, "cross_check"):
+        return True
+    return dataclasses.replace(node, **{leaf: value}).cross_check() is None
+
+
 def assert_one_line_naming(e: ConfigError, key: str):
     msg = str(e)
     assert "\n" not in msg and key in msg, msg
@@ -91,10 +102,9 @@ def test_invalid_values_are_one_line_config_errors(key, tp, checks, default, dat
 def test_valid_values_load_unchanged(key, tp, checks, default, data):
     # registry names are valid only as one of the registry's names (checked at load)
     drawn = st.lists(st.sampled_from(MONITOR_HEADS), min_size=1, max_size=3).map(tuple) if key in REGISTERED else values(tp)
-    value = data.draw(drawn.filter(lambda v: finite(v) and passes(checks, v)), label=key)
+    value = data.draw(drawn.filter(lambda v: finite(v) and passes(checks, v) and consistent(key, v)), label=key)
     cfg = load_config(None, [f"{key}={spelled(value)}"])
-    section, _, leaf = key.rpartition(".")
-    got = getattr(getattr(cfg, section) if section else cfg, leaf)
+    got = functools.reduce(getattr, key.split("."), cfg)
     # an empty name is the default: the run names itself after its config
     assert got == (default_name(cfg) if (key, value) == ("name", "") else value)
 
@@ -140,32 +150,32 @@ BAD = [
     ("eval.monitor_every=-5", "eval.monitor_every"),
     ("train.batch_dist=0", "train.batch_dist"),
     ("train.batch_ret=0", "train.batch_ret"),
-    ("train.clip_len=0", "train.clip_len"),
-    ("train.clip_stride=0", "train.clip_stride"),
-    ("train.dino_out_dim=-1", "train.dino_out_dim"),
+    ("video.clip_len=0", "video.clip_len"),
+    ("video.clip_stride=0", "video.clip_stride"),
+    ("dino.out_dim=-1", "dino.out_dim"),
     ("train.epochs=100000000000000000000", "train.epochs"),
     ("train.epochs=1e20", "train.epochs"),
     ("train.epochs=-1", "train.epochs"),
-    ("train.lr=0", "train.lr"),
-    ("train.lr=nan", "train.lr"),
-    ("train.lr=inf", "train.lr"),
-    ("train.ema_momentum=1.5", "train.ema_momentum"),
-    ("train.drop_path=1", "train.drop_path"),
-    ("train.global_scale=[0.8,0.4]", "train.global_scale"),
-    ("train.local_scale=[0,0.4]", "train.local_scale[0]"),
-    ("train.global_crops=0", "train.global_crops"),
-    ("train.pos_window=0", "train.pos_window"),
-    ("train.infonce_temp=0", "train.infonce_temp"),
-    ("train.student_temp=-0.1", "train.student_temp"),
+    ("optim.lr=0", "optim.lr"),
+    ("optim.lr=nan", "optim.lr"),
+    ("optim.lr=inf", "optim.lr"),
+    ("dino.ema_momentum=1.5", "dino.ema_momentum"),
+    ("model.drop_path=1", "model.drop_path"),
+    ("crops.global_scale=[0.8,0.4]", "crops.global_scale"),
+    ("crops.local_scale=[0,0.4]", "crops.local_scale[0]"),
+    ("crops.n_global=0", "crops.n_global"),
+    ("infonce.pos_window=0", "infonce.pos_window"),
+    ("infonce.temp=0", "infonce.temp"),
+    ("dino.student_temp=-0.1", "dino.student_temp"),
     ("train.trainable_blocks=-2", "train.trainable_blocks"),
-    ("train.dora_sinkhorn_eps=0", "train.dora_sinkhorn_eps"),
+    ("video.dora_sinkhorn_eps=0", "video.dora_sinkhorn_eps"),
     ("model.depth=1000", "model.depth"),
     ("model.depth=-1", "model.depth"),
-    ("head.clusters=0", "head.clusters"),
-    ("head.dropout=1", "head.dropout"),
-    ("head.dustbin_min_share=1", "head.dustbin_min_share"),
-    ("head.sinkhorn_reg=0", "head.sinkhorn_reg"),
-    ("head.gem_p=0", "head.gem_p"),
+    ("head.salad.clusters=0", "head.salad.clusters"),
+    ("head.salad.dropout=1", "head.salad.dropout"),
+    ("head.salad.dustbin_min_share=1", "head.salad.dustbin_min_share"),
+    ("head.salad.sinkhorn_reg=0", "head.salad.sinkhorn_reg"),
+    ("head.gem.p=0", "head.gem.p"),
     ("pretrain.monitor_heads=[]", "pretrain.monitor_heads"),
     ("pretrain.monitor_size=[0,112]", "pretrain.monitor_size[0]"),
     ("seed=-1", "seed"),
@@ -173,28 +183,29 @@ BAD = [
 ]
 
 # rules that tie fields together: overrides -> key named, and the same values where the rule does not apply
-CROP = ["train.global_crops=1", "train.local_crops=0"]
+CROP = ["crops.n_global=1", "crops.n_local=0"]
 INCONSISTENT = [
-    (["head.name=crisalad", "head.cross_heads=3"], "head.cross_heads", ["head.name=salad", "head.cross_heads=3"]),
+    # a head's section is checked whichever head is chosen, as every field's range is
+    (["head.name=salad", "head.crisalad.cross_heads=3"], "head.crisalad.cross_heads", ["head.crisalad.cross_heads=8"]),
     (
-        ["train.regime=backbone", "train.clip_len=1"],
-        "train.clip_len",
-        ["train.regime=backbone", "train.distill=dora", "train.clip_len=1"],
+        ["train.regime=backbone", "video.clip_len=1"],
+        "video.clip_len",
+        ["train.regime=backbone", "train.distill=dora", "video.clip_len=1"],
     ),
     (
         ["train.regime=joint", "train.distill=dino", *CROP],
-        "train.global_crops",
+        "crops.n_global",
         ["train.regime=head", "train.distill=dino", *CROP],
     ),
     (
-        ["train.regime=backbone", "train.epochs=3", "train.warmup_teacher_temp_epochs=5"],
-        "train.warmup_teacher_temp_epochs",
-        ["train.epochs=3", "train.warmup_teacher_temp_epochs=5"],
+        ["train.regime=backbone", "train.epochs=3", "dino.warmup_teacher_temp_epochs=5"],
+        "dino.warmup_teacher_temp_epochs",
+        ["train.epochs=3", "dino.warmup_teacher_temp_epochs=5"],
     ),
     (
-        ["train.regime=two_stage", "train.head_epochs=2", "train.warmup_teacher_temp_epochs=3"],
+        ["train.regime=two_stage", "train.head_epochs=2", "dino.warmup_teacher_temp_epochs=3"],
         "train.head_epochs",
-        ["train.regime=joint", "train.head_epochs=2", "train.warmup_teacher_temp_epochs=3"],
+        ["train.regime=joint", "train.head_epochs=2", "dino.warmup_teacher_temp_epochs=3"],
     ),
     (
         ["train.regime=joint", "train.epochs=1000000", "train.steps_per_epoch=1000000"],
@@ -231,7 +242,7 @@ def tiny(*overrides):
 
 @pytest.mark.parametrize("size", ["[63,64]", "[64,63]", "[8,8]", "[17,32]"])
 def test_image_size_must_be_whole_patches(size):
-    from adapt.build import build_model
+    from adapt.recipes.build import build_model
 
     with pytest.raises(ConfigError) as e:
         build_model(tiny(f"data.image_size={size}"))
@@ -239,9 +250,9 @@ def test_image_size_must_be_whole_patches(size):
     assert "patch size 16" in str(e.value)
 
 
-@pytest.mark.parametrize("key, size", [("train.global_size", 63), ("train.local_size", 40), ("train.global_size", 8)])
+@pytest.mark.parametrize("key, size", [("crops.global_size", 63), ("crops.local_size", 40), ("crops.global_size", 8)])
 def test_crop_sizes_must_be_whole_patches_when_distilling(key, size):
-    from adapt.build import build_model, build_student
+    from adapt.recipes.build import build_model, build_student
 
     cfg = tiny(f"{key}={size}")
     model, _ = build_model(cfg)
@@ -252,7 +263,7 @@ def test_crop_sizes_must_be_whole_patches_when_distilling(key, size):
 
 
 def test_monitor_size_must_be_whole_patches():
-    from adapt.build import build_backbone, build_monitor
+    from adapt.recipes.build import build_backbone, build_monitor
 
     cfg = tiny("pretrain.monitor_size=[100,112]")
     backbone, _ = build_backbone(cfg.model)

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from adapt.losses import LOSSES, combine_losses, dino_loss, dora_loss, info_nce
+from adapt.losses import combine_losses
 
 
 def test_weighted_sum_and_log():
@@ -19,5 +19,14 @@ def test_names_must_match():
         combine_losses({"ret": torch.tensor(1.0)}, {"ret": 1.0, "dist": 1.0})
 
 
-def test_registry():
-    assert LOSSES == {"infonce": info_nce, "dino": dino_loss, "dora": dora_loss}
+def test_no_terms_is_an_error():
+    with pytest.raises(ValueError, match="at least one term"):
+        combine_losses({}, {})
+
+
+def test_a_zero_weight_keeps_the_term_logged_but_out_of_the_gradient():
+    ret = torch.tensor(2.0, requires_grad=True)
+    dist = torch.tensor(3.0, requires_grad=True)
+    total, logged = combine_losses({"ret": ret, "dist": dist}, {"ret": 0.0, "dist": 1.0})
+    total.backward()
+    assert logged["ret"] == 2.0 and logged["total"] == 3.0 and ret.grad.item() == 0.0 and dist.grad.item() == 1.0

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from adapt.losses import LOSSES, dora_loss, mask_images, sinkhorn_knopp, track_objects
+from adapt.losses import dora_loss, mask_images, sinkhorn_knopp, track_objects
 
 
 def naive_sinkhorn(logits, iters, eps):
@@ -124,7 +124,6 @@ def test_dora_loss_matches_the_per_frame_per_object_loop(g, objects, n_local):
     center = torch.randn(1, k) * 0.1
     got = dora_loss(masked, local, teacher, center, student_temp=0.1, teacher_temp=0.05)
     assert got.item() == pytest.approx(naive_dora(masked, local, teacher, center, objects, 0.1, 0.05), rel=1e-5)
-    assert LOSSES["dora"] is dora_loss
 
 
 def test_dora_loss_without_local_crops_is_the_masked_term():

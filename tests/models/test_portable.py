@@ -3,10 +3,10 @@
 import pytest
 import torch
 
-from adapt.build import build_model, model_spec
+from adapt.recipes.build import build_model, model_spec
 from adapt.config import load_config, to_yaml
 from adapt.errors import DataError
-from adapt.loading import load
+from adapt.recipes.loading import load
 from adapt.models.portable import FORMAT, read_model_file, rebuild, save_model
 from tests.conftest import TINY_MODEL
 
@@ -14,7 +14,7 @@ HEADS = ["gem", "cls", "mean", "salad", "crisalad", "netvlad", "vlad"]
 
 
 def tiny(head: str, *extra: str):
-    cfg = load_config(None, [*TINY_MODEL, f"head.name={head}", "head.clusters=4", "head.netvlad_clusters=4", "head.vlad_clusters=4", *extra])
+    cfg = load_config(None, [*TINY_MODEL, f"head.name={head}", "head.salad.clusters=4", "head.crisalad.clusters=4", "head.netvlad.clusters=4", "head.vlad.clusters=4", *extra])
     torch.manual_seed(0)
     model, source = build_model(cfg)
     if head == "vlad":
@@ -40,7 +40,7 @@ def test_rebuilt_model_gives_the_same_descriptors(tmp_path, capsys, head):
 
 def test_loading_reads_no_backbone_checkpoint(tmp_path, monkeypatch, capsys):
     """The checkpoint the backbone started from is gone and the builder is off limits."""
-    import adapt.build
+    import adapt.recipes.build
 
     ckpt = tmp_path / "start.pth"
     torch.manual_seed(3)
@@ -50,7 +50,7 @@ def test_loading_reads_no_backbone_checkpoint(tmp_path, monkeypatch, capsys):
     save_model(tmp_path / "model.pt", model, model_spec(cfg, source))
     ckpt.unlink()
     capsys.readouterr()
-    monkeypatch.setattr(adapt.build, "build_backbone", lambda *a, **k: pytest.fail("the backbone was built from its config"))
+    monkeypatch.setattr(adapt.recipes.build, "build_backbone", lambda *a, **k: pytest.fail("the backbone was built from its config"))
     loaded = load(tmp_path / "model.pt")
     assert loaded.fingerprint() == model.fingerprint() and loaded.info["spec"]["started_from"] == "start.pth"
     assert capsys.readouterr().err == ""

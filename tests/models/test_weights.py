@@ -8,7 +8,7 @@ import timm
 import torch
 from safetensors.torch import save_file
 
-from adapt.build import build_backbone
+from adapt.recipes.build import build_backbone
 from adapt.config import load_config
 from adapt.errors import ConfigError, DataError
 from adapt.models.aliases import DINO_URL, DINOV2_URL, DORA_URL
@@ -203,10 +203,10 @@ def training_checkpoint(tmp_path, norm_last_layer=False, parametrized=False, arg
 
 
 def dino_head(path, *extra):
-    from adapt.build import build_dino_head
+    from adapt.recipes.build import build_dino_head
 
     cfg = load_config(None, [*TINY, f"model.weights={path}", *extra])
-    return build_dino_head(cfg.train, cfg.model, 384)
+    return build_dino_head(cfg.dino, cfg.model, 384)
 
 
 @pytest.mark.parametrize("parametrized", [False, True])
@@ -226,7 +226,7 @@ def test_norm_last_layer_auto_follows_args_then_magnitudes(tmp_path):
     g = "last_layer.parametrizations.weight.original0"
     path, _, _ = training_checkpoint(tmp_path, norm_last_layer=True)
     assert not dict(dino_head(path).named_parameters())[g].requires_grad
-    assert dict(dino_head(path, "train.norm_last_layer=false").named_parameters())[g].requires_grad
+    assert dict(dino_head(path, "dino.norm_last_layer=false").named_parameters())[g].requires_grad
     # no args: magnitudes that left 1 were trained, so the last layer was not normalised
     path, _, _ = training_checkpoint(tmp_path, args=False)
     assert dict(dino_head(path).named_parameters())[g].requires_grad
@@ -234,18 +234,18 @@ def test_norm_last_layer_auto_follows_args_then_magnitudes(tmp_path):
     torch.save(tiny_vit().state_dict(), tmp_path / "release.pth")
     fresh = dino_head(tmp_path / "release.pth")
     assert fresh.out_dim == 65536 and not dict(fresh.named_parameters())[g].requires_grad
-    with pytest.raises(ConfigError, match=r"train.dino_head=checkpoint: model.weights=.*release.pth holds no DINO head"):
-        dino_head(tmp_path / "release.pth", "train.dino_head=checkpoint")
-    with pytest.raises(ConfigError, match="train.norm_last_layer: expected one of auto | True | False, got 1"):
-        load_config(None, ["train.norm_last_layer=1"])
+    with pytest.raises(ConfigError, match=r"dino.head_init=checkpoint: model.weights=.*release.pth holds no DINO head"):
+        dino_head(tmp_path / "release.pth", "dino.head_init=checkpoint")
+    with pytest.raises(ConfigError, match="dino.norm_last_layer: expected one of auto | True | False, got 1"):
+        load_config(None, ["dino.norm_last_layer=1"])
 
 
 def test_dino_head_widths_follow_the_checkpoint_unless_set(tmp_path):
     path, _, _ = training_checkpoint(tmp_path)
-    assert dino_head(path, f"train.dino_out_dim={OUT}", f"train.dino_bottleneck={BOTTLENECK}").out_dim == OUT
-    with pytest.raises(ConfigError, match=rf"train.dino_out_dim=4096, but the DINO head in .*checkpoint.pth has out_dim {OUT} \(out_dim {OUT}, hidden {HIDDEN}, bottleneck {BOTTLENECK}\)"):
-        dino_head(path, "train.dino_out_dim=4096")
-    fresh = dino_head(path, "train.dino_out_dim=64", "train.dino_hidden=16", "train.dino_bottleneck=4", "train.dino_head=fresh")
+    assert dino_head(path, f"dino.out_dim={OUT}", f"dino.bottleneck={BOTTLENECK}").out_dim == OUT
+    with pytest.raises(ConfigError, match=rf"dino.out_dim=4096, but the DINO head in .*checkpoint.pth has out_dim {OUT} \(out_dim {OUT}, hidden {HIDDEN}, bottleneck {BOTTLENECK}\)"):
+        dino_head(path, "dino.out_dim=4096")
+    fresh = dino_head(path, "dino.out_dim=64", "dino.hidden=16", "dino.bottleneck=4", "dino.head_init=fresh")
     assert fresh.out_dim == 64 and torch.equal(fresh.last_layer.parametrizations.weight.original0.detach(), torch.ones(64, 1))
 
 

@@ -7,8 +7,8 @@ import pytest
 import yaml
 
 from adapt.errors import ConfigError
-from adapt.grid import load_grid
-from adapt.reports.paper_tables import write_reports
+from adapt.recipes.grid import load_grid
+from adapt.recipes.reports.paper_tables import write_reports
 
 COMMAND = "adapt grid t.yaml"
 QUERIES = list(range(10, 18))

@@ -7,9 +7,9 @@ import pytest
 import yaml
 
 from adapt.errors import DataError
-from adapt.grid import load_grid
-from adapt.reports.paper_tables import collect_results, write_reports
-from adapt.reports.plots import plot_loss_curve, read_train_log
+from adapt.recipes.grid import load_grid
+from adapt.recipes.reports.paper_tables import collect_results, write_reports
+from adapt.recipes.reports.plots import plot_loss_curve, read_train_log
 
 COMMAND = "adapt grid configs/grids/t.yaml"
 
@@ -162,7 +162,7 @@ def test_results_csv_shows_the_evaluated_network_and_step_counts(grid, tmp_path)
 
 
 def _salad_grid(tmp_path, clusters: int, extra=()):
-    (tmp_path / "base.yaml").write_text(f"model:\n  backbone: vit_small_patch16_224\nhead:\n  clusters: {clusters}\n")
+    (tmp_path / "base.yaml").write_text(f"model:\n  backbone: vit_small_patch16_224\nhead:\n  salad:\n    clusters: {clusters}\n")
     spec = {
         "base": "base.yaml", "out_dir": str(tmp_path / "runs"), "report_dir": str(tmp_path / "reports"),
         "axes": {
@@ -188,14 +188,14 @@ def test_caption_names_salad_cells_with_fewer_patches_than_clusters(tmp_path):
     # 224 px /16: n = 196 < m = 256 for the SALAD row; at 320 px n = 400 >= m
     write_reports(_salad_grid(tmp_path, 256), COMMAND)
     note = _note(tmp_path)
-    assert "(224x224 px with /16 patches: n = 196 < m = 256 clusters, dustbin head.dustbin_when_few_patches=floor" in note
+    assert "(224x224 px with /16 patches: n = 196 < m = 256 clusters, dustbin head.salad.few_patches=floor" in note
     assert "in: SALAD." in note  # the dataset does not single the cells out, so it is not named
     assert f"% {note}" in (tmp_path / "reports" / "t.tex").read_text()
     # --set applies to the 320 px row too: now both SALAD rows fall short
     write_reports(_salad_grid(tmp_path, 256, ["data.image_size=[224,224]"]), COMMAND)
     assert "in: SALAD, SALAD 320." in _note(tmp_path)
-    write_reports(_salad_grid(tmp_path, 256, ["head.dustbin_when_few_patches=proportional"]), COMMAND)
-    assert "dustbin head.dustbin_when_few_patches=proportional (a 36% share of the mass)" in _note(tmp_path)
+    write_reports(_salad_grid(tmp_path, 256, ["head.salad.few_patches=proportional"]), COMMAND)
+    assert "dustbin head.salad.few_patches=proportional (a 36% share of the mass)" in _note(tmp_path)
 
 
 def test_no_caption_line_when_every_salad_cell_has_enough_patches(tmp_path):

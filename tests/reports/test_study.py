@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import yaml
 
-from adapt.grid import load_grid
-from adapt.reports.study import measure, monitor_curves, overall, verdict
-from adapt.reports.study_report import write_study_report
+from adapt.recipes.grid import load_grid
+from adapt.recipes.reports.study import measure, monitor_curves, overall, verdict
+from adapt.recipes.reports.study_report import write_study_report
 
 QUERIES = list(range(12))
 # queries right at rank 1, per setting and seed: ids below the number

@@ -8,7 +8,7 @@ import json
 import pandas as pd
 
 from adapt.cli import main
-from adapt.reports.tables import recall_rows, recall_title
+from adapt.recipes.reports.tables import recall_rows, recall_title
 
 
 def _run(root, name: str, regime: str, split: str = "test"):

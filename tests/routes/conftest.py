@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from adapt.data.synth import render_route
+from adapt.world import render_route
 from tests.training.conftest import TINY_TRAIN
 
 FRAMES = 40
@@ -22,7 +22,7 @@ T0 = 1_700_000_000.0  # a Unix time, as a robot's clock would give
 LAT0, LON0 = 48.137, 11.575
 
 # TINY_TRAIN minus the positive window, which the route derives from the frame rate
-TINY_ROUTE = [o for o in TINY_TRAIN if not o.startswith("train.pos_window")]
+TINY_ROUTE = [o for o in TINY_TRAIN if not o.startswith("infonce.pos_window")]
 
 
 def frames_of(folder: Path) -> list[np.ndarray]:

@@ -20,7 +20,7 @@ def store(tmp_path, recordings) -> RouteStore:
 
 def test_route_defaults(store):
     cfg, info = route_config(store, None, [])
-    assert (cfg.train.regime, cfg.head.name, cfg.train.pos_window, cfg.data.window) == ("joint", "salad", 2, 2)
+    assert (cfg.train.regime, cfg.head.name, cfg.infonce.pos_window, cfg.data.window) == ("joint", "salad", 2, 2)
     assert cfg.train.traversals == ("drive_ros2", "drive_ros1") and cfg.data.database == "drive_ros2"
     assert cfg.data.queries == ("drive_ros1",) and cfg.data.format == "route" and cfg.name == info["key"]
     assert route_config(store, None, [])[1]["key"] == info["key"]  # same route, same config: same run
@@ -29,11 +29,11 @@ def test_route_defaults(store):
 
 def test_user_settings_win(store, tmp_path):
     base = tmp_path / "base.yaml"
-    base.write_text("train:\n  pos_window: 5\n")
+    base.write_text("infonce:\n  pos_window: 5\n")
     cfg_file = tmp_path / "mine.yaml"
     cfg_file.write_text("_base_: base.yaml\nhead:\n  name: gem\n")
     cfg, _ = route_config(store, str(cfg_file), ["train.regime=head"])
-    assert (cfg.train.pos_window, cfg.head.name, cfg.train.regime) == (5, "gem", "head")
+    assert (cfg.infonce.pos_window, cfg.head.name, cfg.train.regime) == (5, "gem", "head")
     assert cfg.data.window == 2  # the frame-rate window still sets what the user left alone
     with pytest.raises(ConfigError, match="train.traversals: set by `adapt route adapt`"):
         route_config(store, None, ["train.traversals=[drive_ros1]"])
@@ -48,7 +48,7 @@ def test_clockless_route_keeps_the_configured_window(tmp_path):
     ingest(s, [folder])
     assert s.meta("frames")["clock"] == "frame index" and s.meta("frames")["frame_rate_hz"] is None
     cfg, info = route_config(s, None, [])
-    assert cfg.train.pos_window == 3 and cfg.data.database == "frames.even" and "self-check" in info["evaluation"]
+    assert cfg.infonce.pos_window == 3 and cfg.data.database == "frames.even" and "self-check" in info["evaluation"]
     with pytest.raises(DataError, match="no route 'other'"):
         route_config(RouteStore(tmp_path / "routes", "other"), None, [])
 
@@ -70,10 +70,10 @@ def _short_route(tmp_path, frames: int = 20) -> RouteStore:
 
 
 def test_a_short_route_fits_its_batches_with_a_notice(tmp_path, capsys):
-    from adapt.build import build_plan_maker
+    from adapt.recipes.build import build_plan_maker
     from adapt.training.distributed import World
-    from adapt.training.data import TrainFrames
-    from adapt.training.fit import train_traversals
+    from adapt.training.plan import TrainFrames
+    from adapt.recipes.build import train_traversals
 
     store = _short_route(tmp_path)
     cfg, _ = route_config(store, None, ["train.steps_per_epoch=1"])
@@ -92,6 +92,6 @@ def test_a_short_route_fits_its_batches_with_a_notice(tmp_path, capsys):
 
 
 def build_route_of(cfg):
-    from adapt.build import build_route
+    from adapt.recipes.build import build_route
 
     return build_route(cfg.data)

@@ -18,7 +18,7 @@ import torch
 from PIL import Image
 
 import adapt
-from adapt.build import build_model, model_spec
+from adapt.recipes.build import build_model, model_spec
 from adapt.config import load_config, to_yaml
 from adapt.errors import BadImageError, ConfigError, DataError
 from adapt.models.portable import save_model
@@ -44,7 +44,7 @@ def make_route(tmp_path: Path, legacy: bool = False) -> tuple[RouteStore, Path]:
     ckpt = tmp_path / "backbone.pth"
     torch.manual_seed(4)
     torch.save(build_model(load_config(None, TINY_MODEL))[0].backbone.vit.state_dict(), ckpt)
-    cfg = load_config(None, [*TINY_MODEL, f"model.weights={ckpt}", "head.name=gem", "eval.device=cpu"])
+    cfg = load_config(None, [*TINY_MODEL, f"model.weights={ckpt}", "head.name=gem", "runtime.device=cpu"])
     model, source = build_model(cfg)
     store.model_dir.mkdir(parents=True)
     if legacy:

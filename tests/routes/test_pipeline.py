@@ -12,12 +12,13 @@ import yaml
 from adapt.cli import main
 from adapt.errors import ConfigError, DataError
 from adapt.routes.adaptation import adapt_route
-from adapt.routes.evaluate import evaluate_route
+from adapt.routes.compare import evaluate_route
 from adapt.routes.ingest import ingest
 from adapt.routes.localize import localize
 from adapt.routes.mapping import build_map
 from adapt.routes.sampling import Sampling
-from adapt.routes.store import RouteStore, sha1_file
+from adapt.routes.store import RouteStore
+from adapt.utils.io import sha1_file
 from tests.routes.conftest import FRAMES, TINY_ROUTE
 
 pytestmark = pytest.mark.slow
@@ -37,7 +38,7 @@ def test_adapt_saves_model_config_and_route_record(route):
     assert info["checkpoint_sha1"] == sha1_file(route.model_dir / "model.pt")
     cfg = yaml.safe_load((route.model_dir / "config.yaml").read_text())
     # 2 Hz recordings: frames within ~1 s are +-2 frames
-    assert cfg["train"]["regime"] == "joint" and cfg["head"]["name"] == "salad" and cfg["train"]["pos_window"] == 2
+    assert cfg["train"]["regime"] == "joint" and cfg["head"]["name"] == "salad" and cfg["infonce"]["pos_window"] == 2
     assert cfg["data"]["format"] == "route" and cfg["data"]["database"] == "drive"
     metrics = json.loads((route.model_dir / "metrics.json").read_text())["queries"]
     assert set(metrics) == {"drive_ros2", "drive_ros1"} and all(m["queries"] > 0 for m in metrics.values())
@@ -103,7 +104,7 @@ def test_map_of_another_checkpoint_is_refused(route, capsys):
 def test_single_traversal_route_self_check(recordings, tmp_path):
     store = RouteStore(tmp_path, "solo")
     ingest(store, [recordings["mcap"]])
-    adapt_route(store, None, [*TINY_ROUTE, "train.epochs=1", "train.warmup_epochs=0"])
+    adapt_route(store, None, [*TINY_ROUTE, "train.epochs=1", "optim.warmup_epochs=0"])
     info = json.loads((store.model_dir / "route.json").read_text())
     assert info["evaluation"].startswith("self-check: odd vs even frames")
     metrics = json.loads((store.model_dir / "metrics.json").read_text())

@@ -8,7 +8,7 @@ import pytest
 from adapt.data.traversal import Traversal
 from adapt.errors import ConfigError
 from adapt.training.batches import StepBatches
-from adapt.training.data import PlanMaker, TrainFrames
+from adapt.training.plan import PlanMaker, TrainFrames
 
 
 def traversal(name, ids, positions=None):
@@ -48,6 +48,6 @@ def test_no_positions_no_position_keys():
 
 def test_a_traversal_too_short_for_a_batch_is_a_config_error():
     data = TrainFrames([traversal("day", range(120)), traversal("night", range(40))])
-    with pytest.raises(ConfigError, match="train.batch_ret/train.pos_window: traversal 'night' is too short for a batch of 64"):
+    with pytest.raises(ConfigError, match="train.batch_ret/infonce.pos_window: traversal 'night' is too short for a batch of 64"):
         planner(data, batch_ret=64, pos_window=3)
     assert planner(TrainFrames([traversal("day", range(120))]), batch_ret=64, pos_window=3).steps(True, False) == 2

@@ -1,5 +1,6 @@
 """Every regime through the one loop, exact resume after SIGKILL, the feature cache, NaN stops."""
 
+import hashlib
 import json
 import math
 import os
@@ -11,19 +12,49 @@ import time
 import pytest
 import torch
 
-from adapt.build import build_model
+from adapt.recipes.build import build_model
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.errors import ConfigError
 from adapt.models.portable import read_model_file
 from adapt.training import loop
-from adapt.training.fit import fit
+from adapt.recipes.fit import fit
 from adapt.utils.paths import REPO_ROOT
 from tests.training.conftest import train_args
 
 
 def weights(run_dir):
     return read_model_file(run_dir / "model.pt")[1]
+
+
+def digest(state: dict) -> str:
+    """The bytes of every tensor of a state dict, in name order (16 hex of their sha1)."""
+    h = hashlib.sha1()
+    for name in sorted(state):
+        h.update(name.encode())
+        h.update(state[name].detach().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+# The final weights of each regime's tiny run below, as the code gave them before the
+# refactor into config sections and layers (issue 15), which must not change results. fp32
+# on one thread: the sums inside a CPU kernel split over threads differently, so another
+# thread count (or another CPU's kernels) changes the last bits, and training amplifies them.
+GOLDEN = {
+    "joint": "9323e0e352588327",
+    "two_stage": "d1b92aa670f94c60",
+    "backbone": "d2b0105e9ff7adfb",
+    "head": "c704abc451d0049a",
+    "none": "22eab8994a801628",
+}
+
+
+@pytest.fixture
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 def assert_same_weights(a, b, atol=1e-5):
@@ -36,10 +67,10 @@ def assert_same_weights(a, b, atol=1e-5):
     ("joint", "salad", []),
     ("two_stage", "crisalad", ["train.head_epochs=2", "train.distill=dino"]),
     ("backbone", "gem", []),
-    ("head", "netvlad", ["head.netvlad_clusters=4"]),
-    ("none", "vlad", ["head.vlad_clusters=4"]),
+    ("head", "netvlad", ["head.netvlad.clusters=4"]),
+    ("none", "vlad", ["head.vlad.clusters=4"]),
 ])
-def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, extra, capsys):
+def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, extra, capsys, one_thread):
     args = train_args(train_route, tmp_path, regime, f"train.regime={regime}", f"head.name={head}", *extra)
     run_dir = fit(load_config(None, args))
     err = capsys.readouterr().out.splitlines()
@@ -51,6 +82,7 @@ def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, 
         steps = {"two_stage": 12}.get(regime, 6)
         assert f" {steps} steps in " in summary[0] and "; final loss " in summary[0]
         assert ("loss_ret" in summary[0]) == (regime in ("joint", "head", "two_stage"))
+    assert digest(weights(run_dir)) == GOLDEN[regime], "the same config trained to other weights than before"
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["regime"] == regime and set(metrics["queries"]) == {"day_offset", "night"}
     assert all(0 <= q["R@1"] <= q["R@10"] <= 1 for q in metrics["queries"].values())
@@ -65,8 +97,9 @@ def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, 
     rows = [json.loads(r) for r in (run_dir / "train_log.jsonl").read_text().splitlines()]
     stages = {"joint": 1, "two_stage": 2, "backbone": 1, "head": 1}[regime]
     assert len(rows) == stages * 2 * 3 and rows[-1]["global_step"] == len(rows)
-    keys = set(rows[0])
-    assert ("loss_ret" in keys) == (regime in ("joint", "head")) or regime == "two_stage"
+    # each row logs the terms of its own stage: two_stage's backbone rows have no InfoNCE term
+    assert {r["stage"] for r in rows} == {"joint": {"joint"}, "two_stage": {"backbone", "head"}, "backbone": {"backbone"}, "head": {"head"}}[regime]
+    assert all(("loss_ret" in r) == (r["stage"] in ("joint", "head")) and ("loss_dist" in r) == (r["stage"] in ("joint", "backbone")) for r in rows)
     assert all(torch.isfinite(torch.tensor(r["loss"])) for r in rows)
     # one scaling rule for every regime: the warm-up ends at lr * lr_batch / 256 (5e-4 * 16 / 256)
     assert max(r["lr"] for r in rows) == pytest.approx(5e-4 * 16 / 256)
@@ -91,7 +124,8 @@ def test_joint_moves_backbone_and_head(train_route, tmp_path):
     a, b = weights(base), weights(joint)
     assert not torch.allclose(a["backbone.vit.blocks.0.attn.qkv.weight"], b["backbone.vit.blocks.0.attn.qkv.weight"])
     assert not torch.allclose(a["head.score.0.weight"], b["head.score.0.weight"])
-    torch.testing.assert_close(a["backbone.vit.patch_embed.proj.weight"].shape, b["backbone.vit.patch_embed.proj.weight"].shape)
+    # the whole backbone trains (train.trainable_blocks=-1), its patch embedding too
+    assert not torch.allclose(a["backbone.vit.patch_embed.proj.weight"], b["backbone.vit.patch_embed.proj.weight"])
 
 
 def test_trainable_blocks_freeze_the_rest(train_route, tmp_path):
@@ -104,10 +138,10 @@ def test_trainable_blocks_freeze_the_rest(train_route, tmp_path):
 
 
 def test_feature_cache_matches_uncached_training(train_route, tmp_path):
-    common = ["train.regime=head", "head.name=salad", "head.dropout=0.0"]
-    cached = fit(load_config(None, train_args(train_route, tmp_path, "cached", *common, "train.feature_cache=memory")))
-    disk = fit(load_config(None, train_args(train_route, tmp_path, "disk", *common, "train.feature_cache=disk", f"train.feature_cache_dir={tmp_path / 'fc'}")))
-    plain = fit(load_config(None, train_args(train_route, tmp_path, "plain", *common, "train.feature_cache=none")))
+    common = ["train.regime=head", "head.name=salad", "head.salad.dropout=0.0"]
+    cached = fit(load_config(None, train_args(train_route, tmp_path, "cached", *common, "cache.features=memory")))
+    disk = fit(load_config(None, train_args(train_route, tmp_path, "disk", *common, "cache.features=disk", f"cache.features_dir={tmp_path / 'fc'}")))
+    plain = fit(load_config(None, train_args(train_route, tmp_path, "plain", *common, "cache.features=none")))
     assert list((tmp_path / "fc").glob("*.f16"))
     # tokens are stored in fp16: the heads agree to fp16 precision, not bit for bit
     assert_same_weights(weights(cached), weights(plain), atol=2e-3)

@@ -2,22 +2,22 @@
 
 import torch
 
-from adapt.build import build_backbone, build_dino_head
+from adapt.recipes.build import build_backbone, build_dino_head
 from adapt.config import load_config
 from adapt.models.heads.pooling import GeMHead
-from adapt.training.model import Student, Teacher
+from adapt.training.student import Student, Teacher
 
 
 def student_and_teacher(*extra):
-    cfg = load_config(None, ["model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none", "train.dino_out_dim=16", "train.dino_hidden=32", "train.dino_bottleneck=8", *extra])
-    backbone, _ = build_backbone(cfg.model, cfg.train.drop_path)
-    student = Student(backbone, GeMHead(backbone.embed_dim), build_dino_head(cfg.train, cfg.model, backbone.embed_dim))
+    cfg = load_config(None, ["model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none", "dino.out_dim=16", "dino.hidden=32", "dino.bottleneck=8", *extra])
+    backbone, _ = build_backbone(cfg.model, cfg.model.drop_path)
+    student = Student(backbone, GeMHead(backbone.embed_dim), build_dino_head(cfg.dino, cfg.model, backbone.embed_dim))
     return student, Teacher(student)
 
 
 def test_teacher_is_deterministic_while_the_student_drops_paths():
     torch.manual_seed(0)
-    student, teacher = student_and_teacher("train.drop_path=0.5")
+    student, teacher = student_and_teacher("model.drop_path=0.5")
     assert any(type(m).__name__ == "DropPath" for m in student.backbone.modules())
     crops = [torch.randn(4, 3, 32, 32)]
     student.train()
@@ -33,5 +33,5 @@ def test_teacher_is_deterministic_while_the_student_drops_paths():
 
 
 def test_no_drop_path_at_zero():
-    student, _ = student_and_teacher("train.drop_path=0.0")
+    student, _ = student_and_teacher("model.drop_path=0.0")
     assert not any(type(m).__name__ == "DropPath" for m in student.backbone.modules())

@@ -1,16 +1,16 @@
 """What an epoch is: one pass of the distillation pool whenever distillation runs, else one
 pass of the retrieval pairs; the retrieval branch cycles alongside a distillation epoch."""
 
-from adapt import build
+from adapt.recipes import build
 from adapt.config import load_config
 from adapt.data.formats import FORMATS
-from adapt.training.data import TrainFrames
+from adapt.training.plan import TrainFrames
 from adapt.training.distributed import World
-from adapt.training.fit import train_traversals
+from adapt.recipes.build import train_traversals
 
 
 def planner(route_root, *extra):
-    cfg = load_config(None, [f"data.root={route_root}", "train.batch_ret=4", "train.batch_dist=2", "train.pos_window=1",
+    cfg = load_config(None, [f"data.root={route_root}", "train.batch_ret=4", "train.batch_dist=2", "infonce.pos_window=1",
                              "train.distill=dino", *extra])
     route = FORMATS["generic"](route_root, match="index", window=1, radius_m=1.0)
     return build.build_plan_maker(cfg, TrainFrames(train_traversals(route, cfg)), World())

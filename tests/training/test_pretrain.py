@@ -11,9 +11,9 @@ from safetensors.torch import load_file
 
 from adapt.cli import main
 from adapt.config import load_config
-from adapt.data.synth import render_route
+from adapt.world import render_route
 from adapt.training import loop
-from adapt.training.pretrain import _ranges, check_pretrain, describe_corpus, pretrain
+from adapt.recipes.pretrain import _ranges, check_pretrain, describe_corpus, pretrain
 from adapt.utils.paths import REPO_ROOT
 from tests.training.conftest import TINY_TRAIN
 
@@ -148,8 +148,8 @@ def test_shipped_config_pretrains_vits16_from_random_init_and_names_the_backbone
     cfg = load_config(REPO_ROOT / "configs" / "pretrain" / "generic.yaml")
     check_pretrain(cfg)
     assert (cfg.model.backbone, cfg.model.weights, cfg.model.depth) == ("vit_small_patch16_224", "none", 0)
-    assert cfg.data.splits == (1.0, 0.0, 0.0) and cfg.train.dino_out_dim == 4096 and cfg.train.dino_head == "fresh"
-    assert (cfg.train.global_size, cfg.train.local_size, cfg.train.precision) == (112, 48, "bf16")
+    assert cfg.data.splits == (1.0, 0.0, 0.0) and cfg.dino.out_dim == 4096 and cfg.dino.head_init == "fresh"
+    assert (cfg.crops.global_size, cfg.crops.local_size, cfg.runtime.precision) == (112, 48, "bf16")
     # the monitor counts a retrieval correct as the demo's tables do, not within the generic 25 m
     synth = load_config(REPO_ROOT / "configs" / "datasets" / "synth.yaml").data
     assert (cfg.data.match, cfg.data.radius_m, cfg.data.window) == (synth.match, synth.radius_m, synth.window)

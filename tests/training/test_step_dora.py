@@ -9,7 +9,7 @@ from adapt.losses import track_objects
 from adapt.models.backbone import ViTBackbone
 from adapt.models.dino_head import DINOHead
 from adapt.models.heads.pooling import GeMHead
-from adapt.training.model import Student, Teacher
+from adapt.training.student import Student, Teacher
 from adapt.training.step import LossParams, distill_loss
 
 

@@ -25,7 +25,7 @@ OPTIONAL = sorted({m for modules in EXTRAS.values() for m in modules})
 # the modules that import an extra at their top: each is imported only by a command that has
 # called require first (the subprocess test below keeps this list exact)
 EXTRA_BOUND = {
-    "adapt.visualization.rerun_views", "adapt.visualization.record", "adapt.routes.recording",
+    "adapt.visualization.rerun_views", "adapt.recipes.inspect.record", "adapt.routes.recording",
     "adapt.routes.sources.video", "adapt.routes.sources.mcap", "adapt.routes.sources.rosbag1",
 }
 

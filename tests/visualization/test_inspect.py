@@ -22,7 +22,7 @@ from rerun.components import Colormap
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.models.backbone import ViTBackbone
-from adapt.training.fit import fit
+from adapt.recipes.fit import fit
 from adapt.utils.paths import REPO_ROOT
 from adapt.visualization import rerun_views as views
 from adapt.visualization.attention import cls_attention
@@ -160,7 +160,7 @@ def test_photos_keep_their_aspect_and_maps_their_colour_range(runs, tmp_path):
     assert column(chunks, "/query/image/assignment", "Transform3D:translation")[0] == [[0.0, 4.0, 0.0]]
     # annotation context: cluster ids -> labels and colours, and a legend of swatches
     context = column(chunks, "/", "AnnotationContext:context")[0][0]
-    clusters = load_config(runs["salad"] / "config.yaml").head.clusters
+    clusters = load_config(runs["salad"] / "config.yaml").head.salad.clusters
     assert [c["class_id"] for c in context] == list(range(clusters))
     assert [c["class_description"]["info"]["label"] for c in context][:2] == ["cluster 0", "cluster 1"]
     r, g, b = views.cluster_colour(1)

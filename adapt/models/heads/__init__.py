@@ -3,21 +3,17 @@
 Every head takes ``(patches, cls, grid)`` with ``patches`` (B, N, C), ``cls`` (B, C) and
 ``grid`` the (h, w) patch grid (N = h * w), and returns (B, D) unit vectors; ``out_dim()``
 gives D, and ``trainable`` says whether the head has parameters an optimiser should see.
-``adapt.build.build_head`` maps the config to them.
+Each head is one file here that registers itself (``registry.register``) with the dataclass
+of its settings; every module of this folder is imported below, so adding a head is adding
+its file. May import ``adapt.models`` siblings, ``adapt.utils`` and ``adapt.errors`` only.
 """
 
-from adapt.models.heads.crisalad import CriSALAD
-from adapt.models.heads.netvlad import NetVLAD
-from adapt.models.heads.pooling import CLSHead, GeMHead, MeanHead
-from adapt.models.heads.salad import SALAD
-from adapt.models.heads.vlad import VLAD
+import importlib
+import pkgutil
 
-HEADS = {
-    "cls": CLSHead,
-    "mean": MeanHead,
-    "gem": GeMHead,
-    "salad": SALAD,
-    "crisalad": CriSALAD,
-    "netvlad": NetVLAD,
-    "vlad": VLAD,
-}
+from adapt.models.heads.registry import HEAD_ARGS, HEADS, NoArgs, register
+
+for _module in pkgutil.iter_modules(__path__):
+    importlib.import_module(f"{__name__}.{_module.name}")
+
+__all__ = ["HEADS", "HEAD_ARGS", "NoArgs", "register"]

@@ -3,13 +3,32 @@ of CricaVPR's cross-image encoder."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from adapt.models.heads.salad import SALAD
+from adapt.models.heads.registry import register
+from adapt.models.heads.salad import SALAD, SALADArgs
+from adapt.utils.fields import at_least, rule
 
 
+@dataclass(frozen=True)
+class CriSALADArgs(SALADArgs):
+    # cross-image transformer encoder layers (CricaVPR uses 2)
+    cross_layers: int = rule(2, at_least(1))
+    # attention heads of those layers; must divide cluster_dim
+    cross_heads: int = rule(4, at_least(1))
+
+    def cross_check(self) -> str | None:
+        """The rule that ties two fields together (``adapt.utils.fields.validate`` asks)."""
+        if self.cluster_dim % self.cross_heads:
+            return f"cross_heads={self.cross_heads}: must divide cluster_dim ({self.cluster_dim})"
+        return None
+
+
+@register("crisalad", CriSALADArgs)
 class CriSALAD(SALAD):
     """SALAD plus a small transformer encoder over the images of a batch.
 

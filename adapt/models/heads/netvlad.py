@@ -2,13 +2,28 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from adapt.models.heads.registry import register
 from adapt.models.heads.vlad import kmeans, vlad_aggregate
+from adapt.utils.fields import at_least, positive, rule
 
 
+@dataclass(frozen=True)
+class NetVLADArgs:
+    # clusters K; the descriptor size is K * backbone width
+    clusters: int = rule(64, at_least(1))
+    # assignment sharpness alpha of the k-means initialisation (large = near-hard)
+    alpha: float = rule(100.0, positive())
+    # L2-normalise each patch feature before assignment and residuals, as AnyLoc does
+    normalize_input: bool = True
+
+
+@register("netvlad", NetVLADArgs)
 class NetVLAD(nn.Module):
     """Soft assignment ``softmax_k(w_k . x + b_k)`` (a 1x1 convolution, here a per-patch
     linear layer), residuals to trainable centroids, intra-normalisation, L2.

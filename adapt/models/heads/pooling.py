@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from adapt.models.heads.registry import register
+from adapt.utils.fields import positive, rule
 
+
+@register("cls")
 class CLSHead(nn.Module):
     """The backbone's CLS token as the descriptor."""
 
@@ -23,6 +29,7 @@ class CLSHead(nn.Module):
         return F.normalize(cls.float(), dim=-1)
 
 
+@register("mean")
 class MeanHead(CLSHead):
     """Average of the patch tokens."""
 
@@ -30,6 +37,15 @@ class MeanHead(CLSHead):
         return F.normalize(patches.float().mean(dim=1), dim=-1)
 
 
+@dataclass(frozen=True)
+class GeMArgs:
+    # initial GeM exponent
+    p: float = rule(3.0, positive())
+    # whether the exponent is a trainable parameter
+    learn_p: bool = True
+
+
+@register("gem", GeMArgs)
 class GeMHead(nn.Module):
     """Generalised mean pooling (Radenovic et al.) of the patch tokens.
 

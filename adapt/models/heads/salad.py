@@ -3,6 +3,9 @@ assignment is an optimal-transport plan with a dustbin, solved by a few Sinkhorn
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
 import math
 
 import torch
@@ -10,7 +13,38 @@ import torch.nn.functional as F
 from torch import nn
 
 from adapt.models.dropout import Dropout
+from adapt.models.heads.registry import register
 from adapt.models.heads.sinkhorn import sinkhorn
+from adapt.utils.fields import at_least, between, positive, rule
+
+
+@dataclass(frozen=True)
+class SALADArgs:
+    # optimal-transport clusters m (SALAD 64; the paper's runs use 256)
+    clusters: int = rule(64, at_least(1))
+    # local-feature width l per cluster; the descriptor size is m * l + token_dim
+    cluster_dim: int = rule(128, at_least(1))
+    # global-token width g (an MLP on the CLS token)
+    token_dim: int = rule(256, at_least(1))
+    # hidden width of the score, local-feature and token MLPs
+    hidden: int = rule(512, at_least(1))
+    # dropout inside the score and local-feature MLPs (SALAD uses 0.3)
+    dropout: float = rule(0.3, between(0, 1, hi_open=True))
+    # Sinkhorn iterations of the assignment (SALAD runs 3: balanced enough, cheap)
+    sinkhorn_iters: int = rule(3, at_least(1))
+    # Sinkhorn entropy regularisation epsilon: scores are divided by it (smaller = harder)
+    sinkhorn_reg: float = rule(1.0, positive())
+    # initial value of the learnable dustbin score
+    dustbin_init: float = 1.0
+    # SALAD's dustbin holds n - m of the n patch masses, which is no mass once the n patches
+    # per image are <= the m clusters (196 patches at 224 px /16 vs the paper's 256): floor
+    # gives it a 0.001-patch floor, so in effect there is no dustbin | proportional gives it
+    # dustbin_min_share of the mass; for n > m both are the reference SALAD
+    few_patches: Literal["floor", "proportional"] = "floor"
+    # the dustbin's share of the mass under proportional when n <= m: 0.36 is the share
+    # (400 - 256) / 400 it has at 320 px /16 with 256 clusters, the paper's nearest setting
+    # where SALAD is the reference's, so the same fraction of an image can be discarded
+    dustbin_min_share: float = rule(0.36, between(0, 1, lo_open=True, hi_open=True))
 
 
 def _mlp(dim: int, hidden: int, out: int, dropout: float) -> nn.Sequential:
@@ -53,6 +87,7 @@ def salad_log_marginals(
     return log_bins, torch.zeros(n)
 
 
+@register("salad", SALADArgs)
 class SALAD(nn.Module):
     """Score MLP (C -> hidden -> m), local-feature MLP (C -> hidden -> l) and global-token MLP
     on the CLS token (C -> hidden -> g); a learnable dustbin score joins the m cluster scores.

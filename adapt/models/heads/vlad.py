@@ -3,6 +3,8 @@ intra-normalisation and a final L2."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import faiss
 import numpy as np
 import torch
@@ -10,6 +12,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from adapt.errors import AdaptError
+from adapt.models.heads.registry import register
+from adapt.utils.fields import at_least, rule
 
 
 def kmeans(features: torch.Tensor | np.ndarray, k: int, niter: int = 20, seed: int = 0) -> torch.Tensor:
@@ -33,6 +37,15 @@ def vlad_aggregate(x: torch.Tensor, assign: torch.Tensor, centroids: torch.Tenso
     return F.normalize(F.normalize(residuals, dim=-1).flatten(1), dim=-1)
 
 
+@dataclass(frozen=True)
+class VLADArgs:
+    # vocabulary size K (AnyLoc); the descriptor size is K * backbone width
+    clusters: int = rule(32, at_least(1))
+    # L2-normalise each patch feature before assignment and residuals, as AnyLoc does
+    normalize_input: bool = True
+
+
+@register("vlad", VLADArgs)
 class VLAD(nn.Module):
     """Hard-assignment VLAD with a vocabulary fitted once on frozen patch features.
 
@@ -60,7 +73,7 @@ class VLAD(nn.Module):
         x = x.float()
         return F.normalize(x, dim=-1) if self.normalize_input else x
 
-    def fit(self, features: torch.Tensor, niter: int = 20, seed: int = 0) -> "VLAD":
+    def init_from_features(self, features: torch.Tensor, niter: int = 20, seed: int = 0) -> "VLAD":
         """Fit the vocabulary with faiss k-means on sampled patch features (M, C)."""
         return self.set_vocabulary(kmeans(self._prepare(torch.as_tensor(features)), self.clusters, niter, seed))
 
@@ -74,7 +87,7 @@ class VLAD(nn.Module):
     def forward(self, patches: torch.Tensor, cls: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
         if not bool(self.fitted):
             raise AdaptError(
-                "the VLAD head has no vocabulary: call fit(features) on frozen patch features, "
+                "the VLAD head has no vocabulary: call init_from_features(features) on frozen patch features, "
                 "or load a state_dict saved after fitting"
             )
         x = self._prepare(patches)

@@ -1,23 +1,53 @@
+"""The head registry: each head file registers itself, its settings become its config section."""
+
+import dataclasses
+import inspect
+
 import pytest
 
-from adapt.build import build_head
-from adapt.config import load_config
+from adapt.config import HeadConfig, load_config
 from adapt.errors import ConfigError
-from adapt.models.heads import HEADS, SALAD, VLAD, CriSALAD, NetVLAD
+from adapt.models.heads import HEAD_ARGS, HEADS, NoArgs, register
+from adapt.recipes.build import build_head, head_args
+
+SALAD, CriSALAD, NetVLAD, VLAD = HEADS["salad"], HEADS["crisalad"], HEADS["netvlad"], HEADS["vlad"]
 
 
 def test_unknown_head_lists_every_valid_name():
     with pytest.raises(ConfigError) as e:
-        build_head(load_config(None, ["head.name=salda"]).head, 384)
-    assert "head.name: unknown name 'salda'" in str(e.value)
+        load_config(None, ["head.name=salda"])
+    assert "head.name: unknown name 'salda' (did you mean 'salad'?)" in str(e.value)
     assert all(name in str(e.value) for name in HEADS)
+
+
+def test_every_head_with_settings_has_its_config_section():
+    sections = {f.name for f in dataclasses.fields(HeadConfig)} - {"name"}
+    assert sections == {name for name, args in HEAD_ARGS.items() if args is not NoArgs}
+    for name in sections:
+        assert isinstance(getattr(HeadConfig(), name), HEAD_ARGS[name])
+
+
+@pytest.mark.parametrize("name", sorted(HEADS))
+def test_settings_defaults_are_the_constructors(name):
+    # the config's defaults and a direct HEADS[name](dim) build the same head
+    # a subclass head (CriSALAD) passes its base's settings on through **kwargs
+    params = {k: v for cls in reversed(HEADS[name].__mro__) if "__init__" in vars(cls) for k, v in inspect.signature(cls.__init__).parameters.items()}
+    for f in dataclasses.fields(HEAD_ARGS[name]):
+        assert f.name in params, f"{name}: setting {f.name} is no constructor keyword"
+        assert params[f.name].default == f.default, f"{name}.{f.name}"
+
+
+def test_registering_a_name_twice_fails():
+    with pytest.raises(ValueError, match="registered twice"):
+        register("salad")(type("Other", (), {}))
+    assert HEADS["salad"] is SALAD
 
 
 @pytest.mark.parametrize("overrides, cls, dim", [
     (["head.name=salad"], SALAD, 64 * 128 + 256),
-    (["head.name=salad", "head.clusters=256"], SALAD, 256 * 128 + 256),
-    (["head.name=crisalad", "head.cross_layers=1"], CriSALAD, 64 * 128 + 256),
-    (["head.name=netvlad", "head.netvlad_clusters=8"], NetVLAD, 8 * 384),
+    (["head.name=salad", "head.salad.clusters=256"], SALAD, 256 * 128 + 256),
+    (["head.name=crisalad", "head.crisalad.cross_layers=1"], CriSALAD, 64 * 128 + 256),
+    (["head.name=netvlad", "head.netvlad.clusters=8"], NetVLAD, 8 * 384),
     (["head.name=vlad"], VLAD, 32 * 384),
 ])
 def test_build_maps_config_fields(overrides, cls, dim):
@@ -25,16 +55,18 @@ def test_build_maps_config_fields(overrides, cls, dim):
     assert type(head) is cls and head.out_dim() == dim
 
 
-def test_config_reaches_constructor_arguments():
-    h = load_config(None, ["head.name=crisalad", "head.sinkhorn_iters=5", "head.sinkhorn_reg=0.5", "head.cross_heads=8"]).head
+def test_only_the_named_heads_section_reaches_the_constructor():
+    h = load_config(None, ["head.name=crisalad", "head.crisalad.sinkhorn_iters=5", "head.crisalad.sinkhorn_reg=0.5",
+                           "head.crisalad.cross_heads=8", "head.salad.sinkhorn_iters=9"]).head
     head = build_head(h, 384)
     assert head.sinkhorn_iters == 5 and head.sinkhorn_reg == 0.5
-    assert head.cross.layers[0].self_attn.num_heads == 8 and len(head.cross.layers) == h.cross_layers
+    assert head.cross.layers[0].self_attn.num_heads == 8 and len(head.cross.layers) == h.crisalad.cross_layers
+    assert head_args(h) == ("crisalad", dataclasses.asdict(h.crisalad))
 
 
 def test_crisalad_heads_must_divide_cluster_dim():
-    with pytest.raises(ConfigError, match="head.cross_heads"):
-        build_head(load_config(None, ["head.name=crisalad", "head.cross_heads=3"]).head, 384)
+    with pytest.raises(ConfigError, match=r"head.crisalad.cross_heads=3: must divide cluster_dim \(128\)"):
+        load_config(None, ["head.name=crisalad", "head.crisalad.cross_heads=3"])
 
 
 def test_trainable_flags():

@@ -35,7 +35,7 @@ def test_kmeans_init_is_softmax_of_distances_and_tends_to_vlad():
     torch.manual_seed(0)
     feats = torch.randn(500, 8)
     net = NetVLAD(8, clusters=4, alpha=1e4).init_from_features(feats)
-    vlad = VLAD(8, clusters=4).fit(feats)
+    vlad = VLAD(8, clusters=4).init_from_features(feats)
     torch.testing.assert_close(net.centroids.detach(), vlad.centroids)  # same faiss seed
     x = torch.nn.functional.normalize(torch.randn(3, 6, 8), dim=-1)
     logits = net.assign(x)

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from adapt.build import build_head
+from adapt.recipes.build import build_head
 from adapt.config import load_config
 from adapt.errors import ConfigError
 from adapt.models.heads.pooling import CLSHead, GeMHead, MeanHead

@@ -28,7 +28,7 @@ def test_lesson_worked_example():
 def test_fit_then_matches_naive_loops(normalize):
     rng = np.random.default_rng(0)
     feats = torch.tensor(rng.normal(size=(400, 6)), dtype=torch.float32)
-    head = VLAD(6, clusters=4, normalize_input=normalize).fit(feats)
+    head = VLAD(6, clusters=4, normalize_input=normalize).init_from_features(feats)
     assert bool(head.fitted) and not head.trainable
     x = torch.tensor(rng.normal(size=(3, 20, 6)), dtype=torch.float32)
     out = head(x, x[:, 0], (4, 5))
@@ -38,7 +38,7 @@ def test_fit_then_matches_naive_loops(normalize):
 
 
 def test_vocabulary_travels_with_state_dict():
-    head = VLAD(6, clusters=4).fit(torch.randn(300, 6))
+    head = VLAD(6, clusters=4).init_from_features(torch.randn(300, 6))
     fresh = VLAD(6, clusters=4)
     fresh.load_state_dict(head.state_dict())
     x = torch.randn(2, 10, 6)
@@ -49,4 +49,4 @@ def test_unfitted_use_is_a_clear_error():
     with pytest.raises(AdaptError, match="no vocabulary.*fit"):
         VLAD(6, clusters=4)(torch.randn(1, 5, 6), torch.randn(1, 6), (1, 5))
     with pytest.raises(ValueError, match="needs"):
-        VLAD(6, clusters=4).fit(torch.randn(3, 6))
+        VLAD(6, clusters=4).init_from_features(torch.randn(3, 6))

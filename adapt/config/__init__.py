@@ -1,0 +1,34 @@
+"""The configuration: ``schema`` (frozen dataclasses, one per section, a comment per field),
+``load`` (YAML with ``_base_`` inheritance, ``a.b=c`` overrides, validation, output) and
+``presets`` (the YAML files shipped in ``configs/``).
+
+Only ``adapt.config``, ``adapt.recipes``, ``adapt.routes`` and ``adapt.cli`` import this
+package: the layers below take plain arguments (``adapt.recipes.build`` maps a Config to
+them). It may import ``adapt.utils``, ``adapt.errors`` and, for the names it checks at load,
+the registries of ``adapt.models.heads``, ``adapt.data.formats`` and ``adapt.training.monitor``.
+"""
+
+from adapt.config.load import MOVED, default_name, load_config, read_overrides, read_yaml, to_dict, to_yaml, unknown_name
+from adapt.config.schema import (
+    CacheConfig,
+    Config,
+    CropsConfig,
+    DataConfig,
+    DinoConfig,
+    EvalConfig,
+    HeadConfig,
+    InfoNCEConfig,
+    LowLightConfig,
+    ModelConfig,
+    OptimConfig,
+    PretrainConfig,
+    RuntimeConfig,
+    TrainConfig,
+    VideoConfig,
+)
+
+__all__ = [
+    "CacheConfig", "Config", "CropsConfig", "DataConfig", "DinoConfig", "EvalConfig", "HeadConfig", "InfoNCEConfig",
+    "LowLightConfig", "MOVED", "ModelConfig", "OptimConfig", "PretrainConfig", "RuntimeConfig", "TrainConfig",
+    "VideoConfig", "default_name", "load_config", "read_overrides", "read_yaml", "to_dict", "to_yaml", "unknown_name",
+]

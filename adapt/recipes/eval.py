@@ -1,0 +1,149 @@
+"""``adapt eval``: evaluate the configured model on the configured route and save the run."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from adapt.recipes.build import build_model, build_route, select_traversals
+from adapt.config import Config, to_yaml
+from adapt.errors import ConfigError
+from adapt.evaluation.evaluate import EvalResult, SearchOptions, evaluate
+from adapt.evaluation.extract import ExtractOptions
+from adapt.recipes.runs import claim_run_dir, config_sha1, prepare_run_dir, run_dir_of, seed_everything, supersede
+from adapt.utils.console import notice
+from adapt.utils.device import resolve_device
+from adapt.utils.io import atomic_path, atomic_write_json, require_writable
+from adapt.utils.lock import exclusive
+from adapt.utils.paths import cache_dir
+
+log = logging.getLogger(__name__)
+
+
+def eval_options(cfg: Config) -> tuple[ExtractOptions, SearchOptions]:
+    e = cfg.eval
+    device = resolve_device(cfg.runtime.device)
+    precision = "bf16" if e.precision == "auto" else e.precision
+    extract = ExtractOptions(
+        size=cfg.data.image_size,
+        batch_size=e.batch_size,
+        device=device,
+        precision=precision,
+        num_workers=e.num_workers,
+        skip_bad=cfg.data.on_bad_image == "skip",
+        crop_ratio=cfg.data.crop_ratio,
+        cache_dir=cache_dir(cfg.cache.descriptors_dir, "descriptors"),
+        compile=e.compile,
+    )
+    search = SearchOptions(
+        ks=e.recall_ks,
+        save_top_k=e.save_top_k,
+        index=e.index,
+        index_kwargs={"ivf_lists": e.ivf_lists, "ivf_probe": e.ivf_probe, "pq_m": e.pq_m},
+    )
+    return extract, search
+
+
+def require_output_dirs(cfg: Config) -> None:
+    """A read-only out_dir or cache dir fails now, not after the first traversal's extraction."""
+    require_writable(cfg.out_dir, "out_dir")
+    if descriptors := cache_dir(cfg.cache.descriptors_dir, "descriptors"):
+        require_writable(descriptors, "cache.descriptors_dir")
+    features = cache_dir(cfg.cache.features_dir, "features")
+    if cfg.cache.features == "disk" and features:
+        require_writable(features, "cache.features_dir")
+
+
+def save_result(run_dir: Path, result: EvalResult, extra: dict) -> None:
+    """per_query.jsonl first, metrics.json last: a complete metrics.json means a finished run."""
+    with atomic_path(run_dir / "per_query.jsonl") as tmp:
+        result.per_query.to_json(tmp, orient="records", lines=True)
+    atomic_write_json(
+        run_dir / "metrics.json",
+        {**extra, "queries": result.metrics, "skipped_images": result.skipped, "seconds": result.seconds},
+    )
+
+
+def evaluate_and_save(
+    cfg: Config,
+    model,
+    route,
+    database,
+    queries,
+    run_dir: Path,
+    weights: str,
+    network: str = "student",
+    distill_steps: int = 0,
+    retrieval_steps: int = 0,
+    **extra,
+) -> EvalResult:
+    """Evaluate ``model`` as ``cfg.eval`` says, save metrics and per-query rows, print recalls.
+
+    ``network`` says which network ``model`` is (student or EMA teacher) and the step counts
+    how many optimiser steps trained each branch: every results table shows them."""
+    extract, search = eval_options(cfg)
+    for line in split_lines(route, database, queries, cfg.eval.split):
+        notice(line)
+    result = evaluate(model, route, database, queries, extract, search)
+    summary = {
+        "name": cfg.name,
+        "dataset": route.name,
+        "backbone": cfg.model.backbone,
+        "weights": weights,
+        "head": cfg.head.name,
+        "database": database.name,
+        "split": cfg.eval.split,
+        "network": network,
+        "distill_steps": distill_steps,
+        "retrieval_steps": retrieval_steps,
+        **extra,
+        "config_sha1": config_sha1(to_yaml(cfg)),
+    }
+    save_result(run_dir, result, summary)
+    print_recalls(result, database.name, cfg.eval.recall_ks)
+    return result
+
+
+def split_lines(route, database, queries, split: str) -> list[str]:
+    """What is evaluated, one line per query traversal: the block's frames of the whole."""
+    def full(t) -> int:
+        return len(route.traversal(t.name))
+
+    if split == "all":
+        return [f"{q.name} -> {database.name}: all frames, {len(q)} queries, database {len(database)}" for q in queries]
+    return [
+        f"{q.name} -> {database.name}: {split} blocks, {len(q)} of {full(q)} queries, database {len(database)} of {full(database)}"
+        " (eval.split=all evaluates every frame)"
+        for q in queries
+    ]
+
+
+def run_eval(cfg: Config, argv: list[str] | None = None, overwrite: bool = False) -> tuple[Path, EvalResult]:
+    """Evaluate ``cfg`` into ``<out_dir>/<name>/``; a run dir of another config, or of a
+    training run, is refused unless ``overwrite`` moves that run to ``superseded/``."""
+    run_dir = run_dir_of(cfg)
+    require_output_dirs(cfg)  # before the lock creates the run dir inside out_dir
+    with exclusive(run_dir):
+        training_run = (run_dir / "checkpoints").exists()
+        if training_run and not overwrite:
+            raise ConfigError(
+                f"name={cfg.name}: {run_dir} holds a training run (checkpoints/) that eval would overwrite; "
+                "choose another name=, or add --overwrite to move it to superseded/"
+            )
+        claim_run_dir(run_dir, cfg, overwrite, "eval")
+        notice(f"run dir: {run_dir}")
+        seed_everything(cfg.seed)
+        route = build_route(cfg.data)
+        database, queries = select_traversals(route, cfg.data, cfg.eval.split)
+        eval_options(cfg)  # bad eval settings fail before the model is built
+        model, weights = build_model(cfg)
+        if training_run:
+            supersede(run_dir)
+        prepare_run_dir(cfg, argv, overwrite, "eval")
+        return run_dir, evaluate_and_save(cfg, model, route, database, queries, run_dir, weights)
+
+
+def print_recalls(result: EvalResult, database: str, ks) -> None:
+    for qname, m in result.metrics.items():
+        recalls = "  ".join(f"R@{k} {m[f'R@{k}']:.3f}" for k in ks)
+        print(f"{qname} -> {database}: {recalls}  ({m['queries']} queries)")

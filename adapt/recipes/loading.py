@@ -1,0 +1,73 @@
+"""``adapt.load``: an adapted model from a run dir, a route folder or a ``model.pt``; a route's
+adapted model with its config (``load_adapted``) and the off-the-shelf model it started from."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from adapt.config import Config, load_config
+from adapt.errors import DataError
+from adapt.utils.io import sha1_file
+from adapt.evaluation.adapted import AdaptedModel, Preprocess
+from adapt.models.vpr import VPRModel
+from adapt.recipes.build import build_model
+from adapt.recipes.runs import seed_everything
+
+PRECISIONS = ("bf16", "fp32", "fp16")
+
+
+def model_file(path: str | os.PathLike) -> Path:
+    """The ``model.pt`` that ``path`` names: the file itself, a run dir's, or a route folder's
+    (``<route>/model/model.pt``)."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    for candidate in (path / "model.pt", path / "model" / "model.pt"):
+        if candidate.is_file():
+            return candidate
+    if not path.exists():
+        raise DataError(f"adapt.load: {path} does not exist")
+    if (path / "traversals").is_dir():
+        raise DataError(f"adapt.load: route {path} has no adapted model yet; run `adapt route adapt {path.name} --root {path.parent}`")
+    raise DataError(f"adapt.load: {path} holds no model.pt (a run dir of `adapt train`, a route folder, or a model.pt file)")
+
+
+def load(path: str | os.PathLike, *, device: str = "cpu", precision: str | None = None, batch_size: int = 32) -> AdaptedModel:
+    """The adapted model at ``path`` (a run dir, a route folder or a ``model.pt``) in eval mode
+    on ``device`` ("cpu", "cuda", "auto"), with ``.transform`` (the evaluation preprocessing)
+    and ``.describe(images)``. ``precision`` is that of ``describe``: bf16 (the default of the
+    run's evaluation), fp32, or fp16 on CUDA. A ``model.pt`` rebuilds its network from what it
+    holds; one written before model.pt carried its architecture needs the run's
+    ``config.yaml`` beside it."""
+    from adapt.models.portable import read_model_file, rebuild
+    from adapt.utils.device import resolve_device
+
+    if precision is not None and precision not in PRECISIONS:
+        raise DataError(f"adapt.load: precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    file = model_file(path)
+    spec, state = read_model_file(file)
+    if spec is None:
+        spec = legacy_spec(file)
+    net = rebuild(spec, state, file)
+    pre = spec["preprocess"]
+    transform = Preprocess(tuple(pre["size"]), pre["crop_ratio"], pre["mean"], pre["std"])
+    model = AdaptedModel(net, transform, precision=precision or spec.get("precision", "bf16"), batch_size=batch_size,
+                         checkpoint_sha1=sha1_file(file), info={"path": str(file), "spec": spec})
+    return model.to(resolve_device(device)).eval()
+
+
+def legacy_spec(file: Path) -> dict:
+    """The spec of a bare-state-dict ``model.pt`` from the run's ``config.yaml`` beside it."""
+    from adapt.recipes.build import model_spec
+
+    config = file.parent / "config.yaml"
+    if not config.is_file():
+        raise DataError(f"{file}: an old model.pt without its architecture and no config.yaml beside it; re-export it with this adapt (rerun its `adapt train` or `adapt route adapt`)")
+    return model_spec(load_config(config))
+
+
+def off_the_shelf(cfg: Config) -> VPRModel:
+    """The model ``fit`` starts from: same seed, so the same initial head."""
+    seed_everything(cfg.seed)
+    return build_model(cfg)[0].eval()

@@ -1,0 +1,129 @@
+"""``reports/study/README.md``: the paper's findings, the pretraining check and the schedule
+curves of ``make study``, from its three grids (the validation world, the target world and
+Gardens Point). The rules that turn a measurement into a verdict are in ``adapt.recipes.reports.study``.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from adapt.recipes.grid import Grid
+from adapt.recipes.reports.study import (
+    ALPHA, Comparison, Finding, finding_rows, fmt_row, measure, monitor_curves, plot_curves, plot_losses,
+)
+from adapt.utils.io import atomic_write_text
+
+T, GP = "target", "gardens_point"
+FINDINGS = [
+    Finding("in-context adaptation of the backbone improves over the generic backbone off the shelf", (
+        Comparison(T, ("gem_video",), ("gem_none",), "greater", "in-context GeM vs off-the-shelf GeM"),
+        Comparison(GP, ("generic", "gem_video"), ("generic", "gem_none"), "greater", "in-context GeM vs off-the-shelf GeM (generic)"),
+    )),
+    Finding("frozen SALAD/CriSALAD on unadapted features underperform GeM", (
+        Comparison(T, ("salad_frozen",), ("gem_none",), "less", "frozen SALAD vs off-the-shelf GeM"),
+        Comparison(T, ("crisalad_frozen",), ("gem_none",), "less", "frozen CriSALAD vs off-the-shelf GeM"),
+        Comparison(GP, ("generic", "salad_frozen"), ("generic", "gem_none"), "less", "frozen SALAD vs off-the-shelf GeM (generic)"),
+    )),
+    Finding("joint backbone + SALAD training restores and surpasses the baseline", (
+        Comparison(T, ("salad_joint",), ("salad_frozen",), "greater", "joint SALAD vs frozen SALAD"),
+        Comparison(T, ("salad_joint",), ("gem_none",), "greater", "joint SALAD vs off-the-shelf GeM"),
+        Comparison(GP, ("generic", "salad_joint"), ("generic", "gem_none"), "greater", "joint SALAD vs off-the-shelf GeM (generic)"),
+    )),
+    Finding("CriSALAD brings no gain over SALAD in single-traversal batches", (
+        Comparison(T, ("crisalad_frozen",), ("salad_frozen",), "no_gain", "frozen CriSALAD vs frozen SALAD"),
+    )),
+    Finding("video self-supervision alone is no better than image self-supervision", (
+        Comparison(T, ("gem_video",), ("gem_image",), "no_gain", "in-context DoRA (video) vs in-context DINO (image), GeM"),
+    )),
+]
+# the issue's bar for the generic checkpoint, off the shelf, against random init
+PRETRAIN_BAR = {"day_offset": 0.15, "night": 0.10}
+CURVES = {"in-context GeM": ("gem_video",), "frozen SALAD": ("salad_frozen",), "joint SALAD": ("salad_joint",)}
+
+
+def _schedule(grid: Grid) -> str:
+    cfg = next(c.cfg for c in grid.cells if c.cfg.train.regime != "none")
+    t = cfg.train
+    return f"{t.epochs} epochs of {t.steps_per_epoch} steps (head stage {t.head_epochs} epochs), lr {cfg.optim.lr:g} per 256 at lr_batch {cfg.optim.lr_batch}, ±{cfg.infonce.pos_window} positives"
+
+
+def _checkpoint_line(grid: Grid) -> str:
+    weights = Path(next(c.cfg.model.weights for c in grid.cells if c.cfg.model.weights != "none"))
+    card = weights.with_suffix(".md")
+    sha = re.search(r"sha256[^`]*`([0-9a-f]{64})`", card.read_text()) if card.is_file() else None
+    return f"`{weights}`" + (f" (sha256 `{sha.group(1)}`, model card `{card}`)" if sha else " (no model card found)")
+
+
+def pretrain_check(grids: dict[str, Grid]) -> list[str]:
+    lines = ["| world | query | generic R@1 | random init R@1 | ΔR@1 ± std (seeds) | p | bar | met |", "|---|---|---|---|---|---|---|---|"]
+    for key, world, a, b in (("val", "validation (seed 501)", ("gem_none",), ("gem_random",)), (T, "target (seed 0)", ("gem_none",), ("gem_random",)),
+                             (GP, "Gardens Point", ("generic", "gem_none"), ("random", "gem_none"))):
+        grid = grids.get(key)
+        if grid is None:
+            continue
+        for q in dict.fromkeys(q for c in grid.cells for q in c.cfg.data.queries):
+            m = measure(grid, a, b, q)
+            if m is None:
+                continue
+            bar = PRETRAIN_BAR.get(q)
+            met = "-" if bar is None or key != T else ("yes" if m["delta"] >= bar else "no")
+            std = "" if m["std"] != m["std"] else f" ± {m['std']:.3f}"  # one seed: no spread to state
+            lines.append(f"| {world} | {q} | {m['r1_a']:.3f} | {m['r1_b']:.3f} | {m['delta']:+.3f}{std} | {m['p']:.3g} | "
+                         f"{'-' if bar is None else f'+{bar:.2f}'} | {met} |")
+    return lines
+
+
+def write_study_report(grids: dict[str, Grid], out_dir: Path, command: str) -> Path:
+    """The README and its figures under ``out_dir``; ``grids`` maps val / target / gardens_point
+    to the loaded grids (a missing one leaves its rows out)."""
+    out_dir = Path(out_dir)
+    rows, overalls = finding_rows(FINDINGS, grids)
+    figures = []
+    if "val" in grids:
+        figures.append(("val_curves.png", plot_curves(monitor_curves(grids["val"], CURVES), out_dir / "val_curves.png", "validation world")))
+        figures.append(("val_losses.png", plot_losses(grids["val"], CURVES, out_dir / "val_losses.png", "validation world: training loss")))
+    if T in grids:
+        figures.append(("target_curves.png", plot_curves(monitor_curves(grids[T], CURVES), out_dir / "target_curves.png", "target world")))
+    lines = [
+        f"<!-- Generated by `{command}`; do not edit by hand. -->",
+        "# What reproduces: the paper's findings on this project's grids",
+        "",
+        f"Generated by `{command}` (the last step of `make study`) from the grids' run directories; do not edit by hand.",
+        "",
+    ]
+    if T in grids:
+        lines += [f"- generic backbone: {_checkpoint_line(grids[T])}",
+                  f"- schedule of every in-context cell: {_schedule(grids[T])}, chosen on the validation world (below), never on the target or Gardens Point"]
+    for key, grid in grids.items():
+        lines.append(f"- grid `{key}`: `{grid.path}`, {len(grid.cells)} cells, tables in `{grid.report_dir}/`")
+    lines += ["", "## Verdicts", "", "| # | the paper's finding | verdict here |", "|---|---|---|"]
+    lines += [f"| {n} | {f.text} | {v} |" for n, (f, v) in enumerate(zip(FINDINGS, overalls), 1)]
+    lines += [
+        "", "## Measurements", "",
+        "R@1 of A and of B (means over seeds), ΔR@1 = A - B with the std of its per-seed values, and the paired",
+        "sign-flip p-value over queries (each query's R@1 averaged over seeds).", "",
+        "| # | grid | A vs B | query | R@1 A | R@1 B | ΔR@1 ± std | p | seeds x queries | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *[fmt_row(r) for r in rows],
+        "", "## The generic checkpoint against random init, off the shelf (GeM)", "",
+        "The pretraining check: the bar is the issue's (+0.15 R@1 on day_offset, +0.10 on night, on the target world).", "",
+        *pretrain_check(grids),
+        "", "## Curves", "",
+    ]
+    for name, path in figures:
+        if path is not None:
+            lines.append(f"![{name}]({name})")
+    lines += [
+        "", "`val_curves.png` and `val_losses.png`: the validation world's in-context runs on 1.5 times the target's schedule",
+        "(seed 0), read to choose the target's schedule. `target_curves.png`: R@1 of the evaluated network against the",
+        "optimiser step on the target's test blocks, mean ± std over seeds (reported only: nothing is selected from it).",
+        "", "## How a measurement becomes a verdict", "",
+        f"At α = {ALPHA}: a finding that A beats B is reproduced when ΔR@1 > 0 with p < α, not reproduced when",
+        "ΔR@1 <= 0 with p < α, and inconclusive otherwise (the mirror image for A below B). A finding that A brings no",
+        "gain over B is not reproduced when ΔR@1 > 0 with p < α, else reproduced. A finding is reproduced when every",
+        "measurement of it is, not reproduced when none is, and inconclusive otherwise.",
+    ]
+    path = out_dir / "README.md"
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path

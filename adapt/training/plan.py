@@ -1,0 +1,137 @@
+"""The training frames of a route (train blocks only) and the per-epoch step plans over them."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from adapt.augment.clips import clip_frames
+from adapt.data.sampler import TemporalPairSampler, pair_anchors
+from adapt.data.traversal import Traversal
+from adapt.errors import ConfigError
+from adapt.training.batches import FrameKeys, StepPlan
+
+
+class TrainFrames:
+    """Train-block frames of several traversals, concatenated in order.
+
+    Positives and clips never cross traversals: the frames of one traversal are a video, the
+    correspondence between traversals is the ground truth that adaptation must not use.
+    """
+
+    def __init__(self, traversals: Sequence[Traversal]):
+        self.traversals = list(traversals)
+        self.frames: list[Path] = [f for t in self.traversals for f in t.frames]
+        self.offsets = np.cumsum([0] + [len(t) for t in self.traversals[:-1]])
+        positions = None
+        if any(t.positions is not None for t in self.traversals):
+            nan = np.full((1, 2), np.nan)
+            positions = np.concatenate([nan.repeat(len(t), 0) if t.positions is None else t.positions for t in self.traversals])
+        self.keys = FrameKeys(
+            np.repeat(np.arange(len(self.traversals)), [len(t) for t in self.traversals]),
+            np.concatenate([t.ids for t in self.traversals]),
+            positions,
+        )
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+def distill_pool(data: TrainFrames, clips: bool, clip_len: int, clip_stride: int, clip_spacing: int) -> np.ndarray:
+    """What one distillation step draws its batch from: frame indices, or clips (rows of
+    ``clip_len`` frame indices) that never cross a traversal."""
+    if not clips:
+        return np.arange(len(data))
+    pools = [off + clip_frames(len(t), clip_len, clip_stride, clip_spacing) for t, off in zip(data.traversals, data.offsets)]
+    return np.concatenate([p for p in pools if len(p)]) if any(len(p) for p in pools) else np.empty((0, clip_len), int)
+
+
+def largest_batches(data: TrainFrames, pos_window: int, clips: bool, clip_len: int, clip_stride: int, clip_spacing: int,
+                    world_size: int = 1) -> tuple[int, int]:
+    """(retrieval pairs, distillation frames or clips) per rank and step that the train
+    blocks can fill: the shortest traversal's anchors and the distillation pool, shared by
+    ``world_size`` ranks."""
+    anchors = min((len(pair_anchors(t.ids, pos_window)[2]) for t in data.traversals), default=0)
+    return anchors // world_size, len(distill_pool(data, clips, clip_len, clip_stride, clip_spacing)) // world_size
+
+
+class PlanMaker:
+    """Builds every rank's ``StepPlan`` for an epoch from ``seed`` and the epoch number alone.
+
+    The distillation branch defines the epoch whenever it runs (one pass over its shuffled
+    frames or clips); the retrieval branch then cycles through its pair sampler. Alone, the
+    retrieval branch makes one pass of the sampler per epoch. ``steps_per_epoch`` caps both.
+    Without ``retrieval`` (no stage runs the retrieval branch) no pair sampler is made, so
+    routes too short for a retrieval batch can still be distilled on.
+    """
+
+    def __init__(
+        self,
+        data: TrainFrames,
+        *,
+        batch_ret: int,
+        batch_dist: int,
+        pos_window: int,
+        clips: bool,
+        clip_len: int,
+        clip_stride: int,
+        clip_spacing: int,
+        steps_per_epoch: int,
+        seed: int,
+        world_size: int = 1,
+        rank: int = 0,
+        retrieval: bool = True,
+    ):
+        self.data, self.seed = data, seed
+        self.batch_ret, self.batch_dist = batch_ret, batch_dist
+        self.world_size, self.rank = world_size, rank
+        self.steps_per_epoch = steps_per_epoch
+        self.sampler = None
+        try:
+            if retrieval:
+                self.sampler = TemporalPairSampler(
+                    [t.ids for t in data.traversals],
+                    batch_ret,
+                    k=pos_window,
+                    seed=seed,
+                    num_replicas=world_size,
+                    rank=rank,
+                    names=[f"'{t.name}'" for t in data.traversals],
+                )
+        except ValueError as e:
+            raise ConfigError(f"train.batch_ret/infonce.pos_window: {e}") from None
+        self.pool = distill_pool(data, clips, clip_len, clip_stride, clip_spacing)
+        if len(self.pool) < batch_dist * world_size:
+            what = f"{clip_len}-frame clips" if clips else "frames"
+            raise ConfigError(f"train.batch_dist: {batch_dist * world_size} {what} per step, only {len(self.pool)} in the train blocks")
+
+    def _distill_batches(self, stage: int, epoch: int, n_steps: int) -> list[np.ndarray]:
+        rng = np.random.default_rng([self.seed, stage, epoch, 7])
+        g = self.batch_dist * self.world_size
+        order = np.concatenate([rng.permutation(len(self.pool)) for _ in range(-(-n_steps * g // len(self.pool)))])
+        lo = self.rank * self.batch_dist
+        return [self.pool[order[s * g + lo : s * g + lo + self.batch_dist]] for s in range(n_steps)]
+
+    def steps(self, retrieval: bool, distill: bool) -> int:
+        """Steps of one epoch: one pass of the distillation pool whenever distillation runs
+        (the retrieval branch, if it runs too, cycles through its sampler alongside), else
+        one pass of the pair sampler (every traversal fills at least one batch, or the sampler
+        refused the settings); ``steps_per_epoch`` caps it."""
+        n = len(self.pool) // (self.batch_dist * self.world_size) if distill else len(self.sampler)
+        return min(n, self.steps_per_epoch) if self.steps_per_epoch else n
+
+    def _retrieval_batches(self, stage: int, epoch: int, n_steps: int) -> list[list[tuple[int, int]]]:
+        out: list[list[tuple[int, int]]] = []
+        for p in range(-(-n_steps // len(self.sampler))):
+            # a different pairing every pass, epoch and stage, still a pure function of the seed
+            self.sampler.set_epoch((stage * 100_003 + epoch) * 1_000 + p)
+            out += list(self.sampler)
+        return out[:n_steps]
+
+    def plan(self, stage: int, epoch: int, retrieval: bool, distill: bool) -> StepPlan:
+        n = self.steps(retrieval, distill)
+        ret = self._retrieval_batches(stage, epoch, n) if retrieval else None
+        dist = self._distill_batches(stage, epoch, n) if distill else None
+        return StepPlan(ret, dist, self.seed, stage, epoch, self.rank, self.data.keys)

@@ -1,0 +1,34 @@
+"""A procedural street, rendered as camera traversals: the default dataset for demos and tests.
+
+``render_route`` writes a world in the generic traversal format; ``render_frame`` renders one
+image in memory (what the benchmark times); ``montage`` lays out the same places across
+traversals for a visual check; ``render_corpus`` writes the generic pretraining corpus, one
+drawn world per seed >= 1000. Module map: ``world`` (layout, ``Variety``), ``facades``/
+``families``/``props``/``ground``/``sky`` (textures), ``conditions`` (lighting, weather and
+presets), ``atlas`` (baking), ``scene`` (per-traversal poses and occluders), ``render`` (ray
+casting), ``export`` (files), ``corpus`` (the pretraining corpus).
+"""
+
+from adapt.world.conditions import CONDITIONS, TRAVERSALS, Condition, TraversalSpec, traversal_spec
+from adapt.world.corpus import corpus_montage, draw_route, render_corpus
+from adapt.world.export import montage, render_route
+from adapt.world.render import render_frame
+from adapt.world.world import Variety, World, WorldParams, build_world
+
+__all__ = [
+    "CONDITIONS",
+    "TRAVERSALS",
+    "Condition",
+    "TraversalSpec",
+    "Variety",
+    "World",
+    "WorldParams",
+    "build_world",
+    "corpus_montage",
+    "draw_route",
+    "montage",
+    "render_corpus",
+    "render_frame",
+    "render_route",
+    "traversal_spec",
+]
