@@ -55,11 +55,12 @@ JOINT = StepShape(16, 8, (224,), (224,) + (112,) * 4, (4096, 2048, 256), 0.0, Fa
 def pretrain_shape(path=ROOT / "configs" / "pretrain" / "generic.yaml") -> StepShape:
     """The multi-crop image-DINO step of the generic pretraining config, read from it (at the
     learning rate's peak; the schedule only changes a scalar)."""
-    t = load_config(path).train
-    globals_ = (t.global_size,) * t.global_crops
+    cfg = load_config(path)
+    c, d, o = cfg.crops, cfg.dino, cfg.optim
+    globals_ = (c.global_size,) * c.n_global
     return StepShape(
-        0, t.batch_dist, globals_, globals_ + (t.local_size,) * t.local_crops,
-        (t.dino_out_dim, t.dino_hidden, t.dino_bottleneck), t.drop_path, True, t.lr * t.lr_batch / 256,  # the schedule's peak, one process
+        0, cfg.train.batch_dist, globals_, globals_ + (c.local_size,) * c.n_local,
+        (d.out_dim, d.hidden, d.bottleneck), cfg.model.drop_path, True, o.lr * o.lr_batch / 256,  # the schedule's peak, one process
     )
 
 

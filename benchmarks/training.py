@@ -75,7 +75,7 @@ def head_epoch(runs: int) -> dict:
     # what the cache can save at best: the frozen ViT forward, against a head step costing
     # forward + backward (~3x its forward) in both cases
     h, w = cfg.data.image_size
-    patches, c = (h // 16) * (w // 16), cfg.head
+    patches, c = (h // 16) * (w // 16), cfg.head.salad
     head = 3 * salad_flops(patches, clusters=c.clusters, cluster_dim=c.cluster_dim, token_dim=c.token_dim, hidden=c.hidden)
     ceiling = (vit_flops(patches + 1) + head) / head
     return {"steps": len(plan), "cached": cached, "uncached": plain, "cache_build_s": build_s, "speedup": plain["median"] / cached["median"], "flop_ceiling": ceiling}
@@ -90,7 +90,7 @@ def pipeline_vs_step(runs: int) -> dict:
     optimizer = make_optimizer(student, lr=1e-4)
     planner = build.build_plan_maker(cfg, data, World())
     plan = planner.plan(0, 0, retrieval=True, distill=True)
-    multicrop = build.build_multicrop(cfg.train)
+    multicrop = build.build_multicrop(cfg.train.distill, cfg.crops, cfg.video)
     batches = StepBatches(plan, data.frames, cfg.data.image_size, multicrop=multicrop, crop_source_side=2 * cfg.crops.global_size)
     samples = 2 * cfg.train.batch_ret + cfg.train.batch_dist
     steps = min(len(batches), 4)
