@@ -1,0 +1,8 @@
+"""Recipes: the entry points that turn a config into work, the first layer above the config.
+``build`` is the one place that maps a ``Config`` to constructor arguments (``training_setup``
+builds everything ``fit`` runs in one call); ``fit`` (``adapt train``), ``eval`` (``adapt eval``),
+``pretrain`` (``adapt pretrain``), ``check`` (will this config train?), ``export``
+(``adapt export``), ``runs`` (run directories and what they record) and ``loading``
+(``adapt.load``); ``grid/`` runs ablation grids, ``reports/`` writes their tables and figures,
+``inspect/`` is ``adapt inspect``. Layer 5: may import ``adapt.config`` and every layer below;
+``adapt.routes`` and ``adapt.cli`` sit above and import it."""

@@ -1,1 +1,10 @@
-"""Training machinery: precomputed schedules and the EMA teacher."""
+"""Training machinery below the recipes: the stage loop (``loop``: ``StageRunner`` takes plain
+``LoopSettings`` and never sees a config), one step's losses (``step``), the training frames and
+per-epoch step plans (``plan``), what each step sees (``batches``), precomputed schedules
+(``schedules``), the EMA teacher and DINO's gradient tweaks (``ema``), the student and which parts
+train (``student``), exact-resume checkpoints (``checkpoint``), data parallelism under torchrun
+(``distributed``), the frozen-backbone token cache (``feature_cache``) and monitoring while
+training (``monitor``). ``adapt.recipes.fit`` and ``adapt.recipes.pretrain`` assemble them.
+Layer 3, beside ``adapt.evaluation`` and ``adapt.visualization``: may import those and the layers
+below (``adapt.models``, ``adapt.losses``, ``adapt.deploy``, ``adapt.data``, ``adapt.augment``,
+``adapt.world``, ``adapt.utils``, ``adapt.errors``), never the config."""

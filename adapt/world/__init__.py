@@ -7,6 +7,10 @@ drawn world per seed >= 1000. Module map: ``world`` (layout, ``Variety``), ``fac
 ``families``/``props``/``ground``/``sky`` (textures), ``conditions`` (lighting, weather and
 presets), ``atlas`` (baking), ``scene`` (per-traversal poses and occluders), ``render`` (ray
 casting), ``export`` (files), ``corpus`` (the pretraining corpus).
+
+Layer 1, beside ``adapt.data`` and ``adapt.augment``: may import those and ``adapt.utils``,
+``adapt.errors`` (it needs only ``adapt.utils`` and ``adapt.errors``: numpy and PIL, no torch);
+``adapt synth`` in ``adapt.cli`` is its command.
 """
 
 from adapt.world.conditions import CONDITIONS, TRAVERSALS, Condition, TraversalSpec, traversal_spec

@@ -1,4 +1,7 @@
-"""Ablation grids: ``spec`` reads and expands a grid file into cells, ``runner`` runs them."""
+"""Ablation grids: ``spec`` reads a grid file and expands it into labelled cells (the cartesian
+product of its settings over a base config), ``runner`` runs them in order, skipping finished cells
+and recording failed ones. Part of ``adapt.recipes`` (layer 5): may import ``adapt.recipes``,
+``adapt.config`` and every layer below."""
 
 from adapt.recipes.grid.runner import cell_state, check_cells, describe, find_cell, run_grid, select_cells, show_cell
 from adapt.recipes.grid.spec import Cell, Grid, Outcome, TableSpec, load_grid

@@ -1,0 +1,5 @@
+"""``adapt inspect``: ``collect`` gathers what a view needs from a finished run (its saved
+per-query results, the queries to show, and the descriptors and patch maps recomputed for them),
+``record`` decides what each view shows and writes the rerun recording through
+``adapt.visualization.rerun_views``. Part of ``adapt.recipes`` (layer 5): may import
+``adapt.recipes``, ``adapt.config`` and every layer below."""
