@@ -122,7 +122,7 @@ def read_yaml(path: Path, kind: str) -> Any:
 def read_overrides(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     """The nested override tree of a YAML file with its ``_base_`` chain merged in (not yet
     validated against the dataclasses: ``load_config`` does that). ``path`` may name a shipped
-    preset (``corridor``, ``datasets/corridor``: ``adapt.presets``); bases are relative to it."""
+    preset (``corridor``, ``datasets/corridor``: ``adapt.config.presets``); bases are relative to it."""
     path = presets.resolve(path, "config").resolve()
     if path in seen:
         raise ConfigError(f"{path}: _base_ cycle through {' -> '.join(map(str, seen))}")

@@ -1,5 +1,6 @@
-"""``adapt.load``: an adapted model from a run dir, a route folder or a ``model.pt``; a route's
-adapted model with its config (``load_adapted``) and the off-the-shelf model it started from."""
+"""``adapt.load``: an adapted model from a run dir, a route folder or a ``model.pt``, and the
+off-the-shelf model a config starts from (``off_the_shelf``); a route's adapted model with its
+config is ``adapt.routes.adaptation.load_adapted``."""
 
 from __future__ import annotations
 

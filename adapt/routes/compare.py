@@ -2,10 +2,10 @@
 off-the-shelf model of the same config) and after, through ``adapt.evaluation.evaluate`` and
 so the one ``recall_at_k``.
 
-Ground truth comes from the pair itself (``dataset.PairRule``): GPS positions in one UTM zone
-(within ``data.radius_m``) or equal lengths (index, +-``data.window``). Both traversals are cut
-to the ``split`` block, by default the config's ``eval.split``: the blocks adaptation
-trained on would flatter the adapted model.
+Ground truth comes from the pair itself (``adapt.data.formats.route.PairRule``): GPS positions
+in one UTM zone (within ``data.radius_m``) or equal lengths (index, +-``data.window``). Both
+traversals are cut to the ``split`` block, by default the config's ``eval.split``: the blocks
+adaptation trained on would flatter the adapted model.
 """
 
 from __future__ import annotations
