@@ -1,8 +1,10 @@
 """Data parallelism under ``torchrun``: one process per device, gloo on CPU and NCCL on CUDA.
 
-Gradients are averaged with one all-reduce over a flat buffer after each backward pass, so
-the training step stays a plain module call (several forward passes, one backward) and every
-rank applies the same update to the same weights.
+Each stage trains the student through ``torch.nn.parallel.DistributedDataParallel``
+(``data_parallel``): its gradients are averaged in buckets all-reduced during the backward
+pass, each as soon as its gradients are ready, so communication overlaps the rest of the
+backward and every rank applies the same update to the same weights. A step calls the
+student once (``Student.forward``), as DDP expects one forward pass per backward.
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ from dataclasses import dataclass
 
 import torch
 import torch.distributed as dist
-from torch._utils import _flatten_dense_tensors, _unflatten_dense_tensors
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
 
 
 @dataclass(frozen=True)
@@ -39,17 +42,27 @@ def init(device_type: str) -> World:
     return world
 
 
-def average_gradients(params: list[torch.nn.Parameter], world: World) -> None:
+def data_parallel(module: nn.Module, world: World, device: torch.device) -> nn.Module:
+    """``module`` itself in one process, else wrapped in DDP. Build it after the stage has set
+    which parameters train: DDP hooks those that require grad when it is built."""
     if world.size == 1:
-        return
-    grads = [p.grad for p in params if p.grad is not None]
-    if not grads:
-        return
-    flat = _flatten_dense_tensors(grads)
-    dist.all_reduce(flat)
-    flat /= world.size
-    for g, synced in zip(grads, _unflatten_dense_tensors(flat, grads)):
-        g.copy_(synced)
+        return module
+    return DistributedDataParallel(
+        module,
+        device_ids=[world.local_rank] if device.type == "cuda" else None,
+        # every parameter a stage trains gets a gradient at every step of it (each step runs the
+        # stage's branches, and each branch uses all of its parts), so DDP need not search the
+        # graph for unused ones after each forward pass; a parameter that missed its gradient
+        # would stop the next step with DDP's error naming it, not train silently apart
+        find_unused_parameters=False,
+        # per stage the graph is the same at every step, but static_graph buys little here:
+        # nothing is checkpointed re-entrantly and no parameter is unused
+        static_graph=False,
+    )
+
+
+def backend() -> str:
+    return dist.get_backend() if dist.is_initialized() else "none"
 
 
 def mean(t: torch.Tensor, world: World) -> torch.Tensor:

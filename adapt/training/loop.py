@@ -25,7 +25,7 @@ from adapt.training.ema import cancel_last_layer_grads, clip_gradients, ema_upda
 from adapt.training.feature_cache import FeatureCache
 from adapt.training.student import make_optimizer, set_trainable
 from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
-from adapt.training.step import LossParams, distill_loss, retrieval_loss
+from adapt.training.step import LossParams, distill_loss, distill_targets, retrieval_loss, student_inputs
 from adapt.utils.console import notice, progress_bar
 from adapt.utils.device import autocast
 
@@ -120,6 +120,8 @@ class StageRunner:
     ):
         self.s = settings
         self.student, self.teacher, self.data, self.planner = student, teacher, data, planner
+        # what a step calls: the student, or during a stage under torchrun its DDP wrapper
+        self.model = student
         self.device, self.precision, self.world = device, precision, world
         self.run_dir, self.ckpt_path = run_dir, ckpt_path
         # a new checkpoint waits here until the next step's loss is finite: one whose weights
@@ -231,7 +233,6 @@ class StageRunner:
             dino_head=stage.distill,
             last_blocks=s.trainable_blocks,
         )
-        params = [p for p in self.student.parameters() if p.requires_grad]
         optimizer = make_optimizer(self.student)
         if state is not None and state["optimizer"] is not None:
             optimizer.load_state_dict(state["optimizer"])
@@ -239,6 +240,10 @@ class StageRunner:
         sched = self._schedules(stage, steps)
         cache = self._feature_cache(stage)
         lowlight = s.lowlight
+        # after set_trainable: DDP hooks the parameters that require grad when it is built
+        self.model = distributed.data_parallel(self.student, self.world, self.device)
+        if self.model is not self.student:
+            notice(f"stage {stage.name}: DistributedDataParallel over {self.world.size} ranks ({distributed.backend()})")
         bar = progress_bar(total=stage.epochs * steps, initial=epoch0 * steps + step0, desc=stage.name, disable=not self.world.main, leave=False)
         for epoch in range(epoch0, stage.epochs):
             plan = self.planner.plan(index, epoch, stage.retrieval, stage.distill)
@@ -255,7 +260,7 @@ class StageRunner:
                     raise batch["error"]
                 step = batch["step"]
                 it = epoch * steps + step
-                logged = self._step(stage, batch, optimizer, params, sched, it, epoch, cache)
+                logged = self._step(stage, batch, optimizer, sched, it, epoch, cache)
                 self.global_step += 1
                 bar.update(1)
                 self.last_losses = {k: v for k, v in logged.items() if k.startswith("loss")}
@@ -270,6 +275,8 @@ class StageRunner:
             last = epoch + 1 == stage.epochs
             self._checkpoint(index + 1 if last else index, 0 if last else epoch + 1, 0, None if last else optimizer)
         bar.close()
+        # the wrapper and its gradient hooks go before the next stage trains other parts
+        self.model = self.student
 
     def batches(self, stage: Stage, plan, cache: FeatureCache | None, lowlight: LowLight | None, start: int = 0) -> StepBatches:
         """The tensors of ``plan``'s steps from ``start`` on, as this stage feeds them."""
@@ -288,21 +295,21 @@ class StageRunner:
     # ------------------------------------------------------------------ one step
 
     def losses(self, stage: Stage, batch: dict, teacher_temp: float, cache: FeatureCache | None):
-        """(loss terms, their weights, the teacher's mean output or None) of one batch."""
+        """(loss terms, their weights, the teacher's mean output or None) of one batch: the
+        teacher's targets, one call of the student for both branches, then their losses."""
         terms, weights = {}, {}
-        teacher_mean = None
         with autocast(self.device, self.precision):
+            targets = distill_targets(self.teacher, batch, self.params, self.device) if stage.distill else None
+            out = self.model(student_inputs(batch, stage.retrieval, cache, targets, self.device))
             if stage.retrieval:
-                terms["loss_ret"] = retrieval_loss(self.student, batch, self.params, cache, self.device)
+                terms["loss_ret"] = retrieval_loss(out.descriptors, batch, self.params)
                 weights["loss_ret"] = self.s.l_ret if stage.distill else 1.0
             if stage.distill:
-                terms["loss_dist"], teacher_mean = distill_loss(
-                    self.student, self.teacher, batch, self.center, teacher_temp, self.params, self.device
-                )
+                terms["loss_dist"] = distill_loss(out.distill, targets, self.center, teacher_temp, self.params)
                 weights["loss_dist"] = self.s.l_dist if stage.retrieval else 1.0
-        return terms, weights, teacher_mean
+        return terms, weights, targets.mean if targets is not None else None
 
-    def _step(self, stage, batch, optimizer, params, sched, it, epoch, cache) -> dict:
+    def _step(self, stage, batch, optimizer, sched, it, epoch, cache) -> dict:
         o, d = self.s.optim, self.s.distill
         for group in optimizer.param_groups:
             group["lr"] = float(sched["lr"][it])
@@ -322,7 +329,6 @@ class StageRunner:
             self.scaler.unscale_(optimizer)
         else:
             total.backward()
-        distributed.average_gradients(params, self.world)
         if o.clip_grad:
             clip_gradients(self.student, o.clip_grad)
         if stage.distill:

@@ -1,8 +1,14 @@
 """One optimiser step's losses: the retrieval branch (InfoNCE on temporal pairs) and the
-distillation branch (DINO or DoRA between EMA teacher and student crops)."""
+distillation branch (DINO or DoRA between EMA teacher and student crops).
+
+A step runs in three parts, so that the student is called once (one forward pass of
+DistributedDataParallel per backward): the teacher's targets (``distill_targets``), then
+``Student.forward`` on ``student_inputs``, then the losses of its outputs (``retrieval_loss``,
+``distill_loss``)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -10,7 +16,7 @@ import torch
 from adapt.errors import ConfigError
 from adapt.losses import dino_loss, dora_loss, info_nce, mask_images, near_duplicate_mask, track_objects
 from adapt.training.feature_cache import FeatureCache
-from adapt.training.student import Student, Teacher
+from adapt.training.student import StudentInputs, Teacher
 
 
 @dataclass(frozen=True)
@@ -27,18 +33,32 @@ class LossParams:
     dora_sinkhorn_eps: float = 0.05
 
 
-def retrieval_loss(student: Student, batch: dict, params: LossParams, cache: FeatureCache | None, device) -> torch.Tensor:
+@dataclass(frozen=True)
+class DistillTargets:
+    """The teacher's side of a distillation step."""
+
+    teacher: list[torch.Tensor]  # its DINO-head outputs per global view
+    views: Callable[[], list[torch.Tensor]]  # the student's views (dora: its masked ones first)
+    masked: int  # how many of the student's views are DoRA's masked copies (0: DINO)
+    mean: torch.Tensor  # the teacher's mean output over this rank's batch (for the centre)
+
+
+def student_inputs(batch: dict, retrieval: bool, cache: FeatureCache | None, targets: DistillTargets | None, device) -> StudentInputs:
     """Anchors and positives go through the model as one batch, so a cross-image head
-    (CriSALAD) attends over the same set of images that InfoNCE contrasts. The batch's frame
-    keys mask each anchor's near-duplicates (same traversal, within the window or radius)."""
-    if cache is not None:
-        idx = torch.cat([batch["anchor_idx"], batch["positive_idx"]])
-        cls, patches = cache.get(idx, device)
-        desc = student.head(patches, cls, cache.grid)
-    else:
+    (CriSALAD) attends over the same set of images that InfoNCE contrasts."""
+    images = tokens = None
+    if retrieval and cache is not None:
+        cls, patches = cache.get(torch.cat([batch["anchor_idx"], batch["positive_idx"]]), device)
+        tokens = (patches, cls, cache.grid)
+    elif retrieval:
         images = torch.cat([batch["anchor"], batch["positive"]]).to(device, non_blocking=True)
-        desc = student.vpr()(images)
-    anchor, positive = desc.float().chunk(2)
+    return StudentInputs(images, tokens, targets.views if targets is not None else None)
+
+
+def retrieval_loss(descriptors: torch.Tensor, batch: dict, params: LossParams) -> torch.Tensor:
+    """InfoNCE of the anchors' descriptors against the positives'; the batch's frame keys mask
+    each anchor's near-duplicates (same traversal, within the window or radius)."""
+    anchor, positive = descriptors.float().chunk(2)
     ignore = near_duplicate_mask(
         batch["anchor_traversal"],
         batch["anchor_id"],
@@ -52,30 +72,33 @@ def retrieval_loss(student: Student, batch: dict, params: LossParams, cache: Fea
     return info_nce(anchor, positive, params.infonce_temp, params.symmetric, ignore.to(anchor.device))
 
 
-def distill_loss(
-    student: Student, teacher: Teacher, batch: dict, center: torch.Tensor, teacher_temp: float, params: LossParams, device
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The distillation loss of ``params.distill`` and the teacher's mean output over this
-    rank's batch (for the centre)."""
+def distill_targets(teacher: Teacher, batch: dict, params: LossParams, device) -> DistillTargets:
+    """What ``params.distill`` distils from the teacher, and the student's views of the batch."""
     if params.distill == "dora":
-        return _dora_loss(student, teacher, batch, center, teacher_temp, params, device)
-    t_crops = [c.to(device, non_blocking=True) for c in batch["teacher"]]
+        return _dora_targets(teacher, batch, params, device)
+    t_out = teacher([c.to(device, non_blocking=True) for c in batch["teacher"]])
     s_crops = [c.to(device, non_blocking=True) for c in batch["student"]]
-    t_out = teacher(t_crops)
-    s_out = student.distill_outputs(s_crops)
-    loss = dino_loss(
-        s_out,
-        t_out,
+    return DistillTargets(t_out, lambda: s_crops, 0, torch.cat(t_out).float().mean(dim=0, keepdim=True))
+
+
+def distill_loss(student_out: list[torch.Tensor], targets: DistillTargets, center: torch.Tensor, teacher_temp: float, params: LossParams) -> torch.Tensor:
+    """The distillation loss of ``params.distill`` between the student's outputs per view and
+    the teacher's."""
+    if params.distill == "dora":
+        m = targets.masked
+        return dora_loss(student_out[:m], student_out[m:], targets.teacher, center, student_temp=params.student_temp, teacher_temp=teacher_temp)
+    return dino_loss(
+        student_out,
+        targets.teacher,
         center,
         student_temp=params.student_temp,
         teacher_temp=teacher_temp,
-        n_global=len(t_out),
+        n_global=len(targets.teacher),
         skip_same_view=params.skip_same_view,
     )
-    return loss, torch.cat(t_out).float().mean(dim=0, keepdim=True)
 
 
-def _dora_loss(student, teacher, batch, center, teacher_temp, params, device):
+def _dora_targets(teacher, batch, params, device) -> DistillTargets:
     """``batch["teacher"]``: G global crops (B, T, 3, S, S) of B clips of T frames;
     ``batch["student"]``: L local crops (B, T, 3, s, s). The teacher tracks objects through
     each (global crop, clip) pair; the student sees every object's masked copy of every
@@ -87,33 +110,26 @@ def _dora_loss(student, teacher, batch, center, teacher_temp, params, device):
     n_heads = attention.shape[1]
     if not 1 <= params.dora_objects <= n_heads:
         raise ConfigError(f"video.dora_objects: {params.dora_objects} objects need as many attention heads, the ViT has {n_heads}")
-    # one draw per step from the generator that checkpoints save: a resumed run tracks the same heads
-    heads = torch.randperm(n_heads)[: params.dora_objects].to(device)
 
     def per_clip(x):
         return x.unflatten(0, (g * b, t))
 
-    with torch.no_grad():
-        masks = track_objects(
-            per_clip(attention)[:, 0],
-            per_clip(queries)[:, 0],
-            per_clip(patches)[:, 0],
-            per_clip(keys),
-            heads,
-            params.dora_sinkhorn_iters,
-            params.dora_sinkhorn_eps,
-        )
-        masked = mask_images(clips.unsqueeze(2), masks, student.backbone.grid(*crops.shape[-2:]))
-    # (G*B, T, k, ...) -> k*G views of (B*T) frames, rows ordered as the teacher's (clip, frame)
-    views = list(masked.unflatten(0, (g, b)).permute(3, 0, 1, 2, 4, 5, 6).flatten(2, 3).flatten(0, 1))
-    local = [c.to(device, non_blocking=True).flatten(0, 1) for c in batch["student"]]
-    s_out = student.distill_outputs(views + local)
-    loss = dora_loss(
-        s_out[: len(views)],
-        s_out[len(views) :],
-        list(t_out.chunk(g)),
-        center,
-        student_temp=params.student_temp,
-        teacher_temp=teacher_temp,
-    )
-    return loss, t_out.float().mean(dim=0, keepdim=True)
+    def views() -> list[torch.Tensor]:
+        # one draw per step from the generator that checkpoints save: a resumed run tracks the same heads
+        heads = torch.randperm(n_heads)[: params.dora_objects].to(device)
+        with torch.no_grad():
+            masks = track_objects(
+                per_clip(attention)[:, 0],
+                per_clip(queries)[:, 0],
+                per_clip(patches)[:, 0],
+                per_clip(keys),
+                heads,
+                params.dora_sinkhorn_iters,
+                params.dora_sinkhorn_eps,
+            )
+            masked = mask_images(clips.unsqueeze(2), masks, teacher.backbone.grid(*crops.shape[-2:]))
+        # (G*B, T, k, ...) -> k*G views of (B*T) frames, rows ordered as the teacher's (clip, frame)
+        masked_views = list(masked.unflatten(0, (g, b)).permute(3, 0, 1, 2, 4, 5, 6).flatten(2, 3).flatten(0, 1))
+        return masked_views + [c.to(device, non_blocking=True).flatten(0, 1) for c in batch["student"]]
+
+    return DistillTargets(list(t_out.chunk(g)), views, params.dora_objects * g, t_out.float().mean(dim=0, keepdim=True))

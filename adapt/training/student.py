@@ -3,11 +3,34 @@
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from torch import nn
 
 from adapt.models.vpr import VPRModel
+
+
+@dataclass(frozen=True)
+class StudentInputs:
+    """What one optimiser step feeds the student. The retrieval branch gives ``images``
+    (anchors then positives) or, on a frozen backbone, their cached ``tokens`` (patches, CLS,
+    grid); the distillation branch gives ``views``, called after the retrieval pass: DoRA
+    draws the heads it tracks from the global generator there, after the retrieval pass's
+    dropout and drop path, as it did when each branch called the student on its own."""
+
+    images: torch.Tensor | None = None
+    tokens: tuple[torch.Tensor, torch.Tensor, tuple[int, int]] | None = None
+    views: Callable[[], list[torch.Tensor]] | None = None
+
+
+class StudentOutputs(NamedTuple):
+    """A named tuple, which DDP looks into for the tensors that carry gradients."""
+
+    descriptors: torch.Tensor | None  # of the retrieval inputs
+    distill: list[torch.Tensor] | None  # DINO-head outputs per view
 
 
 class Student(nn.Module):
@@ -18,10 +41,24 @@ class Student(nn.Module):
         self.dino_head = dino_head
         # parameters a module freezes itself (DINO's fixed weight-norm magnitudes) stay frozen
         self.self_frozen = {n for n, p in self.named_parameters() if not p.requires_grad}
+        # set around nn.Module's bookkeeping: as a submodule it would repeat the backbone's and
+        # head's weights under new names in state_dict (checkpoints and model.pt)
+        object.__setattr__(self, "_vpr", VPRModel(backbone, head))
 
     def vpr(self) -> VPRModel:
         """Backbone + retrieval head sharing this student's modules (what is evaluated)."""
-        return VPRModel(self.backbone, self.head)
+        return self._vpr
+
+    def forward(self, inputs: StudentInputs) -> StudentOutputs:
+        """Everything a step needs from the student in one call: DistributedDataParallel
+        averages the gradients of one forward pass per backward."""
+        descriptors = None
+        if inputs.tokens is not None:
+            descriptors = self.head(*inputs.tokens)
+        elif inputs.images is not None:
+            descriptors = self._vpr(inputs.images)
+        distill = self.distill_outputs(inputs.views()) if inputs.views is not None else None
+        return StudentOutputs(descriptors, distill)
 
     def distill_outputs(self, crops: list[torch.Tensor]) -> list[torch.Tensor]:
         """DINO-head outputs per view; views of one resolution go through the ViT together,

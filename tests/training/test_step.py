@@ -1,4 +1,5 @@
-"""retrieval_loss masks in-batch near-duplicates on the cached-token and the image path."""
+"""retrieval_loss masks in-batch near-duplicates on the cached-token and the image path of
+student_inputs."""
 
 import math
 
@@ -8,17 +9,21 @@ import torch
 import torch.nn.functional as F
 
 from adapt.training.feature_cache import FeatureCache
-from adapt.training.step import LossParams, retrieval_loss
+from adapt.training.step import LossParams, retrieval_loss, student_inputs
 
 
-class PoolStudent:
-    """Stands in for Student: descriptor = normalised mean of the tokens (or the pixels)."""
-
-    def head(self, patches, cls, grid):
-        return F.normalize(patches.mean(1) + cls, dim=-1)
-
-    def vpr(self):
-        return lambda images: F.normalize(images.flatten(1), dim=-1)
+def pool_loss(batch, params, cache=None):
+    """retrieval_loss of a stand-in for Student's descriptors: the normalised mean of the
+    tokens plus CLS (or the pixels)."""
+    inputs = student_inputs(batch, True, cache, None, torch.device("cpu"))
+    assert inputs.views is None and (inputs.images is None) == (cache is not None)
+    if cache is not None:
+        patches, cls, grid = inputs.tokens
+        assert grid == cache.grid
+        desc = F.normalize(patches.mean(1) + cls, dim=-1)
+    else:
+        desc = F.normalize(inputs.images.flatten(1), dim=-1)
+    return retrieval_loss(desc, batch, params)
 
 
 def naive_loss(anchor, positive, keys_a, keys_p, window, temp, place=None, radius_m=0.0):
@@ -52,7 +57,7 @@ def test_cache_path_masks_near_duplicates():
     cache = FeatureCache(tokens, (2, 2))
     index_a, index_p = [i for _, i in ANCHORS], [i for _, i in POSITIVES]
     batch = pair_batch(ANCHORS, POSITIVES, anchor_idx=torch.tensor(index_a), positive_idx=torch.tensor(index_p))
-    loss = retrieval_loss(PoolStudent(), batch, LossParams(infonce_temp=0.1, mask_window=2), cache, torch.device("cpu"))
+    loss = pool_loss(batch, LossParams(infonce_temp=0.1, mask_window=2), cache)
     x = torch.from_numpy(tokens.astype(np.float32))
     desc = F.normalize(x[:, 1:].mean(1) + x[:, 0], dim=-1)
     assert loss.item() == pytest.approx(naive_loss(desc[index_a], desc[index_p], ANCHORS, POSITIVES, 2, 0.1), rel=1e-4)
@@ -64,13 +69,13 @@ def test_image_path_masks_near_duplicates_and_uses_metres():
     index_a, index_p = [i for _, i in ANCHORS], [i for _, i in POSITIVES]
     batch = pair_batch(ANCHORS, POSITIVES, anchor=images[index_a], positive=images[index_p])
     params = LossParams(infonce_temp=0.1, mask_window=2)
-    loss = retrieval_loss(PoolStudent(), batch, params, None, torch.device("cpu"))
+    loss = pool_loss(batch, params)
     desc = F.normalize(images.flatten(1), dim=-1)
     assert loss.item() == pytest.approx(naive_loss(desc[index_a], desc[index_p], ANCHORS, POSITIVES, 2, 0.1), rel=1e-4)
     # frame 50 parked beside frames 30-32: metres mask what the window does not
     pos = {10: 0.0, 11: 1.0, 12: 2.0, 29: 40.0, 30: 41.0, 31: 42.0, 32: 43.0, 50: 42.5, 52: 90.0}
     for side, frames in (("anchor", ANCHORS), ("positive", POSITIVES)):
         batch[f"{side}_pos"] = torch.tensor([[pos[i], 0.0] for _, i in frames], dtype=torch.float64)
-    with_metres = retrieval_loss(PoolStudent(), batch, LossParams(infonce_temp=0.1, mask_window=2, mask_radius_m=2.0), None, "cpu")
+    with_metres = pool_loss(batch, LossParams(infonce_temp=0.1, mask_window=2, mask_radius_m=2.0))
     naive = naive_loss(desc[index_a], desc[index_p], ANCHORS, POSITIVES, 2, 0.1, pos, 2.0)
     assert with_metres.item() == pytest.approx(naive, rel=1e-4) and naive < loss.item()

@@ -9,8 +9,8 @@ from adapt.losses import track_objects
 from adapt.models.backbone import ViTBackbone
 from adapt.models.dino_head import DINOHead
 from adapt.models.heads.pooling import GeMHead
-from adapt.training.student import Student, Teacher
-from adapt.training.step import LossParams, distill_loss
+from adapt.training.student import Student, StudentInputs, Teacher
+from adapt.training.step import LossParams, distill_loss, distill_targets
 
 
 def tiny_pair():
@@ -40,7 +40,8 @@ def test_dora_step_pairs_every_view_with_the_teacher_view_of_its_frame(n_global)
     center = torch.randn(1, 16) * 0.1
     params = LossParams(skip_same_view=False, distill="dora", dora_objects=objects, dora_sinkhorn_iters=5, dora_sinkhorn_eps=0.1)
     torch.manual_seed(7)
-    loss, mean = distill_loss(student, teacher, batch, center, 0.05, params, torch.device("cpu"))
+    targets = distill_targets(teacher, batch, params, torch.device("cpu"))
+    loss = distill_loss(student(StudentInputs(views=targets.views)).distill, targets, center, 0.05, params)
     torch.manual_seed(7)
     heads = torch.randperm(6)[:objects]
 
@@ -72,7 +73,7 @@ def test_dora_step_pairs_every_view_with_the_teacher_view_of_its_frame(n_global)
                 total += 0.5 * (sum(mask_terms) / len(mask_terms) + sum(local_terms) / len(local_terms))
         want = total / (b * t)
     assert loss.item() == pytest.approx(float(want), rel=1e-4)
-    torch.testing.assert_close(mean[0], torch.stack(list(t_out.values())).mean(0), rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(targets.mean[0], torch.stack(list(t_out.values())).mean(0), rtol=1e-4, atol=1e-5)
     loss.backward()
     assert student.backbone.vit.blocks[0].attn.qkv.weight.grad.abs().sum() > 0
     assert all(p.grad is None for p in teacher.parameters())

@@ -1,4 +1,5 @@
-"""Which student parameters train (set_trainable), their AdamW groups, and the EMA teacher's copy."""
+"""The student's one forward pass and its VPR model, which parameters train (set_trainable),
+their AdamW groups, and the EMA teacher's copy."""
 
 import pytest
 import torch
@@ -6,7 +7,7 @@ import torch
 from adapt.models.backbone import ViTBackbone, create_vit
 from adapt.models.dino_head import DINOHead
 from adapt.models.heads.salad import SALAD
-from adapt.training.student import Student, Teacher, make_optimizer, param_groups, set_trainable
+from adapt.training.student import Student, StudentInputs, Teacher, make_optimizer, param_groups, set_trainable
 
 DEPTH = 3
 MAGNITUDE = "dino_head.last_layer.parametrizations.weight.original0"
@@ -18,6 +19,39 @@ def student(norm_last_layer=True, dino=True):
     head = SALAD(backbone.embed_dim, clusters=4, cluster_dim=8, token_dim=16, hidden=32)
     dino_head = DINOHead(backbone.embed_dim, out_dim=32, hidden=24, bottleneck=8, norm_last_layer=norm_last_layer) if dino else None
     return Student(backbone, head, dino_head)
+
+
+def test_vpr_is_built_once_and_adds_no_state_dict_keys():
+    s = student()
+    model = s.vpr()
+    assert s.vpr() is model and model.backbone is s.backbone and model.head is s.head
+    # checkpoints and model.pt name every tensor by its part: nothing repeats under another name
+    parts = {"backbone": s.backbone, "head": s.head, "dino_head": s.dino_head}
+    assert list(s.state_dict()) == [f"{name}.{k}" for name, m in parts.items() for k in m.state_dict()]
+    assert [n for n, _ in s.named_modules() if n.count(".") == 0] == ["", "backbone", "head", "dino_head"]
+
+
+def test_forward_gives_both_branches_outputs_from_one_call():
+    s = student().eval()
+    images, crops = torch.randn(4, 3, 32, 32), [torch.randn(2, 3, 32, 32), torch.randn(3, 3, 16, 16)]
+    calls = []
+    s.head.register_forward_hook(lambda *_: calls.append("head"))
+
+    def views():
+        calls.append("views")
+        return crops
+
+    out = s(StudentInputs(images=images, views=views))
+    # DoRA draws its heads inside ``views``: after the retrieval pass's random draws, as before
+    assert calls == ["head", "views"]
+    # with gradients, as in training (kernels may differ in the last bits without them)
+    torch.testing.assert_close(out.descriptors, s.vpr()(images), rtol=0, atol=0)
+    for got, want in zip(out.distill, s.distill_outputs(crops), strict=True):
+        torch.testing.assert_close(got, want, rtol=0, atol=0)
+    cls, patches, grid = s.backbone(images)
+    cached = s(StudentInputs(tokens=(patches, cls, grid)))
+    torch.testing.assert_close(cached.descriptors, out.descriptors, rtol=0, atol=0)
+    assert cached.distill is None and s(StudentInputs(views=views)).descriptors is None
 
 
 def naive_trainable(names, backbone, head, dino_head, last_blocks, norm_last_layer):
