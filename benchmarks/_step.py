@@ -18,7 +18,7 @@ from adapt.models.heads.salad import SALAD
 from adapt.models.vpr import VPRModel
 from adapt.training.ema import ema_update
 from adapt.training.student import Student, Teacher, make_optimizer
-from adapt.training.step import LossParams, distill_loss, retrieval_loss
+from adapt.training.step import LossParams, distill_loss, distill_targets, retrieval_loss, student_inputs
 from adapt.utils.device import autocast
 
 
@@ -115,9 +115,11 @@ def build_step(device, precision: str, s: StepShape, prepare: Callable[[Student,
 
     def run(batch: dict) -> torch.Tensor:
         with autocast(device, precision):
-            loss, _ = distill_loss(student, teacher, batch, center, 0.04, params, device)
+            targets = distill_targets(teacher, batch, params, device)
+            out = student(student_inputs(batch, bool(s.pairs), None, targets, device))
+            loss = distill_loss(out.distill, targets, center, 0.04, params)
             if s.pairs:
-                loss = loss + retrieval_loss(student, batch, params, None, device)
+                loss = loss + retrieval_loss(out.descriptors, batch, params)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

@@ -29,7 +29,7 @@ from adapt.training.feature_cache import FeatureCache
 from adapt.recipes.build import train_traversals
 from adapt.training.plan import TrainFrames
 from adapt.training.student import Student, Teacher, make_optimizer, set_trainable
-from adapt.training.step import LossParams, distill_loss, retrieval_loss
+from adapt.training.step import LossParams, distill_loss, distill_targets, retrieval_loss, student_inputs
 from adapt.utils.device import autocast
 
 WORLD = ROOT / "data" / "synth"
@@ -61,8 +61,9 @@ def head_epoch(runs: int) -> dict:
     def epoch(cache):
         batches = StepBatches(plan, data.frames, cfg.data.image_size, load_retrieval_images=cache is None)
         for i in range(len(batches)):
+            batch = batches[i]
             with autocast(device, "bf16"):
-                loss = retrieval_loss(student, batches[i], params, cache, device)
+                loss = retrieval_loss(student(student_inputs(batch, True, cache, None, device)).descriptors, batch, params)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -103,7 +104,9 @@ def pipeline_vs_step(runs: int) -> dict:
     def step_all():
         for b in prepared:
             with autocast(device, "bf16"):
-                loss = retrieval_loss(student, b, params, None, device) + distill_loss(student, teacher, b, center, 0.04, params, device)[0]
+                targets = distill_targets(teacher, b, params, device)
+                out = student(student_inputs(b, True, None, targets, device))
+                loss = retrieval_loss(out.descriptors, b, params) + distill_loss(out.distill, targets, center, 0.04, params)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()

@@ -52,8 +52,8 @@ def data_parallel(module: nn.Module, world: World, device: torch.device) -> nn.M
         device_ids=[world.local_rank] if device.type == "cuda" else None,
         # every parameter a stage trains gets a gradient at every step of it (each step runs the
         # stage's branches, and each branch uses all of its parts), so DDP need not search the
-        # graph for unused ones after each forward pass; a parameter that missed its gradient
-        # would stop the next step with DDP's error naming it, not train silently apart
+        # graph for unused ones after each forward pass; should one ever miss its gradient,
+        # DDP stops the next step with an error that lists it
         find_unused_parameters=False,
         # per stage the graph is the same at every step, but static_graph buys little here:
         # nothing is checkpointed re-entrantly and no parameter is unused

@@ -27,7 +27,8 @@ class StudentInputs:
 
 
 class StudentOutputs(NamedTuple):
-    """A named tuple, which DDP looks into for the tensors that carry gradients."""
+    """A named tuple, not a dataclass: DDP's pytree walk over the outputs (under
+    find_unused_parameters or static_graph) sees into named tuples only."""
 
     descriptors: torch.Tensor | None  # of the retrieval inputs
     distill: list[torch.Tensor] | None  # DINO-head outputs per view
