@@ -15,7 +15,7 @@ are dropped so no +-window positive pair straddles two blocks. With positions, a
 also drops every frame within ``guard_m`` metres of a frame kept in an earlier block: the
 actual distance, not the distance travelled, so a robot that stands still at a boundary or
 loops back to an earlier stretch cannot put a test place within the match radius of a frame
-that adaptation trained on. ``guard_m`` should be at least the match radius (``adapt.recipes.build``
+that adaptation trained on. ``guard_m`` should be at least the match radius (``select_blocks``
 makes ``data.radius_m`` the default). Later blocks may then have holes where the route revisits
 earlier places; the train block, always first, stays contiguous for the +-k positives and clips.
 """
@@ -87,3 +87,22 @@ def split_blocks(
         earlier = np.concatenate([earlier, block])
     blocks["all"] = np.arange(n)
     return blocks
+
+
+def select_blocks(
+    n: int,
+    fractions: Sequence[float],
+    guard: int,
+    positions: np.ndarray | None,
+    guard_m: float,
+    window: int,
+    radius_m: float,
+) -> dict[str, np.ndarray]:
+    """``split_blocks`` with the -1 defaults of ``data.guard`` and ``data.guard_m`` resolved:
+    a guard of -1 is the +-``window`` of the positive pairs, a guard_m of -1 the match radius
+    ``radius_m`` where the traversal has positions (without them there is no metric guard)."""
+    if guard == -1:
+        guard = window
+    if guard_m == -1:
+        guard_m = radius_m if positions is not None else 0.0
+    return split_blocks(n, fractions, guard, positions, guard_m)

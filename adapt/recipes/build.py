@@ -17,7 +17,7 @@ from torch import nn
 
 from adapt.config import Config, CropsConfig, DataConfig, DinoConfig, HeadConfig, ModelConfig, VideoConfig, to_yaml, unknown_name
 from adapt.data.formats import FORMATS
-from adapt.data.splits import split_blocks
+from adapt.data.splits import select_blocks
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import ConfigError, DataError
 from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD
@@ -90,12 +90,9 @@ def build_route(d: DataConfig) -> Route:
 
 
 def split_of(t: Traversal, d: DataConfig) -> dict[str, np.ndarray]:
-    """Frame indices of ``t``'s train/val/test blocks (and ``all``) under ``data.splits``, with
-    the -1 defaults of ``data.guard`` (data.window) and ``data.guard_m`` (data.radius_m where
-    ``t`` has positions) resolved."""
-    guard = d.window if d.guard < 0 else d.guard
-    guard_m = (d.radius_m if t.positions is not None else 0.0) if d.guard_m < 0 else d.guard_m
-    return split_blocks(len(t), d.splits, guard, t.positions, guard_m)
+    """Frame indices of ``t``'s train/val/test blocks (and ``all``) under ``data.*``
+    (``adapt.data.splits.select_blocks``)."""
+    return select_blocks(len(t), d.splits, d.guard, t.positions, d.guard_m, d.window, d.radius_m)
 
 
 def cut_block(t: Traversal, d: DataConfig, split: str) -> Traversal:

@@ -3,7 +3,7 @@ import pytest
 
 from adapt.recipes.build import build_route, cut_block
 from adapt.config import load_config
-from adapt.data.splits import split_blocks
+from adapt.data.splits import select_blocks, split_blocks
 from adapt.errors import ConfigError
 
 
@@ -116,6 +116,19 @@ def test_a_block_that_ends_the_traversal_keeps_its_last_frame(fractions, train, 
         assert blocks["train"].tolist() == list(range(train))
         assert blocks["val"].tolist() == list(range(train + 2, 40))[:val]
         assert blocks["test"].tolist() == []
+
+
+def test_select_blocks_resolves_the_sentinels():
+    # 10 m spacing: the guard -1 is the window (3 frames), guard_m -1 the radius (25 m) only
+    # where there are positions; explicit values pass through
+    pos = np.stack([np.arange(100) * 10.0, np.zeros(100)], axis=1)
+    fr = (0.6, 0.2, 0.2)
+    assert select_blocks(100, fr, -1, None, -1, 3, 25.0)["val"][0] == 63
+    assert select_blocks(100, fr, -1, pos, -1, 3, 25.0)["val"][0] == 63
+    assert select_blocks(100, fr, 0, pos, -1, 3, 25.0)["val"][0] == 62  # the first frame > 25 m past train's 59
+    assert select_blocks(100, fr, 0, pos, 0.0, 3, 25.0)["val"][0] == 60
+    assert select_blocks(100, fr, 1, pos, 45.0, 3, 25.0)["val"][0] == 64
+    assert select_blocks(100, fr, 0, None, -1, 3, 25.0)["val"][0] == 60
 
 
 @pytest.mark.parametrize(
