@@ -27,7 +27,7 @@ from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.recipes.eval import evaluate_and_save, require_output_dirs
 from adapt.models.portable import save_model
-from adapt.recipes.runs import claim_run_dir, holds_other_config, prepare_run_dir, read_json, run_dir_of, seed_everything
+from adapt.recipes.runs import claim_run_dir, holds_other_config, prepare_run_dir, run_dir_of, seed_everything
 from adapt.training import distributed
 from adapt.training.checkpoint import RESUME_KEYS, load_checkpoint
 from adapt.training.feature_cache import init_head_from_features
@@ -35,6 +35,7 @@ from adapt.training.loop import Stage, StageRunner
 from adapt.training.student import evaluated_network
 from adapt.utils.console import notice
 from adapt.utils.device import resolve_device
+from adapt.utils.io import read_json_object
 from adapt.utils.lock import exclusive
 
 log = logging.getLogger(__name__)
@@ -150,6 +151,6 @@ def resume_config(run_dir: Path) -> Path:
     if not path.is_file():
         raise DataError(f"--resume: {run_dir} has no config.yaml (not a run directory)")
     if (Path(run_dir) / "metrics.json").is_file():
-        log.info("%s already finished (metrics.json: %s)", run_dir, read_json(Path(run_dir) / "metrics.json").get("queries"))
+        log.info("%s already finished (metrics.json: %s)", run_dir, read_json_object(Path(run_dir) / "metrics.json").get("queries"))
     return path
 

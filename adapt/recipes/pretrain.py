@@ -26,12 +26,12 @@ from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.models.weights import save_backbone
 from adapt.recipes.reports.pretrain import MONITOR_PNG, final_recalls, read_monitor, write_model_card, write_report
-from adapt.recipes.runs import holds_other_config, prepare_run_dir, read_json
+from adapt.recipes.runs import holds_other_config, prepare_run_dir
 from adapt.training import distributed
 from adapt.recipes.fit import locked_run_dir, resume_state, start_process
 from adapt.training.loop import StageRunner
 from adapt.training.student import Teacher
-from adapt.utils.io import atomic_write_json
+from adapt.utils.io import atomic_write_json, read_json_object
 
 log = logging.getLogger(__name__)
 
@@ -70,13 +70,13 @@ def describe_corpus(root: Path, traversals) -> dict:
     the corpus has one, else from each traversal's ``meta.json`` (``adapt synth`` writes them)."""
     info = {"root": str(root), "traversals": len(traversals), "frames": sum(len(t) for t in traversals)}
     corpus_json = root / "corpus.json"
-    seeds = json.loads(corpus_json.read_text()).get("seeds") if corpus_json.is_file() else None
+    seeds = read_json_object(corpus_json).get("seeds") if corpus_json.is_file() else None
     if isinstance(seeds, str) and seeds:  # already a range such as "1000-1199"
         info["seeds"] = seeds
         return info
     if not seeds:
         metas = [root / t.name / "meta.json" for t in traversals]
-        seeds = [json.loads(m.read_text()).get("seed") for m in metas if m.is_file()]
+        seeds = [read_json_object(m).get("seed") for m in metas if m.is_file()]
     seeds = [s for s in seeds if isinstance(s, int)]
     info["seeds"] = _ranges(seeds) if seeds else "unknown"
     return info
@@ -86,7 +86,7 @@ def _record_session(run_dir: Path, argv: list[str] | None, corpus: dict, validat
     """``pretrain.json``: every command that ran this run dir (the first made it), and what
     its corpus and validation world held."""
     path = run_dir / "pretrain.json"
-    record = read_json(path) if path.is_file() and not fresh else {"commands": []}
+    record = read_json_object(path) if path.is_file() and not fresh else {"commands": []}
     record = {"commands": [*record["commands"], shlex.join(argv or ["adapt", "pretrain"])], "corpus": corpus, "validation": validation}
     atomic_write_json(path, record)
     return record
@@ -150,7 +150,7 @@ def run_facts(cfg: Config, run_dir: Path) -> dict:
     """What a reader of the card and the README needs to know of the run, from its config and
     the files in its run dir."""
     t, p = cfg.train, cfg.pretrain
-    record = read_json(run_dir / "pretrain.json")
+    record = read_json_object(run_dir / "pretrain.json")
     rows = [json.loads(r) for r in (run_dir / "train_log.jsonl").read_text().splitlines() if r.strip()] if (run_dir / "train_log.jsonl").is_file() else []
     last = rows[-1] if rows else {"global_step": 0, "elapsed_s": 0.0}
     corpus, val = record["corpus"], record["validation"]
@@ -160,7 +160,7 @@ def run_facts(cfg: Config, run_dir: Path) -> dict:
     return {
         "command": f"`{record['commands'][0]}`" + (f" (resumed {resumed} time{'s' * (resumed > 1)})" if resumed else ""),
         "config": f"`{run_dir / 'config.yaml'}`, sha1 `{config_hash(cfg)}`",
-        "code": f"git `{read_json(run_dir / 'meta.json').get('git_sha', 'unknown')}`",
+        "code": f"git `{read_json_object(run_dir / 'meta.json').get('git_sha', 'unknown')}`",
         "backbone": f"{cfg.model.backbone}" + (f", depth {cfg.model.depth}" if cfg.model.depth else "") + f", model.weights={cfg.model.weights}",
         "recipe": (f"train.distill={t.distill}, {c.n_global} global crops of {c.global_size} px + {c.n_local} local of {c.local_size} px, "
                    f"{t.batch_dist} per step, peak lr {lr:.3g}, DINO head {cfg.dino.out_dim or 65536} prototypes, "

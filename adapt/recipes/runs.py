@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import os
 import platform
@@ -130,10 +129,6 @@ def prepare_run_dir(cfg: Config, argv: list[str] | None = None, overwrite: bool 
         },
     )
     return run_dir
-
-
-def read_json(path: Path) -> dict:
-    return json.loads(Path(path).read_text())
 
 
 def check_results_config(run_dir: Path, metrics: dict) -> None:

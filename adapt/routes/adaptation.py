@@ -26,12 +26,11 @@ from adapt.errors import ConfigError, DataError
 from adapt.data.formats import route as dataset
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import NAME
-from adapt.utils.io import sha1_file
 from adapt.training.plan import TrainFrames
 from adapt.recipes.fit import fit
 from adapt.recipes.loading import load
 from adapt.utils.console import notice
-from adapt.utils.io import atomic_write_json
+from adapt.utils.io import atomic_write_json, read_json_object, sha1_file
 
 log = logging.getLogger(__name__)
 
@@ -134,7 +133,7 @@ def adapt_route(store: RouteStore, config_path: str | None = None, overrides: li
     cfg, info = route_config(store, config_path, list(overrides))
     with store.writer():
         done = store.model_dir / "route.json"
-        if done.is_file() and json.loads(done.read_text()).get("key") == info["key"]:
+        if done.is_file() and read_json_object(done).get("key") == info["key"]:
             return store.model_dir, False
         log.info("adapting route '%s' (%s); evaluation: %s", store.name, ", ".join(info["traversals"]), info["evaluation"])
         run_dir = fit(cfg, argv)

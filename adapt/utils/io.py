@@ -239,6 +239,15 @@ def read_json_object(path: str | os.PathLike) -> dict:
     return obj
 
 
+def read_json_object_or_empty(path: str | os.PathLike) -> dict:
+    """``read_json_object``, or {} where ``path`` holds no JSON object: for the records of a
+    run that may not have finished (or started) yet, whose absence is an answer."""
+    try:
+        return read_json_object(path)
+    except DataError:
+        return {}
+
+
 def sha1_file(path: str | os.PathLike) -> str:
     """The sha1 of a file's bytes, read in 1 MiB blocks."""
     h = hashlib.sha1()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from adapt.errors import DataError
-from adapt.utils.io import atomic_path, atomic_write_text, load_object_npy
+from adapt.utils.io import atomic_path, atomic_write_text, load_object_npy, read_json_object, read_json_object_or_empty
 
 
 def test_atomic_write_leaves_nothing_on_failure(tmp_path):
@@ -62,3 +62,22 @@ def test_truncated_file(tmp_path):
     (tmp_path / "t.npy").write_bytes(data[:-5])
     with pytest.raises(DataError, match="t.npy"):
         load_object_npy(tmp_path / "t.npy")
+
+
+@pytest.mark.parametrize(
+    "content, why",
+    [(None, "file not found"), (b"\xff{}", "not UTF-8"), (b'{"a": ', "invalid JSON"), (b"[1]", "expected a JSON object")],
+)
+def test_read_json_object_names_the_file_in_one_line(tmp_path, content, why):
+    path = tmp_path / "meta.json"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(DataError, match=why) as e:
+        read_json_object(path)
+    assert str(path) in str(e.value) and "\n" not in str(e.value)
+    assert read_json_object_or_empty(path) == {}
+
+
+def test_read_json_object_or_empty_reads_an_object(tmp_path):
+    (tmp_path / "m.json").write_text('{"queries": {"night": 3}}')
+    assert read_json_object_or_empty(tmp_path / "m.json") == read_json_object(tmp_path / "m.json") == {"queries": {"night": 3}}

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import difflib
 import fnmatch
-import json
 import time
 import traceback
 from pathlib import Path
@@ -16,7 +15,7 @@ from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError
 from adapt.recipes.grid.spec import Cell, Grid, Outcome, RunCell
 from adapt.utils.confine import remove_tree
-from adapt.utils.io import atomic_write_json
+from adapt.utils.io import atomic_write_json, read_json_object_or_empty
 from adapt.utils.lock import exclusive
 
 
@@ -31,27 +30,19 @@ def select_cells(grid: Grid, only: str | None = None) -> list[Cell]:
     return cells
 
 
-def _read(path: Path) -> dict:
-    try:
-        obj = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return obj if isinstance(obj, dict) else {}
-
-
 def _complete(cell: Cell) -> bool:
-    queries = _read(cell.run_dir / "metrics.json").get("queries")
+    queries = read_json_object_or_empty(cell.run_dir / "metrics.json").get("queries")
     return isinstance(queries, dict) and set(cell.cfg.data.queries) <= set(queries)
 
 
 def cell_state(cell: Cell) -> str:
     """done | stale (finished under another config) | failed | interrupted | missing."""
-    error = _read(cell.run_dir / "error.json")
+    error = read_json_object_or_empty(cell.run_dir / "error.json")
     if error:
         return error.get("status", "failed")
     if not _complete(cell):
         return "missing"
-    recorded = _read(cell.run_dir / "cell.json").get("config_hash", cell.config_hash)
+    recorded = read_json_object_or_empty(cell.run_dir / "cell.json").get("config_hash", cell.config_hash)
     return "done" if recorded == cell.config_hash else "stale"
 
 
@@ -89,7 +80,7 @@ def _set_aside_outdated(cell: Cell) -> None:
     would be resumed from a checkpoint of that config, which training refuses: move it to
     ``<cell>.outdated`` (replacing an older one), so the cell starts afresh and the old
     results stay readable."""
-    recorded = _read(cell.run_dir / "cell.json").get("config_hash", cell.config_hash)
+    recorded = read_json_object_or_empty(cell.run_dir / "cell.json").get("config_hash", cell.config_hash)
     checkpointed = _checkpoint_config(cell.run_dir)
     if recorded == cell.config_hash and checkpointed in (None, to_yaml(cell.cfg)):
         return

@@ -8,7 +8,6 @@ maps of the shown images.
 
 from __future__ import annotations
 
-import json
 import logging
 import re
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ from adapt.models.heads.salad import SALAD
 from adapt.recipes.runs import seed_everything
 from adapt.utils.console import progress_bar
 from adapt.utils.device import autocast
+from adapt.utils.io import read_json_object
 from adapt.visualization.attention import cls_attention
 
 log = logging.getLogger(__name__)
@@ -68,7 +68,7 @@ def load_run(path: str | Path, traversal: str | None = None) -> Run:
     if traversal not in names:
         raise DataError(f"--traversal: {path} has no query traversal '{traversal}'; it has {', '.join(names)}")
     rows = rows[rows.query_traversal == traversal].sort_values("query_id").reset_index(drop=True)
-    metrics = json.loads((path / "metrics.json").read_text())
+    metrics = read_json_object(path / "metrics.json")
     return Run(path, load_config(path / "config.yaml"), metrics, traversal, rows)
 
 

@@ -9,7 +9,6 @@ row label instead, when any row has several.
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,17 +19,10 @@ import pandas as pd
 from adapt.recipes.grid import Cell, Grid, TableSpec, cell_state
 from adapt.recipes.reports.paired import paired_columns, per_query_r1
 from adapt.recipes.reports.plots import plot_loss_curves, plot_recall_curves
-from adapt.utils.io import atomic_write_text
+from adapt.utils.io import atomic_write_text, read_json_object_or_empty
 
 _METRIC = re.compile(r"^R@(\d+)$")
 _SEP = "\x1f"
-
-
-def _read(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
 
 
 def collect_results(cells: list[Cell]) -> pd.DataFrame:
@@ -38,8 +30,8 @@ def collect_results(cells: list[Cell]) -> pd.DataFrame:
     rows = []
     for cell in cells:
         status = cell_state(cell)
-        metrics = _read(cell.run_dir / "metrics.json") if status == "done" else {}
-        meta, info, error = (_read(cell.run_dir / f) for f in ("meta.json", "cell.json", "error.json"))
+        metrics = read_json_object_or_empty(cell.run_dir / "metrics.json") if status == "done" else {}
+        meta, info, error = (read_json_object_or_empty(cell.run_dir / f) for f in ("meta.json", "cell.json", "error.json"))
         for query in cell.cfg.data.queries:
             values = metrics.get("queries", {}).get(query, {})
             row = {"cell": cell.id, **cell.labels, "route": metrics.get("dataset", ""), "query": query, "database": cell.cfg.data.database}
