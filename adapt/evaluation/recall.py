@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+RECALL_NAME = re.compile(r"^R@(\d+)$")  # the metric names of Recall@K in metrics.json and results tables
+
+
+def recall_k(name: str) -> int | None:
+    """K of a Recall@K metric name (``R@5`` -> 5), None for any other name."""
+    m = RECALL_NAME.match(name)
+    return int(m[1]) if m else None
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from adapt.evaluation.recall import recall_at_k
+from adapt.evaluation.recall import recall_at_k, recall_k
 
 
 def test_lesson_worked_example():
@@ -39,3 +39,7 @@ def test_queries_without_positive_are_not_counted_and_empty_slots_never_match():
 def test_k_beyond_retrieved_is_an_error():
     with pytest.raises(ValueError, match="ks"):
         recall_at_k(np.zeros((1, 3), int), [np.array([0])], ks=(5,))
+
+
+def test_recall_k_reads_only_recall_metric_names():
+    assert [recall_k(n) for n in ("R@1", "R@25", "R@", "r@5", "R@5x", "xR@5", "mAP")] == [1, 25, None, None, None, None, None]

@@ -57,6 +57,7 @@ from typing import Any, Callable
 from adapt.config import presets
 from adapt.config import Config, load_config, read_overrides, read_yaml, to_yaml
 from adapt.errors import ConfigError
+from adapt.evaluation.recall import RECALL_NAME, recall_k
 from adapt.utils.confine import NAME, NAME_MAX
 
 _GRID_KEYS = ("base", "name", "out_dir", "report_dir", "overrides", "axes", "tables", "plots")
@@ -64,7 +65,6 @@ _TABLE_KEYS = ("title", "rows", "columns", "metrics", "baseline")
 _PLOT_KEYS = ("by", "lines")
 # results.csv columns that a label of the same name would shadow
 _RESERVED_LABELS = {"cell", "status", "route", "query", "database", "queries", "config_hash", "git_sha", "wall_s", "error"}
-_METRIC = re.compile(r"^R@\d+$")
 
 RunCell = Callable[[Config, list[str]], Path]
 
@@ -237,7 +237,7 @@ def _table(w: _Where, name: str, raw, labels: set[str]) -> TableSpec:
     columns = w.names(raw.get("columns", []), f"{key}.columns", labels)
     if not rows or set(rows) & set(columns):
         w.fail(f"{key}.rows", f"needs at least one label, none shared with columns, got {list(rows)}")
-    metrics = w.names(raw.get("metrics", ["R@1", "R@5", "R@10"]), f"{key}.metrics", pattern=_METRIC)
+    metrics = w.names(raw.get("metrics", ["R@1", "R@5", "R@10"]), f"{key}.metrics", pattern=RECALL_NAME)
     title = raw.get("title", name)
     if not isinstance(title, str):
         w.fail(f"{key}.title", f"expected a string, got {title!r}")
@@ -283,7 +283,7 @@ def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = ()) -> Grid
     for a, settings in axes:
         seed_axis = axes_raw[a].get("key") == "seed"
         for label in settings[0][1]:
-            if label in _RESERVED_LABELS or _METRIC.match(str(label)) or (label == "seed" and not seed_axis):
+            if label in _RESERVED_LABELS or recall_k(str(label)) is not None or (label == "seed" and not seed_axis):
                 w.fail(f"axes.{a}", f"label '{label}' is reserved (a results.csv column)")
             if label in owner:
                 w.fail(f"axes.{a}", f"label '{label}' is already set by axis '{owner[label]}'")

@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from adapt.evaluation.recall import recall_k
 from adapt.recipes.grid import Cell, Grid, TableSpec, cell_state
 from adapt.recipes.reports.paired import paired_columns, per_query_r1
 from adapt.recipes.reports.plots import plot_loss_curves, plot_recall_curves
 from adapt.utils.io import atomic_write_text, read_json_object_or_empty
 
-_METRIC = re.compile(r"^R@(\d+)$")
 _SEP = "\x1f"
 
 
@@ -44,7 +44,7 @@ def collect_results(cells: list[Cell]) -> pd.DataFrame:
                        wall_s=info.get("wall_s", np.nan), error=error.get("error", ""))
             rows.append(row)
     df = pd.DataFrame(rows)
-    ks = sorted((c for c in df.columns if _METRIC.match(c)), key=lambda c: int(_METRIC.match(c)[1]))
+    ks = sorted((c for c in df.columns if recall_k(c) is not None), key=recall_k)
     head = [c for c in df.columns if c not in ks and c != "queries"]
     at = head.index("database") + 1
     return df[head[:at] + ks + [c for c in ("queries",) if c in df] + head[at:]]

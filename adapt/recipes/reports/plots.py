@@ -15,13 +15,13 @@ from typing import TYPE_CHECKING
 import pandas as pd
 
 from adapt.errors import DataError
+from adapt.evaluation.recall import recall_k
 from adapt.utils.extras import require
 from adapt.utils.io import atomic_path
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-_METRIC = re.compile(r"^R@(\d+)$")
 
 
 def _slug(text: str) -> str:
@@ -43,7 +43,7 @@ def plot_recall_curves(results: pd.DataFrame, out_dir: Path, by: tuple[str, ...]
     """One figure per value of the ``by`` labels (and query, when it has several): Recall@K
     against K, one line per value of the ``lines`` labels, mean (and +-std band) over the rest."""
     done = results[results["status"] == "done"]
-    ks = sorted((int(m[1]) for c in done.columns if (m := _METRIC.match(c)) and done[c].notna().any()))
+    ks = sorted(k for c in done.columns if (k := recall_k(c)) is not None and done[c].notna().any())
     if done.empty or not ks:
         return []
     cols = [f"R@{k}" for k in ks]
