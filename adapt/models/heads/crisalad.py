@@ -14,6 +14,14 @@ from adapt.models.heads.salad import SALAD, SALADArgs
 from adapt.utils.fields import at_least, rule
 
 
+def heads_problem(cluster_dim: int, cross_heads: int) -> str | None:
+    """Why ``cross_heads`` attention heads cannot split tokens of width ``cluster_dim``, or
+    None: the rule both the config check and the constructor apply."""
+    if cluster_dim % cross_heads:
+        return f"cross_heads={cross_heads}: must divide cluster_dim ({cluster_dim})"
+    return None
+
+
 @dataclass(frozen=True)
 class CriSALADArgs(SALADArgs):
     # cross-image transformer encoder layers (CricaVPR uses 2)
@@ -23,9 +31,7 @@ class CriSALADArgs(SALADArgs):
 
     def cross_check(self) -> str | None:
         """The rule that ties two fields together (``adapt.utils.fields.validate`` asks)."""
-        if self.cluster_dim % self.cross_heads:
-            return f"cross_heads={self.cross_heads}: must divide cluster_dim ({self.cluster_dim})"
-        return None
+        return heads_problem(self.cluster_dim, self.cross_heads)
 
 
 @register("crisalad", CriSALADArgs)
@@ -48,8 +54,9 @@ class CriSALAD(SALAD):
         """``salad`` holds SALAD's own arguments (clusters, cluster_dim, token_dim, ...)."""
         super().__init__(dim, **salad)
         cluster_dim, token_dim = self.cluster_dim, self.token_dim
-        if cluster_dim % cross_heads:
-            raise ValueError(f"cross_heads ({cross_heads}) must divide cluster_dim ({cluster_dim})")
+        problem = heads_problem(cluster_dim, cross_heads)
+        if problem:
+            raise ValueError(problem)
         layer = nn.TransformerEncoderLayer(
             d_model=cluster_dim,
             nhead=cross_heads,

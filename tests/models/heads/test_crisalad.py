@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from adapt.models.heads.crisalad import CriSALAD
+from adapt.models.heads.crisalad import CriSALAD, CriSALADArgs
 
 
 def tiny(**kw):
@@ -45,5 +45,10 @@ def test_shapes_norm_plan_and_gradients():
 
 
 def test_heads_must_divide_cluster_dim():
-    with pytest.raises(ValueError, match="cross_heads"):
+    # one rule: the constructor refuses what the config check refuses, in the same words
+    problem = CriSALADArgs(cluster_dim=8, cross_heads=3).cross_check()
+    assert problem == "cross_heads=3: must divide cluster_dim (8)"
+    with pytest.raises(ValueError) as e:
         tiny(cross_heads=3)
+    assert str(e.value) == problem
+    assert CriSALADArgs(cluster_dim=8, cross_heads=2).cross_check() is None
