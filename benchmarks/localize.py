@@ -48,7 +48,8 @@ from adapt.evaluation.search import build_index, search
 from adapt.models.portable import save_model
 from adapt.routes.adaptation import ROUTE_DEFAULTS
 from adapt.routes.mapping import save_map
-from adapt.routes.store import RouteStore, sha1_file
+from adapt.routes.store import RouteStore
+from adapt.utils.io import sha1_file
 from adapt.utils.paths import shared_data
 
 TARGET_MS = 60  # issue 16: p50 per 224 px image on the 2-core build machine

@@ -32,7 +32,7 @@ from adapt.config import load_config
 from adapt.recipes.export import Source, export_model
 from adapt.deploy.runtime import ExportedModel
 from adapt.evaluation.extract import inference_forward
-from adapt.routes.model import off_the_shelf
+from adapt.recipes.loading import off_the_shelf
 from adapt.utils.extras import require
 
 CPU = torch.device("cpu")

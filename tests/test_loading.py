@@ -120,3 +120,20 @@ def test_precision_is_configurable_and_weights_changes_are_seen(saved, files):
     with torch.no_grad():
         fp32.backbone.vit.blocks[0].mlp.fc1.weight.mul_(2)
     assert np.abs(fp32.describe(files) - b).max() > 1e-4
+
+
+def test_run_network_is_the_model_pt_or_the_off_the_shelf_model(saved, tmp_path, caplog):
+    from adapt.recipes.loading import off_the_shelf, run_network
+
+    run, model = saved
+    cfg = load_config(run / "config.yaml")
+    trained = run_network(run, cfg, "whatever")
+    assert all(torch.equal(a, b) for a, b in zip(trained.head.state_dict().values(), model.head.state_dict().values()))
+    bare = tmp_path / "eval_run"  # an `adapt eval` run: no model.pt, rebuilt from its config
+    bare.mkdir()
+    rebuilt = run_network(bare, cfg, "random init")
+    assert "evaluated with weights" not in caplog.text
+    again = off_the_shelf(cfg)
+    assert all(torch.equal(a, b) for a, b in zip(rebuilt.state_dict().values(), again.state_dict().values()))
+    run_network(bare, cfg, "timm:vit_small")
+    assert "evaluated with weights 'timm:vit_small' but they rebuild as 'random init'" in caplog.text

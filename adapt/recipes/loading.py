@@ -1,8 +1,9 @@
-"""``adapt.load``: an adapted model from a run dir, a route folder or a ``model.pt``; a route's
-adapted model with its config (``load_adapted``) and the off-the-shelf model it started from."""
+"""``adapt.load``: an adapted model from a run dir, a route folder or a ``model.pt``; the
+off-the-shelf model a config starts from; and the network of a run dir, whichever it holds."""
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -13,6 +14,8 @@ from adapt.evaluation.adapted import AdaptedModel, Preprocess
 from adapt.models.vpr import VPRModel
 from adapt.recipes.build import build_model
 from adapt.recipes.runs import seed_everything
+
+log = logging.getLogger(__name__)
 
 PRECISIONS = ("bf16", "fp32", "fp16")
 
@@ -69,5 +72,22 @@ def legacy_spec(file: Path) -> dict:
 
 def off_the_shelf(cfg: Config) -> VPRModel:
     """The model ``fit`` starts from: same seed, so the same initial head."""
+    return _off_the_shelf(cfg)[0]
+
+
+def _off_the_shelf(cfg: Config) -> tuple[VPRModel, str]:
     seed_everything(cfg.seed)
-    return build_model(cfg)[0].eval()
+    model, weights = build_model(cfg)
+    return model.eval(), weights
+
+
+def run_network(run_dir: str | os.PathLike, cfg: Config, evaluated_weights: str | None):
+    """The network whose results a run dir holds: its ``model.pt`` after training (``load``),
+    else the off-the-shelf model of its config ``cfg`` as ``run_eval`` built it, with a warning
+    where that rebuilds from other backbone weights than the ``evaluated_weights`` it recorded."""
+    if (Path(run_dir) / "model.pt").is_file():
+        return load(run_dir)
+    model, weights = _off_the_shelf(cfg)
+    if weights != evaluated_weights:
+        log.warning("%s was evaluated with weights '%s' but they rebuild as '%s': maps and similarities may differ", run_dir, evaluated_weights, weights)
+    return model

@@ -8,7 +8,6 @@ maps of the shown images.
 
 from __future__ import annotations
 
-import logging
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,7 @@ import pandas as pd
 import torch
 from PIL import Image
 
-from adapt.recipes.build import build_model, build_route, select_traversals
+from adapt.recipes.build import build_route, select_traversals
 from adapt.config import Config, load_config
 from adapt.data.images import cover_size, load_rgb, to_tensor
 from adapt.data.traversal import Traversal
@@ -26,13 +25,11 @@ from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
 from adapt.recipes.eval import eval_options
 from adapt.models.heads.salad import SALAD
-from adapt.recipes.runs import seed_everything
+from adapt.recipes.loading import run_network
 from adapt.utils.console import progress_bar
 from adapt.utils.device import autocast
 from adapt.utils.io import read_json_object
 from adapt.visualization.attention import cls_attention
-
-log = logging.getLogger(__name__)
 
 RESULT_FILES = ("config.yaml", "metrics.json", "per_query.jsonl")
 
@@ -116,7 +113,6 @@ def _positions_of(all_ids: np.ndarray, ids) -> np.ndarray:
 
 
 def rebuild_frames(run: Run) -> Frames:
-    seed_everything(run.cfg.seed)  # run_eval's order, so build_model below draws the same random init
     route = build_route(run.cfg.data)
     database, queries = select_traversals(route, run.cfg.data, run.cfg.eval.split)
     query = next((q for q in queries if q.name == run.traversal), None)
@@ -132,14 +128,8 @@ def rebuild_frames(run: Run) -> Frames:
 
 
 def load_model(run: Run):
-    if (run.path / "model.pt").is_file():
-        from adapt.recipes.loading import load
-
-        return load(run.path)
-    model, weights = build_model(run.cfg)
-    if weights != run.metrics.get("weights"):
-        log.warning("%s was evaluated with weights '%s' but they rebuild as '%s': maps and similarities may differ", run.path, run.metrics.get("weights"), weights)
-    return model.eval()
+    """The network the run's results came from (``adapt.recipes.loading.run_network``)."""
+    return run_network(run.path, run.cfg, run.metrics.get("weights"))
 
 
 def similarity(run: Run, model, frames: Frames) -> np.ndarray:
