@@ -55,6 +55,7 @@ class ViTBackbone(nn.Module):
         self.embed_dim: int = vit.embed_dim
         self.patch_size: int = vit.patch_embed.patch_size[0]
         self.num_prefix_tokens: int = vit.num_prefix_tokens
+        self._kernels_for: tuple = ()  # the mode (kernel_mode) the kernels were last chosen for
 
     @property
     def blocks(self) -> nn.ModuleList:
@@ -63,9 +64,21 @@ class ViTBackbone(nn.Module):
     def grid(self, height: int, width: int) -> tuple[int, int]:
         return height // self.patch_size, width // self.patch_size
 
+    def kernel_mode(self, device: torch.device) -> tuple:
+        """What the kernel choice depends on: whether a backward pass runs on CPU, and then
+        which parameters train."""
+        if not (torch.is_grad_enabled() and device.type == "cpu"):
+            return ("no cpu backward",)
+        return ("cpu backward", *(p.requires_grad for p in self.vit.parameters()))
+
     def choose_kernels(self, device: torch.device) -> None:
         """``choose_attention``, and the patch embedding as a matmul where its weights train
-        on CPU (``PatchConv``)."""
+        on CPU (``PatchConv``); the modules are only touched when ``kernel_mode`` changes
+        (train step to teacher or extraction, a stage that freezes blocks), not every forward."""
+        mode = self.kernel_mode(device)
+        if mode == self._kernels_for:
+            return
+        self._kernels_for = mode
         self.choose_attention(device)
         proj = self.vit.patch_embed.proj
         if isinstance(proj, PatchConv):

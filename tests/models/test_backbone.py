@@ -47,6 +47,24 @@ def test_attention_kernel_follows_where_backward_runs():
     assert _fused_flags(backbone) == [True] * 4
 
 
+def test_kernels_are_chosen_when_the_mode_changes_not_every_forward():
+    vit = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, depth=2, dynamic_img_size=True)
+    backbone = ViTBackbone(vit)
+    x = torch.randn(2, 3, 32, 32)
+    writes = []
+    backbone.choose_attention = lambda device: writes.append(device.type)
+    with torch.no_grad():
+        backbone(x)
+        backbone(x)
+    assert writes == ["cpu"]
+    backbone(x)  # a training forward: a CPU backward now runs
+    backbone(x)
+    assert writes == ["cpu", "cpu"]
+    vit.blocks[0].requires_grad_(False)
+    backbone(x)
+    assert writes == ["cpu"] * 3
+
+
 def test_both_attention_paths_give_the_same_outputs_and_gradients():
     torch.manual_seed(0)
     vit = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, depth=2, dynamic_img_size=True)
