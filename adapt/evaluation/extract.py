@@ -14,7 +14,7 @@ import hashlib
 import json
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,25 @@ from adapt.utils.io import atomic_path
 log = logging.getLogger(__name__)
 
 
+class CompileCache:
+    """The one compiled backbone an ``ExtractOptions`` keeps for the traversals it extracts:
+    freezing makes its weights constants of the graph, so it is valid only for the weights
+    fingerprint, device and precision (the key) it was compiled for."""
+
+    def __init__(self):
+        self.key: tuple | None = None
+        self.module: torch.nn.Module | None = None
+
+    def backbone(self, key: tuple, make_backbone) -> torch.nn.Module:
+        """The graph compiled for ``key``; ``make_backbone()`` builds the module only on a miss."""
+        if key != self.key:
+            log.info("torch.compile of the backbone (inductor, weight freezing): the first batch compiles")
+            self.key, self.module = None, None  # the old graph goes before the new one compiles
+            self.module = torch.compile(make_backbone(), dynamic=False, options={"freezing": True})
+            self.key = key
+        return self.module
+
+
 @dataclass(frozen=True)
 class ExtractOptions:
     size: tuple[int, int]  # network input (height, width)
@@ -40,6 +59,7 @@ class ExtractOptions:
     crop_ratio: float = 1.0
     cache_dir: str | None = None
     compile: bool = False  # torch.compile the backbone (see inference_forward)
+    compiled: CompileCache = field(default_factory=CompileCache, compare=False, repr=False)  # for compile
 
 
 # bump when inference_forward's arithmetic changes (bf16 weights instead of autocast was 2):
@@ -114,21 +134,14 @@ def _reject(path: Path, reason: str) -> None:
     return None
 
 
-# the one compiled backbone kept: freezing makes its weights constants of the graph, so it
-# is valid only for the weights fingerprint, device and precision it was compiled for
-_compiled: dict[tuple, torch.nn.Module] = {}
-
-
-def _compiled_backbone(make_backbone, key: tuple) -> torch.nn.Module:
-    """The graph compiled for ``key``; ``make_backbone()`` builds the module only on a miss."""
-    if key not in _compiled:
-        _compiled.clear()
-        log.info("torch.compile of the backbone (inductor, weight freezing): the first batch compiles")
-        _compiled[key] = torch.compile(make_backbone(), dynamic=False, options={"freezing": True})
-    return _compiled[key]
-
-
-def inference_forward(model: torch.nn.Module, device: torch.device, precision: str, compile: bool = False, fingerprint: str | None = None):
+def inference_forward(
+    model: torch.nn.Module,
+    device: torch.device,
+    precision: str,
+    compile: bool = False,
+    fingerprint: str | None = None,
+    cache: CompileCache | None = None,
+):
     """``images -> descriptors`` for evaluation, run under ``torch.no_grad``.
 
     Under bf16 the backbone runs on a bf16 copy of its weights rather than under autocast:
@@ -141,7 +154,8 @@ def inference_forward(model: torch.nn.Module, device: torch.device, precision: s
     5-15 s of compilation. On the 2-core AMX build machine it was 1.1-1.4x eager bf16 under
     glibc's default malloc but 0.93-1.17x once ``keep_freed_memory`` removed the page faults
     (reports/bench/compute.md), so it is off by default; the GPU figure is not measured yet.
-    The compiled graph is reused for every traversal of these weights.
+    The compiled graph is reused for every traversal of these weights that passes the same
+    ``cache`` (an ``ExtractOptions``' own); without one it is compiled for this call.
     """
     if not hasattr(model, "backbone") or (precision != "bf16" and not compile):
         def forward(images):
@@ -155,7 +169,8 @@ def inference_forward(model: torch.nn.Module, device: torch.device, precision: s
         return copy.deepcopy(model.backbone).to(device=device, dtype=dtype)
 
     if compile:
-        backbone = _compiled_backbone(inference_copy, (fingerprint or model.fingerprint(), str(device), precision))
+        key = (fingerprint or model.fingerprint(), str(device), precision)
+        backbone = (cache or CompileCache()).backbone(key, inference_copy)
     else:
         backbone = inference_copy()
 
@@ -186,7 +201,7 @@ def extract_descriptors(
             log.info("%s: %d descriptors from cache %s", desc, len(cached[0]), cache_file.name)
             return cached
     model.eval().to(opts.device)
-    forward = inference_forward(model, opts.device, opts.precision, opts.compile, fingerprint)
+    forward = inference_forward(model, opts.device, opts.precision, opts.compile, fingerprint, opts.compiled)
     # workers flag a bad frame instead of raising: a worker's exception reaches this process
     # as a RuntimeError carrying the worker's traceback, not as the one-line BadImageError
     loader = torch.utils.data.DataLoader(

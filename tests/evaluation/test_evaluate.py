@@ -150,6 +150,18 @@ def test_compiled_extraction_matches_eager_and_compiles_once_per_weights(generic
     assert len(compiles) == 2 and not np.allclose(changed, compiled, atol=1e-3)
 
 
+def test_each_options_object_owns_its_compiled_backbone(monkeypatch):
+    compiles = []
+    monkeypatch.setattr(torch, "compile", lambda module, **kw: compiles.append(module) or module)
+    a, b = ExtractOptions((32, 32), compile=True), ExtractOptions((32, 32), compile=True)
+    key = ("weights", "cpu", "bf16")
+    first = a.compiled.backbone(key, torch.nn.Identity)
+    assert a.compiled.backbone(key, torch.nn.Identity) is first and len(compiles) == 1
+    assert b.compiled.backbone(key, torch.nn.Identity) is not first and len(compiles) == 2  # no shared state
+    assert a.compiled.backbone(("other weights", "cpu", "bf16"), torch.nn.Identity) is not first and len(compiles) == 3
+    assert a == b  # the cache is not part of what the options say
+
+
 @pytest.mark.parametrize("kind", ["flat", "ivf", "hnsw", "ivfpq"])
 def test_faiss_indexes_find_exact_duplicates(kind):
     rng = np.random.default_rng(0)
