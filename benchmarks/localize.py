@@ -40,10 +40,9 @@ import torch
 from _common import ROOT, machine, write
 
 import adapt
-from adapt.recipes.build import build_model, model_spec
+from adapt.recipes.build import build_model, extract_options, model_spec, search_options
 from adapt.config import load_config, to_yaml
 from adapt.evaluation.extract import extract_descriptors
-from adapt.recipes.eval import eval_options
 from adapt.evaluation.search import build_index, search
 from adapt.models.portable import save_model
 from adapt.routes.adaptation import ROUTE_DEFAULTS
@@ -96,7 +95,7 @@ def make_route(root: Path, cfg, map_size: int) -> RouteStore:
     frames = pd.DataFrame({"id": ids, "frame": [f"{i:06d}.jpg" for i in ids], "t": ids * 0.1, "x": ids * 0.5, "y": np.zeros(map_size)})
     with store.writer():
         for kind in INDEXES:
-            search_opts = eval_options(dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, index=kind)))[1]
+            search_opts = search_options(dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, index=kind)))
             index = build_index(desc, kind, **search_opts.index_kwargs)
             save_map(store, kind, index, frames, {"checkpoint_sha1": sha, "dim": dim, "index": kind, "image_size": list(cfg.data.image_size),
                                                    "index_kwargs": search_opts.index_kwargs if kind != "flat" else {}})
@@ -121,7 +120,7 @@ def models(store: RouteStore, threads: int) -> dict:
 def extraction(model, cfg, batch: int):
     """``files -> descriptors`` at ``batch``, as adapt's extraction path runs it for this backend."""
     if isinstance(model, torch.nn.Module):
-        opts = dataclasses.replace(eval_options(cfg)[0], batch_size=batch, cache_dir=None)
+        opts = dataclasses.replace(extract_options(cfg), batch_size=batch, cache_dir=None)
         return lambda fs: extract_descriptors(model, fs, opts, desc="bench extract")
     return lambda fs: model.extract(fs, batch_size=batch)
 

@@ -15,21 +15,26 @@ from pathlib import Path
 import numpy as np
 from torch import nn
 
+from adapt.augment.clips import ClipMultiCrop
+from adapt.augment.dora_crops import DoRAClipCrops
+from adapt.augment.lowlight import LowLight
+from adapt.augment.multicrop import MultiCrop
 from adapt.config import Config, CropsConfig, DataConfig, DinoConfig, HeadConfig, ModelConfig, VideoConfig, to_yaml, unknown_name
 from adapt.data.formats import FORMATS
+from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD
 from adapt.data.splits import select_blocks
+from adapt.data.summary import summarize
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import ConfigError, DataError
-from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD
+from adapt.evaluation.evaluate import SearchOptions
+from adapt.evaluation.extract import ExtractOptions
 from adapt.models.aliases import BACKBONE_ALIASES, release_for, resolve_backbone, where_to_get
 from adapt.models.backbone import ViTBackbone, create_vit
+from adapt.models.dino_head import DINOHead
 from adapt.models.heads import HEADS
 from adapt.models.vpr import VPRModel
-from adapt.training.loop import LoopSettings, Stage
-from adapt.training.monitor import MONITOR_HEADS
-from adapt.training.plan import TrainFrames
-from adapt.utils.paths import cache_dir
 from adapt.models.weights import (
+    HeadCheckpoint,
     cached_timm_file,
     download_timm_file,
     hub_endpoint,
@@ -38,7 +43,16 @@ from adapt.models.weights import (
     load_state_into,
     loud_warning,
     read_checkpoint,
+    read_head_checkpoint,
 )
+from adapt.training import plan
+from adapt.training.loop import DistillSettings, LoopSettings, OptimSettings, Stage
+from adapt.training.monitor import MONITOR_HEADS, NetworkMonitor, RecallMonitor
+from adapt.training.plan import PlanMaker, TrainFrames
+from adapt.training.step import LossParams
+from adapt.training.student import Student, Teacher, evaluated_network
+from adapt.utils.device import resolve_device
+from adapt.utils.paths import cache_dir
 
 log = logging.getLogger(__name__)
 
@@ -103,8 +117,6 @@ def cut_block(t: Traversal, d: DataConfig, split: str) -> Traversal:
 def data_summary(d: DataConfig):
     """``adapt data show``: the route of ``data.*``, its traversals' blocks and ground-truth
     coverage (``adapt.data.summary``)."""
-    from adapt.data.summary import summarize
-
     route = build_route(d)
     blocks = {name: split_of(t, d) for name, t in route.traversals.items()}
     return route, *summarize(route, blocks, d.database, d.queries)
@@ -188,6 +200,40 @@ def eval_precision(cfg: Config) -> str:
     return "bf16" if cfg.eval.precision == "auto" else cfg.eval.precision
 
 
+def extract_options(cfg: Config, device=None, size: tuple[int, int] | None = None, *, monitor: bool = False) -> ExtractOptions:
+    """How ``eval.*`` extracts descriptors: at ``size`` (default ``data.image_size``) on
+    ``device`` (default ``runtime.device``). A monitor's (``monitor``) has no descriptor cache
+    and no torch.compile, since its weights change every time, and fails on a bad image."""
+    e = cfg.eval
+    common = dict(
+        size=cfg.data.image_size if size is None else size,
+        batch_size=e.batch_size,
+        device=resolve_device(cfg.runtime.device) if device is None else device,
+        precision=eval_precision(cfg),
+        num_workers=e.num_workers,
+        crop_ratio=cfg.data.crop_ratio,
+    )
+    if monitor:
+        return ExtractOptions(**common)
+    return ExtractOptions(
+        **common,
+        skip_bad=cfg.data.on_bad_image == "skip",
+        cache_dir=cache_dir(cfg.cache.descriptors_dir, "descriptors"),
+        compile=e.compile,
+    )
+
+
+def search_options(cfg: Config) -> SearchOptions:
+    """How ``eval.*`` searches the map: the recall Ks, the saved top K and the index."""
+    e = cfg.eval
+    return SearchOptions(
+        ks=e.recall_ks,
+        save_top_k=e.save_top_k,
+        index=e.index,
+        index_kwargs={"ivf_lists": e.ivf_lists, "ivf_probe": e.ivf_probe, "pq_m": e.pq_m},
+    )
+
+
 def train_precision(cfg: Config) -> str:
     """``runtime.precision`` resolved: auto is bf16 (autocast on CPU and CUDA)."""
     return "bf16" if cfg.runtime.precision == "auto" else cfg.runtime.precision
@@ -218,8 +264,6 @@ def _local_checkpoint(m: ModelConfig) -> bool:
 def build_student(cfg: Config, model: VPRModel, distill: bool):
     """The training student around ``model``: its backbone and head, plus the DINO head when
     a stage distils."""
-    from adapt.training.student import Student
-
     if distill:
         check_patch_multiple("crops.global_size", cfg.crops.global_size, model.backbone, cfg.model)
         check_patch_multiple("crops.local_size", cfg.crops.local_size, model.backbone, cfg.model)
@@ -230,9 +274,6 @@ def build_student(cfg: Config, model: VPRModel, distill: bool):
 def build_dino_head(t: DinoConfig, m: ModelConfig, dim: int) -> nn.Module:
     """The DINO head, started from the head of the ``model.weights`` checkpoint where it has
     one (``dino.head_init``); widths left at 0 and ``norm_last_layer=auto`` follow it."""
-    from adapt.models.dino_head import DINOHead
-    from adapt.models.weights import HeadCheckpoint, read_head_checkpoint
-
     ckpt = read_head_checkpoint(m.weights) if _local_checkpoint(m) else HeadCheckpoint(None, {}, None, "")
     if t.head_init == "checkpoint" and ckpt.state is None:
         raise ConfigError(f"dino.head_init=checkpoint: model.weights={m.weights} holds no DINO head")
@@ -273,10 +314,6 @@ def build_dino_head(t: DinoConfig, m: ModelConfig, dim: int) -> nn.Module:
 def build_multicrop(distill: str, c: CropsConfig, v: VideoConfig):
     """The crops of ``train.distill``: DINO multi-crop of single frames (dino), of a clip's
     frames (temporal_dino), or DoRA's clip crops with one global box per clip (dora)."""
-    from adapt.augment.clips import ClipMultiCrop
-    from adapt.augment.dora_crops import DoRAClipCrops
-    from adapt.augment.multicrop import MultiCrop
-
     if distill == "dora":
         return DoRAClipCrops(c.n_global, c.n_local, c.global_size, c.local_size, c.global_scale, c.local_scale, v.dora_precrop_scale)
     crops = MultiCrop(c.n_global, c.n_local, c.global_size, c.local_size, c.global_scale, c.local_scale)
@@ -308,8 +345,6 @@ def training_setup(cfg: Config, device, world) -> TrainingSetup:
     """The route and its evaluation traversals, the stages, the student (and teacher) on
     ``device``, the train frames, the loop's settings, the step planner and the monitor of
     a training run of ``cfg``: every config field ``fit`` needs, read here."""
-    from adapt.training.student import Teacher, evaluated_network
-
     route = build_route(cfg.data)
     database, queries = select_traversals(route, cfg.data, cfg.eval.split)
     stages = stages_for(cfg)
@@ -369,8 +404,6 @@ def train_traversals(route, cfg: Config):
 
 
 def build_plan_maker(cfg: Config, data, world):
-    from adapt.training.plan import PlanMaker
-
     t, v = cfg.train, cfg.video
     return PlanMaker(
         data,
@@ -393,10 +426,6 @@ def build_plan_maker(cfg: Config, data, world):
 def loop_settings(cfg: Config) -> LoopSettings:
     """The stage loop's settings (``adapt.training.loop``) from ``cfg``: schedules, losses,
     crops, augmentation, caches and loader workers, as plain values."""
-    from adapt.augment.lowlight import LowLight
-    from adapt.training.loop import DistillSettings, OptimSettings
-    from adapt.training.step import LossParams
-
     t, o, d, n, low = cfg.train, cfg.optim, cfg.dino, cfg.infonce, cfg.lowlight
     multicrop = build_multicrop(t.distill, cfg.crops, cfg.video)
     losses = LossParams(
@@ -435,18 +464,14 @@ def loop_settings(cfg: Config) -> LoopSettings:
 
 def largest_batches(cfg: Config, data, world_size: int = 1) -> tuple[int, int]:
     """The largest train.batch_ret and train.batch_dist that ``data``'s train blocks fill."""
-    from adapt.training.plan import largest_batches as largest
-
     v = cfg.video
-    return largest(data, cfg.infonce.pos_window, cfg.train.distill in ("temporal_dino", "dora"), v.clip_len, v.clip_stride, v.clip_spacing, world_size)
+    return plan.largest_batches(data, cfg.infonce.pos_window, cfg.train.distill in ("temporal_dino", "dora"), v.clip_len, v.clip_stride, v.clip_spacing, world_size)
 
 
 def pretrain_frames(route: Route, d: DataConfig):
     """Every frame of every traversal of the corpus at ``data.root``: pretraining holds
     nothing out of its corpus (its validation world is another world), so ``data.splits``
     must say so."""
-    from adapt.training.plan import TrainFrames
-
     if tuple(d.splits) != (1.0, 0.0, 0.0):
         raise ConfigError(f"data.splits: pretraining trains on every frame of the corpus; set data.splits=[1,0,0], got {list(d.splits)}")
     return TrainFrames([cut_block(t, d, "train") for t in route.traversals.values()])
@@ -468,9 +493,6 @@ def build_monitor(cfg: Config, backbone: ViTBackbone, device):
     """The teacher monitor of ``adapt pretrain``: R@1 and R@5 of ``backbone`` with each of
     ``pretrain.monitor_heads`` on the validation world, extracted as ``eval.*`` says at
     ``pretrain.monitor_size``, without a descriptor cache (the weights change every time)."""
-    from adapt.evaluation.extract import ExtractOptions
-    from adapt.training.monitor import RecallMonitor
-
     p = cfg.pretrain
     check_patch_multiple("pretrain.monitor_size", p.monitor_size, backbone, cfg.model)
     heads = {}
@@ -479,29 +501,12 @@ def build_monitor(cfg: Config, backbone: ViTBackbone, device):
             raise ConfigError(f"pretrain.monitor_heads: '{name}' is not a parameter-free head; valid: {', '.join(MONITOR_HEADS)}")
         heads[name] = HEADS[name](backbone.embed_dim, p=3.0, learn_p=False) if name == "gem" else HEADS[name](backbone.embed_dim)
     route, database, queries = build_val_world(cfg)
-    extract = ExtractOptions(
-        size=p.monitor_size,
-        batch_size=cfg.eval.batch_size,
-        device=device,
-        precision=eval_precision(cfg),
-        num_workers=cfg.eval.num_workers,
-        crop_ratio=cfg.data.crop_ratio,
-    )
+    extract = extract_options(cfg, device, p.monitor_size, monitor=True)
     return RecallMonitor(backbone, heads, route, database, queries, extract, ks=(1, 5))
 
 
 def build_fit_monitor(cfg: Config, network, modules, route: Route, database: Traversal, queries, device):
     """The ``eval.monitor_every`` monitor of a training run: R@1 and R@5 of ``network()`` on
     the evaluation queries, extracted as ``eval.*`` says, without a descriptor cache."""
-    from adapt.evaluation.extract import ExtractOptions
-    from adapt.training.monitor import NetworkMonitor
-
-    extract = ExtractOptions(
-        size=cfg.data.image_size,
-        batch_size=cfg.eval.batch_size,
-        device=device,
-        precision=eval_precision(cfg),
-        num_workers=cfg.eval.num_workers,
-        crop_ratio=cfg.data.crop_ratio,
-    )
+    extract = extract_options(cfg, device, monitor=True)
     return NetworkMonitor(network, modules, cfg.head.name, route, database, queries, extract, ks=(1, 5))

@@ -17,7 +17,6 @@ import torch
 from adapt.recipes import build
 from adapt.config import Config
 from adapt.data.images import load_rgb, normalize, to_unit
-from adapt.recipes.eval import eval_options
 from adapt.training.plan import TrainFrames
 from adapt.training.distributed import World
 from adapt.recipes.fit import step_counts
@@ -50,7 +49,7 @@ def check_run(cfg: Config) -> None:
     device = resolve_device(cfg.runtime.device)
     route = build.build_route(cfg.data)
     database, _ = build.select_traversals(route, cfg.data, cfg.eval.split)
-    eval_options(cfg)
+    build.extract_options(cfg), build.search_options(cfg)
     stages = build.stages_for(cfg)
     build.eval_network(cfg, stages)
     model, _ = build.build_model(cfg)

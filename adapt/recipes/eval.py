@@ -5,43 +5,17 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from adapt.recipes.build import build_model, build_route, select_traversals
+from adapt.recipes.build import build_model, build_route, extract_options, search_options, select_traversals
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError
-from adapt.evaluation.evaluate import EvalResult, SearchOptions, evaluate
-from adapt.evaluation.extract import ExtractOptions
+from adapt.evaluation.evaluate import EvalResult, evaluate
 from adapt.recipes.runs import claim_run_dir, config_sha1, prepare_run_dir, run_dir_of, seed_everything, supersede
 from adapt.utils.console import notice
-from adapt.utils.device import resolve_device
 from adapt.utils.io import atomic_path, atomic_write_json, require_writable
 from adapt.utils.lock import exclusive
 from adapt.utils.paths import cache_dir
 
 log = logging.getLogger(__name__)
-
-
-def eval_options(cfg: Config) -> tuple[ExtractOptions, SearchOptions]:
-    e = cfg.eval
-    device = resolve_device(cfg.runtime.device)
-    precision = "bf16" if e.precision == "auto" else e.precision
-    extract = ExtractOptions(
-        size=cfg.data.image_size,
-        batch_size=e.batch_size,
-        device=device,
-        precision=precision,
-        num_workers=e.num_workers,
-        skip_bad=cfg.data.on_bad_image == "skip",
-        crop_ratio=cfg.data.crop_ratio,
-        cache_dir=cache_dir(cfg.cache.descriptors_dir, "descriptors"),
-        compile=e.compile,
-    )
-    search = SearchOptions(
-        ks=e.recall_ks,
-        save_top_k=e.save_top_k,
-        index=e.index,
-        index_kwargs={"ivf_lists": e.ivf_lists, "ivf_probe": e.ivf_probe, "pq_m": e.pq_m},
-    )
-    return extract, search
 
 
 def require_output_dirs(cfg: Config) -> None:
@@ -81,7 +55,7 @@ def evaluate_and_save(
 
     ``network`` says which network ``model`` is (student or EMA teacher) and the step counts
     how many optimiser steps trained each branch: every results table shows them."""
-    extract, search = eval_options(cfg)
+    extract, search = extract_options(cfg), search_options(cfg)
     for line in split_lines(route, database, queries, cfg.eval.split):
         notice(line)
     result = evaluate(model, route, database, queries, extract, search)
@@ -135,7 +109,7 @@ def run_eval(cfg: Config, argv: list[str] | None = None, overwrite: bool = False
         seed_everything(cfg.seed)
         route = build_route(cfg.data)
         database, queries = select_traversals(route, cfg.data, cfg.eval.split)
-        eval_options(cfg)  # bad eval settings fail before the model is built
+        extract_options(cfg), search_options(cfg)  # bad eval settings fail before the model is built
         model, weights = build_model(cfg)
         if training_run:
             supersede(run_dir)

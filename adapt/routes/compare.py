@@ -12,10 +12,9 @@ from __future__ import annotations
 
 from tabulate import tabulate
 
-from adapt.recipes.build import cut_block
+from adapt.recipes.build import cut_block, extract_options, search_options
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.evaluate import evaluate
-from adapt.recipes.eval import eval_options
 from adapt.data.formats import route as dataset
 from adapt.recipes.loading import off_the_shelf
 from adapt.routes.adaptation import load_adapted
@@ -43,7 +42,7 @@ def evaluate_route(store: RouteStore, query: str, database: str, split: str | No
     q, db = (cut_block(route.traversal(n), cfg.data, split) for n in (query, database))
     if not len(q) or not len(db):
         raise ConfigError(f"--split {split}: the block is empty (data.splits={list(cfg.data.splits)})")
-    extract, search = eval_options(cfg)
+    extract, search = extract_options(cfg), search_options(cfg)
     before = evaluate(off_the_shelf(cfg), route, db, [q], extract, search).metrics[query]
     after = evaluate(adapted, route, db, [q], extract, search).metrics[query]
     return {

@@ -21,8 +21,8 @@ import pandas as pd
 from adapt.data.formats.common import read_csv_table
 from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
-from adapt.recipes.eval import eval_options
 from adapt.evaluation.search import build_index
+from adapt.recipes.build import extract_options, search_options
 from adapt.data.formats.route import read_traversal
 from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
@@ -57,7 +57,7 @@ def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
         if old.get("checkpoint_sha1") == sha and old.get("traversal_fingerprint") == fingerprint:
             return out, False
     trav = read_traversal(folder)
-    extract, search = eval_options(cfg)
+    extract, search = extract_options(cfg), search_options(cfg)
     desc, ok = extract_descriptors(model, trav.frames, extract, desc=f"map {traversal}")
     keep = np.flatnonzero(ok)
     if len(keep) < len(ok):

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from adapt.config import load_config
-from adapt.recipes.eval import eval_options
+from adapt.recipes.build import extract_options
 from adapt.utils.paths import cache_dir, user_cache
 
 
@@ -43,5 +43,5 @@ def test_cache_dir_values():
 def test_the_descriptor_cache_defaults_to_the_user_cache(tmp_path):
     cfg = load_config()
     assert cfg.cache.descriptors_dir == "auto" and cfg.cache.features_dir == "auto"
-    assert eval_options(cfg)[0].cache_dir == str(tmp_path / "adapt-cache" / "descriptors")
-    assert eval_options(load_config(None, ["cache.descriptors_dir="]))[0].cache_dir is None
+    assert extract_options(cfg).cache_dir == str(tmp_path / "adapt-cache" / "descriptors")
+    assert extract_options(load_config(None, ["cache.descriptors_dir="])).cache_dir is None

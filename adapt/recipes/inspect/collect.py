@@ -17,13 +17,12 @@ import pandas as pd
 import torch
 from PIL import Image
 
-from adapt.recipes.build import build_route, select_traversals
+from adapt.recipes.build import build_route, extract_options, select_traversals
 from adapt.config import Config, load_config
 from adapt.data.images import cover_size, load_rgb, to_tensor
 from adapt.data.traversal import Traversal
 from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
-from adapt.recipes.eval import eval_options
 from adapt.models.heads.salad import SALAD
 from adapt.recipes.loading import run_network
 from adapt.utils.console import progress_bar
@@ -135,7 +134,7 @@ def load_model(run: Run):
 def similarity(run: Run, model, frames: Frames) -> np.ndarray:
     """(queries, database) cosine similarity in saved-row order; the descriptor cache that
     evaluation filled usually answers this without running the ViT."""
-    opts, _ = eval_options(run.cfg)
+    opts = extract_options(run.cfg)
     fp = model.fingerprint() if opts.cache_dir else None
 
     def describe(t: Traversal) -> np.ndarray:

@@ -10,7 +10,7 @@ import yaml
 
 from adapt.config import to_dict
 from adapt.errors import DataError
-from adapt.recipes.eval import eval_options
+from adapt.recipes.build import eval_precision
 from adapt.utils.console import progress_bar
 from adapt.visualization import rerun_views as views
 from adapt.recipes.inspect.collect import (
@@ -109,7 +109,7 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
     shown = np.array([row_of[int(q)] for q in rows.query_id], dtype=np.int64)
     shown = shown[failures_first(correct[shown], run.rows.query_id.to_numpy()[shown])]
     files = {"query": [run.rows.query_frame[i] for i in shown], "top1": [frames.database.frames[top1[i]] for i in shown]}
-    precision = eval_options(run.cfg)[0].precision
+    precision = eval_precision(run.cfg)
     maps = {k: patch_maps(model, [display_image(run.cfg, f) for f in v], precision) for k, v in files.items()}
     kind = "dustbin" if maps["query"].assign is not None else "attention"
     value_range = heat_range(*(getattr(m, kind) for m in maps.values()))
