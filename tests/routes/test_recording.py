@@ -7,7 +7,7 @@ from PIL import Image
 
 from adapt.routes.recording import record_localization, seconds_from_start
 from tests.conftest import place_image, write_image
-from tests.visualization.test_inspect import blueprint_value, column, read, timed
+from tests.recipes.inspect.test_inspect import blueprint_value, column, read, timed
 
 EPOCH = 1_700_000_000.0  # bag timestamps are seconds since 1970
 

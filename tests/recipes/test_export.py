@@ -8,7 +8,6 @@ import sys
 
 import numpy as np
 import pytest
-import torch
 
 import adapt
 from adapt.recipes.build import build_model, build_route, model_spec, select_traversals
@@ -23,7 +22,6 @@ from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.search import build_index, search
 from adapt.models.portable import save_model
-from adapt.recipes.loading import off_the_shelf
 from adapt.utils.io import sha1_file
 from adapt.utils.extras import MissingExtra
 from adapt.utils.paths import REPO_ROOT, shared_data

@@ -1,15 +1,15 @@
 """``adapt grid --check`` on the shared Gardens Point copy: every paper cell builds its model,
 data plan and first batches and runs one forward pass, at toy sizes and without DoRA weights."""
 
-from pathlib import Path
 
 import pytest
 import yaml
 
 from adapt.cli import main
 from adapt.training.loop import StageRunner
+from adapt.utils.paths import REPO_ROOT
 
-GRID = str(Path(__file__).resolve().parents[2] / "configs" / "grids" / "gardens_point_day.yaml")
+GRID = str(REPO_ROOT / "configs" / "grids" / "gardens_point_day.yaml")
 # toy sizes for everything but what decides feasibility (batch_ret 64, the +-k windows, splits)
 CHEAP = [
     "model.weights=none", "model.depth=2", "data.image_size=[32,32]", "eval.batch_size=16", "runtime.precision=fp32",

@@ -12,9 +12,10 @@ from adapt.cli import main
 from adapt.config import to_yaml
 from adapt.errors import ConfigError
 from adapt.recipes.grid import cell_state, load_grid, run_grid
+from adapt.utils.paths import REPO_ROOT
 from tests.conftest import TINY_MODEL
 
-GRIDS = Path(__file__).resolve().parents[1] / "configs" / "grids"
+GRIDS = REPO_ROOT / "configs" / "grids"
 
 
 def write_grid(tmp_path, **changes) -> Path:

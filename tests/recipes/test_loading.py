@@ -2,7 +2,6 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,9 +15,10 @@ from adapt.data.images import load_rgb, to_tensor
 from adapt.errors import DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.models.portable import save_model
+from adapt.utils.paths import REPO_ROOT
 from tests.conftest import TINY_MODEL, place_image, write_image
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = REPO_ROOT
 
 
 @pytest.fixture

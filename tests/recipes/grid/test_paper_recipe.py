@@ -1,14 +1,14 @@
 """Every Table I / Table II cell runs the paper's recipe, except where its row says otherwise."""
 
 import functools
-from pathlib import Path
 
 import pytest
 
 from adapt.config import load_config
 from adapt.recipes.grid import load_grid
+from adapt.utils.paths import REPO_ROOT
 
-GRIDS = Path(__file__).resolve().parents[2] / "configs" / "grids"
+GRIDS = REPO_ROOT / "configs" / "grids"
 
 # Sec. IV-B "Training details", written out here rather than read from configs/paper.yaml
 PAPER = {

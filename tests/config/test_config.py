@@ -7,6 +7,7 @@ import yaml
 from adapt.cli import main
 from adapt.config import MOVED, Config, load_config, to_yaml
 from adapt.errors import ConfigError
+from adapt.utils.paths import REPO_ROOT
 
 
 def test_defaults_are_frozen():
@@ -155,10 +156,8 @@ def test_config_show_cli(tmp_path, capsys):
 
 
 def test_every_shipped_config_resolves():
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1] / "configs"
-    configs = sorted(p for p in root.rglob("*.yaml") if "grids" not in p.parts)  # grids: tests/test_grid.py
+    root = REPO_ROOT / "configs"
+    configs = sorted(p for p in root.rglob("*.yaml") if "grids" not in p.parts)  # grids: tests/recipes/grid/test_grid.py
     assert configs
     for path in configs:
         load_config(path)
