@@ -46,7 +46,8 @@ from adapt.models.weights import (
     read_head_checkpoint,
 )
 from adapt.training import plan
-from adapt.training.loop import DistillSettings, LoopSettings, OptimSettings, Stage
+from adapt.training.loop import Stage
+from adapt.training.settings import DistillSettings, LoopSettings, OptimSettings
 from adapt.training.monitor import MONITOR_HEADS, NetworkMonitor, RecallMonitor
 from adapt.training.plan import PlanMaker, TrainFrames
 from adapt.training.step import LossParams

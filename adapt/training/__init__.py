@@ -1,7 +1,8 @@
 """Training machinery below the recipes: the stage loop (``loop``: ``StageRunner`` takes plain
-``LoopSettings`` and never sees a config), one step's losses (``step``), the training frames and
-per-epoch step plans (``plan``), what each step sees (``batches``), precomputed schedules
-(``schedules``), the EMA teacher and DINO's gradient tweaks (``ema``), the student and which parts
+``LoopSettings`` from ``settings`` and never sees a config), one step's losses (``step``), the
+training frames and per-epoch step plans (``plan``), what each step sees (``batches``),
+precomputed schedules (``schedules``), the EMA teacher (``ema``), DINO's gradient tweaks
+(``grads``), the student and which parts
 train (``student``), exact-resume checkpoints (``checkpoint``), data parallelism under torchrun
 (``distributed``), the frozen-backbone token cache (``feature_cache``) and monitoring while
 training (``monitor``). ``adapt.recipes.fit`` and ``adapt.recipes.pretrain`` assemble them.

@@ -21,11 +21,13 @@ from adapt.training import distributed
 from adapt.augment.lowlight import LowLight
 from adapt.training.batches import StepBatches
 from adapt.training.checkpoint import rng_state, save_checkpoint, set_rng_state
-from adapt.training.ema import cancel_last_layer_grads, clip_gradients, ema_update
+from adapt.training.ema import ema_update
+from adapt.training.grads import cancel_last_layer_grads, clip_gradients
 from adapt.training.feature_cache import FeatureCache
+from adapt.training.settings import LoopSettings
 from adapt.training.student import make_optimizer, set_trainable
 from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
-from adapt.training.step import LossParams, distill_loss, distill_targets, retrieval_loss, student_inputs
+from adapt.training.step import distill_loss, distill_targets, retrieval_loss, student_inputs
 from adapt.utils.console import notice, progress_bar
 from adapt.utils.device import autocast
 
@@ -37,55 +39,6 @@ WEIGHT_GROWTH = 20.0
 
 class TrainingDiverged(AdaptError):
     """A non-finite loss or exploding weights: the run stops and keeps its last good checkpoint."""
-
-
-@dataclass(frozen=True)
-class OptimSettings:
-    """AdamW's schedules: the peak learning rate is ``lr * lr_batch * world size / 256``."""
-
-    lr: float
-    lr_batch: int
-    min_lr: float
-    weight_decay: float
-    weight_decay_end: float
-    clip_grad: float  # per-parameter gradient-norm clip; 0 disables
-
-
-@dataclass(frozen=True)
-class DistillSettings:
-    """The EMA teacher, its temperature schedule and centring, and the DINO head's frozen last layer."""
-
-    ema_momentum: float
-    ema_momentum_end: float
-    teacher_temp: float
-    warmup_teacher_temp: float
-    warmup_teacher_temp_epochs: int
-    center_momentum: float
-    freeze_last_layer_epochs: int
-
-
-@dataclass(frozen=True)
-class LoopSettings:
-    """Everything the stage loop reads, as plain values (``adapt.recipes.build.loop_settings``
-    makes it from a config)."""
-
-    optim: OptimSettings
-    distill: DistillSettings
-    losses: LossParams
-    multicrop: Callable | None  # the distillation branch's crops (adapt.augment), None without one
-    lowlight: LowLight | None  # the retrieval branch's augmentation, None when off
-    l_ret: float  # loss weights of l_ret * InfoNCE + l_dist * distillation where both run
-    l_dist: float
-    trainable_blocks: int  # blocks trained, counted from the last; -1: the whole backbone
-    checkpoint_every: int  # also checkpoint every N steps inside an epoch; 0: epochs only
-    num_workers: int  # data-loader worker processes
-    image_size: tuple[int, int]  # the retrieval branch's input size
-    crop_ratio: float
-    crop_source_side: int  # frames are decoded this large before multi-crop
-    feature_cache: str  # memory | disk | none: frozen-backbone tokens of head stages
-    feature_cache_dir: Path | None  # the disk cache's folder
-    cache_batch_size: int  # images per forward pass while the token cache fills
-    config_yaml: str  # the resolved config, kept in every checkpoint (resume checks it)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@ import torch
 from torch import nn
 
 from adapt.models.dino_head import DINOHead
-from adapt.training.ema import cancel_last_layer_grads, clip_gradients, ema_update
+from adapt.training.ema import ema_update
+from adapt.training.grads import cancel_last_layer_grads, clip_gradients
 
 
 def test_ema_update_matches_formula_and_ignores_extra_student_modules():
