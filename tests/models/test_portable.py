@@ -40,7 +40,7 @@ def test_rebuilt_model_gives_the_same_descriptors(tmp_path, capsys, head):
 
 def test_loading_reads_no_backbone_checkpoint(tmp_path, monkeypatch, capsys):
     """The checkpoint the backbone started from is gone and the builder is off limits."""
-    import adapt.recipes.build
+    import adapt.recipes.build.model
 
     ckpt = tmp_path / "start.pth"
     torch.manual_seed(3)
@@ -50,7 +50,7 @@ def test_loading_reads_no_backbone_checkpoint(tmp_path, monkeypatch, capsys):
     save_model(tmp_path / "model.pt", model, model_spec(cfg, source))
     ckpt.unlink()
     capsys.readouterr()
-    monkeypatch.setattr(adapt.recipes.build, "build_backbone", lambda *a, **k: pytest.fail("the backbone was built from its config"))
+    monkeypatch.setattr(adapt.recipes.build.model, "build_backbone", lambda *a, **k: pytest.fail("the backbone was built from its config"))
     loaded = load(tmp_path / "model.pt")
     assert loaded.fingerprint() == model.fingerprint() and loaded.info["spec"]["started_from"] == "start.pth"
     assert capsys.readouterr().err == ""

@@ -1,0 +1,84 @@
+"""The route of ``data.*``, its split blocks and the traversals a run reads (evaluation, training,
+pretraining and its validation world)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from adapt.config import Config, DataConfig, unknown_name
+from adapt.data.formats import FORMATS
+from adapt.data.splits import select_blocks
+from adapt.data.summary import summarize
+from adapt.data.traversal import Route, Traversal
+from adapt.errors import ConfigError
+from adapt.training.plan import TrainFrames
+
+
+def lookup(registry: Mapping, name: str, key: str):
+    """``registry[name]``, or a ConfigError naming the key and listing the valid names."""
+    if name not in registry:
+        raise unknown_name(key, name, registry)
+    return registry[name]
+
+def build_route(d: DataConfig) -> Route:
+    """Read the dataset at ``data.root`` with the reader ``data.format``."""
+    reader = lookup(FORMATS, d.format, "data.format")
+    return reader(Path(d.root), match=d.match, window=d.window, radius_m=d.radius_m)
+
+def split_of(t: Traversal, d: DataConfig) -> dict[str, np.ndarray]:
+    """Frame indices of ``t``'s train/val/test blocks (and ``all``) under ``data.*``
+    (``adapt.data.splits.select_blocks``)."""
+    return select_blocks(len(t), d.splits, d.guard, t.positions, d.guard_m, d.window, d.radius_m)
+
+def cut_block(t: Traversal, d: DataConfig, split: str) -> Traversal:
+    """``t`` cut to its block ``split`` (train | val | test | all): the one place that cuts."""
+    return t.subset(split_of(t, d)[split])
+
+def data_summary(d: DataConfig):
+    """``adapt data show``: the route of ``data.*``, its traversals' blocks and ground-truth
+    coverage (``adapt.data.summary``)."""
+    route = build_route(d)
+    blocks = {name: split_of(t, d) for name, t in route.traversals.items()}
+    return route, *summarize(route, blocks, d.database, d.queries)
+
+def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversal, list[Traversal]]:
+    """The database and query traversals of ``data.*``, cut to the temporal block ``split``."""
+    names = [d.database, *d.queries]
+    if not d.queries:
+        raise ConfigError("data.queries: at least one query traversal is needed")
+    if d.database in d.queries:
+        raise ConfigError(f"data.queries: '{d.database}' is also data.database")
+    cut = [cut_block(route.traversal(name), d, split) for name in names]
+    for t in cut:
+        if len(t) == 0:
+            raise ConfigError(
+                f"eval.split: the '{split}' block of traversal '{t.name}' is empty (data.splits={list(d.splits)}; "
+                f"data.guard={d.guard} and data.guard_m={d.guard_m} drop frames near earlier blocks)"
+            )
+    return cut[0], cut[1:]
+
+def train_traversals(route, cfg: Config):
+    names = cfg.train.traversals or tuple(route.traversals)
+    return [cut_block(route.traversal(name), cfg.data, "train") for name in names]
+
+def pretrain_frames(route: Route, d: DataConfig):
+    """Every frame of every traversal of the corpus at ``data.root``: pretraining holds
+    nothing out of its corpus (its validation world is another world), so ``data.splits``
+    must say so."""
+    if tuple(d.splits) != (1.0, 0.0, 0.0):
+        raise ConfigError(f"data.splits: pretraining trains on every frame of the corpus; set data.splits=[1,0,0], got {list(d.splits)}")
+    return TrainFrames([cut_block(t, d, "train") for t in route.traversals.values()])
+
+def build_val_world(cfg: Config) -> tuple[Route, Traversal, list[Traversal]]:
+    """``pretrain.val_root``'s route (read as data.* reads the corpus) with its database and
+    query traversals, all frames of each."""
+    p = cfg.pretrain
+    if not p.val_root:
+        raise ConfigError("pretrain.val_root: required (a validation world in data.format, neither corpus nor target)")
+    d = DataConfig(**{**vars(cfg.data), "root": p.val_root, "database": p.val_database, "queries": p.val_queries})
+    route = build_route(d)
+    database, queries = select_traversals(route, d, "all")
+    return route, database, queries

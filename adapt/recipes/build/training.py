@@ -1,0 +1,172 @@
+"""What a training run of ``train.*`` runs: its stages, the loop's settings, the step plans,
+the crops, and everything ``fit`` needs in one call (``training_setup``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from torch import nn
+
+from adapt.augment.clips import ClipMultiCrop
+from adapt.augment.dora_crops import DoRAClipCrops
+from adapt.augment.lowlight import LowLight
+from adapt.augment.multicrop import MultiCrop
+from adapt.config import Config, CropsConfig, VideoConfig, to_yaml
+from adapt.data.traversal import Route, Traversal
+from adapt.errors import ConfigError
+from adapt.models.vpr import VPRModel
+from adapt.recipes.build.data import build_route, select_traversals, train_traversals
+from adapt.recipes.build.evaluation import build_fit_monitor
+from adapt.recipes.build.model import build_model, build_student, model_spec, train_precision
+from adapt.training import plan
+from adapt.training.loop import Stage
+from adapt.training.plan import PlanMaker, TrainFrames
+from adapt.training.settings import DistillSettings, LoopSettings, OptimSettings
+from adapt.training.step import LossParams
+from adapt.training.student import Teacher, evaluated_network
+from adapt.utils.paths import cache_dir
+
+
+def build_multicrop(distill: str, c: CropsConfig, v: VideoConfig):
+    """The crops of ``train.distill``: DINO multi-crop of single frames (dino), of a clip's
+    frames (temporal_dino), or DoRA's clip crops with one global box per clip (dora)."""
+    if distill == "dora":
+        return DoRAClipCrops(c.n_global, c.n_local, c.global_size, c.local_size, c.global_scale, c.local_scale, v.dora_precrop_scale)
+    crops = MultiCrop(c.n_global, c.n_local, c.global_size, c.local_size, c.global_scale, c.local_scale)
+    return ClipMultiCrop(crops) if distill == "temporal_dino" else crops
+
+@dataclass
+class TrainingSetup:
+    """Everything ``fit`` runs, built from a config in one call (``training_setup``)."""
+
+    route: Route
+    database: Traversal  # the evaluation map, cut to eval.split
+    queries: list[Traversal]
+    stages: list[Stage]  # empty for train.regime=none
+    network: str  # what is evaluated after training: student | teacher
+    model: VPRModel  # the student's backbone and head
+    weights: str  # where the backbone's weights came from (for tables and model.pt)
+    student: nn.Module
+    teacher: nn.Module | None  # the EMA teacher, when a stage distils
+    data: TrainFrames  # the train blocks of train.traversals
+    precision: str  # training autocast
+    settings: LoopSettings
+    planner: object | None  # the step plans (PlanMaker), when something trains
+    monitor: Callable[[], dict] | None  # the eval.monitor_every monitor, on the main rank
+    spec: dict  # what model.pt records to rebuild the network
+
+def training_setup(cfg: Config, device, world) -> TrainingSetup:
+    """The route and its evaluation traversals, the stages, the student (and teacher) on
+    ``device``, the train frames, the loop's settings, the step planner and the monitor of
+    a training run of ``cfg``: every config field ``fit`` needs, read here."""
+    route = build_route(cfg.data)
+    database, queries = select_traversals(route, cfg.data, cfg.eval.split)
+    stages = stages_for(cfg)
+    network = eval_network(cfg, stages)
+    model, weights = build_model(cfg)
+    check_training(cfg, stages, model.head)
+    distill = any(s.distill for s in stages)
+    student = build_student(cfg, model, distill).to(device)
+    teacher = Teacher(student).to(device) if distill else None
+    data = TrainFrames(train_traversals(route, cfg))
+    planner = build_plan_maker(cfg, data, world) if stages else None
+    monitor = None
+    if stages and cfg.eval.monitor_every and world.main:
+        monitor = build_fit_monitor(cfg, lambda: evaluated_network(network, student, teacher), student, route, database, queries, device)
+    return TrainingSetup(route, database, queries, stages, network, model, weights, student, teacher, data,
+                         train_precision(cfg), loop_settings(cfg), planner, monitor, model_spec(cfg, weights))
+
+def stages_for(cfg: Config) -> list[Stage]:
+    t = cfg.train
+    warm = min(cfg.optim.warmup_epochs, t.epochs - 1)
+    head_epochs = t.head_epochs if t.regime == "two_stage" else t.epochs
+    backbone = Stage("backbone", t.epochs, warm, retrieval=False, distill=True, train_backbone=True)
+    head = Stage("head", head_epochs, min(cfg.optim.warmup_epochs, head_epochs - 1), retrieval=True, distill=False, train_backbone=False)
+    return {
+        "none": [],
+        "backbone": [backbone],
+        "head": [head],
+        "two_stage": [backbone, head],
+        "joint": [Stage("joint", t.epochs, warm, retrieval=True, distill=True, train_backbone=True)],
+    }[t.regime]
+
+def eval_network(cfg: Config, stages: list[Stage]) -> str:
+    """``eval.network`` resolved: the EMA teacher when only the backbone trains by
+    self-distillation (DINO and DoRA evaluate their teacher), else the student, which holds
+    the trained head."""
+    network = cfg.eval.network
+    if network == "auto":
+        network = "teacher" if cfg.train.regime == "backbone" else "student"
+    if network == "teacher" and not any(s.distill for s in stages):
+        raise ConfigError(f"eval.network=teacher: regime '{cfg.train.regime}' trains no EMA teacher (use student or auto)")
+    return network
+
+def check_training(cfg: Config, stages: list[Stage], head: nn.Module) -> None:
+    t = cfg.train
+    if any(s.epochs < 1 for s in stages):
+        raise ConfigError(f"train.epochs/train.head_epochs: every stage needs >= 1 epoch for regime '{t.regime}'")
+    if any(s.retrieval for s in stages) and not getattr(head, "trainable", True):
+        raise ConfigError(f"train.regime={t.regime}: head '{cfg.head.name}' has nothing to train (use salad, crisalad, netvlad or gem with head.gem.learn_p)")
+
+def build_plan_maker(cfg: Config, data, world):
+    t, v = cfg.train, cfg.video
+    return PlanMaker(
+        data,
+        batch_ret=t.batch_ret,
+        batch_dist=t.batch_dist,
+        pos_window=cfg.infonce.pos_window,
+        clips=t.distill in ("temporal_dino", "dora"),
+        clip_len=v.clip_len,
+        clip_stride=v.clip_stride,
+        clip_spacing=v.clip_spacing,
+        steps_per_epoch=t.steps_per_epoch,
+        seed=cfg.seed,
+        world_size=world.size,
+        rank=world.rank,
+        # the backbone regime never pairs frames: its routes need not fit a retrieval batch
+        retrieval=t.regime != "backbone",
+    )
+
+def loop_settings(cfg: Config) -> LoopSettings:
+    """The stage loop's settings (``adapt.training.loop``) from ``cfg``: schedules, losses,
+    crops, augmentation, caches and loader workers, as plain values."""
+    t, o, d, n, low = cfg.train, cfg.optim, cfg.dino, cfg.infonce, cfg.lowlight
+    multicrop = build_multicrop(t.distill, cfg.crops, cfg.video)
+    losses = LossParams(
+        infonce_temp=n.temp,
+        symmetric=n.symmetric,
+        student_temp=d.student_temp,
+        skip_same_view=multicrop.skip_same_view,
+        mask_window=n.pos_window,
+        mask_radius_m=n.mask_radius_m if n.mask_radius_m >= 0 else cfg.data.radius_m,
+        distill=t.distill,
+        dora_objects=cfg.video.dora_objects,
+        dora_sinkhorn_iters=cfg.video.dora_sinkhorn_iters,
+        dora_sinkhorn_eps=cfg.video.dora_sinkhorn_eps,
+    )
+    return LoopSettings(
+        optim=OptimSettings(o.lr, o.lr_batch, o.min_lr, o.weight_decay, o.weight_decay_end, o.clip_grad),
+        distill=DistillSettings(d.ema_momentum, d.ema_momentum_end, d.teacher_temp, d.warmup_teacher_temp,
+                                d.warmup_teacher_temp_epochs, d.center_momentum, d.freeze_last_layer_epochs),
+        losses=losses,
+        multicrop=multicrop,
+        lowlight=LowLight(low.prob, low.gamma, low.gain, low.noise) if low.enabled else None,
+        l_ret=t.l_ret,
+        l_dist=t.l_dist,
+        trainable_blocks=t.trainable_blocks,
+        checkpoint_every=t.checkpoint_every,
+        num_workers=cfg.runtime.num_workers,
+        image_size=cfg.data.image_size,
+        crop_ratio=cfg.data.crop_ratio,
+        crop_source_side=2 * cfg.crops.global_size,
+        feature_cache=cfg.cache.features,
+        feature_cache_dir=cache_dir(cfg.cache.features_dir, "features") if cfg.cache.features == "disk" else None,
+        cache_batch_size=cfg.eval.batch_size,
+        config_yaml=to_yaml(cfg),
+    )
+
+def largest_batches(cfg: Config, data, world_size: int = 1) -> tuple[int, int]:
+    """The largest train.batch_ret and train.batch_dist that ``data``'s train blocks fill."""
+    v = cfg.video
+    return plan.largest_batches(data, cfg.infonce.pos_window, cfg.train.distill in ("temporal_dino", "dora"), v.clip_len, v.clip_stride, v.clip_spacing, world_size)
