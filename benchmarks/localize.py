@@ -107,10 +107,11 @@ def models(store: RouteStore, threads: int) -> dict:
     [deploy] extra, its OpenVINO export at the runtime's default precision."""
     out = {"PyTorch, bf16 weights (adapt.load)": adapt.load(store.dir, device="cpu")}
     if importlib.util.find_spec("openvino") is not None:
-        from adapt.recipes.export import export_model, load_source
+        from adapt.recipes.export import export_model
+        from adapt.routes.adaptation import export_source
         from adapt.deploy.runtime import ExportedModel
 
-        folder, _ = export_model(load_source(store.name, store.root), "openvino")
+        folder, _ = export_model(export_source(store.name, store.root), "openvino")
         # torch's thread count, so both run on the same cores (OpenVINO would otherwise take all)
         exported = ExportedModel(folder, threads=threads)
         out[f"OpenVINO export ({exported.precision})"] = exported
