@@ -140,7 +140,8 @@ class TrainConfig:
     # loss weights of L = l_ret * InfoNCE + l_dist * DINO
     l_ret: float = rule(1.0, at_least(0))
     l_dist: float = rule(1.0, at_least(0))
-    # transformer blocks trained, counted from the last; -1 trains the whole backbone
+    # transformer blocks trained, counted from the last (with the final norm); -1 trains the
+    # whole backbone, 0 none of it
     trainable_blocks: int = rule(-1, at_least(-1))
     # checkpoint every N optimiser steps (and always at the end of each epoch); 0: epochs only
     checkpoint_every: int = rule(0, at_least(0))

@@ -108,8 +108,9 @@ class Teacher(nn.Module):
 def set_trainable(student: Student, backbone: bool, head: bool, dino_head: bool, last_blocks: int = -1) -> list[str]:
     """Freeze everything, then unfreeze the parts a stage trains; returns the trained names.
 
-    ``last_blocks`` >= 0 trains only the last N transformer blocks and the final norm, keeping
-    the patch embedding and positional embeddings of the pretrained model.
+    ``last_blocks`` > 0 trains only the last N transformer blocks and the final norm, keeping
+    the patch embedding and positional embeddings of the pretrained model; 0 trains none of
+    the backbone; -1 all of it.
     """
     for p in student.parameters():
         p.requires_grad_(False)
