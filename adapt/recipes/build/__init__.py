@@ -2,7 +2,9 @@
 ``model``, ``evaluation`` and ``training``; ``fit`` calls ``training_setup`` once.
 
 Modules (heads, backbones, datasets, losses) take plain arguments and never see a config
-object; everything that reads ``cfg`` fields to build something lives here.
+object; everything that reads ``cfg`` fields to build something lives here. Part of the
+recipes layer: it imports the config and every layer below it, never ``adapt.routes`` or
+``adapt.cli``; the other recipes import it.
 """
 
 from adapt.recipes.build.data import (

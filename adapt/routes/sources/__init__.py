@@ -1,5 +1,7 @@
 """Recording sources that ``adapt route ingest`` and ``adapt route localize`` read: video files,
-folders of frames, ROS 2 bags in MCAP and ROS 1 bags. ``open_source`` picks the reader."""
+folders of frames, ROS 2 bags in MCAP and ROS 1 bags. ``open_source`` picks the reader. Part
+of the routes layer, but the readers need none of it: they import ``adapt.data``,
+``adapt.utils`` and ``adapt.errors`` only, and never the config."""
 
 from __future__ import annotations
 
