@@ -39,7 +39,9 @@ def digest(state: dict) -> str:
 # The final weights of each regime's tiny run below, as the code gave them before the
 # refactor into config sections and layers (issue 15), which must not change results. fp32
 # on one thread: the sums inside a CPU kernel split over threads differently, so another
-# thread count (or another CPU's kernels) changes the last bits, and training amplifies them.
+# thread count (or another kernel set: GOLDEN_ON, the ATen CPU capability and torch) changes
+# the last bits, and training amplifies them.
+GOLDEN_ON = ("AVX512", "2.14.1")
 GOLDEN = {
     "joint": "9323e0e352588327",
     "two_stage": "d1b92aa670f94c60",
@@ -47,6 +49,17 @@ GOLDEN = {
     "head": "c704abc451d0049a",
     "none": "22eab8994a801628",
 }
+
+
+def golden_applies() -> bool:
+    return (torch.backends.cpu.get_cpu_capability(), torch.__version__.split("+")[0]) == GOLDEN_ON
+
+
+def test_the_golden_weights_apply_on_this_machine():
+    # says so in the test report where the digests above cannot be compared
+    if not golden_applies():
+        pytest.skip(f"GOLDEN digests were made with {GOLDEN_ON}; this is {torch.backends.cpu.get_cpu_capability()}, torch {torch.__version__}")
+    assert set(GOLDEN) == {"joint", "two_stage", "backbone", "head", "none"}
 
 
 @pytest.fixture
@@ -82,7 +95,8 @@ def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, 
         steps = {"two_stage": 12}.get(regime, 6)
         assert f" {steps} steps in " in summary[0] and "; final loss " in summary[0]
         assert ("loss_ret" in summary[0]) == (regime in ("joint", "head", "two_stage"))
-    assert digest(weights(run_dir)) == GOLDEN[regime], "the same config trained to other weights than before"
+    if golden_applies():
+        assert digest(weights(run_dir)) == GOLDEN[regime], "the same config trained to other weights than before"
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["regime"] == regime and set(metrics["queries"]) == {"day_offset", "night"}
     assert all(0 <= q["R@1"] <= q["R@10"] <= 1 for q in metrics["queries"].values())
