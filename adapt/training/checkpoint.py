@@ -8,6 +8,8 @@ Files hold only tensors and plain containers, so they load with ``weights_only=T
 
 from __future__ import annotations
 
+import json
+import os
 import random
 from pathlib import Path
 
@@ -62,3 +64,52 @@ def load_checkpoint(path: Path, required: tuple[str, ...] = ()) -> dict:
     if missing:
         raise DataError(f"checkpoint: {path} has no '{missing[0]}' (not a complete checkpoint of this version); start the run afresh")
     return state
+
+
+class CheckpointKeeper:
+    """``last.pt`` of a run, written through a waiting file: a new checkpoint becomes
+    ``last.pt`` only once the next step's loss is finite (``confirm``), since one whose weights
+    give a NaN at once is no last good checkpoint (a resume would diverge right away). Only
+    the main rank writes."""
+
+    def __init__(self, path: Path, main: bool = True):
+        self.path, self.main = path, main
+        self.waiting = path.with_name("unconfirmed.pt")
+        self.awaiting = False
+
+    def clear_waiting(self) -> None:
+        """A killed run's waiting checkpoint: last.pt resumes exactly all the same."""
+        if self.main:
+            self.waiting.unlink(missing_ok=True)
+
+    def save(self, state: dict) -> None:
+        if self.main:
+            save_checkpoint(self.waiting, state)
+        self.awaiting = True
+
+    def confirm(self) -> None:
+        if self.awaiting and self.main:
+            os.replace(self.waiting, self.path)
+        self.awaiting = False
+
+    def discard(self) -> None:
+        if self.main:
+            self.waiting.unlink(missing_ok=True)
+        self.awaiting = False
+
+
+def truncate_log(path: Path, global_step: int) -> list[dict]:
+    """Drop the rows of a JSON-lines log after ``global_step`` (a resumed run logs those steps
+    again) and a line cut short by a kill; returns the rows kept."""
+    if not path.is_file():
+        return []
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            row = json.loads(line)
+        except ValueError:
+            continue
+        if row["global_step"] <= global_step:
+            kept.append(row)
+    path.write_text("".join(json.dumps(r) + "\n" for r in kept))
+    return kept

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,7 +19,7 @@ from adapt.losses import combine_losses, update_center
 from adapt.training import distributed
 from adapt.augment.lowlight import LowLight
 from adapt.training.batches import StepBatches
-from adapt.training.checkpoint import rng_state, save_checkpoint, set_rng_state
+from adapt.training.checkpoint import CheckpointKeeper, rng_state, set_rng_state, truncate_log
 from adapt.training.ema import ema_update
 from adapt.training.grads import cancel_last_layer_grads, clip_gradients
 from adapt.training.feature_cache import FeatureCache
@@ -77,10 +76,7 @@ class StageRunner:
         self.model = student
         self.device, self.precision, self.world = device, precision, world
         self.run_dir, self.ckpt_path = run_dir, ckpt_path
-        # a new checkpoint waits here until the next step's loss is finite: one whose weights
-        # give a NaN at once is no "last good" checkpoint, a resume would diverge right away
-        self.unconfirmed = ckpt_path.with_name("unconfirmed.pt")
-        self.awaiting = False
+        self.checkpoints = CheckpointKeeper(ckpt_path, world.main)
         self.weight_norm0 = None  # the weights' norm at the run's start (kept by checkpoints)
         self.lr = 0.0  # of the last step, for the divergence message
         self.log_path = run_dir / "train_log.jsonl"
@@ -103,9 +99,7 @@ class StageRunner:
         self.init_center()
         self._tick = time.perf_counter()
         start = (0, 0, 0)
-        if self.world.main:
-            # a killed run's unconfirmed checkpoint: last.pt resumes exactly all the same
-            self.unconfirmed.unlink(missing_ok=True)
+        self.checkpoints.clear_waiting()
         if state is not None:
             self._restore(state)
             start = (state["stage"], state["epoch"], state["step"])
@@ -117,7 +111,7 @@ class StageRunner:
             self._run_stages(stages, state, start)
         finally:
             # its weights were checked; only a diverging loss (which discarded it) disowns it
-            self._confirm()
+            self.checkpoints.confirm()
         notice(self.summary(stages))
 
     def summary(self, stages: list[Stage]) -> str:
@@ -273,9 +267,9 @@ class StageRunner:
         self.lr = float(sched["lr"][it])
         if not all(math.isfinite(v) for v in logged.values()):
             values = ", ".join(f"{k}={v}" for k, v in logged.items())
-            self._discard()
+            self.checkpoints.discard()
             raise TrainingDiverged(f"non-finite loss in stage {stage.name}, epoch {epoch}, step {batch['step']} ({values}); {self._advice()}")
-        self._confirm()
+        self.checkpoints.confirm()
         optimizer.zero_grad(set_to_none=True)
         if self.scaler is not None:
             self.scaler.scale(total).backward()
@@ -345,31 +339,19 @@ class StageRunner:
             f"try {', '.join(tries)} under another name="
         )
 
-    def _confirm(self) -> None:
-        """The waiting checkpoint becomes last.pt."""
-        if self.awaiting and self.world.main:
-            os.replace(self.unconfirmed, self.ckpt_path)
-        self.awaiting = False
-
-    def _discard(self) -> None:
-        if self.world.main:
-            self.unconfirmed.unlink(missing_ok=True)
-        self.awaiting = False
-
     def _checkpoint(self, stage: int, epoch: int, step: int, optimizer) -> None:
         """Position (stage, epoch, step) is the next step to run. Weights beyond
         ``WEIGHT_GROWTH`` times the start's norm (or not finite) stop the run instead."""
         norm = self._weight_norm()  # every rank: they hold the same weights and stop together
         if not math.isfinite(norm) or norm > WEIGHT_GROWTH * self.weight_norm0:
-            self._discard()
+            self.checkpoints.discard()
             raise TrainingDiverged(
                 f"weights diverged by global step {self.global_step} (stage {stage}, epoch {epoch}, step {step} would run next): "
                 f"their norm is {norm:.4g}, over {WEIGHT_GROWTH:g}x the run's start ({self.weight_norm0:.4g}); {self._advice()}"
             )
         if not self.world.main:
             return
-        save_checkpoint(
-            self.unconfirmed,
+        self.checkpoints.save(
             {
                 "config": self.s.config_yaml,
                 "stage": stage,
@@ -386,7 +368,6 @@ class StageRunner:
                 "weight_norm0": self.weight_norm0,
             },
         )
-        self.awaiting = True
 
     def _restore(self, state: dict) -> None:
         self.student.load_state_dict(state["student"])
@@ -399,22 +380,6 @@ class StageRunner:
         self.elapsed = state["elapsed_s"]
         set_rng_state(state["rng"])
         if self.world.main:
-            self._truncate(self.log_path)
-            monitored = self._truncate(self.monitor_path)
+            truncate_log(self.log_path, self.global_step)
+            monitored = truncate_log(self.monitor_path, self.global_step)
             self.monitored_step = monitored[-1]["global_step"] if monitored else -1
-
-    def _truncate(self, path: Path) -> list[dict]:
-        """Drop the rows of steps after the checkpoint (the resumed run logs them again) and of
-        a line cut short by a kill; returns the rows kept."""
-        if not path.is_file():
-            return []
-        kept = []
-        for line in path.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except ValueError:
-                continue
-            if row["global_step"] <= self.global_step:
-                kept.append(row)
-        path.write_text("".join(json.dumps(r) + "\n" for r in kept))
-        return kept

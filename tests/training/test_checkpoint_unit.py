@@ -1,5 +1,6 @@
 """Training checkpoints: round trip, exact RNG restore, atomic writes and refusal of incomplete files."""
 
+import json
 import random
 
 import numpy as np
@@ -7,7 +8,16 @@ import pytest
 import torch
 
 from adapt.errors import DataError
-from adapt.training.checkpoint import RESUME_KEYS, RNG_KEYS, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from adapt.training.checkpoint import (
+    RESUME_KEYS,
+    RNG_KEYS,
+    CheckpointKeeper,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+    truncate_log,
+)
 
 
 def draws():
@@ -125,3 +135,34 @@ def test_a_file_that_is_not_a_dict_is_refused(tmp_path):
     save_checkpoint(path, [torch.zeros(2)])
     with pytest.raises(DataError, match=f"checkpoint: {path} holds a list, not a training checkpoint"):
         load_checkpoint(path, RESUME_KEYS)
+
+
+def test_a_kept_checkpoint_becomes_last_only_when_confirmed(tmp_path):
+    last = tmp_path / "last.pt"
+    keeper = CheckpointKeeper(last)
+    keeper.save({"step": 1})
+    assert keeper.waiting.is_file() and not last.exists()
+    keeper.confirm()
+    assert load_checkpoint(last)["step"] == 1 and not keeper.waiting.exists()
+    keeper.save({"step": 2})
+    keeper.discard()
+    # the discarded one never replaces the last good checkpoint
+    assert load_checkpoint(last)["step"] == 1 and not keeper.waiting.exists()
+    keeper.confirm()  # nothing waits: nothing changes
+    assert load_checkpoint(last)["step"] == 1
+
+
+def test_only_the_main_rank_writes_checkpoints(tmp_path):
+    keeper = CheckpointKeeper(tmp_path / "last.pt", main=False)
+    keeper.save({"step": 1})
+    keeper.confirm()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_truncate_log_keeps_rows_up_to_the_step_and_drops_a_cut_line(tmp_path):
+    log = tmp_path / "train_log.jsonl"
+    log.write_text("".join(json.dumps({"global_step": s, "loss": s / 10}) + "\n" for s in range(1, 6)) + '{"global_step": 6, "lo')
+    kept = truncate_log(log, 3)
+    assert [r["global_step"] for r in kept] == [1, 2, 3]
+    assert [json.loads(line)["global_step"] for line in log.read_text().splitlines()] == [1, 2, 3]
+    assert truncate_log(tmp_path / "absent.jsonl", 3) == [] and not (tmp_path / "absent.jsonl").exists()
