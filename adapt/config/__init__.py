@@ -1,6 +1,6 @@
 """The configuration: ``schema`` (frozen dataclasses, one per section, a comment per field),
-``load`` (YAML with ``_base_`` inheritance, ``a.b=c`` overrides, validation, output) and
-``presets`` (the YAML files shipped in ``configs/``).
+``load`` (YAML with ``_base_`` inheritance, ``a.b=c`` overrides, validation, output), ``moved``
+(where each key of the flat layout went) and ``presets`` (the YAML files shipped in ``configs/``).
 
 Only ``adapt.config``, ``adapt.recipes``, ``adapt.routes`` and ``adapt.cli`` import this
 package: the layers below take plain arguments (``adapt.recipes.build`` maps a Config to

@@ -24,82 +24,10 @@ from typing import Any, Literal
 import yaml
 
 from adapt.config import presets
+from adapt.config.moved import MOVED
 from adapt.config.schema import MAX_TOTAL_STEPS, Config
 from adapt.errors import ConfigError
 from adapt.utils.fields import validate
-
-# keys of the flat train/head sections before adapt 0.2 split them (their new place): an old
-# key fails naming it, so a config written for the old layout is fixed by one edit per key
-MOVED = {
-    "train.warmup_epochs": "optim.warmup_epochs",
-    "train.lr": "optim.lr",
-    "train.lr_batch": "optim.lr_batch",
-    "train.min_lr": "optim.min_lr",
-    "train.weight_decay": "optim.weight_decay",
-    "train.weight_decay_end": "optim.weight_decay_end",
-    "train.clip_grad": "optim.clip_grad",
-    "train.ema_momentum": "dino.ema_momentum",
-    "train.ema_momentum_end": "dino.ema_momentum_end",
-    "train.freeze_last_layer_epochs": "dino.freeze_last_layer_epochs",
-    "train.dino_head": "dino.head_init",
-    "train.dino_out_dim": "dino.out_dim",
-    "train.dino_hidden": "dino.hidden",
-    "train.dino_bottleneck": "dino.bottleneck",
-    "train.norm_last_layer": "dino.norm_last_layer",
-    "train.student_temp": "dino.student_temp",
-    "train.teacher_temp": "dino.teacher_temp",
-    "train.warmup_teacher_temp": "dino.warmup_teacher_temp",
-    "train.warmup_teacher_temp_epochs": "dino.warmup_teacher_temp_epochs",
-    "train.center_momentum": "dino.center_momentum",
-    "train.pos_window": "infonce.pos_window",
-    "train.mask_radius_m": "infonce.mask_radius_m",
-    "train.infonce_temp": "infonce.temp",
-    "train.symmetric_infonce": "infonce.symmetric",
-    "train.global_crops": "crops.n_global",
-    "train.local_crops": "crops.n_local",
-    "train.global_size": "crops.global_size",
-    "train.local_size": "crops.local_size",
-    "train.global_scale": "crops.global_scale",
-    "train.local_scale": "crops.local_scale",
-    "train.drop_path": "model.drop_path",
-    "train.clip_len": "video.clip_len",
-    "train.clip_stride": "video.clip_stride",
-    "train.clip_spacing": "video.clip_spacing",
-    "train.dora_objects": "video.dora_objects",
-    "train.dora_sinkhorn_iters": "video.dora_sinkhorn_iters",
-    "train.dora_sinkhorn_eps": "video.dora_sinkhorn_eps",
-    "train.dora_precrop_scale": "video.dora_precrop_scale",
-    "train.lowlight_aug": "lowlight.enabled",
-    "train.lowlight_prob": "lowlight.prob",
-    "train.lowlight_gamma": "lowlight.gamma",
-    "train.lowlight_gain": "lowlight.gain",
-    "train.lowlight_noise": "lowlight.noise",
-    "train.feature_cache": "cache.features",
-    "train.feature_cache_dir": "cache.features_dir",
-    "eval.cache_dir": "cache.descriptors_dir",
-    "train.precision": "runtime.precision",
-    "train.device": "runtime.device",
-    "eval.device": "runtime.device",
-    "train.num_workers": "runtime.num_workers",
-    "head.gem_p": "head.gem.p",
-    "head.gem_learn_p": "head.gem.learn_p",
-    "head.clusters": "head.salad.clusters",
-    "head.cluster_dim": "head.salad.cluster_dim",
-    "head.token_dim": "head.salad.token_dim",
-    "head.hidden": "head.salad.hidden",
-    "head.dropout": "head.salad.dropout",
-    "head.sinkhorn_iters": "head.salad.sinkhorn_iters",
-    "head.sinkhorn_reg": "head.salad.sinkhorn_reg",
-    "head.dustbin_init": "head.salad.dustbin_init",
-    "head.dustbin_when_few_patches": "head.salad.few_patches",
-    "head.dustbin_min_share": "head.salad.dustbin_min_share",
-    "head.cross_layers": "head.crisalad.cross_layers",
-    "head.cross_heads": "head.crisalad.cross_heads",
-    "head.netvlad_clusters": "head.netvlad.clusters",
-    "head.netvlad_alpha": "head.netvlad.alpha",
-    "head.vlad_clusters": "head.vlad.clusters",
-    "head.normalize_patches": "head.netvlad.normalize_input",
-}
 
 
 class _CliValue(str):
