@@ -269,7 +269,8 @@ class CacheConfig:
 class RuntimeConfig:
     # auto | cpu | cuda: where training and evaluation run
     device: str = "auto"
-    # training autocast: auto (bf16 on CPU and CUDA), bf16, fp16 (CUDA, with a grad scaler) or fp32
+    # training autocast: auto (bf16 where the device multiplies it natively: AMX or AVX512-BF16
+    # CPUs, bf16-capable GPUs; fp32 elsewhere), bf16, fp16 (CUDA, with a grad scaler) or fp32
     precision: Literal["auto", "bf16", "fp16", "fp32"] = "auto"
     # data-loading worker processes of training (each prepares whole batches)
     num_workers: int = rule(0, at_least(0))
@@ -291,7 +292,7 @@ class EvalConfig:
     ivf_probe: int = rule(8, at_least(1))
     # sub-quantisers of ivfpq (must divide the descriptor size)
     pq_m: int = rule(32, at_least(1))
-    # precision of descriptor extraction: auto (bf16 on CPU and CUDA), bf16, fp16 (CUDA) or fp32
+    # precision of descriptor extraction: auto (as runtime.precision's), bf16, fp16 (CUDA) or fp32
     precision: Literal["auto", "bf16", "fp16", "fp32"] = "auto"
     # image-decoding worker processes of the extraction data loader
     num_workers: int = rule(0, at_least(0))

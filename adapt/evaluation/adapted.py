@@ -16,6 +16,7 @@ from adapt.data.decode import fit_to
 from adapt.data.images import load_rgb, to_unit
 from adapt.errors import DataError
 from adapt.models.vpr import VPRModel
+from adapt.utils.device import resolve_precision
 
 
 class Preprocess:
@@ -53,9 +54,10 @@ class AdaptedModel(VPRModel):
     """``model(batch)`` -> descriptors of normalised (B, 3, H, W) images, as every VPRModel;
     ``model.transform(image)`` -> one such image; ``model.describe(images)`` -> (N, D) float32
     unit-norm numpy descriptors, run as evaluation runs them (a bf16 copy of the backbone
-    under ``precision="bf16"``, the head in fp32)."""
+    under ``precision="bf16"``, the head in fp32; ``auto`` is bf16 where the device multiplies
+    it natively, else fp32)."""
 
-    def __init__(self, model: VPRModel, transform: Preprocess, *, precision: str = "bf16", batch_size: int = 32,
+    def __init__(self, model: VPRModel, transform: Preprocess, *, precision: str = "auto", batch_size: int = 32,
                  checkpoint_sha1: str = "", info: dict | None = None):
         super().__init__(model.backbone, model.head)
         self.transform = transform
@@ -82,7 +84,7 @@ class AdaptedModel(VPRModel):
         key = self._weights_key()
         if self._forward[0] != key:
             self.eval()
-            forward = inference_forward(VPRModel(self.backbone, self.head), self.device, self.precision)
+            forward = inference_forward(VPRModel(self.backbone, self.head), self.device, resolve_precision(self.precision, self.device))
 
             @torch.no_grad()
             def describe_batch(batch: torch.Tensor) -> np.ndarray:

@@ -23,7 +23,7 @@ import torch
 from adapt.data.images import FrameDataset, load_rgb
 from adapt.errors import BadImageError
 from adapt.utils.console import progress_bar
-from adapt.utils.device import autocast
+from adapt.utils.device import autocast, resolve_precision
 from adapt.utils.io import atomic_path
 
 log = logging.getLogger(__name__)
@@ -53,13 +53,17 @@ class ExtractOptions:
     size: tuple[int, int]  # network input (height, width)
     batch_size: int = 32
     device: torch.device = torch.device("cpu")
-    precision: str = "bf16"
+    precision: str = "auto"  # resolved for device on construction (adapt.utils.device.resolve_precision)
     num_workers: int = 0
     skip_bad: bool = False
     crop_ratio: float = 1.0
     cache_dir: str | None = None
     compile: bool = False  # torch.compile the backbone (see inference_forward)
     compiled: CompileCache = field(default_factory=CompileCache, compare=False, repr=False)  # for compile
+
+    def __post_init__(self):
+        # the cache key holds the precision that ran, never "auto"
+        object.__setattr__(self, "precision", resolve_precision(self.precision, self.device))
 
 
 # bump when inference_forward's arithmetic changes (bf16 weights instead of autocast was 2):

@@ -19,7 +19,7 @@ from adapt.recipes.runs import seed_everything
 
 log = logging.getLogger(__name__)
 
-PRECISIONS = ("bf16", "fp32", "fp16")
+PRECISIONS = ("auto", "bf16", "fp32", "fp16")
 
 
 def model_file(path: str | os.PathLike) -> Path:
@@ -41,12 +41,13 @@ def model_file(path: str | os.PathLike) -> Path:
 def load(path: str | os.PathLike, *, device: str = "cpu", precision: str | None = None, batch_size: int = 32) -> AdaptedModel:
     """The adapted model at ``path`` (a run dir, a route folder or a ``model.pt``) in eval mode
     on ``device`` ("cpu", "cuda", "auto"), with ``.transform`` (the evaluation preprocessing)
-    and ``.describe(images)``. ``precision`` is that of ``describe``: bf16 (the default of the
-    run's evaluation), fp32, or fp16 on CUDA. A ``model.pt`` rebuilds its network from what it
+    and ``.describe(images)``. ``precision`` is that of ``describe``: the run's
+    ``eval.precision`` by default, whose auto is bf16 where ``device`` multiplies bf16
+    natively and fp32 elsewhere (``adapt.utils.device.native_bf16``); bf16, fp32, or fp16 on CUDA. A ``model.pt`` rebuilds its network from what it
     holds; one written before model.pt carried its architecture needs the run's
     ``config.yaml`` beside it."""
     from adapt.models.portable import read_model_file, rebuild
-    from adapt.utils.device import resolve_device
+    from adapt.utils.device import resolve_device, resolve_precision
 
     if precision is not None and precision not in PRECISIONS:
         raise DataError(f"adapt.load: precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
@@ -57,9 +58,10 @@ def load(path: str | os.PathLike, *, device: str = "cpu", precision: str | None 
     net = rebuild(spec, state, file)
     pre = spec["preprocess"]
     transform = Preprocess(tuple(pre["size"]), pre["crop_ratio"], pre["mean"], pre["std"])
-    model = AdaptedModel(net, transform, precision=precision or spec.get("precision", "bf16"), batch_size=batch_size,
+    dev = resolve_device(device)
+    model = AdaptedModel(net, transform, precision=resolve_precision(precision or spec.get("precision", "auto"), dev), batch_size=batch_size,
                          checkpoint_sha1=sha1_file(file), info={"path": str(file), "spec": spec})
-    return model.to(resolve_device(device)).eval()
+    return model.to(dev).eval()
 
 
 def legacy_spec(file: Path) -> dict:

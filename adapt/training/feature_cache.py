@@ -17,7 +17,7 @@ import torch
 from adapt.data.images import FrameDataset
 from adapt.evaluation.extract import FORWARD_VERSION, frame_stamp
 from adapt.utils.console import progress_bar
-from adapt.utils.device import autocast
+from adapt.utils.device import autocast, resolve_precision
 from adapt.utils.io import atomic_path, atomic_write_json
 
 log = logging.getLogger(__name__)
@@ -77,13 +77,14 @@ class FeatureCache:
         *,
         crop_ratio: float = 1.0,
         device: torch.device = torch.device("cpu"),
-        precision: str = "bf16",
+        precision: str = "auto",
         batch_size: int = 32,
         disk_dir: str | Path | None = None,
         fingerprint: str = "",
     ) -> FeatureCache:
         h, w = backbone.grid(*size)
         shape = (len(frames), 1 + h * w, backbone.embed_dim)
+        precision = resolve_precision(precision, device)
         path = None
         if disk_dir:
             key = hashlib.sha1(json.dumps([fingerprint, list(size), crop_ratio, precision, FORWARD_VERSION]).encode())

@@ -27,9 +27,33 @@ def resolve_device(name: str) -> torch.device:
         raise ConfigError(f"unknown device '{name}'") from None
 
 
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` multiplies bf16 natively, so that bf16 runs faster than fp32.
+
+    CUDA: the GPU's own answer (Ampere and later). CPU: AMX-BF16 (Intel Sapphire Rapids and
+    later) or AVX512-BF16 (AMD Zen 4 and later, Intel Cooper Lake). Elsewhere oneDNN and MKL
+    emulate bf16 through fp32 conversions: on the AVX2-only AMD EPYC (Zen 3) of this
+    project's build machines a bf16 linear layer took 9x the fp32 one, a plain bf16 matmul 58x
+    (reports/bench/precision.md).
+    """
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return False
+    return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """``auto`` resolved for ``device``: bf16 where it is native (``native_bf16``), else fp32;
+    any other precision as given."""
+    if precision != "auto":
+        return precision
+    return "bf16" if native_bf16(device) else "fp32"
+
+
 def autocast(device: torch.device, precision: str):
-    """bf16 autocast by default: on CPUs with AMX it runs ViT-S about 3x faster than fp32,
-    and on CUDA it needs no grad scaler. fp16 is for older GPUs."""
+    """bf16 autocast where the hardware has it: on CPUs with AMX it runs ViT-S about 3x faster
+    than fp32, and on CUDA it needs no grad scaler. fp16 is for older GPUs."""
     if precision == "fp32":
         return contextlib.nullcontext()
     dtype = torch.float16 if precision == "fp16" else torch.bfloat16

@@ -74,4 +74,6 @@ dino:
   hidden: 1024
   bottleneck: 256
 runtime:
-  precision: bf16
+  # bf16 where the CPU or GPU multiplies it natively (the committed checkpoint was pretrained
+  # on Intel AMX, where auto is bf16), fp32 on CPUs that only emulate it (adapt.utils.device)
+  precision: auto

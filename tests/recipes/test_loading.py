@@ -15,6 +15,7 @@ from adapt.data.images import load_rgb, to_tensor
 from adapt.errors import DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.models.portable import save_model
+from adapt.utils.device import native_bf16
 from adapt.utils.paths import REPO_ROOT
 from tests.conftest import TINY_MODEL, place_image, write_image
 
@@ -67,7 +68,7 @@ def test_every_way_of_naming_a_model(saved, tmp_path):
         adapt.load(tmp_path / "routes" / "empty")
     with pytest.raises(DataError, match="holds no model.pt"):
         adapt.load(tmp_path / "routes")
-    with pytest.raises(DataError, match="precision must be one of bf16, fp32, fp16"):
+    with pytest.raises(DataError, match="precision must be one of auto, bf16, fp32, fp16"):
         adapt.load(run, precision="int8")
 
 
@@ -113,8 +114,10 @@ def test_transform_is_the_evaluation_transform(saved, files):
 
 def test_precision_is_configurable_and_weights_changes_are_seen(saved, files):
     run, _ = saved
-    bf16, fp32 = adapt.load(run), adapt.load(run, precision="fp32")
+    bf16, fp32 = adapt.load(run, precision="bf16"), adapt.load(run, precision="fp32")
     assert bf16.precision == "bf16" and fp32.precision == "fp32"
+    # the run's eval.precision=auto, resolved for the device it loads on
+    assert adapt.load(run).precision == ("bf16" if native_bf16(torch.device("cpu")) else "fp32")
     a, b = bf16.describe(files), fp32.describe(files)
     assert 0 < np.abs(a - b).max() < 0.05
     with torch.no_grad():

@@ -149,7 +149,7 @@ def test_shipped_config_pretrains_vits16_from_random_init_and_names_the_backbone
     check_pretrain(cfg)
     assert (cfg.model.backbone, cfg.model.weights, cfg.model.depth) == ("vit_small_patch16_224", "none", 0)
     assert cfg.data.splits == (1.0, 0.0, 0.0) and cfg.dino.out_dim == 4096 and cfg.dino.head_init == "fresh"
-    assert (cfg.crops.global_size, cfg.crops.local_size, cfg.runtime.precision) == (112, 48, "bf16")
+    assert (cfg.crops.global_size, cfg.crops.local_size, cfg.runtime.precision) == (112, 48, "auto")
     # the monitor counts a retrieval correct as the demo's tables do, not within the generic 25 m
     synth = load_config(REPO_ROOT / "configs" / "datasets" / "synth.yaml").data
     assert (cfg.data.match, cfg.data.radius_m, cfg.data.window) == (synth.match, synth.radius_m, synth.window)

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from adapt.errors import ConfigError
-from adapt.utils.device import autocast, resolve_device
+from adapt.utils.device import autocast, native_bf16, resolve_device, resolve_precision
 
 # Page-fault counts are not reproducible here (the kernel reclaims idle pages on its own), so
 # the test reads glibc's own books: where 24 MiB activation buffers live, and whether their
@@ -50,3 +50,39 @@ def test_resolve_device_and_autocast_errors():
         resolve_device("tpu9")
     with pytest.raises(ConfigError, match="fp16 is for CUDA"):
         autocast(torch.device("cpu"), "fp16")
+
+
+@pytest.mark.parametrize("amx, avx512_bf16, want", [
+    (True, False, "bf16"),  # Intel Sapphire Rapids and later
+    (False, True, "bf16"),  # AMD Zen 4, Intel Cooper Lake
+    (False, False, "fp32"),  # AVX2-only CPUs (AMD Zen 3) and AVX512 without BF16: bf16 is emulated
+])
+def test_auto_precision_is_bf16_only_where_the_cpu_multiplies_it(monkeypatch, amx, avx512_bf16, want):
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    cpu = torch.device("cpu")
+    assert native_bf16(cpu) == (want == "bf16")
+    assert resolve_precision("auto", cpu) == want
+    # a precision the user names is kept, whatever the CPU
+    assert [resolve_precision(p, cpu) for p in ("bf16", "fp32")] == ["bf16", "fp32"]
+
+
+@pytest.mark.parametrize("supported, want", [(True, "bf16"), (False, "fp32")])
+def test_auto_precision_on_cuda_asks_the_gpu(monkeypatch, supported, want):
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *a, **k: supported)
+    assert resolve_precision("auto", torch.device("cuda")) == want
+
+
+def test_every_auto_precision_resolves_for_its_device(monkeypatch):
+    from adapt.config import load_config
+    from adapt.evaluation.extract import ExtractOptions
+    from adapt.recipes.build import eval_precision, extract_options, train_precision
+
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)
+    cfg = load_config(None, ["runtime.device=cpu"])
+    assert (cfg.eval.precision, cfg.runtime.precision) == ("auto", "auto")
+    assert eval_precision(cfg) == train_precision(cfg) == "fp32"
+    assert extract_options(cfg).precision == ExtractOptions((32, 32)).precision == "fp32"
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True)
+    assert eval_precision(cfg) == train_precision(cfg) == extract_options(cfg).precision == "bf16"

@@ -31,6 +31,7 @@ from adapt.models.weights import (
 )
 from adapt.recipes.build.data import lookup
 from adapt.training.student import Student
+from adapt.utils.device import resolve_device, resolve_precision
 
 log = logging.getLogger(__name__)
 
@@ -114,17 +115,19 @@ def model_spec(cfg: Config, weights: str = "") -> dict:
         "backbone": {"name": backbone, "kwargs": backbone_kwargs},
         "head": {"name": head, "kwargs": head_kwargs},
         "preprocess": {"size": list(cfg.data.image_size), "crop_ratio": cfg.data.crop_ratio, "mean": list(IMAGENET_MEAN), "std": list(IMAGENET_STD)},
-        "precision": eval_precision(cfg),
+        # as configured: auto is resolved where the model runs, not where it was trained
+        "precision": cfg.eval.precision,
         "started_from": weights,
     }
 
-def eval_precision(cfg: Config) -> str:
-    """``eval.precision`` resolved: auto is bf16 (autocast on CPU and CUDA)."""
-    return "bf16" if cfg.eval.precision == "auto" else cfg.eval.precision
+def eval_precision(cfg: Config, device=None) -> str:
+    """``eval.precision`` resolved for ``device`` (default ``runtime.device``): auto is bf16
+    where the hardware multiplies bf16 natively, else fp32 (``adapt.utils.device.native_bf16``)."""
+    return resolve_precision(cfg.eval.precision, resolve_device(cfg.runtime.device) if device is None else device)
 
-def train_precision(cfg: Config) -> str:
-    """``runtime.precision`` resolved: auto is bf16 (autocast on CPU and CUDA)."""
-    return "bf16" if cfg.runtime.precision == "auto" else cfg.runtime.precision
+def train_precision(cfg: Config, device=None) -> str:
+    """``runtime.precision`` resolved for ``device`` (default ``runtime.device``), as ``eval_precision``."""
+    return resolve_precision(cfg.runtime.precision, resolve_device(cfg.runtime.device) if device is None else device)
 
 def build_model(cfg: Config) -> tuple[VPRModel, str]:
     """Backbone (with the student's drop path, inactive in eval mode) and retrieval head for
