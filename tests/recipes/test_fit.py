@@ -12,15 +12,19 @@ import time
 import pytest
 import torch
 
-from adapt.recipes.build import build_model
+import adapt.recipes.build.training as build_training
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.errors import ConfigError
 from adapt.models.portable import read_model_file
-from adapt.training import loop
+from adapt.recipes.build import build_model
 from adapt.recipes.fit import fit
+from adapt.training import loop
 from adapt.utils.paths import REPO_ROOT
+from tests.recipes.reference_runs import TOLERANCE, REGIMES, distance, load_reference, perturbed, regime_args, sketch
 from tests.training.conftest import train_args
+
+REFERENCE = load_reference()
 
 
 def weights(run_dir):
@@ -34,32 +38,6 @@ def digest(state: dict) -> str:
         h.update(name.encode())
         h.update(state[name].detach().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
     return h.hexdigest()[:16]
-
-
-# The final weights of each regime's tiny run below, as the code gave them before the
-# refactor into config sections and layers (issue 15), which must not change results. fp32
-# on one thread: the sums inside a CPU kernel split over threads differently, so another
-# thread count (or another kernel set: GOLDEN_ON, the ATen CPU capability and torch) changes
-# the last bits, and training amplifies them.
-GOLDEN_ON = ("AVX512", "2.14.1")
-GOLDEN = {
-    "joint": "9323e0e352588327",
-    "two_stage": "d1b92aa670f94c60",
-    "backbone": "d2b0105e9ff7adfb",
-    "head": "c704abc451d0049a",
-    "none": "22eab8994a801628",
-}
-
-
-def golden_applies() -> bool:
-    return (torch.backends.cpu.get_cpu_capability(), torch.__version__.split("+")[0]) == GOLDEN_ON
-
-
-def test_the_golden_weights_apply_on_this_machine():
-    # says so in the test report where the digests above cannot be compared
-    if not golden_applies():
-        pytest.skip(f"GOLDEN digests were made with {GOLDEN_ON}; this is {torch.backends.cpu.get_cpu_capability()}, torch {torch.__version__}")
-    assert set(GOLDEN) == {"joint", "two_stage", "backbone", "head", "none"}
 
 
 @pytest.fixture
@@ -76,16 +54,9 @@ def assert_same_weights(a, b, atol=1e-5):
         torch.testing.assert_close(a[k], b[k], atol=atol, rtol=1e-4, msg=k)
 
 
-@pytest.mark.parametrize("regime, head, extra", [
-    ("joint", "salad", []),
-    ("two_stage", "crisalad", ["train.head_epochs=2", "train.distill=dino"]),
-    ("backbone", "gem", []),
-    ("head", "netvlad", ["head.netvlad.clusters=4"]),
-    ("none", "vlad", ["head.vlad.clusters=4"]),
-])
-def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, extra, capsys, one_thread):
-    args = train_args(train_route, tmp_path, regime, f"train.regime={regime}", f"head.name={head}", *extra)
-    run_dir = fit(load_config(None, args))
+@pytest.mark.parametrize("regime", list(REGIMES))
+def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, capsys, one_thread, monkeypatch):
+    run_dir = fit(load_config(None, train_args(train_route, tmp_path, regime, *regime_args(regime))))
     err = capsys.readouterr().out.splitlines()
     # it says plainly when nothing trains, and otherwise ends training with one summary line
     nothing = [line for line in err if line.startswith("train.regime=none: nothing is trained")]
@@ -95,8 +66,18 @@ def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, 
         steps = {"two_stage": 12}.get(regime, 6)
         assert f" {steps} steps in " in summary[0] and "; final loss " in summary[0]
         assert ("loss_ret" in summary[0]) == (regime in ("joint", "head", "two_stage"))
-    if golden_applies():
-        assert digest(weights(run_dir)) == GOLDEN[regime], "the same config trained to other weights than before"
+    # on this machine the same config trains to the same bits again
+    again = fit(load_config(None, train_args(train_route, tmp_path, f"{regime}-again", *regime_args(regime))))
+    assert digest(weights(again)) == digest(weights(run_dir)), "the same config trained to other bits on the same machine"
+    # across machines: as close to the reference as TOLERANCE times what one fp32 rounding
+    # step of the initial weights moves this run here (tests/recipes/reference_runs.py)
+    with monkeypatch.context() as m:
+        m.setattr(build_training, "build_model", perturbed(build_training.build_model))
+        rounded = fit(load_config(None, train_args(train_route, tmp_path, f"{regime}-rounded", *regime_args(regime))))
+    mine = sketch(weights(run_dir))
+    noise = distance(mine, sketch(weights(rounded)))
+    off = distance(mine, REFERENCE["regimes"][regime]["sketch"])
+    assert 0 < noise and off <= TOLERANCE * noise, f"{off / noise:.1f} times the fp32 rounding noise away from the reference (tolerance {TOLERANCE:g})"
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["regime"] == regime and set(metrics["queries"]) == {"day_offset", "night"}
     assert all(0 <= q["R@1"] <= q["R@10"] <= 1 for q in metrics["queries"].values())
@@ -117,6 +98,24 @@ def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, head, 
     assert all(torch.isfinite(torch.tensor(r["loss"])) for r in rows)
     # one scaling rule for every regime: the warm-up ends at lr * lr_batch / 256 (5e-4 * 16 / 256)
     assert max(r["lr"] for r in rows) == pytest.approx(5e-4 * 16 / 256)
+
+
+def test_the_reference_check_sees_a_five_percent_change_of_the_learning_rate(train_route, tmp_path, one_thread):
+    # what the tolerance lets through is a rounding-level difference, not a change of recipe
+    lr = load_config(None, []).optim.lr * 1.05
+    run_dir = fit(load_config(None, train_args(train_route, tmp_path, "lr", *regime_args("joint"), f"optim.lr={lr}")))
+    ref = REFERENCE["regimes"]["joint"]
+    assert distance(sketch(weights(run_dir)), ref["sketch"]) > TOLERANCE * ref["noise"]
+
+
+def test_sketch_distance_estimates_the_weight_distance():
+    rng = torch.Generator().manual_seed(0)
+    a = {"w": torch.randn(300, 200, generator=rng), "b": torch.randn(7, generator=rng), "mask": torch.ones(3, dtype=torch.bool)}
+    b = {k: v + 1e-3 * torch.randn(v.shape, generator=rng) if v.is_floating_point() else v for k, v in a.items()}
+    exact = math.sqrt(sum(float((a[k] - b[k]).double().pow(2).sum()) for k in ("w", "b")))
+    assert set(sketch(a)) == {"b", "w"} and sketch(a) == sketch({k: v.clone() for k, v in a.items()})
+    assert distance(sketch(a), sketch(b)) == pytest.approx(exact, rel=0.5)
+    assert distance(sketch(a), sketch(a)) == 0
 
 
 def test_two_stage_head_stage_starts_from_the_ema_teacher(train_route, tmp_path):
