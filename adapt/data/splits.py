@@ -18,14 +18,25 @@ loops back to an earlier stretch cannot put a test place within the match radius
 that adaptation trained on. ``guard_m`` should be at least the match radius (``select_blocks``
 makes ``data.radius_m`` the default). Later blocks may then have holes where the route revisits
 earlier places; the train block, always first, stays contiguous for the +-k positives and clips.
+
+Across traversals (``route_blocks``). Adaptation trains on the train blocks of every traversal,
+and a test query is matched against another traversal, so the guard within one traversal is
+not enough: a query pass that starts 40 m before the database puts its test block's first
+frames within the match radius of the database's train frames, and a loop route brings every
+pass's test block back near every pass's train block. So the val and test blocks of a traversal
+also drop every frame within ``guard_m`` metres of a train frame of any traversal whose
+positions lie in the same metric frame (a route's recordings with odometry each start their
+own). The train blocks are never cut by it: they are what the traversals are trained on, and
+what they are is fixed before any val or test frame is dropped.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from adapt.data.traversal import Traversal
 from adapt.errors import ConfigError
 
 SPLITS = ("train", "val", "test")
@@ -106,3 +117,38 @@ def select_blocks(
     if guard_m == -1:
         guard_m = radius_m if positions is not None else 0.0
     return split_blocks(n, fractions, guard, positions, guard_m)
+
+
+def route_blocks(
+    traversals: Mapping[str, Traversal],
+    fractions: Sequence[float],
+    guard: int,
+    guard_m: float,
+    window: int,
+    radius_m: float,
+    frames: Mapping[str, str] | None = None,
+) -> dict[str, dict[str, np.ndarray]]:
+    """``select_blocks`` of every traversal, whose val and test blocks then also drop every
+    frame within the resolved ``guard_m`` of a train frame of any traversal of the same metric
+    frame (module docstring). ``frames`` names the metric frame of each traversal with
+    positions; None puts them all in one, as one dataset's GPS or map frame does."""
+    blocks = {
+        name: select_blocks(len(t), fractions, guard, t.positions, guard_m, window, radius_m) for name, t in traversals.items()
+    }
+    metres = radius_m if guard_m == -1 else guard_m
+    located = {name: t for name, t in traversals.items() if t.positions is not None}
+    if metres <= 0 or not located:
+        return blocks
+    frame_of = frames or dict.fromkeys(located, "")
+    for frame in dict.fromkeys(frame_of[name] for name in located):
+        members = [name for name in located if frame_of[name] == frame]
+        trained = np.concatenate([located[name].positions[blocks[name]["train"]] for name in members])
+        if not len(trained):
+            continue
+        for name in members:
+            positions = located[name].positions
+            for split in ("val", "test"):
+                block = blocks[name][split]
+                if len(block):
+                    blocks[name][split] = block[_farther_than(positions[block], trained, metres)]
+    return blocks

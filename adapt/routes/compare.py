@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from tabulate import tabulate
 
-from adapt.recipes.build import cut_block, extract_options, search_options
+from adapt.recipes.build import cut_blocks, extract_options, search_options
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.evaluate import evaluate
 from adapt.data.formats import route as dataset
@@ -39,7 +39,7 @@ def evaluate_route(store: RouteStore, query: str, database: str, split: str | No
             f"or equal lengths (they have {len(route.traversal(query))} and {len(route.traversal(database))} frames)"
         )
     split = split or cfg.eval.split
-    q, db = (cut_block(route.traversal(n), cfg.data, split) for n in (query, database))
+    q, db = cut_blocks(route, cfg.data, (query, database), split)
     if not len(q) or not len(db):
         raise ConfigError(f"--split {split}: the block is empty (data.splits={list(cfg.data.splits)})")
     extract, search = extract_options(cfg), search_options(cfg)

@@ -1,9 +1,13 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from adapt.recipes.build import build_route, cut_block
+from adapt.recipes.build import build_route, cut_blocks, split_route
 from adapt.config import load_config
-from adapt.data.splits import select_blocks, split_blocks
+from adapt.data.formats.route import PairRule
+from adapt.data.splits import route_blocks, select_blocks, split_blocks
+from adapt.data.traversal import Route, Traversal
 from adapt.errors import ConfigError
 
 
@@ -138,6 +142,129 @@ def test_select_blocks_resolves_the_sentinels():
 def test_cut_block_resolves_the_guard_defaults(generic_route, over, first_test_id):
     """10 m spacing: the test block starts at frame 24, 10 m past val's last frame 23."""
     d = load_config(None, [f"data.root={generic_route}", *over]).data
-    t = build_route(d).traversal("night")
-    assert cut_block(t, d, "test").ids.tolist() == list(range(first_test_id, 30))
-    assert cut_block(t, d, "train").ids.tolist() == list(range(18))
+    route = build_route(d)
+    assert cut_blocks(route, d, ["night"], "test")[0].ids.tolist() == list(range(first_test_id, 30))
+    assert cut_blocks(route, d, ["night"], "train")[0].ids.tolist() == list(range(18))
+
+
+# ----------------------------------------------------------------- the guard across traversals
+
+
+def traversal(name: str, positions: np.ndarray) -> Traversal:
+    return Traversal(name, tuple(Path(f"{name}/{i:05d}.jpg") for i in range(len(positions))), np.arange(len(positions), dtype=float), positions)
+
+
+def naive_guarded(traversals: dict, per_traversal: dict, metres: float) -> dict:
+    """Each traversal's own val and test blocks less every frame within ``metres`` of a train
+    frame of any traversal, one pair of frames at a time."""
+    trained = [t.positions[j] for name, t in traversals.items() for j in per_traversal[name]["train"]]
+    out = {}
+    for name, t in traversals.items():
+        out[name] = {k: [i for i in per_traversal[name][k] if all(np.hypot(*(t.positions[i] - q)) > metres for q in trained)] for k in ("val", "test")}
+    return out
+
+
+def assert_route_guard(traversals: dict, fractions, metres: float) -> dict:
+    """route_blocks against per-traversal split_blocks and the naive guard: train blocks
+    unchanged, val and test exactly what the naive guard keeps; returns both splits."""
+    own = {name: split_blocks(len(t), fractions, guard=3, positions=t.positions, guard_m=metres) for name, t in traversals.items()}
+    got = route_blocks(traversals, fractions, guard=3, guard_m=metres, window=3, radius_m=RADIUS)
+    want = naive_guarded(traversals, own, metres)
+    for name in traversals:
+        assert got[name]["train"].tolist() == own[name]["train"].tolist()
+        assert got[name]["all"].tolist() == own[name]["all"].tolist()
+        for k in ("val", "test"):
+            assert got[name][k].tolist() == want[name][k], f"{name} {k}"
+    return own, got
+
+
+def leaks(traversals: dict, blocks: dict, split: str) -> dict[str, int]:
+    """Per traversal, its ``split`` frames within RADIUS of a train frame of another traversal."""
+    out = {}
+    for name, t in traversals.items():
+        others = [traversals[o].positions[blocks[o]["train"]] for o in traversals if o != name]
+        out[name] = sum(naive_min_distance(t.positions[[i]], np.concatenate(others)) <= RADIUS for i in blocks[name][split])
+    return out
+
+
+def test_a_pass_that_starts_earlier_keeps_no_test_frame_near_the_others_train_frames():
+    # a 300 m road at 1 m; 'early' starts 40 m before the others, so its cuts come 40 m
+    # sooner: with a 30 m val block the others' train frames reach into its test block
+    road = lambda start, lane: np.stack([np.arange(start, start + 300.0), np.full(300, lane)], axis=1)
+    traversals = {"db": traversal("db", road(0.0, 0.0)), "q": traversal("q", road(0.0, 3.0)), "early": traversal("early", road(-40.0, 1.5))}
+    own, got = assert_route_guard(traversals, (0.6, 0.1, 0.3), RADIUS)
+    assert leaks(traversals, own, "test")["early"] > 5  # what the guard within one traversal let through
+    assert leaks(traversals, own, "val")["early"] == len(own["early"]["val"]) > 0
+    assert all(n == 0 for k in ("val", "test") for n in leaks(traversals, got, k).values())
+    assert len(got["early"]["test"]) > 40 and len(got["early"]["val"]) == 0
+    # the others start together: nothing of theirs is dropped that their own guard kept
+    assert all(got[n][k].tolist() == own[n][k].tolist() for n in ("db", "q") for k in ("val", "test"))
+
+
+def test_a_loop_keeps_no_test_frame_near_another_pass_s_train_start():
+    # the loop ends on a stretch 15 m beside its first leg; 'late' starts recording 200 m along
+    # it, so its test block at the loop's end lies beside the start, which only 'full' trained on
+    loop = np.array([[0.0, 0.0], [400.0, 0.0], [400.0, 200.0], [0.0, 200.0], [0.0, 15.0], [150.0, 15.0]])
+    length = float(np.hypot(*np.diff(loop, axis=0).T).sum())
+    traversals = {"full": traversal("full", along(loop, np.arange(0.0, length, 2.0))), "late": traversal("late", along(loop, np.arange(200.0, length, 2.0)) + [0.0, 2.0])}
+    own, got = assert_route_guard(traversals, (0.6, 0.2, 0.2), RADIUS)
+    late = traversals["late"].positions
+    assert naive_min_distance(late[own["late"]["test"]], late[own["late"]["train"]]) > RADIUS  # its own guard sees nothing
+    assert leaks(traversals, own, "test")["late"] > 50
+    assert all(n == 0 for k in ("val", "test") for n in leaks(traversals, got, k).values())
+    assert len(got["late"]["test"]) > 10
+
+
+def test_the_guard_across_traversals_follows_guard_m_and_metric_frames():
+    a = traversal("a", np.stack([np.arange(0.0, 200.0, 2.0), np.zeros(100)], axis=1))
+    b = traversal("b", a.positions + [-40.0, 0.0])
+    ts, fr = {"a": a, "b": b}, (0.6, 0.2, 0.2)
+    own = {n: select_blocks(len(t), fr, -1, t.positions, -1, 3, RADIUS) for n, t in ts.items()}
+    guarded = route_blocks(ts, fr, -1, -1, 3, RADIUS)  # -1: the match radius
+    assert len(guarded["b"]["val"]) < len(own["b"]["val"])
+    assert naive_min_distance(b.positions[guarded["b"]["val"]], a.positions[own["a"]["train"]]) > RADIUS
+    # guard_m=0 turns it off; traversals in different metric frames never guard each other
+    off = route_blocks(ts, fr, -1, 0.0, 3, RADIUS)
+    apart = route_blocks(ts, fr, -1, -1, 3, RADIUS, frames={"a": "odometry:a", "b": "odometry:b"})
+    for n in ts:
+        assert off[n]["val"].tolist() == select_blocks(len(ts[n]), fr, -1, ts[n].positions, 0.0, 3, RADIUS)["val"].tolist()
+        assert all(apart[n][k].tolist() == own[n][k].tolist() for k in ("train", "val", "test"))
+    # a traversal without positions is neither guarded nor guards
+    blind = traversal("c", a.positions)
+    blind = Traversal("c", blind.frames, blind.timestamps, None)
+    mixed = route_blocks({"b": b, "c": blind}, fr, -1, -1, 3, RADIUS)
+    assert mixed["c"]["val"].tolist() == select_blocks(100, fr, -1, None, -1, 3, RADIUS)["val"].tolist()
+    assert mixed["b"]["val"].tolist() == own["b"]["val"].tolist()
+
+
+def test_split_route_reads_a_route_s_metric_frames():
+    # two recordings of a route, the second 40 m behind: guarded when their GPS shares a UTM
+    # zone, not when each has its own odometry frame (both start at 0, 0 of their own)
+    a = traversal("a", np.stack([np.arange(0.0, 200.0, 2.0), np.zeros(100)], axis=1))
+    b = traversal("b", a.positions + [-40.0, 0.0])
+    d = load_config(None, []).data
+    lengths, recordings = {"a": 100, "b": 100}, {"a": "a", "b": "b"}
+    for frames, guarded in (({"a": "utm:56J", "b": "utm:56J"}, True), ({"a": "odometry:/x#odom", "b": "odometry:/y#odom"}, False)):
+        route = Route("r", {"a": a, "b": b}, PairRule(3, RADIUS, frames, recordings, lengths))
+        val = split_route(route, d)["b"]["val"]
+        assert (len(val) < len(select_blocks(100, d.splits, d.guard, b.positions, d.guard_m, d.window, d.radius_m)["val"])) == guarded
+    rule = PairRule(3, RADIUS, {"T.even": "odometry:/x#odom", "T.odd": "odometry:/x#odom", "u": ""}, {"T.even": "T", "T.odd": "T", "u": "u"}, {})
+    assert rule.position_frame("T.even") == rule.position_frame("T.odd") != rule.position_frame("u")
+    assert PairRule(3, RADIUS, {"g": "utm:56J"}, {"g": "g"}, {}).position_frame("g") == "utm:56J"
+
+
+def test_a_pass_that_starts_earlier_loses_its_val_frames_near_the_others_train(generic_route):
+    """night starts 40 m before day and day_offset: its val block (170-190 m) lies within
+    25 m of their train frames (up to 170 m); its test block and every train block stay."""
+    poses = generic_route / "night" / "poses.csv"
+    rows = poses.read_text().splitlines()
+    shifted = [rows[0]] + [",".join([f, t, f"{float(x) - 40:.3f}", *rest]) for f, t, x, *rest in (r.split(",") for r in rows[1:])]
+    poses.write_text("\n".join(shifted) + "\n")
+    d = load_config(None, [f"data.root={generic_route}"]).data
+    route = build_route(d)
+    night = route.traversal("night")
+    own = select_blocks(30, d.splits, d.guard, night.positions, d.guard_m, d.window, d.radius_m)
+    assert own["val"].tolist() == [21, 22, 23]
+    val, test, train = (cut_blocks(route, d, ["night"], k)[0] for k in ("val", "test", "train"))
+    assert len(val) == 0 and test.ids.tolist() == own["test"].tolist() and train.ids.tolist() == list(range(18))
+    assert [t.ids.tolist() for t in cut_blocks(route, d, ["day", "day_offset"], "val")] == [[21, 22, 23]] * 2

@@ -85,6 +85,13 @@ class PairRule:
             return "radius"
         return "index" if self.lengths[a] == self.lengths[b] else None
 
+    def position_frame(self, name: str) -> str:
+        """The metric frame of traversal ``name``'s positions, for the split guard across
+        traversals (``adapt.data.splits.route_blocks``): its GPS frame, else its recording's own
+        (odometry starts a frame per recording, and T.even and T.odd share their recording's)."""
+        frame = self.frames[name]
+        return frame if frame and not frame.startswith("odometry:") else f"recording:{self.recordings[name]}"
+
     def check(self, route: Route) -> None:
         """Nothing to check for the route as a whole: pairs without a rule have no positives."""
 

@@ -3,14 +3,14 @@ pretraining and its validation world)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from adapt.config import Config, DataConfig, unknown_name
 from adapt.data.formats import FORMATS
-from adapt.data.splits import select_blocks
+from adapt.data.splits import route_blocks
 from adapt.data.summary import summarize
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import ConfigError
@@ -28,21 +28,26 @@ def build_route(d: DataConfig) -> Route:
     reader = lookup(FORMATS, d.format, "data.format")
     return reader(Path(d.root), match=d.match, window=d.window, radius_m=d.radius_m)
 
-def split_of(t: Traversal, d: DataConfig) -> dict[str, np.ndarray]:
-    """Frame indices of ``t``'s train/val/test blocks (and ``all``) under ``data.*``
-    (``adapt.data.splits.select_blocks``)."""
-    return select_blocks(len(t), d.splits, d.guard, t.positions, d.guard_m, d.window, d.radius_m)
+def split_route(route: Route, d: DataConfig) -> dict[str, dict[str, np.ndarray]]:
+    """Frame indices of every traversal's train/val/test blocks (and ``all``) under ``data.*``,
+    val and test guarded against the train frames of every traversal in the same metric frame
+    (``adapt.data.splits.route_blocks``; a route's recordings say their frame per traversal)."""
+    frame_of = getattr(route.correspondence, "position_frame", None)
+    frames = {name: frame_of(name) for name, t in route.traversals.items() if t.positions is not None} if frame_of else None
+    return route_blocks(route.traversals, d.splits, d.guard, d.guard_m, d.window, d.radius_m, frames)
 
-def cut_block(t: Traversal, d: DataConfig, split: str) -> Traversal:
-    """``t`` cut to its block ``split`` (train | val | test | all): the one place that cuts."""
-    return t.subset(split_of(t, d)[split])
+def cut_blocks(route: Route, d: DataConfig, names: Sequence[str], split: str) -> list[Traversal]:
+    """The traversals ``names`` of ``route`` cut to their block ``split`` (train | val | test |
+    all): the one place that cuts."""
+    traversals = [route.traversal(name) for name in names]
+    blocks = split_route(route, d)
+    return [t.subset(blocks[t.name][split]) for t in traversals]
 
 def data_summary(d: DataConfig):
     """``adapt data show``: the route of ``data.*``, its traversals' blocks and ground-truth
     coverage (``adapt.data.summary``)."""
     route = build_route(d)
-    blocks = {name: split_of(t, d) for name, t in route.traversals.items()}
-    return route, *summarize(route, blocks, d.database, d.queries)
+    return route, *summarize(route, split_route(route, d), d.database, d.queries)
 
 def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversal, list[Traversal]]:
     """The database and query traversals of ``data.*``, cut to the temporal block ``split``."""
@@ -51,18 +56,18 @@ def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversa
         raise ConfigError("data.queries: at least one query traversal is needed")
     if d.database in d.queries:
         raise ConfigError(f"data.queries: '{d.database}' is also data.database")
-    cut = [cut_block(route.traversal(name), d, split) for name in names]
+    cut = cut_blocks(route, d, names, split)
     for t in cut:
         if len(t) == 0:
             raise ConfigError(
                 f"eval.split: the '{split}' block of traversal '{t.name}' is empty (data.splits={list(d.splits)}; "
-                f"data.guard={d.guard} and data.guard_m={d.guard_m} drop frames near earlier blocks)"
+                f"data.guard={d.guard} and data.guard_m={d.guard_m} drop frames near earlier blocks and near every traversal's train block)"
             )
     return cut[0], cut[1:]
 
 def train_traversals(route, cfg: Config):
     names = cfg.train.traversals or tuple(route.traversals)
-    return [cut_block(route.traversal(name), cfg.data, "train") for name in names]
+    return cut_blocks(route, cfg.data, names, "train")
 
 def pretrain_frames(route: Route, d: DataConfig):
     """Every frame of every traversal of the corpus at ``data.root``: pretraining holds
@@ -70,7 +75,7 @@ def pretrain_frames(route: Route, d: DataConfig):
     must say so."""
     if tuple(d.splits) != (1.0, 0.0, 0.0):
         raise ConfigError(f"data.splits: pretraining trains on every frame of the corpus; set data.splits=[1,0,0], got {list(d.splits)}")
-    return TrainFrames([cut_block(t, d, "train") for t in route.traversals.values()])
+    return TrainFrames(cut_blocks(route, d, list(route.traversals), "train"))
 
 def build_val_world(cfg: Config) -> tuple[Route, Traversal, list[Traversal]]:
     """``pretrain.val_root``'s route (read as data.* reads the corpus) with its database and
