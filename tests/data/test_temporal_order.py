@@ -1,5 +1,7 @@
 """Every reader returns frames in temporal order and says how it decided it; never by position."""
 
+import datetime
+
 import numpy as np
 import pytest
 
@@ -37,6 +39,45 @@ def test_utm_frames_in_temporal_order(tmp_path, timestamps):
         assert np.diff(stamps) == pytest.approx([1 / 16] * 29, abs=1e-3)
     else:  # the frame number is the clock-free timestamp
         assert stamps.tolist() == list(range(30))
+
+
+def write_st_lucia(root, pano=lambda seq, i: f"{seq}_{i:05d}", n=30, per_second=3):
+    """St Lucia-like names: YYYYMMDD_hhmmss timestamps, ``per_second`` frames in each second
+    (from 08:44:58, so the minute rolls over), the frame number in pano_id."""
+    start = datetime.datetime(2009, 9, 9, 8, 44, 58)
+    for folder, seq, offset in (("database", "100909_0845", 0.0), ("queries", "180809_1545", 3.0)):
+        for i, (e, nn) in enumerate(l_route(n, offset=offset)):
+            stamp = (start + datetime.timedelta(seconds=i // per_second)).strftime("%Y%m%d_%H%M%S")
+            write_image(root / folder / utm_name(e, nn, pano=pano(seq, i), stamp=stamp), place_image(i, size=(16, 16)))
+    return root
+
+
+def test_st_lucia_timestamps_are_seconds_and_ties_follow_the_frame_number(tmp_path):
+    route = route_of("utm", write_st_lucia(tmp_path))
+    for name in ("database", "queries"):
+        t = route.traversal(name)
+        # within a second the file names sort by easting, which runs against time on l_route's first leg
+        assert frame_index(t) == list(range(30))
+        assert t.order == "timestamp" and t.clock
+        want = [(datetime.timedelta(seconds=i // 3)).total_seconds() for i in range(30)]
+        assert (t.timestamps - t.timestamps[0]).tolist() == want  # 08:44:59 -> 08:45:00 is 1 s, not 41
+        assert t.timestamps[0] == datetime.datetime(2009, 9, 9, 8, 44, 58, tzinfo=datetime.timezone.utc).timestamp()
+
+
+def test_st_lucia_ties_without_frame_numbers_fail(tmp_path):
+    write_st_lucia(tmp_path, pano=lambda seq, i: f"pano{i}x")
+    with pytest.raises(DataError) as err:
+        route_of("utm", tmp_path)
+    msg = str(err.value)
+    assert "\n" not in msg and str(tmp_path / "database") in msg
+    assert "30 frames share their timestamp with another" in msg and "30 of them have no frame number in pano_id" in msg
+    # distinct timestamps need no frame number
+    for f in (tmp_path / "database").iterdir():
+        f.unlink()
+    for f in (tmp_path / "queries").iterdir():
+        f.unlink()
+    write_st_lucia(tmp_path, pano=lambda seq, i: f"pano{i}x", per_second=1)
+    assert frame_index(route_of("utm", tmp_path).traversal("database")) == list(range(30))
 
 
 def test_utm_without_timestamp_or_frame_number_fails(tmp_path):

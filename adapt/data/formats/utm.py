@@ -10,16 +10,23 @@
 
 Positions come from the file names; two frames match within ``radius_m`` (default 25 m).
 
-Frames are ordered by timestamp when every frame of a folder has one. The St Lucia downloaders
-leave it empty and put the frame number in pano_id as ``<sequence>_<frame:05d>`` (e.g.
-``100909_0845_00123``); then that frame number orders the frames and serves as their clock-free
-timestamps. A folder with neither is an error: its file names sort by UTM easting, and ordering
-by them would scramble the +-k positives, the clips and the temporal split blocks.
+Frames are ordered by timestamp when every frame of a folder has one: seconds, or St Lucia's
+``YYYYMMDD_hhmmss`` (read as seconds; Python's float would take it for the number
+YYYYMMDDhhmmss, whose steps jump by 41 at every minute). Frames of one second tie there, and
+ties are broken by the frame number of pano_id (below), since the file names they would
+otherwise keep sort by easting; ties without frame numbers are an error. The St Lucia
+downloaders leave the timestamp empty and put the frame number in pano_id as
+``<sequence>_<frame:05d>`` (e.g. ``100909_0845_00123``); then that frame number orders the frames
+and serves as their clock-free timestamps. A folder with neither is an error: its file names
+sort by UTM easting, and ordering by them would scramble the +-k positives, the clips and the
+temporal split blocks.
 """
 
 from __future__ import annotations
 
+import calendar
 import re
+import time
 from pathlib import Path
 from typing import NamedTuple
 
@@ -34,6 +41,7 @@ TRAVERSALS = ("database", "queries")
 # folder names the downloaders use for each traversal, first match wins
 FOLDERS = {"database": ("database", "gallery"), "queries": ("queries",)}
 _FRAME = re.compile(r"(?:(.*)_)?(\d+)")  # pano_id as [<sequence>_]<frame>
+_DATE_TIME = re.compile(r"\d{8}_\d{6}")  # St Lucia's timestamp, YYYYMMDD_hhmmss
 
 
 class Name(NamedTuple):
@@ -50,22 +58,42 @@ def parse_name(path: Path) -> Name:
         east, north = float(fields[1]), float(fields[2])
     except (IndexError, ValueError):
         raise DataError(f"{path}: file name is not of the form @utm_east@utm_north@...") from None
-    stamp = None
-    if len(fields) > 13 and fields[13]:
+    return Name(east, north, _seconds(fields[13]) if len(fields) > 13 else None, fields[7] if len(fields) > 7 else "")
+
+
+def _seconds(stamp: str) -> float | None:
+    """A timestamp field in seconds: a number, or YYYYMMDD_hhmmss read as UTC (only differences
+    matter, and local time would jump at a clock change); None when empty or neither."""
+    if _DATE_TIME.fullmatch(stamp):
         try:
-            stamp = float(fields[13])
-        except ValueError:
-            stamp = None
-    return Name(east, north, stamp, fields[7] if len(fields) > 7 else "")
+            return float(calendar.timegm(time.strptime(stamp, "%Y%m%d_%H%M%S")))
+        except ValueError:  # e.g. month 13
+            return None
+    try:
+        return float(stamp) if stamp else None
+    except ValueError:
+        return None
 
 
 def temporal_order(folder: Path, names: list[Name]) -> tuple[np.ndarray, np.ndarray, str]:
     """(permutation into temporal order, timestamps in that order, how it was decided)."""
     stamps = [n.timestamp for n in names]
-    if all(s is not None for s in stamps):
-        order = np.argsort(stamps, kind="stable")
-        return order, np.asarray(stamps, dtype=np.float64)[order], "timestamp"
     parsed = [_FRAME.fullmatch(n.pano_id) for n in names]
+    if all(s is not None for s in stamps):
+        stamps = np.asarray(stamps, dtype=np.float64)
+        _, first, counts = np.unique(stamps, return_index=True, return_counts=True)
+        tied = np.isin(stamps, stamps[first[counts > 1]])
+        unnumbered = tied & np.array([m is None for m in parsed])
+        if unnumbered.any():
+            at = np.flatnonzero(unnumbered)[0]
+            raise DataError(
+                f"{folder}: {int(tied.sum())} frames share their timestamp with another (e.g. {stamps[at]:.0f} s) and "
+                f"{int(unnumbered.sum())} of them have no frame number in pano_id (field 7) to order them; "
+                "their names would sort by UTM easting"
+            )
+        frames = np.array([int(m.group(2)) if m else 0 for m in parsed], dtype=np.int64)
+        order = np.lexsort((frames, stamps))
+        return order, stamps[order], "timestamp"
     if not all(parsed):
         missing = sum(s is None for s in stamps)
         raise DataError(
