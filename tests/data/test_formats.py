@@ -28,6 +28,23 @@ def test_generic_reader_with_poses(generic_route):
     assert pos[10].tolist() == [8, 9, 10, 11, 12] and pos[0].tolist() == [0, 1, 2]
 
 
+def test_generic_poses_out_of_time_order_are_refused(tmp_path):
+    for seed, name in enumerate(["a", "b"]):
+        write_generic_traversal(tmp_path / name, 4, seed)
+    rows = [f"{i:06d}.jpg,{t},{10 * i},0" for i, t in enumerate([2, 0, 3, 1])]
+    (tmp_path / "b" / "poses.csv").write_text("frame,t,x,y\n" + "\n".join(rows) + "\n")
+    with pytest.raises(DataError) as err:
+        route_of("generic", tmp_path)
+    msg = str(err.value)
+    assert "\n" not in msg and str(tmp_path / "b" / "poses.csv") in msg
+    assert "t goes backwards at row 2 (frame '000001.jpg': t=0 after t=2; 2 such rows)" in msg
+    # equal times keep their row order: a clock coarser than the frame rate is no broken export
+    rows = [f"{i:06d}.jpg,{t},{10 * i},0" for i, t in enumerate([0, 0, 1, 1])]
+    (tmp_path / "b" / "poses.csv").write_text("frame,t,x,y\n" + "\n".join(rows) + "\n")
+    b = route_of("generic", tmp_path).traversal("b")
+    assert [f.name for f in b.frames] == [f"{i:06d}.jpg" for i in range(4)] and b.timestamps.tolist() == [0, 0, 1, 1]
+
+
 def test_generic_reader_without_poses_falls_back_to_index(tmp_path):
     for seed, name in enumerate(["a", "b"]):
         write_generic_traversal(tmp_path / name, 8, seed, poses=False)

@@ -4,7 +4,9 @@
     ROOT/<traversal>/poses.csv   optional: frame,t,x,y[,yaw]  (frame = file name in frames/)
     ROOT/<traversal>/meta.json   optional: {"condition": ..., ...}
 
-Frames are ordered by poses.csv when present, else by natural sort of the file names.
+Frames are ordered by poses.csv when present, else by natural sort of the file names. The rows
+of poses.csv must be in time order (t never decreasing): a traversal's frames are a video, and
+a t that goes backwards means a broken export, which sorting by t would hide.
 """
 
 from __future__ import annotations
@@ -44,6 +46,13 @@ def read_traversal(folder: Path) -> Traversal:
             raise DataError(f"{poses_csv}: frame '{repeated.iloc[0]}' has more than one row ({len(repeated)} repeated rows)")
         files = [by_name[f] for f in names]
         timestamps = numeric_column(poses, "t", poses_csv)
+        back = np.flatnonzero(np.diff(timestamps) < 0)
+        if len(back):
+            i = back[0] + 1
+            raise DataError(
+                f"{poses_csv}: t goes backwards at row {i + 1} (frame '{names.iloc[i]}': t={timestamps[i]:g} after "
+                f"t={timestamps[i - 1]:g}; {len(back)} such rows): rows must be in time order"
+            )
         positions = np.stack([numeric_column(poses, c, poses_csv) for c in ("x", "y")], axis=1)
         order = "poses.csv"
     return Traversal(
