@@ -62,9 +62,13 @@ class DataConfig:
     # frames dropped before each block after the first so no positive pair straddles two
     # blocks; -1 means "data.window"
     guard: int = rule(-1, at_least(-1))
-    # metres: a later block also drops every frame this close to a frame of an earlier block
-    # (traversals with positions only); -1 means data.radius_m when the traversal has
-    # positions, so no test place lies within the match radius of a training frame
+    # metres (traversals with positions only): a later block also drops every frame this close
+    # to a frame of an earlier block of its traversal, and the val and test blocks drop every
+    # frame this close to a train frame of any traversal of the route (of the same metric
+    # frame: a route's odometry recordings each have their own), since adaptation trains on
+    # every traversal's train block and a pass that starts earlier, or a loop, brings test
+    # places near them; train blocks are never cut by it. -1 means data.radius_m, so no test
+    # place lies within the match radius of a training frame
     guard_m: float = rule(-1.0, either(-1, at_least(0)))
     # network input size (height, width); frames are resized with their aspect ratio kept and
     # centre-cropped to it, never squashed (an image_size of the frames' own aspect ratio keeps
@@ -225,9 +229,16 @@ class CropsConfig:
 @dataclass(frozen=True)
 class VideoConfig:
     # frames per clip and the frame stride inside a clip (DoRA's code: 8 frames 60 apart, 2 s of
-    # its 30 fps walking video; a route's frames are usually already that far apart)
+    # its 30 fps walking video, a clip of 14 s; a route's frames are often already that far apart)
     clip_len: int = rule(8, at_least(1))
     clip_stride: int = rule(1, at_least(1))
+    # the stride inside a clip as a time or a distance instead (0: off; at most one of the two,
+    # with clip_stride left at 1), since frames do not say how far apart they are: 8 consecutive
+    # frames span 0.44 s of a 16 Hz recording and 7 s at 1 Hz. Per traversal, the whole number of
+    # frames (at least 1) nearest to it at the mean step of its train block (its duration, or
+    # distance travelled, over its steps); a traversal without timestamps (positions) is an error
+    clip_stride_s: float = rule(0.0, at_least(0))
+    clip_stride_m: float = rule(0.0, at_least(0))
     # frames between the starts of two clips in the clip pool (DoRA's code starts a clip at
     # every frame)
     clip_spacing: int = rule(1, at_least(1))
@@ -240,6 +251,15 @@ class VideoConfig:
     # dora: area range of the clip-wide crop taken before the global and local crops, resized
     # to 300/224 of crops.global_size (DoRA: 300 px, (0.2, 1.0))
     dora_precrop_scale: tuple[float, float] = rule((0.2, 1.0), each(between(0, 1, lo_open=True)), ordered())
+
+    def cross_check(self) -> str | None:
+        """The rule that ties the clip strides together (``adapt.utils.fields.validate`` asks)."""
+        if self.clip_stride_s and self.clip_stride_m:
+            return f"clip_stride_s={self.clip_stride_s:g}, clip_stride_m={self.clip_stride_m:g}: set one of the two (0 is off)"
+        if (self.clip_stride_s or self.clip_stride_m) and self.clip_stride != 1:
+            which = "clip_stride_s" if self.clip_stride_s else "clip_stride_m"
+            return f"clip_stride={self.clip_stride}: leave it at 1 when {which} sets the stride"
+        return None
 
 
 @dataclass(frozen=True)

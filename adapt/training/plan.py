@@ -9,6 +9,7 @@ import numpy as np
 
 from adapt.augment.clips import clip_frames
 from adapt.data.sampler import TemporalPairSampler, pair_anchors
+from adapt.data.splits import arc_length
 from adapt.data.traversal import Traversal
 from adapt.errors import ConfigError
 from adapt.training.batches import FrameKeys, StepPlan
@@ -39,16 +40,42 @@ class TrainFrames:
         return len(self.frames)
 
 
-def distill_pool(data: TrainFrames, clips: bool, clip_len: int, clip_stride: int, clip_spacing: int) -> np.ndarray:
+def clip_strides(traversals: Sequence[Traversal], frames: int, seconds: float = 0.0, metres: float = 0.0) -> list[int]:
+    """The frame stride inside the clips of each traversal: ``frames``, or where ``seconds``
+    (``metres``) is set, the whole number of frames (at least 1) nearest to that time (distance)
+    at the traversal's mean step, its duration (distance travelled) over its steps; a
+    traversal without timestamps (positions) is a ConfigError naming it and the key."""
+    if not (seconds or metres):
+        return [frames] * len(traversals)
+    key, target = ("video.clip_stride_s", seconds) if seconds else ("video.clip_stride_m", metres)
+    strides = []
+    for t in traversals:
+        if seconds and not t.clock:
+            raise ConfigError(f"{key}={target:g}: traversal '{t.name}' has no timestamps (its frames are ordered by {t.order}); use video.clip_stride_m or video.clip_stride")
+        if metres and t.positions is None:
+            raise ConfigError(f"{key}={target:g}: traversal '{t.name}' has no positions; use video.clip_stride_s or video.clip_stride")
+        if len(t) < 2:  # no step to measure, and no clip of two frames to space
+            strides.append(1)
+            continue
+        span = float(t.timestamps[-1] - t.timestamps[0]) if seconds else float(arc_length(t.positions)[-1])
+        if span <= 0:
+            raise ConfigError(f"{key}={target:g}: the train block of traversal '{t.name}' {'spans no time' if seconds else 'never moves'}; use video.clip_stride")
+        strides.append(max(1, int(np.floor(target * (len(t) - 1) / span + 0.5))))
+    return strides
+
+
+def distill_pool(data: TrainFrames, clips: bool, clip_len: int, clip_stride: int | Sequence[int], clip_spacing: int) -> np.ndarray:
     """What one distillation step draws its batch from: frame indices, or clips (rows of
-    ``clip_len`` frame indices) that never cross a traversal."""
+    ``clip_len`` frame indices) that never cross a traversal; ``clip_stride`` is one frame
+    stride for every traversal or one per traversal (``clip_strides``)."""
     if not clips:
         return np.arange(len(data))
-    pools = [off + clip_frames(len(t), clip_len, clip_stride, clip_spacing) for t, off in zip(data.traversals, data.offsets)]
+    strides = np.broadcast_to(clip_stride, (len(data.traversals),))
+    pools = [off + clip_frames(len(t), clip_len, int(s), clip_spacing) for t, off, s in zip(data.traversals, data.offsets, strides)]
     return np.concatenate([p for p in pools if len(p)]) if any(len(p) for p in pools) else np.empty((0, clip_len), int)
 
 
-def largest_batches(data: TrainFrames, pos_window: int, clips: bool, clip_len: int, clip_stride: int, clip_spacing: int,
+def largest_batches(data: TrainFrames, pos_window: int, clips: bool, clip_len: int, clip_stride: int | Sequence[int], clip_spacing: int,
                     world_size: int = 1) -> tuple[int, int]:
     """(retrieval pairs, distillation frames or clips) per rank and step that the train
     blocks can fill: the shortest traversal's anchors and the distillation pool, shared by
@@ -76,7 +103,7 @@ class PlanMaker:
         pos_window: int,
         clips: bool,
         clip_len: int,
-        clip_stride: int,
+        clip_stride: int | Sequence[int],
         clip_spacing: int,
         steps_per_epoch: int,
         seed: int,

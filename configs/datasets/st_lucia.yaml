@@ -7,3 +7,8 @@ data:
   queries: [queries]
   match: radius
   radius_m: 25.0
+# DoRA's clips take frames 2 s apart. The downloaders sample St Lucia by distance (a frame every
+# 5 m, none while the car stands) and leave the timestamp empty or at one-second resolution, so
+# clip frames are spaced in metres: 15 m is about 2 s at 27 km/h (3 frames of the 5 m sampling).
+video:
+  clip_stride_m: 15.0

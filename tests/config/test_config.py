@@ -131,6 +131,21 @@ def test_wrong_types_name_key_type_and_value(override, message):
         load_config(None, [override])
 
 
+def test_clip_strides_in_seconds_and_metres_exclude_each_other():
+    assert load_config(None, ["video.clip_stride_s=2"]).video.clip_stride_s == 2.0
+    for over, message in (
+        (["video.clip_stride_s=2", "video.clip_stride_m=15"], "video.clip_stride_s=2, clip_stride_m=15: set one of the two (0 is off)"),
+        (["video.clip_stride_m=15", "video.clip_stride=4"], "video.clip_stride=4: leave it at 1 when clip_stride_m sets the stride"),
+        (["video.clip_stride_s=-1"], "video.clip_stride_s=-1.0: must be >= 0"),
+    ):
+        with pytest.raises(ConfigError) as err:
+            load_config(None, over)
+        assert str(err.value) == message
+    # the default is the frame stride, as before the two keys
+    v = load_config(None, []).video
+    assert (v.clip_stride, v.clip_stride_s, v.clip_stride_m) == (1, 0.0, 0.0)
+
+
 def test_base_cycle_and_missing_file(tmp_path):
     (tmp_path / "a.yaml").write_text("_base_: b.yaml\n")
     (tmp_path / "b.yaml").write_text("_base_: a.yaml\n")

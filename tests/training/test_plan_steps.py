@@ -1,12 +1,17 @@
 """What an epoch is: one pass of the distillation pool whenever distillation runs, else one
 pass of the retrieval pairs; the retrieval branch cycles alongside a distillation epoch."""
 
+import numpy as np
+import pytest
+
+from adapt.errors import ConfigError
 from adapt.recipes import build
 from adapt.config import load_config
 from adapt.data.formats import FORMATS
 from adapt.training.plan import TrainFrames
 from adapt.training.distributed import World
 from adapt.recipes.build import train_traversals
+from tests.conftest import write_generic_traversal
 
 
 def planner(route_root, *extra):
@@ -39,3 +44,18 @@ def test_the_retrieval_branch_cycles_through_its_pairs_over_a_distillation_epoch
 def test_steps_per_epoch_caps_every_regime(train_route):
     p = planner(train_route, "train.steps_per_epoch=5")
     assert {p.steps(r, d) for r, d in ((True, True), (False, True), (True, False))} == {5}
+
+
+def test_clip_strides_in_seconds_or_metres_resolve_on_the_train_blocks(train_route, tmp_path):
+    """train_route's frames are 0.1 s and 10 m apart: 0.3 s is 3 frames, 20 m 2 frames."""
+    clips = ["train.distill=temporal_dino", "train.regime=backbone", "video.clip_len=3"]
+    for extra, stride in (([], 1), (["video.clip_stride_s=0.3"], 3), (["video.clip_stride_m=20"], 2)):
+        pool = planner(train_route, *clips, *extra).pool
+        assert np.all(np.diff(pool, axis=1) == stride) and len(pool) == 3 * (24 - 2 * stride)
+    # traversals without poses.csv have neither clock nor positions: an error only where clips are drawn
+    blind = tmp_path / "blind"
+    for seed, name in enumerate(["day", "night"]):
+        write_generic_traversal(blind / name, 20, seed, poses=False)
+    with pytest.raises(ConfigError, match="video.clip_stride_s=0.3: traversal 'day' has no timestamps"):
+        planner(blind, *clips, "video.clip_stride_s=0.3")
+    assert np.all(np.diff(planner(blind, *clips[:1], "train.regime=head", "video.clip_stride_s=0.3").pool, axis=1) == 1)

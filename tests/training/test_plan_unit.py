@@ -1,11 +1,14 @@
-"""TrainFrames, distill_pool, largest_batches and PlanMaker, checked plan by plan against naive counts."""
+"""TrainFrames, clip_strides, distill_pool, largest_batches and PlanMaker, checked plan by plan against naive counts."""
 
 import numpy as np
 import pytest
 
+from pathlib import Path
+
 from adapt.data.formats.generic import read_traversal
+from adapt.data.traversal import Traversal
 from adapt.errors import ConfigError
-from adapt.training.plan import PlanMaker, TrainFrames, distill_pool, largest_batches
+from adapt.training.plan import PlanMaker, TrainFrames, clip_strides, distill_pool, largest_batches
 
 WINDOW = 2
 # train blocks of unequal lengths, one not starting at frame 0: offsets and ids must not be confused
@@ -124,6 +127,65 @@ def test_clip_pools_respect_length_stride_and_spacing(data):
     rows = {tuple(r) for r in pool.tolist()}
     for step in plan.distill:
         assert step.shape == (2, clip_len) and {tuple(r) for r in step.tolist()} <= rows and len({tuple(r) for r in step.tolist()}) == 2
+
+
+def timed(name, timestamps, positions=None, clock=True):
+    n = len(timestamps)
+    return Traversal(name, tuple(Path(f"{name}/{i:05d}.jpg") for i in range(n)), np.asarray(timestamps, dtype=float), positions, clock=clock)
+
+
+def naive_stride(steps, target):
+    """The k >= 1 whose k mean steps come nearest to ``target``, tried one k at a time."""
+    mean = sum(steps) / len(steps)
+    return min(range(1, len(steps) + 2), key=lambda k: abs(k * mean - target))
+
+
+def walk(speeds):
+    """Positions along x after each per-frame distance in ``speeds``, from 0."""
+    return np.stack([np.concatenate([[0.0], np.cumsum(speeds)]), np.zeros(len(speeds) + 1)], axis=1)
+
+
+def test_clip_strides_in_seconds_and_metres_follow_each_traversal_s_mean_step():
+    rng = np.random.default_rng(0)
+    fast = timed("fast", np.arange(300) / 16 + rng.uniform(0, 0.004, 300), walk(np.r_[np.full(150, 0.6), np.zeros(40), np.full(109, 0.9)]))
+    slow = timed("slow", np.arange(40) * 1.02, walk(np.full(39, 9.0)))
+    # St Lucia's one-second clock: three frames a second tie, the mean step is still a third of a second
+    coarse = timed("coarse", np.arange(61) // 3, walk(np.full(60, 5.0)))
+    traversals = [fast, slow, coarse]
+    for seconds in (2.0, 0.5):
+        want = [naive_stride(np.diff(t.timestamps).tolist(), seconds) for t in traversals]
+        assert clip_strides(traversals, 1, seconds=seconds) == want
+    assert clip_strides(traversals, 1, seconds=2.0) == [32, 2, 6]
+    for metres in (15.0, 4.0):
+        want = [naive_stride([float(np.hypot(*(b - a))) for a, b in zip(t.positions[:-1], t.positions[1:])], metres) for t in traversals]
+        assert clip_strides(traversals, 1, metres=metres) == want
+    assert clip_strides(traversals, 1, metres=15.0) == [24, 2, 3]
+    assert clip_strides(traversals, 4) == [4, 4, 4]  # off: the frame stride of every traversal
+    # the pool takes each traversal's own stride: its clips span about 2 s in each
+    data = TrainFrames(traversals)
+    strides = clip_strides(traversals, 1, seconds=2.0)
+    pool = distill_pool(data, True, 4, strides, 5)
+    want = [off + np.asarray(c) for t, off, k in zip(traversals, data.offsets, strides) for c in naive_clips(len(t), 4, k, 5)]
+    np.testing.assert_array_equal(pool, want)
+    gaps = np.diff(np.concatenate([t.timestamps for t in traversals])[pool], axis=1)
+    assert np.all(np.abs(gaps[data.keys.traversal[pool[:, 0]] < 2] - 2.0) < 0.1)
+    np.testing.assert_array_equal(distill_pool(data, True, 4, 3, 5), distill_pool(data, True, 4, [3, 3, 3], 5))
+
+
+def test_clip_strides_name_the_traversal_and_key_that_cannot_give_them():
+    walked = walk(np.full(9, 2.0))
+    cases = [
+        (timed("gp", np.arange(10), walked, clock=False), dict(seconds=2.0), "video.clip_stride_s=2: traversal 'gp' has no timestamps (its frames are ordered by natural sort)"),
+        (timed("blind", np.arange(10)), dict(metres=15.0), "video.clip_stride_m=15: traversal 'blind' has no positions"),
+        (timed("parked", np.arange(10), np.zeros((10, 2))), dict(metres=15.0), "video.clip_stride_m=15: the train block of traversal 'parked' never moves"),
+        (timed("frozen", np.zeros(10), walked), dict(seconds=2.0), "video.clip_stride_s=2: the train block of traversal 'frozen' spans no time"),
+    ]
+    for t, kw, message in cases:
+        with pytest.raises(ConfigError) as err:
+            clip_strides([timed("ok", np.arange(10), walked), t], 1, **kw)
+        assert message in str(err.value) and "\n" not in str(err.value)
+    # a one-frame block has no step to measure and forms no clip
+    assert clip_strides([timed("one", [5.0], walked[:1])], 1, seconds=2.0) == [1]
 
 
 def test_traversals_too_short_for_a_clip_give_none(data):

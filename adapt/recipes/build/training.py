@@ -109,17 +109,26 @@ def check_training(cfg: Config, stages: list[Stage], head: nn.Module) -> None:
     if any(s.retrieval for s in stages) and not getattr(head, "trainable", True):
         raise ConfigError(f"train.regime={t.regime}: head '{cfg.head.name}' has nothing to train (use salad, crisalad, netvlad or gem with head.gem.learn_p)")
 
+def clip_settings(cfg: Config, data) -> dict:
+    """The clip arguments of the step plans: whether the distillation pool holds clips, and
+    their length, spacing and per-traversal frame stride (``video.clip_stride``, or
+    ``clip_stride_s`` / ``clip_stride_m`` resolved on ``data``'s traversals where a stage
+    distils on clips; elsewhere no clip is drawn, and a traversal without a clock need not fail)."""
+    v = cfg.video
+    clips = cfg.train.distill in ("temporal_dino", "dora")
+    stride = v.clip_stride
+    if clips and any(s.distill for s in stages_for(cfg)):
+        stride = plan.clip_strides(data.traversals, v.clip_stride, v.clip_stride_s, v.clip_stride_m)
+    return dict(clips=clips, clip_len=v.clip_len, clip_stride=stride, clip_spacing=v.clip_spacing)
+
 def build_plan_maker(cfg: Config, data, world):
-    t, v = cfg.train, cfg.video
+    t = cfg.train
     return PlanMaker(
         data,
         batch_ret=t.batch_ret,
         batch_dist=t.batch_dist,
         pos_window=cfg.infonce.pos_window,
-        clips=t.distill in ("temporal_dino", "dora"),
-        clip_len=v.clip_len,
-        clip_stride=v.clip_stride,
-        clip_spacing=v.clip_spacing,
+        **clip_settings(cfg, data),
         steps_per_epoch=t.steps_per_epoch,
         seed=cfg.seed,
         world_size=world.size,
@@ -168,5 +177,4 @@ def loop_settings(cfg: Config) -> LoopSettings:
 
 def largest_batches(cfg: Config, data, world_size: int = 1) -> tuple[int, int]:
     """The largest train.batch_ret and train.batch_dist that ``data``'s train blocks fill."""
-    v = cfg.video
-    return plan.largest_batches(data, cfg.infonce.pos_window, cfg.train.distill in ("temporal_dino", "dora"), v.clip_len, v.clip_stride, v.clip_spacing, world_size)
+    return plan.largest_batches(data, cfg.infonce.pos_window, world_size=world_size, **clip_settings(cfg, data))
