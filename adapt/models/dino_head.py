@@ -43,6 +43,11 @@ class DINOHead(nn.Module):
             magnitude.fill_(1.0)
         magnitude.requires_grad_(not norm_last_layer)
         self.out_dim = out_dim
+        # DINO's loss centre of the teacher outputs these weights were trained with (zeros for a
+        # new head; DINO/DoRA checkpoints save it beside the head): distillation's running
+        # centre starts from it, since a trained head's outputs are far from centred at zero.
+        # Not in the state dict: a run keeps its own centre in its checkpoints
+        self.register_buffer("start_center", torch.zeros(1, out_dim), persistent=False)
 
     @staticmethod
     def _init(m: nn.Module) -> None:

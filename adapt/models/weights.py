@@ -93,21 +93,39 @@ class HeadCheckpoint:
     norm_last_layer: bool | None
     # where norm_last_layer came from: "args", "magnitudes" or ""
     norm_source: str
+    # (1, out_dim) DINO loss centre saved beside the head (DINO's and DoRA's ``dino_loss``
+    # entry); None without one, or without a head for it to centre
+    center: torch.Tensor | None = None
 
 
 def read_head_checkpoint(path: str | os.PathLike) -> HeadCheckpoint:
-    """The DINO head of a DINO/DoRA training checkpoint (``{'student', 'teacher', 'args', ...}``,
-    the teacher preferred as for the backbone), in DINOHead's parameter names, with the
-    ``norm_last_layer`` it was trained with."""
+    """The DINO head of a DINO/DoRA training checkpoint (``{'student', 'teacher', 'args',
+    'dino_loss', ...}``, the teacher preferred as for the backbone), in DINOHead's parameter
+    names, with the ``norm_last_layer`` and the loss centre it was trained with."""
     obj = _read_object(path)
     state, dims = head_state(_model_entry(obj), str(path))
-    args = obj.get("args")
-    norm = getattr(args, "norm_last_layer", None)
+    center = loss_center(obj, dims["out_dim"], str(path)) if state is not None else None
+    norm = getattr(obj.get("args"), "norm_last_layer", None)
     if isinstance(norm, bool):
-        return HeadCheckpoint(state, dims, norm, "args")
+        return HeadCheckpoint(state, dims, norm, "args", center)
     if state is not None:
-        return HeadCheckpoint(state, dims, bool((state[_G] == 1).all()), "magnitudes")
+        return HeadCheckpoint(state, dims, bool((state[_G] == 1).all()), "magnitudes", center)
     return HeadCheckpoint(None, {}, None, "")
+
+
+def loss_center(obj: dict, out_dim: int, source: str) -> torch.Tensor | None:
+    """DINO's ``dino_loss['center']`` of a training checkpoint as (1, out_dim) float32, None
+    when it has none; a centre of another width or with a non-finite entry is a DataError (it
+    would centre every teacher output wrongly, or turn the first loss into NaN)."""
+    loss = obj.get("dino_loss")
+    center = loss.get("center") if isinstance(loss, dict) else None
+    if not isinstance(center, torch.Tensor):
+        return None
+    if center.numel() != out_dim or center.dim() > 2:
+        raise DataError(f"model.weights: {source}: its dino_loss centre has shape {tuple(center.shape)}, but its DINO head has {out_dim} outputs")
+    if not torch.isfinite(center).all():
+        raise DataError(f"model.weights: {source}: its dino_loss centre holds non-finite values (the checkpoint of a diverged run?)")
+    return center.detach().float().reshape(1, out_dim)
 
 
 _G = "last_layer.parametrizations.weight.original0"

@@ -140,8 +140,10 @@ class StageRunner:
             self._monitor("end", stages[-1].epochs if stages else 0)
 
     def init_center(self) -> None:
+        """The DINO centre a fresh run starts from: the one its DINO head's checkpoint was
+        trained with, zeros for a new head (a resumed run's own replaces it, ``_restore``)."""
         if self.teacher is not None:
-            self.center = torch.zeros(1, self.student.dino_head.out_dim, device=self.device)
+            self.center = self.student.dino_head.start_center.detach().clone().float().to(self.device)
 
     def _schedules(self, stage: Stage, steps: int) -> dict[str, np.ndarray]:
         o, d = self.s.optim, self.s.distill
