@@ -31,9 +31,16 @@ browser:
 data/synth/world.json: | $(VENV)/.installed
 	$(BIN)/adapt synth --out data/synth --overwrite --montage reports/demo/montage.png
 
+# where demo and study start (adapt/recipes/start.py): dino is DINO ViT-S/16 from the Hugging Face
+# hub, generic the ViT-S/16 made here (the committed reports'), auto dino where this machine can
+# get it, else generic; resolved once per target, so its commands never mix the two
+START ?= auto
+RESOLVE_START = $(BIN)/python -m adapt.recipes.start $(START)
+
 demo: $(VENV)/.installed data/synth/world.json
-	$(BIN)/python experiments/offtheshelf.py configs/demo.yaml --out reports/demo/offtheshelf
-	$(BIN)/adapt grid configs/grids/demo.yaml
+	start=$$($(RESOLVE_START)) && \
+	$(BIN)/python experiments/offtheshelf.py configs/demo.yaml --start $$start --out reports/demo/offtheshelf && \
+	$(BIN)/adapt grid configs/grids/demo.yaml --start $$start
 	@echo "demo reports: reports/demo/ (table1.md, table2.md, results.csv, offtheshelf.md, plots)"
 
 # the generic ViT-S/16 of configs/backbones/generic_vits16.yaml, from scratch (see README.md);
@@ -57,11 +64,12 @@ data/study/val/world.json: | $(VENV)/.installed
 GARDENS_POINT := ../shared/data/gardens_point_walking
 
 study: $(VENV)/.installed data/synth/world.json data/study/val/world.json
-	$(BIN)/adapt grid configs/grids/study_val.yaml
-	$(BIN)/adapt grid configs/grids/study.yaml
-	@if [ -d $(GARDENS_POINT) ]; then $(BIN)/adapt grid configs/grids/study_gardens_point.yaml; \
-		else echo "no $(GARDENS_POINT): the Gardens Point part of the study is skipped"; fi
-	$(BIN)/python experiments/study_report.py
+	start=$$($(RESOLVE_START)) && \
+	$(BIN)/adapt grid configs/grids/study_val.yaml --start $$start && \
+	$(BIN)/adapt grid configs/grids/study.yaml --start $$start && \
+	if [ -d $(GARDENS_POINT) ]; then $(BIN)/adapt grid configs/grids/study_gardens_point.yaml --start $$start; \
+		else echo "no $(GARDENS_POINT): the Gardens Point part of the study is skipped"; fi && \
+	$(BIN)/python experiments/study_report.py --start $$start
 	@echo "study report: reports/study/README.md"
 
 test: $(VENV)/.installed-dev browser

@@ -186,15 +186,17 @@ def cmd_grid(args) -> int:
     from adapt.recipes.grid import find_cell, load_grid, run_grid, select_cells, show_cell
     from adapt.recipes.fit import fit
     from adapt.recipes.reports.paper_tables import write_reports
+    from adapt.recipes.start import pick_start
 
-    grid = load_grid(args.grid, args.set or ())
+    start = pick_start(args.start) if args.start else ""
+    grid = load_grid(args.grid, args.set or (), start)
     if args.show:
         print(show_cell(grid, find_cell(grid, args.show)), end="")
         return 0
     if args.dry_run or args.check:
         return _grid_checks(grid, select_cells(grid, args.only), dry_run=args.dry_run)
     require_extra("plots", "adapt grid's Recall@K and loss plots")  # before hours of cells, not after
-    command = shlex.join(["adapt", "grid", args.grid])
+    command = shlex.join(["adapt", "grid", args.grid, *(["--start", start] if start else [])])
     outcomes = []
     if not args.report_only:
         try:
@@ -334,6 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check", action="store_true", help="build every cell's model, data plan and first batch, run one forward pass; train nothing")
     p.add_argument("--show", metavar="CELL", default=None, help="print a cell's resolved config (YAML) and where its values came from")
     p.add_argument("--set", action="extend", nargs="+", metavar="A.B=C", help="overrides for every cell, after its own (not name/out_dir)")
+    p.add_argument("--start", choices=("auto", "dino", "generic"), default=None,
+                   help="the backbone every cell starts from, in place of the grid's generic ViT-S/16: dino (DINO ViT-S/16 from the hub), generic (the ViT-S/16 made here) or auto (dino where this machine can get it; what make demo uses)")
     p.add_argument("--report-only", action="store_true", help="only (re)write the reports from the run dirs")
     p.set_defaults(func=cmd_grid)
 

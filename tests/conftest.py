@@ -85,3 +85,45 @@ def _offline(monkeypatch, tmp_path):
     nor the user's home: caches (adapt.utils.paths.user_cache) go to the test's tmp folder."""
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     monkeypatch.setenv("ADAPT_CACHE", str(tmp_path / "adapt-cache"))
+
+
+def write_hub_checkpoint(hub: Path, repo: str, state: dict, revision: str = "0123abc") -> Path:
+    """``state`` as huggingface_hub lays out a downloaded ``repo`` in the cache ``hub``:
+    ``models--<org>--<name>/snapshots/<revision>/model.safetensors`` and ``refs/main``."""
+    from safetensors.torch import save_file
+
+    folder = hub / f"models--{repo.replace('/', '--')}"
+    snapshot = folder / "snapshots" / revision
+    snapshot.mkdir(parents=True)
+    save_file({k: v.contiguous() for k, v in state.items()}, snapshot / "model.safetensors")
+    (folder / "refs").mkdir()
+    (folder / "refs" / "main").write_text(revision)
+    return snapshot / "model.safetensors"
+
+
+@pytest.fixture
+def hub_cache(tmp_path, monkeypatch) -> Path:
+    """An empty Hugging Face hub cache of the test's own, for this process and those it starts
+    (``HF_HUB_CACHE``); the hub stays offline (``_offline``), so nothing is ever fetched."""
+    import huggingface_hub.constants as hub_constants
+
+    hub = tmp_path / "hub"
+    hub.mkdir()
+    monkeypatch.setenv("HF_HUB_CACHE", str(hub))
+    # huggingface_hub read HF_HUB_CACHE when it was imported: this process sees it through the constant
+    monkeypatch.setattr(hub_constants, "HF_HUB_CACHE", str(hub))
+    return hub
+
+
+@pytest.fixture
+def dino_in_hub_cache(hub_cache) -> dict:
+    """A 2-block ViT-S state dict cached as timm's DINO ViT-S/16 (vit_small_patch16_224.dino);
+    returns the state dict written."""
+    import timm
+    import torch
+
+    with torch.random.fork_rng():
+        torch.manual_seed(5)
+        state = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, depth=2).state_dict()
+    write_hub_checkpoint(hub_cache, "timm/vit_small_patch16_224.dino", state)
+    return state

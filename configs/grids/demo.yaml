@@ -1,10 +1,11 @@
 # `make demo`: the frozen-vs-joint grid on the procedural world, on CPU, in minutes. Every
 # regime of the paper runs once with GeM, SALAD and CriSALAD where they apply, from the generic
-# ViT-S/16 pretrained here (configs/backbones/generic_vits16.yaml), on the short schedule of
+# ViT-S/16 pretrained here (configs/backbones/generic_vits16.yaml; `--start dino` for DINO ViT-S/16,
+# which `make demo` picks where the hub answers: adapt/recipes/start.py), on the short schedule of
 # configs/cpu_small.yaml, plus the same backbone at random init as a contrast row. day_offset
 # and night are localised against the day pass; each row of table1/table2 is one cell (one
 # seed: `make study` measures the effects with 3 seeds and their uncertainty).
-#   adapt grid configs/grids/demo.yaml [--only '*joint*'] [--dry-run]
+#   adapt grid configs/grids/demo.yaml [--start auto|dino|generic] [--only '*joint*'] [--dry-run]
 base: ../demo_train.yaml
 name: demo
 axes:

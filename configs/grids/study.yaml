@@ -1,9 +1,10 @@
 # `make study` on the target world (data/synth, seed 0: in neither the pretraining corpus nor a
-# validation world): every regime from the generic ViT-S/16, random init as the contrast row,
+# validation world): every regime from the generic ViT-S/16 (`--start dino`: DINO ViT-S/16, as
+# `make study` where the hub answers), random init as the contrast row,
 # 3 training seeds per cell, 117 test queries per condition (configs/study.yaml). Rows are the
 # mean +- std over seeds; ΔR@1 and its p-value pair each row with off-the-shelf generic GeM
 # query by query. The schedule is configs/study.yaml's, chosen on configs/grids/study_val.yaml.
-#   adapt grid configs/grids/study.yaml [--only '*__seed0'] [--dry-run]
+#   adapt grid configs/grids/study.yaml [--start auto|dino|generic] [--only '*__seed0'] [--dry-run]
 base: ../study.yaml
 name: study
 out_dir: runs/study/target

@@ -64,20 +64,14 @@ def test_dinov2_hub_layout_is_converted(tmp_path):
     assert_same(build_backbone(cfg)[0], ref)
 
 
-def test_timm_tag_through_hub_cache(tmp_path, monkeypatch):
-    import huggingface_hub.constants as hub_constants
-
-    ref = tiny_vit(seed=5)
-    snapshot = tmp_path / "hub" / "models--timm--vit_small_patch16_224.dino" / "snapshots" / "0123abc"
-    snapshot.mkdir(parents=True)
-    save_file({k: v.contiguous() for k, v in ref.state_dict().items()}, snapshot / "model.safetensors")
-    (snapshot.parents[1] / "refs").mkdir()
-    (snapshot.parents[1] / "refs" / "main").write_text("0123abc")
-    monkeypatch.setattr(hub_constants, "HF_HUB_CACHE", str(tmp_path / "hub"))
+def test_timm_tag_through_hub_cache(dino_in_hub_cache):
     cfg = load_config(None, ["model.backbone=vit_small_patch16_224.dino", "model.depth=2", "model.weights=timm"]).model
     backbone, source = build_backbone(cfg)
     assert source == "timm:dino"
-    assert_same(backbone, ref)
+    got = backbone.vit.state_dict()
+    assert got.keys() == dino_in_hub_cache.keys()
+    for k, v in dino_in_hub_cache.items():
+        torch.testing.assert_close(got[k], v, msg=k)
 
 
 def test_random_init_only_when_asked_and_loud(capsys):
@@ -93,17 +87,16 @@ def test_random_init_only_when_asked_and_loud(capsys):
     ("dinov2_vits14", DINOV2_URL),
     ("vit_small_patch16_224", None),
 ])
-def test_missing_hub_weights_are_an_error_saying_where_to_get_them(tmp_path, monkeypatch, capsys, backbone, url, weights):
-    import huggingface_hub.constants as hub_constants
-
-    monkeypatch.setattr(hub_constants, "HF_HUB_CACHE", str(tmp_path / "empty-hub"))
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+def test_missing_hub_weights_are_an_error_saying_where_to_get_them(hub_cache, capsys, backbone, url, weights):
     with pytest.raises(DataError) as e:
         build_backbone(load_config(None, [f"model.backbone={backbone}", "model.depth=2", f"model.weights={weights}"]).model)
     message = str(e.value)
     assert "\n" not in message and f"model.weights={weights}: no pretrained weights for '{backbone}'" in message
     assert "HF_HUB_OFFLINE is set" in message and "model.weights=none" in message
     assert (url in message) if url else "download" not in message
+    # DINO ViT-S/16 (the dino start) also names the generic start made here, which needs no hub
+    generic = "or start from the generic ViT-S/16 made here: model.backbone=vit_small_patch16_224 model.weights="
+    assert (generic in message and message.endswith("experiments/pretrain/generic_vits16.safetensors")) == (url == DINO_URL)
     assert "RANDOMLY" not in capsys.readouterr().err
 
 
@@ -186,7 +179,7 @@ def naive_head(state, x, prefix="head."):
     return x @ w.T
 
 
-def training_checkpoint(tmp_path, norm_last_layer=False, parametrized=False, args=True):
+def training_checkpoint(tmp_path, norm_last_layer=False, parametrized=False, args=True, center=None):
     teacher, student = tiny_vit(seed=1), tiny_vit(seed=2)
     teacher_head, student_head = dino_head_tensors(11, parametrized), dino_head_tensors(12, parametrized)
     ckpt = {
@@ -195,6 +188,8 @@ def training_checkpoint(tmp_path, norm_last_layer=False, parametrized=False, arg
         "optimizer": {},
         "epoch": 100,
     }
+    if center is not None:  # DINO's main_dino.py saves its DINOLoss state, whose buffer is the centre
+        ckpt["dino_loss"] = {"center": center}
     if args:
         ckpt["args"] = argparse.Namespace(arch="vit_small", patch_size=16, norm_last_layer=norm_last_layer, out_dim=OUT, drop_path_rate=0.1)
     path = tmp_path / "checkpoint.pth"
@@ -220,6 +215,26 @@ def test_dino_head_from_training_checkpoint_reproduces_its_outputs(tmp_path, par
     assert head.out_dim == OUT and len([m for m in head.mlp if isinstance(m, torch.nn.Linear)]) == 3
     # norm_last_layer=auto follows the checkpoint's args: trained magnitudes stay trainable
     assert head.last_layer.parametrizations.weight.original0.requires_grad
+
+
+def test_dino_head_keeps_the_loss_centre_of_its_checkpoint(tmp_path):
+    center = torch.randn(1, OUT, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    path, _, _ = training_checkpoint(tmp_path, center=center)
+    head = dino_head(path)
+    torch.testing.assert_close(head.start_center, center.float(), rtol=0, atol=0)
+    assert "start_center" not in head.state_dict()  # run checkpoints and model.pt keep their keys
+    # a new head has nothing to do with that centre; a checkpoint without one starts at zero
+    assert torch.equal(dino_head(path, "dino.head_init=fresh", "dino.out_dim=64", "dino.hidden=16", "dino.bottleneck=4").start_center, torch.zeros(1, 64))
+    path, _, _ = training_checkpoint(tmp_path)
+    assert torch.equal(dino_head(path).start_center, torch.zeros(1, OUT))
+    # DINO's (1, K) or a flat (K,) centre; another width or a NaN is the file's fault
+    path, _, _ = training_checkpoint(tmp_path, center=center[0])
+    torch.testing.assert_close(dino_head(path).start_center, center.float())
+    for bad, message in ((torch.zeros(1, OUT + 1), rf"its dino_loss centre has shape \(1, {OUT + 1}\), but its DINO head has {OUT} outputs"),
+                         (torch.full((1, OUT), float("nan")), "its dino_loss centre holds non-finite values")):
+        path, _, _ = training_checkpoint(tmp_path, center=bad)
+        with pytest.raises(DataError, match=rf"model.weights: .*checkpoint.pth: {message}"):
+            dino_head(path)
 
 
 def test_norm_last_layer_auto_follows_args_then_magnitudes(tmp_path):

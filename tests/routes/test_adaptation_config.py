@@ -95,3 +95,25 @@ def build_route_of(cfg):
     from adapt.recipes.build import build_route
 
     return build_route(cfg.data)
+
+
+def test_offline_default_weights_name_the_release_and_the_checkpoint_made_here(tmp_path, hub_cache, monkeypatch, capsys):
+    from adapt.cli import main
+    from adapt.models.aliases import DINO_URL
+    from adapt.utils.paths import REPO_ROOT
+    from tests.routes.conftest import TINY_ROUTE
+
+    store = _short_route(tmp_path)
+    monkeypatch.chdir(REPO_ROOT)
+    # the default backbone (DINO ViT-S/16, model.weights=auto), the hub offline and its cache empty
+    tiny = [o for o in TINY_ROUTE if not o.startswith(("model.backbone=", "model.weights="))]
+    assert main(["route", "adapt", "--root", str(tmp_path / "routes"), "short", *tiny]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("adapt: error: ")]
+    assert len(err) == 1 and "no pretrained weights for 'vit_small_patch16_224.dino'" in err[0] and DINO_URL in err[0]
+    hint = "; or start from the generic ViT-S/16 made here: "
+    assert hint in err[0]
+    # what it names is what `adapt route adapt NAME [overrides]` takes, and it names the checkpoint made here
+    overrides = err[0].split(hint)[1].split()
+    assert overrides == ["model.backbone=vit_small_patch16_224", "model.weights=experiments/pretrain/generic_vits16.safetensors"]
+    cfg, _ = route_config(store, None, [*tiny, *overrides])
+    assert (REPO_ROOT / cfg.model.weights).is_file() and cfg.model.backbone == "vit_small_patch16_224"

@@ -30,6 +30,7 @@ from adapt.models.weights import (
     read_head_checkpoint,
 )
 from adapt.recipes.build.data import lookup
+from adapt.recipes.start import generic_hint
 from adapt.training.student import Student
 from adapt.utils.device import resolve_device, resolve_precision
 
@@ -96,7 +97,10 @@ def build_backbone(m: ModelConfig, drop_path: float = 0.0) -> tuple[ViTBackbone,
             path = download_timm_file(vit.pretrained_cfg)
         if path is None:
             why = "HF_HUB_OFFLINE is set" if hub_offline() else f"{hub_endpoint()} is unreachable"
-            raise DataError(f"model.weights={m.weights}: no pretrained weights for '{m.backbone}' in the hub cache and {why}{where_to_get(m.backbone)}")
+            raise DataError(
+                f"model.weights={m.weights}: no pretrained weights for '{m.backbone}' in the hub cache and {why}"
+                f"{where_to_get(m.backbone)}{generic_hint(m.backbone)}"
+            )
         load_state_into(vit, read_checkpoint(path), f"timm:{m.backbone}")
         return ViTBackbone(vit), f"timm:{vit.pretrained_cfg.get('tag') or m.backbone}"
     if not Path(m.weights).exists():
@@ -190,8 +194,11 @@ def build_dino_head(t: DinoConfig, m: ModelConfig, dim: int) -> nn.Module:
     head = DINOHead(dim, widths["out_dim"], widths["hidden"], widths["bottleneck"], layers=layers, norm_last_layer=norm)
     if use:
         head.load_state_dict(ckpt.state)
+        if ckpt.center is not None:
+            head.start_center.copy_(ckpt.center)
     log.info(
-        "DINO head %s: out_dim %d, hidden %d, bottleneck %d, norm_last_layer %s (%s)",
+        "DINO head %s: out_dim %d, hidden %d, bottleneck %d, norm_last_layer %s (%s), loss centre %s",
         f"from {m.weights}" if use else "newly initialised", widths["out_dim"], widths["hidden"], widths["bottleneck"], norm, why,
+        "from the checkpoint" if use and ckpt.center is not None else "zero",
     )
     return head

@@ -102,7 +102,7 @@ def _run_one(grid: Grid, cell: Cell, run_cell: RunCell) -> Outcome:
 def _attempt(grid: Grid, cell: Cell, run_cell: RunCell) -> Outcome:
     (cell.run_dir / "error.json").unlink(missing_ok=True)
     # meta.json records this as the run's command: it reruns exactly this cell
-    argv = ["adapt", "grid", str(grid.path), "--only", cell.id]
+    argv = ["adapt", "grid", str(grid.path), *(["--start", grid.start] if grid.start else []), "--only", cell.id]
     start = time.perf_counter()
     try:
         run_dir = Path(run_cell(cell.cfg, argv))

@@ -31,7 +31,7 @@ cell id joins one part per axis with ``__`` (a value axis contributes ``<axis><v
 ``st_lucia__dino_none__seed0``). Every setting of an axis has the same label keys, a value axis
 has one label named after the axis, no two axes share a label, and no label takes the name of
 a results.csv column (``seed`` only as a value axis over ``seed``). A cell's overrides are the
-grid's, then each axis's in order, then those of ``adapt grid --set``, then ``name=<cell id>``
+backbone preset of ``adapt grid --start`` (if given), then the grid's, then each axis's in order, then those of ``adapt grid --set``, then ``name=<cell id>``
 and ``out_dir=<out_dir>`` (which settings may not set). Tables pool the cells that share a row and a column group (typically
 the seeds: mean +- sample std). ``plots`` defaults to one Recall@K figure per value of the
 first axis's labels with one line per value of the other labelled axes' labels.
@@ -58,13 +58,14 @@ from adapt.config import presets
 from adapt.config import Config, load_config, read_overrides, read_yaml, to_yaml
 from adapt.errors import ConfigError
 from adapt.evaluation.recall import RECALL_NAME, recall_k
+from adapt.recipes.start import STARTS, check_starts_generic
 from adapt.utils.confine import NAME, NAME_MAX
 
 _GRID_KEYS = ("base", "name", "out_dir", "report_dir", "overrides", "axes", "tables", "plots")
 _TABLE_KEYS = ("title", "rows", "columns", "metrics", "baseline")
 _PLOT_KEYS = ("by", "lines")
 # results.csv columns that a label of the same name would shadow
-_RESERVED_LABELS = {"cell", "status", "route", "query", "database", "queries", "config_hash", "git_sha", "wall_s", "error"}
+_RESERVED_LABELS = {"cell", "status", "route", "query", "database", "queries", "weights", "config_hash", "git_sha", "wall_s", "error"}
 
 RunCell = Callable[[Config, list[str]], Path]
 
@@ -105,6 +106,7 @@ class Grid:
     plot_by: tuple[str, ...]
     plot_lines: tuple[str, ...]
     base: str = ""  # as written in the grid file
+    start: str = ""  # adapt grid --start: the backbone preset before every override (adapt.recipes.start)
 
 
 @dataclass(frozen=True)
@@ -250,12 +252,14 @@ def _table(w: _Where, name: str, raw, labels: set[str]) -> TableSpec:
     return TableSpec(name, title, rows, columns, metrics, tuple((k, str(v)) for k, v in baseline.items()))
 
 
-def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = ()) -> Grid:
+def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = (), start: str = "") -> Grid:
     """Parse and validate a grid file and resolve every cell's config (so errors surface now).
 
     ``extra`` are ``a.b=c`` overrides applied to every cell after its own (``adapt grid
-    --set``), e.g. to check a grid cheaply; they may not set name or out_dir. ``path`` may name
-    a shipped grid (``demo``: ``adapt.config.presets``)."""
+    --set``), e.g. to check a grid cheaply; they may not set name or out_dir. ``start``
+    (``adapt grid --start``: dino or generic, ``adapt.recipes.start``) puts that backbone
+    preset before every other override, in place of the generic ViT-S/16 the grid's base
+    starts from. ``path`` may name a shipped grid (``demo``: ``adapt.config.presets``)."""
     path = presets.resolve(path, "grid")
     extra = list(extra)
     for o in extra:
@@ -275,6 +279,11 @@ def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = ()) -> Grid
     name = w.name(raw.get("name", path.stem), "name")
     out_dir, report_dir = str(raw.get("out_dir", f"runs/{name}")), str(raw.get("report_dir", f"reports/{name}"))
     common = _flatten(w.mapping(raw.get("overrides", {}), "overrides"))
+    if start:
+        if start not in STARTS:
+            raise ConfigError(f"--start {start!r}: expected one of {', '.join(STARTS)}")
+        check_starts_generic(base, where=f"{path}: base {raw['base']}")
+    started = STARTS[start].overrides() if start else []
     axes_raw = w.mapping(raw.get("axes", {}), "axes")
     if not axes_raw:
         w.fail("axes", "missing or empty: a grid needs at least one axis")
@@ -292,8 +301,8 @@ def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = ()) -> Grid
     for combo in itertools.product(*(s for _, s in axes)):
         cid = "__".join(part for part, *_ in combo)
         labels = {k: v for _, lab, _, _ in combo for k, v in lab.items()}
-        sources = [*common, *(s for _, _, src, _ in combo for s in src), *extra]
-        overrides = [*common, *(o for *_, ov in combo for o in ov), *extra, f"name={cid}", f"out_dir={out_dir}"]
+        sources = [*(f"--start {start}: {o}" for o in started), *common, *(s for _, _, src, _ in combo for s in src), *extra]
+        overrides = [*started, *common, *(o for *_, ov in combo for o in ov), *extra, f"name={cid}", f"out_dir={out_dir}"]
         try:
             cfg = load_config(base, overrides)
         except ConfigError as e:
@@ -309,4 +318,4 @@ def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = ()) -> Grid
     others = tuple(k for a, s in axes[1:] if "values" not in axes_raw[a] for k in s[0][1])
     by = w.names(plots.get("by", list(first)), "plots.by", set(owner))
     lines = w.names(plots.get("lines", [k for k in others if k not in by]), "plots.lines", set(owner))
-    return Grid(path, name, out_dir, report_dir, tuple(cells), tables, by, lines, str(raw["base"]))
+    return Grid(path, name, out_dir, report_dir, tuple(cells), tables, by, lines, str(raw["base"]), start)

@@ -49,7 +49,10 @@ def _schedule(grid: Grid) -> str:
 
 
 def _checkpoint_line(grid: Grid) -> str:
-    weights = Path(next(c.cfg.model.weights for c in grid.cells if c.cfg.model.weights != "none"))
+    model = next(c.cfg.model for c in grid.cells if c.cfg.model.weights != "none")
+    if model.weights in ("auto", "timm"):
+        return f"`{model.backbone}`, timm's pretrained weights through the Hugging Face hub cache (model.weights={model.weights})"
+    weights = Path(model.weights)
     card = weights.with_suffix(".md")
     sha = re.search(r"sha256[^`]*`([0-9a-f]{64})`", card.read_text()) if card.is_file() else None
     return f"`{weights}`" + (f" (sha256 `{sha.group(1)}`, model card `{card}`)" if sha else " (no model card found)")
@@ -106,7 +109,7 @@ def write_study_report(grids: dict[str, Grid], out_dir: Path, command: str) -> P
         "| # | grid | A vs B | query | R@1 A | R@1 B | ΔR@1 ± std | p | seeds x queries | verdict |",
         "|---|---|---|---|---|---|---|---|---|---|",
         *[fmt_row(r) for r in rows],
-        "", "## The generic checkpoint against random init, off the shelf (GeM)", "",
+        "", "## The generic backbone against random init, off the shelf (GeM)", "",
         "The pretraining check: the bar is the issue's (+0.15 R@1 on day_offset, +0.10 on night, on the target world).", "",
         *pretrain_check(grids),
         "", "## Curves", "",

@@ -100,6 +100,7 @@ def test_defaults_for_name_and_folders(tmp_path):
     ({"axes": {"s": {"key": "seed", "values": [1, 1]}}}, "g.yaml: axes.s.values: duplicate values"),
     ({"axes": {"s": {"key": "seed", "values": [1], "label": "x"}}}, "g.yaml: axes.s.label: unknown key; valid: key, values"),
     ({"axes": {"d": {"a": {"query": "x"}}}}, "label 'query' is reserved"),
+    ({"axes": {"d": {"a": {"weights": "x"}}}}, "label 'weights' is reserved"),
     ({"axes": {"d": {"a": {"overrides": {"head.nam": "gem"}}}}}, "g.yaml: cell a: unknown key 'head.nam'"),
     ({"axes": {"d": {"a": {"overrides": {"eval.split": "tset"}}}}}, "g.yaml: cell a: eval.split: expected one of"),
     ({"tables": {"t": {"rows": ["feature"]}}}, "g.yaml: tables.t.rows: unknown label 'feature'"),
@@ -251,6 +252,10 @@ def test_paper_grids_dry_run(name, cells, capsys):
         assert by_id["st_lucia__dino_gem__seed0"].data.format == "utm"
         joint = by_id["places17__dora_salad_joint__seed2"]
         assert (joint.train.regime, joint.head.name, joint.head.salad.clusters, joint.data.format) == ("joint", "salad", 256, "vprbench")
+        # DoRA's 2 s between clip frames: in seconds on 16 Hz RobotCar, in metres on St Lucia's
+        # 5 m sampling, in frames where there is neither clock nor position
+        video = {d: by_id[f"{d}__dora_gem_video__seed0"].video for d in ("oxford", "st_lucia", "gardens", "places17")}
+        assert [(v.clip_stride, v.clip_stride_s, v.clip_stride_m) for v in video.values()] == [(1, 2.0, 0.0), (1, 0.0, 15.0), (1, 0.0, 0.0), (1, 0.0, 0.0)]
     if name == "table2":
         assert by_id["oxford__crisalad_lowlight__seed1"].lowlight.enabled is True
         assert by_id["gardens__salad_window3__seed0"].infonce.pos_window == 3
@@ -327,3 +332,51 @@ def test_dry_run_flags_infeasible_cells(train_route, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "infeasible: big: ConfigError: train.batch_dist" in err and "infeasible: ok" not in err
     assert not (tmp_path / "runs").exists()
+
+
+def start_grid(tmp_path, overrides=None) -> Path:
+    """A grid whose base starts from the generic ViT-S/16, as the demo's does: an off-the-shelf
+    cell and a random-init one."""
+    (tmp_path / "generic.yaml").write_text(f"_base_: {REPO_ROOT / 'configs' / 'backbones' / 'generic_vits16.yaml'}\ndata:\n  queries: [night]\n")
+    return write_grid(tmp_path, base="generic.yaml", overrides=overrides or {}, axes={
+        "dataset": {"route": {"dataset": "Route"}},
+        "setting": {"gem": {"features": "GeM", "overrides": {"head.name": "gem"}},
+                    "random": {"features": "GeM (random init)", "overrides": {"head.name": "gem", "model.weights": "none"}}},
+    })
+
+
+def test_start_puts_its_backbone_before_every_override(tmp_path, capsys):
+    path = start_grid(tmp_path)
+    plain, generic, dino = load_grid(path), load_grid(path, start="generic"), load_grid(path, start="dino")
+    # the generic start is what the base already says: same configs, same hashes, same runs
+    assert [c.config_hash for c in generic.cells] == [c.config_hash for c in plain.cells]
+    models = {c.id: (c.cfg.model.backbone, c.cfg.model.weights) for c in dino.cells}
+    assert models == {"route__gem": ("vit_small_patch16_224.dino", "auto"), "route__random": ("vit_small_patch16_224.dino", "none")}
+    # the two starts never share a run: every cell's hash differs
+    assert not {c.config_hash for c in dino.cells} & {c.config_hash for c in generic.cells}
+    assert (dino.start, generic.start, plain.start) == ("dino", "generic", "")
+    assert main(["grid", str(path), "--start", "dino", "--show", "route__gem"]) == 0
+    shown = capsys.readouterr().out.splitlines()
+    assert shown[3:5] == ["#   --start dino: model.backbone=vit_small_patch16_224.dino", "#   --start dino: model.weights=auto"]
+    # a grid of another backbone (the default DINO here, a paper grid's DoRA) is not the start's to swap
+    with pytest.raises(ConfigError, match=r"base base.yaml: --start replaces the generic ViT-S/16 .* starts from model.backbone=vit_small_patch16_224.dino"):
+        load_grid(write_grid(tmp_path), start="generic")
+
+
+def test_start_auto_end_to_end_names_the_weights_in_results_and_headers(generic_route, tmp_path, dino_in_hub_cache, capsys):
+    overrides = {o.partition("=")[0]: yaml.safe_load(o.partition("=")[2]) for o in TINY_MODEL if not o.startswith(("model.backbone=", "model.weights="))}
+    overrides.update({"data.root": str(generic_route), "data.radius_m": 1.5, "cache.descriptors_dir": str(tmp_path / "cache")})
+    path = start_grid(tmp_path, overrides)
+    assert main(["grid", str(path), "--start", "auto"]) == 0
+    banner = [line for line in capsys.readouterr().err.splitlines() if line.startswith("start: ")]
+    assert len(banner) == 1 and "DINO ViT-S/16 is in the hub cache" in banner[0]
+    results = pd.read_csv(tmp_path / "reports" / "results.csv", skiprows=1).set_index("cell")
+    assert results["weights"].to_dict() == {"route__gem": "timm:dino", "route__random": "random init"}
+    assert results.loc["route__gem", "config_hash"] == load_grid(path, start="dino").cells[0].config_hash
+    md = (tmp_path / "reports" / "table1.md").read_text().splitlines()
+    assert md[0] == f"<!-- Generated by `adapt grid {path} --start dino`; do not edit by hand. -->"
+    assert md[5].startswith("Started from DINO ViT-S/16 (`--start dino`: configs/backbones/dino_vits16.yaml; ")
+    assert md[5].endswith("Backbone weights (column `weights` of the CSV): timm:dino, random init.")
+    assert f"% {md[5]}" in (tmp_path / "reports" / "table1.tex").read_text()
+    meta = json.loads((tmp_path / "runs" / "route__gem" / "meta.json").read_text())
+    assert meta["command"].endswith("--start dino --only route__gem")

@@ -201,3 +201,18 @@ def test_caption_names_salad_cells_with_fewer_patches_than_clusters(tmp_path):
 def test_no_caption_line_when_every_salad_cell_has_enough_patches(tmp_path):
     write_reports(_salad_grid(tmp_path, 64), COMMAND)  # 196 and 400 patches >= 64 clusters
     assert _note(tmp_path) == "" and "fewer patches" not in (tmp_path / "reports" / "t.tex").read_text()
+
+
+def test_results_csv_and_table_headers_name_the_weights_each_run_started_from(grid, tmp_path):
+    write_runs(grid)
+    for cell, weights in zip(grid.cells, ("generic_vits16.safetensors", "random init", "generic_vits16.safetensors")):
+        run = cell.run_dir / "metrics.json"
+        run.write_text(json.dumps({**json.loads(run.read_text()), "weights": weights}))
+    write_reports(grid, COMMAND)
+    df = pd.read_csv(tmp_path / "reports" / "results.csv", skiprows=1).drop_duplicates("cell").set_index("cell")
+    assert list(df["weights"].iloc[:3]) == ["generic_vits16.safetensors", "random init", "generic_vits16.safetensors"]
+    assert pd.isna(df.loc["b__x__seed1", "weights"])  # a run that predates the field leaves it empty
+    note = "Backbone weights (column `weights` of the CSV): generic_vits16.safetensors, random init."
+    md = (tmp_path / "reports" / "table1.md").read_text().splitlines()
+    assert md[5] == note and md[6] == ""
+    assert f"% {note}" in (tmp_path / "reports" / "table1.tex").read_text().splitlines()
