@@ -80,18 +80,31 @@ def frame_stamp(frame) -> bytes:
     return os.fsencode(path) + f"|{st.st_size}|{st.st_mtime_ns}\n".encode()
 
 
-def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0, skip_bad: bool = False) -> str:
-    h = hashlib.sha1()
-    h.update(json.dumps({
+def cache_key(
+    fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0, skip_bad: bool = False, batch_size: int | None = None
+) -> str:
+    """``batch_size`` only for a model whose descriptors depend on their batch
+    (``batch_dependent``); the frames' order is in the key for every model."""
+    fields = {
         "model": fingerprint, "size": list(size), "crop": crop_ratio, "precision": precision,
         "forward": FORWARD_VERSION, "torch": torch.__version__,
         # an entry written under on_bad_image=skip holds zero rows for the frames it skipped:
         # an ``error`` run must decode them again and fail, not read that entry back
         "on_bad_image": "skip" if skip_bad else "error",
-    }).encode())
+    }
+    if batch_size is not None:
+        fields["batch"] = batch_size
+    h = hashlib.sha1()
+    h.update(json.dumps(fields).encode())
     for f in frames:
         h.update(frame_stamp(f))
     return h.hexdigest()
+
+
+def batch_dependent(model: torch.nn.Module) -> bool:
+    """Whether the model's eval-mode descriptor of an image depends on the other images of its
+    forward batch (CriSALAD under ``head.crisalad.eval_cross_image``)."""
+    return bool(getattr(getattr(model, "head", None), "eval_cross_image", False))
 
 
 def _checksum(*arrays: np.ndarray) -> str:
@@ -145,6 +158,7 @@ def inference_forward(
     compile: bool = False,
     fingerprint: str | None = None,
     cache: CompileCache | None = None,
+    static_batch: int | None = None,
 ):
     """``images -> descriptors`` for evaluation, run under ``torch.no_grad``.
 
@@ -159,7 +173,10 @@ def inference_forward(
     glibc's default malloc but 0.93-1.17x once ``keep_freed_memory`` removed the page faults
     (reports/bench/compute.md), so it is off by default; the GPU figure is not measured yet.
     The compiled graph is reused for every traversal of these weights that passes the same
-    ``cache`` (an ``ExtractOptions``' own); without one it is compiled for this call.
+    ``cache`` (an ``ExtractOptions``' own); without one it is compiled for this call. With
+    ``static_batch`` it has that one batch shape: a shorter batch is padded with black images
+    for the backbone and cut back before the head, so no padding joins a head's attention
+    across the batch (``batch_dependent``).
     """
     if not hasattr(model, "backbone") or (precision != "bf16" and not compile):
         def forward(images):
@@ -179,13 +196,16 @@ def inference_forward(
         backbone = inference_copy()
 
     def forward(images):
+        n = len(images)
+        if compile and static_batch and n < static_batch:
+            images = torch.cat([images, images.new_zeros(static_batch - n, *images.shape[1:])])
         if dtype is None:
             with autocast(device, precision):
                 cls, patches, grid = backbone(images)
         else:
             cls, patches, grid = backbone(images.to(dtype))
         with autocast(device, precision):
-            return model.head(patches.float(), cls.float(), grid)
+            return model.head(patches[:n].float(), cls[:n].float(), grid)
 
     return forward
 
@@ -194,18 +214,24 @@ def inference_forward(
 def extract_descriptors(
     model: torch.nn.Module, frames, opts: ExtractOptions, *, fingerprint: str | None = None, desc: str = "extract"
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(N, D) float32 descriptors and an (N,) bool mask of frames that decoded."""
+    """(N, D) float32 descriptors and an (N,) bool mask of frames that decoded.
+
+    The frames go through the model ``opts.batch_size`` at a time in their order, the last
+    batch shorter: for a ``batch_dependent`` model these batches are what each image attends
+    across, so batch size and order are part of the cache key, and an undecodable frame under
+    ``skip_bad`` is left out of its batch (its row stays zero) rather than attended to."""
+    coupled = batch_dependent(model)
     cache_file = None
     if opts.cache_dir:
         fingerprint = fingerprint or model.fingerprint()
-        key = cache_key(fingerprint, frames, opts.size, opts.precision, opts.crop_ratio, opts.skip_bad)
+        key = cache_key(fingerprint, frames, opts.size, opts.precision, opts.crop_ratio, opts.skip_bad, opts.batch_size if coupled else None)
         cache_file = Path(opts.cache_dir) / f"{key}.npz"
         cached = read_cache_entry(cache_file, frames, opts.skip_bad) if cache_file.is_file() else None
         if cached is not None:
             log.info("%s: %d descriptors from cache %s", desc, len(cached[0]), cache_file.name)
             return cached
     model.eval().to(opts.device)
-    forward = inference_forward(model, opts.device, opts.precision, opts.compile, fingerprint, opts.compiled)
+    forward = inference_forward(model, opts.device, opts.precision, opts.compile, fingerprint, opts.compiled, opts.batch_size)
     # workers flag a bad frame instead of raising: a worker's exception reaches this process
     # as a RuntimeError carrying the worker's traceback, not as the one-line BadImageError
     loader = torch.utils.data.DataLoader(
@@ -220,11 +246,12 @@ def extract_descriptors(
             bad = frames[int(index[~ok][0])]
             load_rgb(bad, opts.size, opts.crop_ratio)  # raises, naming the file and why
             raise BadImageError(bad, "undecodable in the loader, decodable on a second read (changed while read?)")
-        n = len(images)
-        if opts.compile and n < opts.batch_size:
-            # the compiled graph has one static batch shape: pad the last batch, not recompile
-            images = torch.cat([images, images.new_zeros(opts.batch_size - n, *images.shape[1:])])
-        d = forward(images.to(opts.device, non_blocking=True))[:n]
+        if coupled and not ok.all():
+            d = torch.zeros(len(images), model.head.out_dim())
+            if ok.any():
+                d[ok] = forward(images[ok].to(opts.device, non_blocking=True)).float().cpu()
+        else:
+            d = forward(images.to(opts.device, non_blocking=True))
         chunks.append(d.float().cpu().numpy())
         oks.append(ok.numpy())
     desc_arr, ok_arr = np.concatenate(chunks), np.concatenate(oks).astype(bool)

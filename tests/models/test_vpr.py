@@ -32,3 +32,12 @@ def test_fingerprint_covers_head_hyperparameters_and_weights():
     with torch.no_grad():
         a.dustbin.add_(1.0)
     assert VPRModel(backbone, a).fingerprint() != fa
+
+
+def test_fingerprint_tells_crisalad_test_time_rules_apart():
+    # the same weights give batch-dependent or per-image descriptors: never one cache entry
+    backbone = _backbone()
+    kw = dict(clusters=4, cluster_dim=8, token_dim=16, hidden=32, cross_heads=2)
+    cross, alone = HEADS["crisalad"](384, **kw), HEADS["crisalad"](384, eval_cross_image=False, **kw)
+    alone.load_state_dict(cross.state_dict())
+    assert VPRModel(backbone, cross).fingerprint() != VPRModel(backbone, alone).fingerprint()

@@ -28,6 +28,12 @@ class CriSALADArgs(SALADArgs):
     cross_layers: int = rule(2, at_least(1))
     # attention heads of those layers; must divide cluster_dim
     cross_heads: int = rule(4, at_least(1))
+    # true: at test time too the encoder attends across the images of each forward batch, as
+    # CricaVPR's does (Lu-Feng/CricaVPR network.py encodes along the batch axis in eval mode
+    # as well; test.py feeds it the database, then the queries, in loaders of infer_batch_size
+    # = 16 consecutive images), so a descriptor depends on its batch: eval.batch_size and the
+    # frames' order | false: each image attends only to itself, whatever shares its batch
+    eval_cross_image: bool = True
 
     def cross_check(self) -> str | None:
         """The rule that ties two fields together (``adapt.utils.fields.validate`` asks)."""
@@ -44,15 +50,19 @@ class CriSALAD(SALAD):
     images (and the global tokens to each other). Outputs are re-normalised per cluster; the
     global token gets the encoder's update as a residual through a projection back to g.
 
-    Test-time rule: in eval mode every image is encoded with only itself as context (sequences
-    of length one), so a descriptor never depends on which other images share its batch; the
-    map and the queries are described by the same function. Cross-image attention, and with
-    it the coupling between images, exists only in train mode.
+    In eval mode ``eval_cross_image`` chooses between CricaVPR's test-time rule (attention
+    across the batch, as in training: an image's descriptor depends on the images it is
+    extracted with) and per-image encoding (sequences of length one: the map and the queries
+    are described by one function of the image, whatever shares its batch).
     """
 
-    def __init__(self, dim: int, cross_layers: int = 2, cross_heads: int = 4, cross_dropout: float = 0.1, **salad):
+    def __init__(
+        self, dim: int, cross_layers: int = 2, cross_heads: int = 4, cross_dropout: float = 0.1, eval_cross_image: bool = True, **salad
+    ):
         """``salad`` holds SALAD's own arguments (clusters, cluster_dim, token_dim, ...)."""
         super().__init__(dim, **salad)
+        # a plain attribute, so the model fingerprint (head_structure) tells the two modes apart
+        self.eval_cross_image = eval_cross_image
         cluster_dim, token_dim = self.cluster_dim, self.token_dim
         problem = heads_problem(cluster_dim, cross_heads)
         if problem:
@@ -71,12 +81,12 @@ class CriSALAD(SALAD):
         self.token_out = nn.Linear(cluster_dim, token_dim)
 
     def refine(self, token: torch.Tensor, clusters: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, g), (B, m, l) -> the same shapes after attention across the batch (train mode)
-        or within each image alone (eval mode)."""
+        """(B, g), (B, m, l) -> the same shapes after attention across the batch (train mode,
+        and eval mode under ``eval_cross_image``) or within each image alone."""
         b, m, l = clusters.shape
         tokens = torch.cat([self.token_in(token).unsqueeze(1).to(clusters.dtype), clusters], dim=1)
         slots = tokens.transpose(0, 1)  # (m + 1, B, l): one sequence over images per slot
-        if not self.training:
+        if not (self.training or self.eval_cross_image):
             slots = slots.reshape((m + 1) * b, 1, l)
         out = self.cross(slots).reshape(m + 1, b, l).transpose(0, 1)
         token = token.float() + self.token_out(out[:, 0]).float()

@@ -64,6 +64,13 @@ def test_only_the_named_heads_section_reaches_the_constructor():
     assert head_args(h) == ("crisalad", dataclasses.asdict(h.crisalad))
 
 
+def test_crisalad_test_time_rule_is_a_head_setting():
+    # CricaVPR's rule, attention across the eval batch, unless the config says otherwise
+    for overrides, want in (([], True), (["head.crisalad.eval_cross_image=false"], False)):
+        h = load_config(None, ["head.name=crisalad", *overrides]).head
+        assert build_head(h, 384).eval_cross_image is want and head_args(h)[1]["eval_cross_image"] is want
+
+
 def test_crisalad_heads_must_divide_cluster_dim():
     with pytest.raises(ConfigError, match=r"head.crisalad.cross_heads=3: must divide cluster_dim \(128\)"):
         load_config(None, ["head.name=crisalad", "head.crisalad.cross_heads=3"])
