@@ -16,6 +16,7 @@ from adapt.errors import DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.search import build_index, search
+from adapt.evaluation.stats import chance_band, chance_recall
 
 log = logging.getLogger(__name__)
 
@@ -79,10 +80,27 @@ def evaluate(
             "queries": result.n_evaluated,
             "queries_without_positive": int((~result.has_positive).sum()),
             "database_size": len(database),
+            "chance": chance_levels(positives, len(database), search_opts.ks),
         }
         frames.append(_per_query(q, database, scores, ranked, positives, result, search_opts.save_top_k))
     t_search = time.perf_counter() - t0
     return EvalResult(metrics, pd.concat(frames, ignore_index=True), skipped, {"extract": t_extract, "search": t_search})
+
+
+def chance_levels(positives, database: int, ks) -> dict:
+    """Per K, the Recall@K that retrieval at random would score on these queries (``R@K``)
+    and the upper end of its 95 % range (``R@K band``): a result inside the band is no
+    evidence of any place recognition. Queries without a positive are left out, as in
+    ``recall_at_k``."""
+    counts = [len(p) for p in positives if len(p)]
+    out = {}
+    for k in ks:
+        if not counts:
+            out[f"R@{k}"], out[f"R@{k} band"] = float("nan"), float("nan")
+            continue
+        mean, upper = chance_band(chance_recall(counts, database, k))
+        out[f"R@{k}"], out[f"R@{k} band"] = round(mean, 6), round(upper, 6)
+    return out
 
 
 def _per_query(q: Traversal, db: Traversal, scores, ranked, positives, result, top_k: int) -> pd.DataFrame:

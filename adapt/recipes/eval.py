@@ -28,13 +28,24 @@ def require_output_dirs(cfg: Config) -> None:
         require_writable(features, "cache.features_dir")
 
 
-def save_result(run_dir: Path, result: EvalResult, extra: dict) -> None:
-    """per_query.jsonl first, metrics.json last: a complete metrics.json means a finished run."""
-    with atomic_path(run_dir / "per_query.jsonl") as tmp:
+def per_query_file(run_dir: Path, network: str | None = None) -> Path:
+    """Where a run's per-query rows are: ``per_query.jsonl`` for the network its metrics
+    name, ``per_query.<network>.jsonl`` for another network it also evaluated."""
+    return Path(run_dir) / ("per_query.jsonl" if network is None else f"per_query.{network}.jsonl")
+
+
+def save_result(run_dir: Path, result: EvalResult, extra: dict, others: dict[str, EvalResult] | None = None) -> None:
+    """per_query files first, metrics.json last: a complete metrics.json means a finished run.
+    ``others`` are the results of the other networks the run evaluated, by network name."""
+    for network, other in (others or {}).items():
+        with atomic_path(per_query_file(run_dir, network)) as tmp:
+            other.per_query.to_json(tmp, orient="records", lines=True)
+    with atomic_path(per_query_file(run_dir)) as tmp:
         result.per_query.to_json(tmp, orient="records", lines=True)
+    networks = {"networks": {extra["network"]: result.metrics, **{n: r.metrics for n, r in others.items()}}} if others else {}
     atomic_write_json(
         run_dir / "metrics.json",
-        {**extra, "queries": result.metrics, "skipped_images": result.skipped, "seconds": result.seconds},
+        {**extra, "queries": result.metrics, **networks, "skipped_images": result.skipped, "seconds": result.seconds},
     )
 
 
@@ -49,15 +60,22 @@ def evaluate_and_save(
     network: str = "student",
     distill_steps: int = 0,
     retrieval_steps: int = 0,
+    others: dict | None = None,
     **extra,
 ) -> EvalResult:
     """Evaluate ``model`` as ``cfg.eval`` says, save metrics and per-query rows, print recalls.
 
     ``network`` says which network ``model`` is (student or EMA teacher) and the step counts
-    how many optimiser steps trained each branch: every results table shows them."""
+    how many optimiser steps trained each branch: every results table shows them. ``others``
+    (network name -> model) are evaluated too, into metrics.json's ``networks`` and their own
+    per-query files, so that regimes can be compared network for network."""
     extract, search = extract_options(cfg), search_options(cfg)
     for line in split_lines(route, database, queries, cfg.eval.split):
         notice(line)
+    other_results = {}
+    for name, other in (others or {}).items():
+        other_results[name] = evaluate(other, route, database, queries, extract, search)
+        print_recalls(other_results[name], database.name, cfg.eval.recall_ks, f"{name}: ")
     result = evaluate(model, route, database, queries, extract, search)
     summary = {
         "name": cfg.name,
@@ -73,8 +91,8 @@ def evaluate_and_save(
         **extra,
         "config_sha1": config_sha1(to_yaml(cfg)),
     }
-    save_result(run_dir, result, summary)
-    print_recalls(result, database.name, cfg.eval.recall_ks)
+    save_result(run_dir, result, summary, other_results)
+    print_recalls(result, database.name, cfg.eval.recall_ks, f"{network}: " if other_results else "")
     return result
 
 
@@ -117,7 +135,8 @@ def run_eval(cfg: Config, argv: list[str] | None = None, overwrite: bool = False
         return run_dir, evaluate_and_save(cfg, model, route, database, queries, run_dir, weights)
 
 
-def print_recalls(result: EvalResult, database: str, ks) -> None:
+def print_recalls(result: EvalResult, database: str, ks, prefix: str = "") -> None:
     for qname, m in result.metrics.items():
         recalls = "  ".join(f"R@{k} {m[f'R@{k}']:.3f}" for k in ks)
-        print(f"{qname} -> {database}: {recalls}  ({m['queries']} queries)")
+        chance = "  ".join(f"R@{k} {m['chance'][f'R@{k}']:.3f}" for k in ks)
+        print(f"{prefix}{qname} -> {database}: {recalls}  ({m['queries']} queries; at random {chance})")

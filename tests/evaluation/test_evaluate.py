@@ -1,6 +1,7 @@
 """End-to-end evaluation through the CLI on small routes, the descriptor cache, and bad input."""
 
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -37,6 +38,15 @@ def test_eval_writes_run_directory(generic_route, tmp_path, capsys):
     first = rows.iloc[0]
     assert len(first.top_ids) == 10 and first.top_correct[0] == (first.top_ids[0] in first.positive_ids)
     assert {"query_x", "query_y"} <= set(rows.columns)
+    # beside each result, what retrieval at random would score on the same queries
+    for q in ("day_offset", "night"):
+        mine = rows[rows.query_traversal == q]
+        chance = metrics["queries"][q]["chance"]
+        n = metrics["queries"][q]["database_size"]
+        for k in (1, 5, 10):
+            want = np.mean([1 - math.comb(n - len(p), k) / math.comb(n, k) for p in mine.positive_ids])
+            assert chance[f"R@{k}"] == pytest.approx(want, abs=1e-6) and chance[f"R@{k}"] < chance[f"R@{k} band"] < 1
+        assert f"{q} -> day: R@1" in out and "at random R@1 " in out
 
 
 def test_without_a_name_each_config_gets_its_own_run_dir_and_a_rerun_the_same(generic_route, tmp_path, capsys):

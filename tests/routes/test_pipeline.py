@@ -79,10 +79,14 @@ def test_map_and_localize(route, world, recordings, tmp_path, capsys):
 def test_eval_before_and_after(route, recordings, capsys):
     by_gps = evaluate_route(route, "drive_ros1", "drive_ros2")
     assert by_gps["rule"] == "radius" and by_gps["split"] == "test" and by_gps["queries"] > 0
-    assert set(by_gps["recall"]) == {1, 5, 10} and all(set(v) == {"before", "after"} for v in by_gps["recall"].values())
+    assert set(by_gps["recall"]) == {1, 5, 10} and all(set(v) == {"before", "after", "chance"} for v in by_gps["recall"].values())
+    d = by_gps["delta_r1"]
+    assert d["delta"] == pytest.approx(by_gps["recall"][1]["after"] - by_gps["recall"][1]["before"])
+    assert d["ci"][0] <= d["delta"] <= d["ci"][1] and 0 < d["effective_queries"] <= by_gps["queries"]
     assert main(["route", "eval", "drive", "--query", "drive", "--database", "drive_ros2", "--split", "all", "--root", str(route.root)]) == 0
     out = capsys.readouterr().out
-    assert "positives +-2 frames" in out and "off-the-shelf" in out and "R@10" in out
+    assert "positives +-2 frames" in out and "off-the-shelf" in out and "R@10" in out and "at random" in out
+    assert "95 % interval [" in out and "no seed spread" in out
     ingest(route, [recordings["mcap"]], sampling=Sampling(fps=1.0), name="sparse")
     with pytest.raises(DataError, match="'drive' and 'sparse' share no ground truth"):
         evaluate_route(route, "drive", "sparse")
