@@ -97,6 +97,12 @@ def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, over
         runner.run(run.stages, state)
 
     evaluated = evaluated_network(run.network, run.student, run.teacher)
+    # with an EMA teacher both networks are evaluated: regimes that evaluate different ones by
+    # default (backbone: teacher, joint: student) can then be compared network for network
+    others = {}
+    if run.teacher is not None:
+        other = "student" if run.network == "teacher" else "teacher"
+        others[other] = evaluated_network(other, run.student, run.teacher)
     fingerprints = distributed.all_gather_strings(evaluated.fingerprint(), world)
     if len(set(fingerprints)) > 1:
         raise DataError(f"ranks diverged after training: weight fingerprints {fingerprints}")
@@ -111,6 +117,7 @@ def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, over
             run_dir,
             run.weights,
             network=run.network,
+            others=others,
             **steps,
             regime=cfg.train.regime,
             train_frames=len(run.data),

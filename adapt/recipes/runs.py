@@ -27,7 +27,8 @@ log = logging.getLogger(__name__)
 
 PACKAGES = ("torch", "torchvision", "timm", "faiss-cpu", "numpy", "pandas", "rerun-sdk", "pillow")
 # what a run wrote under its config; --overwrite by a run of another config moves them aside
-RUN_OUTPUTS = ("config.yaml", "meta.json", "metrics.json", "per_query.jsonl", "model.pt", "train_log.jsonl", "monitor.jsonl",
+RUN_OUTPUTS = ("config.yaml", "meta.json", "metrics.json", "per_query.jsonl", "per_query.student.jsonl", "per_query.teacher.jsonl",
+               "model.pt", "train_log.jsonl", "monitor.jsonl",
                "pretrain.json", "checkpoints")
 SUPERSEDED = "superseded"
 

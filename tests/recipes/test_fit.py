@@ -86,6 +86,7 @@ def test_every_regime_trains_and_evaluates(train_route, tmp_path, regime, capsys
     distill, ret = {"joint": (6, 6), "two_stage": (6, 6), "backbone": (6, 0), "head": (0, 6), "none": (0, 0)}[regime]
     assert (metrics["distill_steps"], metrics["retrieval_steps"]) == (distill, ret)
     assert metrics["network"] == ("teacher" if regime == "backbone" else "student")
+    assert ("networks" in metrics) == (regime in ("joint", "two_stage", "backbone"))
     if regime == "none":
         assert not (run_dir / "train_log.jsonl").exists()
         return
@@ -232,6 +233,10 @@ def test_backbone_regime_evaluates_the_ema_teacher(train_route, tmp_path):
     student = _fingerprint_of(cfg, _part(state["student"], "backbone."), head)
     assert metrics["network"] == "teacher" and teacher != student
     assert metrics["rank_fingerprints"] == [teacher]
+    # the student is evaluated too, into its own per-query rows, for comparisons network for network
+    assert set(metrics["networks"]) == {"teacher", "student"} and metrics["networks"]["teacher"] == metrics["queries"]
+    student_rows = (run_dir / "per_query.student.jsonl").read_text().splitlines()
+    assert len(student_rows) == len((run_dir / "per_query.jsonl").read_text().splitlines()) > 0
     assert_same_weights(weights(run_dir), {**{f"backbone.{k}": v for k, v in _part(state["teacher"], "backbone.").items()},
                                            **{f"head.{k}": v for k, v in head.items()}})
 
