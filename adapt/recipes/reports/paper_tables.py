@@ -38,6 +38,8 @@ def collect_results(cells: list[Cell]) -> pd.DataFrame:
             row = {"cell": cell.id, **cell.labels, "route": metrics.get("dataset", ""), "query": query, "database": cell.cfg.data.database}
             row.update({f"R@{k}": np.nan for k in cell.cfg.eval.recall_ks})
             row.update({k: v for k, v in values.items() if not isinstance(v, (dict, list))})
+            # what retrieval at random scores on the same queries and database
+            row.update({f"chance R@{k}": values.get("chance", {}).get(f"R@{k}", np.nan) for k in cell.cfg.eval.recall_ks})
             # what the backbone started from (model.pt's started_from), which network was
             # evaluated and how many steps trained each branch
             row.update(weights=metrics.get("weights", ""), network=metrics.get("network", ""),
@@ -67,16 +69,22 @@ class PaperTable:
     mean: np.ndarray  # (rows, groups * metrics), NaN where no run finished
     std: np.ndarray
     count: np.ndarray
-    # per row, one "delta R@1 (p)" text per group against the table's baseline row (None: no
+    # per row, one "delta R@1 [95 % CI]" text per group against the table's baseline row (None: no
     # baseline); adapt.recipes.reports.paired computes them
     paired: list[list[str]] | None = None
+    # (groups * metrics) Recall@K of retrieval at random on each group's queries, the last row
+    chance: np.ndarray | None = None
+    # per row, the optimiser steps that trained its retrieval / distillation branch, so that
+    # rows of unequal budgets show it
+    steps: list[str] | None = None
 
     def headers(self) -> list[str]:
         head = [f"{g} {m}".strip() for g in self.groups for m in self.metrics]
-        return head + ([f"{g} ΔR@1 (p)".strip() for g in self.groups] if self.paired is not None else [])
+        head += [f"{g} ΔR@1 [95% CI]".strip() for g in self.groups] if self.paired is not None else []
+        return head + (["steps ret. / dist."] if self.steps is not None else [])
 
     def extra(self, i: int) -> list[str]:
-        return self.paired[i] if self.paired is not None else []
+        return (self.paired[i] if self.paired is not None else []) + ([self.steps[i]] if self.steps is not None else [])
 
     def text(self, i: int, j: int, pm: str = "±") -> str:
         if self.count[i, j] == 0:
@@ -88,6 +96,14 @@ class PaperTable:
     def best(self, i: int, j: int) -> bool:
         column = np.round(self.mean[:, j], 3)
         return self.count[i, j] > 0 and column[i] == np.nanmax(column)
+
+    def chance_row(self) -> list[str] | None:
+        """The labels and texts of the at-random row, or None when no run recorded it."""
+        if self.chance is None or np.isnan(self.chance).all():
+            return None
+        labels = ["at random (chance)", *[""] * (len(self.row_names) - 1)]
+        texts = ["-" if np.isnan(c) else f"{c:.3f}" for c in self.chance]
+        return labels + texts + (["-"] * len(self.groups) if self.paired is not None else []) + (["-"] if self.steps is not None else [])
 
 
 def _unique(values) -> list:
@@ -144,8 +160,23 @@ def build_table(results: pd.DataFrame, spec: TableSpec, paired: list[list[str]] 
                 if len(values):
                     mean[i, j] = values.mean()
                     std[i, j] = values.std(ddof=1) if len(values) > 1 else 0.0
+    chance = np.full(shape[1], np.nan)
+    for g in range(len(lay.keys)):
+        sel = pd.concat([done.iloc[:0], *(lay.select(done, i, g) for i in range(len(lay.rows)))])
+        for m, metric in enumerate(spec.metrics):
+            values = sel[f"chance {metric}"].dropna() if f"chance {metric}" in sel else pd.Series(dtype=float)
+            if len(values):
+                chance[g * len(spec.metrics) + m] = values.mean()
+    steps = None
+    if {"retrieval_steps", "distill_steps"} <= set(done.columns):
+        steps = []
+        for r in lay.rows:
+            sel = done[done["_row"] == r][["retrieval_steps", "distill_steps"]].dropna()
+            pairs = _unique(f"{int(a)} / {int(b)}" for a, b in sel.itertuples(index=False))
+            steps.append(", ".join(pairs) if pairs else "-")
+        steps = steps if any(x != "-" for x in steps) else None
     rows = [tuple(r.split(_SEP)) for r in lay.rows]
-    return PaperTable(lay.row_names, rows, lay.groups, spec.metrics, mean, std, count, paired)
+    return PaperTable(lay.row_names, rows, lay.groups, spec.metrics, mean, std, count, paired, chance, steps)
 
 
 def _md_escape(text: str) -> str:
@@ -202,6 +233,8 @@ def to_markdown(t: PaperTable, title: str, command: str, note: str = "") -> str:
     for i, row in enumerate(t.rows):
         cells = [f"**{t.text(i, j)}**" if t.best(i, j) else t.text(i, j) for j in range(t.mean.shape[1])]
         lines.append("| " + " | ".join(map(_md_escape, [*row, *cells, *t.extra(i)])) + " |")
+    if (chance := t.chance_row()) is not None:
+        lines.append("| " + " | ".join(map(_md_escape, chance)) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -218,23 +251,26 @@ def to_latex(t: PaperTable, title: str, command: str, note: str = "") -> str:
     caption lines, as comments for the enclosing caption)."""
     n_rows, n_m = len(t.row_names), len(t.metrics)
     n_p = len(t.groups) if t.paired is not None else 0
+    n_s = 1 if t.steps is not None else 0
     lines = [f"% Generated by `{command}`; do not edit by hand.", f"% {title}", *(f"% {line}" for line in note.splitlines() if line),
              "% needs \\usepackage{booktabs}",
-             "\\begin{tabular}{" + "l" * n_rows + ("c" * n_m) * len(t.groups) + "c" * n_p + "}", "\\toprule"]
+             "\\begin{tabular}{" + "l" * n_rows + ("c" * n_m) * len(t.groups) + "c" * (n_p + n_s) + "}", "\\toprule"]
     if any(t.groups) or n_p:
-        paired_head = [f"\\multicolumn{{{n_p}}}{{c}}{{$\\Delta$R@1 vs baseline (p)}}"] if n_p else []
-        lines.append(" & ".join([""] * n_rows + [f"\\multicolumn{{{n_m}}}{{c}}{{{_tex(g)}}}" for g in t.groups] + paired_head) + " \\\\")
+        paired_head = [f"\\multicolumn{{{n_p}}}{{c}}{{$\\Delta$R@1 vs baseline [95\\% CI]}}"] if n_p else []
+        lines.append(" & ".join([""] * n_rows + [f"\\multicolumn{{{n_m}}}{{c}}{{{_tex(g)}}}" for g in t.groups] + paired_head + [""] * n_s) + " \\\\")
         spans = [f"\\cmidrule(lr){{{n_rows + 1 + g * n_m}-{n_rows + (g + 1) * n_m}}}" for g in range(len(t.groups))]
         start = n_rows + len(t.groups) * n_m + 1
         spans += [f"\\cmidrule(lr){{{start}-{start + n_p - 1}}}"] if n_p else []
         lines.append(" ".join(spans))
-    paired_cols = [_tex(g) for g in t.groups] if n_p else []
+    paired_cols = ([_tex(g) for g in t.groups] if n_p else []) + (["steps ret. / dist."] if n_s else [])
     lines.append(" & ".join([*map(_tex, t.row_names), *(_tex(m) for _ in t.groups for m in t.metrics), *paired_cols]) + " \\\\")
     lines.append("\\midrule")
     for i, row in enumerate(t.rows):
         cells = [t.text(i, j, "$\\pm$") for j in range(t.mean.shape[1])]
         cells = [f"\\textbf{{{c}}}" if t.best(i, j) else c for j, c in enumerate(cells)]
         lines.append(" & ".join([*map(_tex, row), *cells, *map(_tex, t.extra(i))]) + " \\\\")
+    if (chance := t.chance_row()) is not None:
+        lines += ["\\midrule", " & ".join(map(_tex, chance)) + " \\\\"]
     lines += ["\\bottomrule", "\\end{tabular}"]
     return "\n".join(lines) + "\n"
 

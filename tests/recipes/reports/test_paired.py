@@ -1,12 +1,13 @@
 """Paper tables' paired column: each row's R@1 against the baseline row, query by query."""
 
-import itertools
 import json
 
+import numpy as np
 import pytest
 import yaml
 
 from adapt.errors import ConfigError
+from adapt.evaluation.stats import paired_effect
 from adapt.recipes.grid import load_grid
 from adapt.recipes.reports.paper_tables import write_reports
 
@@ -54,12 +55,14 @@ def make_grid(tmp_path, table: dict, datasets=("a",)) -> object:
     return grid
 
 
-def naive_delta_and_p(setting, query):
-    """Seed-averaged outcomes, their per-query differences, and every sign flip enumerated."""
-    diff = [sum((i in RIGHT[setting, s, query]) - (i in RIGHT["x", s, query]) for s in (0, 1)) / 2 for i in QUERIES]
-    observed = abs(sum(diff) / len(diff))
-    flips = [abs(sum(s * d for s, d in zip(signs, diff)) / len(diff)) for signs in itertools.product((-1, 1), repeat=len(diff))]
-    return sum(diff) / len(diff), sum(f >= observed - 1e-12 for f in flips) / len(flips)
+def naive_delta_and_ci(setting, query):
+    """The (seeds x queries) outcomes of the setting and of the baseline X, through the one
+    paired interval (its maths is checked in tests/evaluation/test_stats.py)."""
+    def matrix(s):
+        return np.array([[float(i in RIGHT[s, seed, query]) for i in QUERIES] for seed in (0, 1)])
+
+    e = paired_effect(matrix(setting), matrix("x"))
+    return e.delta, e.ci()
 
 
 def row(md: str, label: str) -> list[str]:
@@ -67,9 +70,10 @@ def row(md: str, label: str) -> list[str]:
     return [c.strip() for c in line.strip("|").split("|")]
 
 
-def parse(text: str) -> tuple[float, float]:
-    delta, p = text.split(" (p ")
-    return float(delta), float(p.rstrip(")"))
+def parse(text: str) -> tuple[float, tuple[float, float]]:
+    delta, ci = text.split(" [")
+    lo, hi = ci.rstrip("]").split(", ")
+    return float(delta), (float(lo), float(hi))
 
 
 def test_each_row_against_the_baseline_per_query_group(tmp_path):
@@ -77,15 +81,15 @@ def test_each_row_against_the_baseline_per_query_group(tmp_path):
     write_reports(grid, COMMAND)
     md = (tmp_path / "reports" / "t.md").read_text()
     header = [c.strip() for c in next(line for line in md.splitlines() if line.startswith("| features")).strip("|").split("|")]
-    assert header[-2:] == ["A (day) ΔR@1 (p)", "A (night) ΔR@1 (p)"]
+    assert header[-2:] == ["A (day) ΔR@1 [95% CI]", "A (night) ΔR@1 [95% CI]"]
     assert row(md, "X")[-2:] == ["baseline", "baseline"]
     assert row(md, "Z")[-2:] == ["-", "-"]
     for query, text in zip(("day", "night"), row(md, "Y")[-2:]):
-        delta, p = parse(text)
-        want_delta, want_p = naive_delta_and_p("y", query)
-        assert delta == pytest.approx(want_delta, abs=1e-3) and p == pytest.approx(want_p, abs=0.01)
+        delta, ci = parse(text)
+        want_delta, want_ci = naive_delta_and_ci("y", query)
+        assert delta == pytest.approx(want_delta, abs=1e-3) and ci == pytest.approx(want_ci, abs=1e-3)
     assert parse(row(md, "Y")[-1])[0] == pytest.approx(0.375, abs=1e-3)  # (6 + 6 - 3 - 3) / 2 / 8
-    assert "$\\Delta$R@1 vs baseline (p)" in (tmp_path / "reports" / "t.tex").read_text()
+    assert "$\\Delta$R@1 vs baseline [95\\% CI]" in (tmp_path / "reports" / "t.tex").read_text()
 
 
 def test_query_rows_pair_with_the_baseline_of_the_same_query(tmp_path):
@@ -94,8 +98,8 @@ def test_query_rows_pair_with_the_baseline_of_the_same_query(tmp_path):
     md = (tmp_path / "reports" / "t.md").read_text()
     lines = [line for line in md.splitlines() if line.startswith("| Y |")]
     by_query = {c[2].strip(): c[-2].strip() for c in (line.split("|") for line in lines)}
-    assert parse(by_query["night"])[0] == pytest.approx(naive_delta_and_p("y", "night")[0], abs=1e-3)
-    assert parse(by_query["day"])[0] == pytest.approx(naive_delta_and_p("y", "day")[0], abs=1e-3)
+    assert parse(by_query["night"])[0] == pytest.approx(naive_delta_and_ci("y", "night")[0], abs=1e-3)
+    assert parse(by_query["day"])[0] == pytest.approx(naive_delta_and_ci("y", "day")[0], abs=1e-3)
 
 
 def test_each_dataset_row_pairs_with_its_own_datasets_baseline(tmp_path):

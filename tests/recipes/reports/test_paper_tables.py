@@ -216,3 +216,26 @@ def test_results_csv_and_table_headers_name_the_weights_each_run_started_from(gr
     md = (tmp_path / "reports" / "table1.md").read_text().splitlines()
     assert md[5] == note and md[6] == ""
     assert f"% {note}" in (tmp_path / "reports" / "table1.tex").read_text().splitlines()
+
+
+def test_tables_end_with_the_chance_row_and_show_unequal_step_budgets(grid, tmp_path):
+    write_runs(grid)
+    for cell, chance, steps in ((grid.cells[0], 0.05, (48, 48)), (grid.cells[1], 0.07, (48, 48)), (grid.cells[2], 0.06, (192, 48))):
+        run = cell.run_dir / "metrics.json"
+        m = json.loads(run.read_text())
+        for q in m["queries"].values():
+            q["chance"] = {"R@1": chance, "R@1 band": chance + 0.05, "R@5": 5 * chance, "R@10": 9 * chance}
+        run.write_text(json.dumps({**m, "retrieval_steps": steps[0], "distill_steps": steps[1]}))
+    write_reports(grid, COMMAND)
+    lines = (tmp_path / "reports" / "table1.md").read_text().splitlines()
+    header = next(line for line in lines if line.startswith("| features"))
+    assert header.endswith("| steps ret. / dist. |")
+    # A's chance is the mean over its finished runs (a__x seeds 0 and 1, a__y seed 0); B has none
+    chance = lines[-1].split(" | ")
+    assert chance[0] == "| at random (chance)" and chance[2:5] == ["0.060", "0.300", "0.540"] and chance[5] == "-"
+    assert next(line for line in lines if line.startswith("| X |")).endswith("| 48 / 48 |")
+    assert next(line for line in lines if line.startswith("| Y |")).endswith("| 192 / 48 |")
+    # the chance row is never the best of its column
+    assert "**" not in lines[-1]
+    df = pd.read_csv(tmp_path / "reports" / "results.csv", skiprows=1).set_index("cell")
+    assert df.loc["a__x__seed1", "chance R@1"] == 0.07
