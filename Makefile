@@ -58,12 +58,18 @@ pretrain: $(VENV)/.installed data/pretrain/val/world.json data/pretrain/corpus/c
 # the study of reports/study/README.md (about 1.5 h here): the validation world that chose the
 # schedule, the target world and Gardens Point (skipped, and said, without ../shared/data),
 # 3 seeds per cell, then the verdicts
+STUDY_TRAVERSALS := day,day_offset,night,late_afternoon
+
 data/study/val/world.json: | $(VENV)/.installed
-	$(BIN)/adapt synth --out data/study/val --seed 501 --frames 300
+	$(BIN)/adapt synth --out data/study/val --seed 501 --frames 300 --traversals $(STUDY_TRAVERSALS)
+
+# the target world is the demo's (seed 0) with the study's hard condition beside its three
+data/study/target/world.json: | $(VENV)/.installed
+	$(BIN)/adapt synth --out data/study/target --seed 0 --frames 300 --traversals $(STUDY_TRAVERSALS)
 
 GARDENS_POINT := ../shared/data/gardens_point_walking
 
-study: $(VENV)/.installed data/synth/world.json data/study/val/world.json
+study: $(VENV)/.installed data/study/target/world.json data/study/val/world.json
 	start=$$($(RESOLVE_START)) && \
 	$(BIN)/adapt grid configs/grids/study_val.yaml --start $$start && \
 	$(BIN)/adapt grid configs/grids/study.yaml --start $$start && \

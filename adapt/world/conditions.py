@@ -7,6 +7,7 @@ headlights, sensor noise) are applied per frame.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,6 +53,29 @@ CONDITIONS = {
 }
 
 
+def blend(name: str, start: str, end: str, t: float) -> Condition:
+    """The condition ``t`` of the way from ``start`` to ``end``: every light, colour and
+    weather amount interpolated linearly, the flags (winter, stars, precipitation) of ``start``."""
+    a, b = CONDITIONS[start], CONDITIONS[end]
+
+    def mix(x, y):
+        if isinstance(x, (bool, str)):
+            return x
+        if isinstance(x, tuple):
+            return tuple(u + t * (v - u) for u, v in zip(x, y))
+        return x + t * (y - x)
+
+    return Condition(name, *(mix(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(Condition)[1:]))
+
+
+# The study's hard condition above chance: the light of an hour before dusk. Chosen on the
+# validation world (seed 501) among day-to-dusk blends, off the shelf with the generic ViT-S/16
+# and GeM (`adapt eval configs/study.yaml head.name=gem` on each): R@1 0.54 / 0.33 / 0.15 / 0.07
+# at 10 / 15 / 20 / 30 % of the way to dusk (dusk itself 0.06, night 0.10, chance about 0.06),
+# and 15 % is the blend inside the issue's 0.2-0.4 band (this preset, with its own traffic: 0.31).
+CONDITIONS["late_afternoon"] = blend("late_afternoon", "day", "dusk", 0.15)
+
+
 @dataclass(frozen=True)
 class TraversalSpec:
     name: str
@@ -69,6 +93,7 @@ TRAVERSALS = {
     "day_offset": TraversalSpec("day_offset", "day", 1.5, 4.0, 86400 + 14 * 3600.0, lead_cars=True, parked_density=0.45, pedestrians_per_100m=12.0),
     "night": TraversalSpec("night", "night", 0.3, 2.0, 2 * 86400 + 22 * 3600.0, parked_density=0.55, pedestrians_per_100m=2.0),
     "dusk": TraversalSpec("dusk", "dusk", -0.4, 2.0, 3 * 86400 + 18.5 * 3600.0, lead_cars=True),
+    "late_afternoon": TraversalSpec("late_afternoon", "late_afternoon", -0.4, 2.0, 9 * 86400 + 17 * 3600.0, lead_cars=True),
     "fog": TraversalSpec("fog", "fog", 0.6, 2.0, 4 * 86400 + 7 * 3600.0, pedestrians_per_100m=4.0),
     "winter": TraversalSpec("winter", "winter", 0.8, 2.5, 100 * 86400 + 12 * 3600.0, parked_density=0.4, pedestrians_per_100m=5.0),
     "overcast": TraversalSpec("overcast", "overcast", 0.2, 2.0, 5 * 86400 + 11 * 3600.0),

@@ -175,3 +175,15 @@ def test_classic_route_files_pinned(seed, tmp_path):
             h.update(f.read_bytes())
     assert h.hexdigest() == PINNED_ROUTES[seed]
     assert len(list(tmp_path.rglob("*.jpg"))) == 16
+
+
+def test_blended_condition_lies_between_its_ends():
+    from adapt.world.conditions import CONDITIONS, blend
+
+    assert blend("x", "day", "dusk", 0.0).ambient == CONDITIONS["day"].ambient
+    assert blend("x", "day", "dusk", 1.0).lamp == pytest.approx(CONDITIONS["dusk"].lamp)
+    half = blend("x", "day", "night", 0.5)
+    assert half.noise == pytest.approx((CONDITIONS["day"].noise + CONDITIONS["night"].noise) / 2)
+    assert half.stars is CONDITIONS["day"].stars and half.name == "x"
+    late = CONDITIONS["late_afternoon"]
+    assert CONDITIONS["dusk"].ambient[0] < late.ambient[0] < CONDITIONS["day"].ambient[0]
