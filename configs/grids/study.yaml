@@ -1,9 +1,12 @@
-# `make study` on the target world (data/synth, seed 0: in neither the pretraining corpus nor a
-# validation world): every regime from the generic ViT-S/16 (`--start dino`: DINO ViT-S/16, as
-# `make study` where the hub answers), random init as the contrast row,
-# 3 training seeds per cell, 117 test queries per condition (configs/study.yaml). Rows are the
-# mean +- std over seeds; ΔR@1 and its p-value pair each row with off-the-shelf generic GeM
-# query by query. The schedule is configs/study.yaml's, chosen on configs/grids/study_val.yaml.
+# `make study` on the target world (data/study/target, seed 0: in neither the pretraining
+# corpus nor a validation world): every regime from the generic ViT-S/16 (`--start dino`: DINO
+# ViT-S/16, as `make study` where the hub answers), random init as the contrast row, 5 training
+# seeds per cell, 117 test queries per condition (configs/study.yaml). Rows are the mean +- std
+# over seeds; ΔR@1 and its 95 % interval pair each row with off-the-shelf generic GeM query by
+# query. Video rows distil with temporal DINO (the teacher sees one frame of a clip, the student
+# the others): DoRA's object tracking took 32 s a step here against 4.2 s, beyond the study's
+# 2 hours, so no row of the study says DoRA (tests/recipes/grid/test_labels.py holds labels to
+# their configs).
 #   adapt grid configs/grids/study.yaml [--start auto|dino|generic] [--only '*__seed0'] [--dry-run]
 base: ../study.yaml
 name: study
@@ -27,15 +30,15 @@ axes:
       overrides: {train.regime: none, head.name: gem}
     gem_video:
       features: ViT-S generic + GeM
-      adaptation: in-context video (DoRA)
-      training: in-context backbone
+      adaptation: in-context video (temporal DINO)
+      training: in-context backbone (temporal DINO)
       aggregation: GeM (baseline)
-      overrides: {train.regime: backbone, head.name: gem}
+      overrides: {train.regime: backbone, head.name: gem, train.distill: temporal_dino}
     gem_image:
       features: ViT-S generic + GeM
       adaptation: in-context image (DINO)
       training: in-context backbone (image DINO)
-      aggregation: GeM (baseline)
+      aggregation: GeM
       overrides: {train.regime: backbone, head.name: gem, train.distill: dino}
     salad_frozen:
       features: ViT-S generic + SALAD (frozen ViT-S)
@@ -51,19 +54,20 @@ axes:
       overrides: {train.regime: head, head.name: crisalad}
     salad_joint:
       features: ViT-S generic aggregated (joint)
-      adaptation: in-context video
-      training: joint backbone + aggregation
+      adaptation: in-context video (temporal DINO)
+      training: joint backbone (temporal DINO) + aggregation
       aggregation: SALAD (joint)
-      overrides: {train.regime: joint, head.name: salad}
-  seed: {key: seed, values: [0, 1, 2]}
+      overrides: {train.regime: joint, head.name: salad, train.distill: temporal_dino}
+  seed: {key: seed, values: [0, 1, 2, 3, 4]}
 tables:
   table1:
-    title: "Study Table I: off-the-shelf vs in-context adaptation (procedural world, 3 seeds)"
+    title: "Study Table I: off-the-shelf vs in-context adaptation (procedural world, 5 seeds)"
     rows: [features, adaptation]
     columns: [dataset]
     baseline: {features: ViT-S generic + GeM, adaptation: none}
   table2:
-    title: "Study Table II: aggregation heads, frozen vs joint (procedural world, 3 seeds)"
+    title: "Study Table II: aggregation heads, frozen vs joint, against in-context GeM (procedural world, 5 seeds)"
     rows: [dataset, training, aggregation]
-    baseline: {training: off-the-shelf, aggregation: GeM}
+    # the paper's Table II baseline: GeM on the in-context backbone
+    baseline: {training: in-context backbone (temporal DINO), aggregation: GeM (baseline)}
 plots: {by: [dataset], lines: [aggregation, training]}

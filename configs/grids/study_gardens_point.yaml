@@ -1,7 +1,8 @@
 # `make study` on real frames: Gardens Point Walking (../shared/data), day_right localised
 # against day_left, in-context on the train blocks and evaluated on the test blocks (half of
-# each traversal each: 97 test queries), from the generic ViT-S/16 (synthetic-to-real transfer)
-# and from random init, 3 seeds, the schedule of configs/study.yaml.
+# each traversal each: 97 test queries), from the generic ViT-S/16 (synthetic-to-real
+# transfer), 5 seeds, the schedule of configs/study.yaml; random init off the shelf is the
+# pretraining check's contrast row. Video rows distil with temporal DINO (see study.yaml).
 #   adapt grid configs/grids/study_gardens_point.yaml [--dry-run]
 base: ../study.yaml
 name: study_gardens_point
@@ -15,32 +16,37 @@ axes:
       dataset: QUT Gardens (day)
       configs: [../datasets/gardens_point.yaml]
       overrides: {data.root: ../shared/data/gardens_point_walking, data.database: day_left, data.queries: [day_right]}
-  init:
-    generic: {start: generic ViT-S}
-    random: {start: random init, overrides: {model.weights: none}}
   setting:
+    gem_random:
+      start: random init
+      adaptation: none
+      aggregation: GeM
+      overrides: {train.regime: none, head.name: gem, model.weights: none}
     gem_none:
+      start: generic ViT-S
       adaptation: none
       aggregation: GeM
       overrides: {train.regime: none, head.name: gem}
     gem_video:
-      adaptation: in-context video (DoRA)
+      start: generic ViT-S
+      adaptation: in-context video (temporal DINO)
       aggregation: GeM
-      overrides: {train.regime: backbone, head.name: gem}
+      overrides: {train.regime: backbone, head.name: gem, train.distill: temporal_dino}
     salad_frozen:
+      start: generic ViT-S
       adaptation: in-context video (SALAD only)
       aggregation: SALAD (frozen)
       overrides: {train.regime: head, head.name: salad}
     salad_joint:
-      adaptation: in-context video
+      start: generic ViT-S
+      adaptation: in-context video (temporal DINO)
       aggregation: SALAD (joint)
-      overrides: {train.regime: joint, head.name: salad}
-  seed: {key: seed, values: [0, 1, 2]}
+      overrides: {train.regime: joint, head.name: salad, train.distill: temporal_dino}
+  seed: {key: seed, values: [0, 1, 2, 3, 4]}
 tables:
   gardens_point:
-    title: "Study on Gardens Point (day_right against day_left), generic vs random init, 3 seeds"
+    title: "Study on Gardens Point (day_right against day_left), from the generic ViT-S/16, 5 seeds"
     rows: [start, adaptation, aggregation]
     columns: [dataset]
-    # each row against off-the-shelf GeM from its own starting point
-    baseline: {adaptation: none}
+    baseline: {start: generic ViT-S, adaptation: none}
 plots: {by: [dataset], lines: [start, aggregation]}

@@ -1,8 +1,9 @@
 # The validation world of `make study` (world seed 501, 300 frames: neither pretraining corpus,
-# pretraining monitor world nor target), on which the study's schedule was chosen: the
-# in-context regimes on a long schedule with R@1 and loss curves, and the pretraining check
-# (generic checkpoint against random init, off the shelf). One seed: it picks a schedule, it
-# reports no effect.
+# pretraining monitor world nor target), on which the study's hard condition (late_afternoon,
+# adapt/world/conditions.py) was chosen and where its schedule is read: the in-context regimes
+# on twice the target's schedule with R@1 and loss curves, and the pretraining check (generic
+# checkpoint against random init, off the shelf). One seed: it shows a schedule, it reports no
+# effect.
 #   adapt grid configs/grids/study_val.yaml
 base: ../study.yaml
 name: study_val
@@ -10,10 +11,10 @@ out_dir: runs/study/val
 report_dir: reports/study/val
 overrides:
   data.root: data/study/val
-  # one and a half times the target's schedule, to see where the curves flatten
-  train.epochs: 15
-  train.head_epochs: 15
-  eval.monitor_every: 32
+  # twice the target's schedule, to see where the curves flatten
+  train.epochs: 6
+  train.head_epochs: 6
+  eval.monitor_every: 16
 axes:
   dataset:
     val501: {dataset: validation world (seed 501)}
@@ -28,19 +29,19 @@ axes:
       overrides: {train.regime: none, head.name: gem}
     gem_video:
       features: ViT-S generic + GeM
-      adaptation: in-context video
-      overrides: {train.regime: backbone, head.name: gem}
+      adaptation: in-context video (temporal DINO)
+      overrides: {train.regime: backbone, head.name: gem, train.distill: temporal_dino}
     salad_frozen:
       features: ViT-S generic + SALAD (frozen ViT-S)
       adaptation: in-context video (SALAD only)
       overrides: {train.regime: head, head.name: salad}
     salad_joint:
       features: ViT-S generic + SALAD (joint)
-      adaptation: in-context video
-      overrides: {train.regime: joint, head.name: salad}
+      adaptation: in-context video (temporal DINO)
+      overrides: {train.regime: joint, head.name: salad, train.distill: temporal_dino}
 tables:
   validation:
-    title: "Study validation world: off-the-shelf and in-context regimes, one seed, 15 epochs"
+    title: "Study validation world: off-the-shelf and in-context regimes, one seed, 96 steps"
     rows: [features, adaptation]
     columns: [dataset]
     baseline: {features: ViT-S generic + GeM, adaptation: none}

@@ -10,31 +10,41 @@ from pathlib import Path
 
 from adapt.recipes.grid import Grid
 from adapt.recipes.reports.study import (
-    ALPHA, Comparison, Finding, finding_rows, fmt_row, measure, monitor_curves, plot_curves, plot_losses,
+    ALPHA, MARGIN, Comparison, Finding, finding_rows, fmt_row, measure, monitor_curves, plot_curves, plot_losses,
 )
 from adapt.utils.io import atomic_write_text
 
 T, GP = "target", "gardens_point"
+# in-context GeM is the paper's Table II baseline; the off-the-shelf GeM rows are extra rows
 FINDINGS = [
-    Finding("in-context adaptation of the backbone improves over the generic backbone off the shelf", (
-        Comparison(T, ("gem_video",), ("gem_none",), "greater", "in-context GeM vs off-the-shelf GeM"),
-        Comparison(GP, ("generic", "gem_video"), ("generic", "gem_none"), "greater", "in-context GeM vs off-the-shelf GeM (generic)"),
+    Finding("in-context adaptation of the backbone improves over the generic backbone off the shelf (Table I)", (
+        Comparison(T, ("gem_video",), ("gem_none",), "greater", "in-context GeM (DoRA) vs off-the-shelf GeM"),
+        Comparison(GP, ("gem_video",), ("gem_none",), "greater", "in-context GeM (DoRA) vs off-the-shelf GeM, GP"),
     )),
-    Finding("frozen SALAD/CriSALAD on unadapted features underperform GeM", (
-        Comparison(T, ("salad_frozen",), ("gem_none",), "less", "frozen SALAD vs off-the-shelf GeM"),
-        Comparison(T, ("crisalad_frozen",), ("gem_none",), "less", "frozen CriSALAD vs off-the-shelf GeM"),
-        Comparison(GP, ("generic", "salad_frozen"), ("generic", "gem_none"), "less", "frozen SALAD vs off-the-shelf GeM (generic)"),
+    Finding("frozen SALAD/CriSALAD on unadapted features underperform in-context GeM (Table II)", (
+        Comparison(T, ("salad_frozen",), ("gem_video",), "less", "frozen SALAD vs in-context GeM"),
+        Comparison(T, ("crisalad_frozen",), ("gem_video",), "less", "frozen CriSALAD vs in-context GeM"),
+        Comparison(GP, ("salad_frozen",), ("gem_video",), "less", "frozen SALAD vs in-context GeM, GP"),
+        Comparison(T, ("salad_frozen",), ("gem_none",), "less", "frozen SALAD vs off-the-shelf GeM", counted=False),
+        Comparison(T, ("crisalad_frozen",), ("gem_none",), "less", "frozen CriSALAD vs off-the-shelf GeM", counted=False),
+        Comparison(GP, ("salad_frozen",), ("gem_none",), "less", "frozen SALAD vs off-the-shelf GeM, GP", counted=False),
     )),
-    Finding("joint backbone + SALAD training restores and surpasses the baseline", (
+    Finding("joint backbone + SALAD training restores and surpasses the baseline (Table II)", (
         Comparison(T, ("salad_joint",), ("salad_frozen",), "greater", "joint SALAD vs frozen SALAD"),
-        Comparison(T, ("salad_joint",), ("gem_none",), "greater", "joint SALAD vs off-the-shelf GeM"),
-        Comparison(GP, ("generic", "salad_joint"), ("generic", "gem_none"), "greater", "joint SALAD vs off-the-shelf GeM (generic)"),
+        Comparison(T, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM", network="student"),
+        Comparison(T, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM", network="teacher"),
+        Comparison(GP, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM, GP", network="student"),
+        Comparison(GP, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM, GP", network="teacher"),
+        Comparison(T, ("salad_joint",), ("gem_none",), "greater", "joint SALAD vs off-the-shelf GeM", counted=False),
+        Comparison(GP, ("salad_joint",), ("gem_none",), "greater", "joint SALAD vs off-the-shelf GeM, GP", counted=False),
     )),
-    Finding("CriSALAD brings no gain over SALAD in single-traversal batches", (
+    Finding("CriSALAD brings no gain over SALAD in single-traversal batches (Table II)", (
         Comparison(T, ("crisalad_frozen",), ("salad_frozen",), "no_gain", "frozen CriSALAD vs frozen SALAD"),
     )),
-    Finding("video self-supervision alone is no better than image self-supervision", (
-        Comparison(T, ("gem_video",), ("gem_image",), "no_gain", "in-context DoRA (video) vs in-context DINO (image), GeM"),
+    # the paper's finding compares pretraining on video (DoRA) with pretraining on images (DINO,
+    # DINOv2); no video backbone can be pretrained here, so the study measures the in-context analogue
+    Finding("in-context distillation on video clips (DoRA) brings no gain over distillation on single frames (DINO)", (
+        Comparison(T, ("gem_video",), ("gem_image",), "no_gain", "in-context GeM, DoRA vs DINO distillation"),
     )),
 ]
 # the issue's bar for the generic checkpoint, off the shelf, against random init
@@ -59,9 +69,9 @@ def _checkpoint_line(grid: Grid) -> str:
 
 
 def pretrain_check(grids: dict[str, Grid]) -> list[str]:
-    lines = ["| world | query | generic R@1 | random init R@1 | ΔR@1 ± std (seeds) | p | bar | met |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| world | query | generic R@1 | random init R@1 | chance R@1 (band) | ΔR@1 [95% CI] | bar | met |", "|---|---|---|---|---|---|---|---|"]
     for key, world, a, b in (("val", "validation (seed 501)", ("gem_none",), ("gem_random",)), (T, "target (seed 0)", ("gem_none",), ("gem_random",)),
-                             (GP, "Gardens Point", ("generic", "gem_none"), ("random", "gem_none"))):
+                             (GP, "Gardens Point", ("gem_none",), ("gem_random",))):
         grid = grids.get(key)
         if grid is None:
             continue
@@ -71,9 +81,9 @@ def pretrain_check(grids: dict[str, Grid]) -> list[str]:
                 continue
             bar = PRETRAIN_BAR.get(q)
             met = "-" if bar is None or key != T else ("yes" if m["delta"] >= bar else "no")
-            std = "" if m["std"] != m["std"] else f" ± {m['std']:.3f}"  # one seed: no spread to state
-            lines.append(f"| {world} | {q} | {m['r1_a']:.3f} | {m['r1_b']:.3f} | {m['delta']:+.3f}{std} | {m['p']:.3g} | "
-                         f"{'-' if bar is None else f'+{bar:.2f}'} | {met} |")
+            lo, hi = m["ci"]
+            lines.append(f"| {world} | {q} | {m['r1_a']:.3f} | {m['r1_b']:.3f} | {m['chance']:.3f} ({m['band']:.3f}) | "
+                         f"{m['delta']:+.3f} [{lo:+.3f}, {hi:+.3f}] | {'-' if bar is None else f'+{bar:.2f}'} | {met} |")
     return lines
 
 
@@ -104,10 +114,17 @@ def write_study_report(grids: dict[str, Grid], out_dir: Path, command: str) -> P
     lines += [f"| {n} | {f.text} | {v} |" for n, (f, v) in enumerate(zip(FINDINGS, overalls), 1)]
     lines += [
         "", "## Measurements", "",
-        "R@1 of A and of B (means over seeds), ΔR@1 = A - B with the std of its per-seed values, and the paired",
-        "sign-flip p-value over queries (each query's R@1 averaged over seeds).", "",
-        "| # | grid | A vs B | query | R@1 A | R@1 B | ΔR@1 ± std | p | seeds x queries | verdict |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "Per comparison and query traversal: R@1 of A and of B (means over seeds and queries); the chance R@1 of",
+        "the queries (random retrieval) and, in brackets, the upper end of its 95 % range; ΔR@1 = A - B with its 95 %",
+        "interval, whose null holds the seeds' spread and the correlation of neighbouring queries",
+        "(`adapt.evaluation.stats.paired_effect`); the one-sided p of the finding's claim, raw and Holm-adjusted over",
+        "every counted row; the minimum detectable effect at 80 % power (one-sided, 0.025); the expectation; the",
+        "retrieval steps of A / B; seeds of A + B x queries (effective independent queries); the verdict.",
+        "`network`: the network evaluated (student, or the EMA teacher's backbone with the student's head), shared by",
+        "both sides or A / B. Extra rows are measured but count for no verdict; rows whose sides both lie in the",
+        "chance band are `at chance` and count for none either.", "",
+        "| # | grid | A vs B | network | query | R@1 A | R@1 B | chance R@1 (band) | ΔR@1 [95% CI] | p | p Holm | MDE | expect | ret. steps | runs x queries (eff.) | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *[fmt_row(r) for r in rows],
         "", "## The generic backbone against random init, off the shelf (GeM)", "",
         "The pretraining check: the bar is the issue's (+0.15 R@1 on day_offset, +0.10 on night, on the target world).", "",
@@ -122,10 +139,21 @@ def write_study_report(grids: dict[str, Grid], out_dir: Path, command: str) -> P
         "(seed 0), read to choose the target's schedule. `target_curves.png`: R@1 of the evaluated network against the",
         "optimiser step on the target's test blocks, mean ± std over seeds (reported only: nothing is selected from it).",
         "", "## How a measurement becomes a verdict", "",
-        f"At α = {ALPHA}: a finding that A beats B is reproduced when ΔR@1 > 0 with p < α, not reproduced when",
-        "ΔR@1 <= 0 with p < α, and inconclusive otherwise (the mirror image for A below B). A finding that A brings no",
-        "gain over B is not reproduced when ΔR@1 > 0 with p < α, else reproduced. A finding is reproduced when every",
-        "measurement of it is, not reproduced when none is, and inconclusive otherwise.",
+        f"Fixed before the runs: two-sided α = {ALPHA}, so each one-sided test is at {ALPHA / 2} (a bound outside the 95 %",
+        f"interval), and the margin δ = {MARGIN}, the smallest R@1 difference the paper calls a gain (joint DoRA + SALAD is",
+        "\"best on all three adapted datasets\" in its Table I, St Lucia included, where it leads in-context GeM by",
+        "0.301 - 0.287 = +0.014). A comparison is reproduced when its claim's Holm-adjusted p is below 0.025, not",
+        "reproduced when its counter test's is, and inconclusive otherwise:",
+        "",
+        "| the paper found A ... B | claim (H0 rejected: reproduced) | counter (H0 rejected: not reproduced) |",
+        "|---|---|---|",
+        "| better than | ΔR@1 <= 0 | ΔR@1 >= +δ: any gain is smaller than a gain |",
+        "| worse than | ΔR@1 >= 0 | ΔR@1 <= -δ |",
+        "| no better than (no gain) | ΔR@1 >= +δ: non-superiority | ΔR@1 <= +δ: A gains more than δ |",
+        "",
+        "A finding is reproduced when every counted comparison of it is, not reproduced when none is and at least one",
+        "is not reproduced, at chance when none is counted, and inconclusive otherwise. An MDE above the observed |ΔR@1|",
+        "says that the comparison could not have come out significant at an effect of its own size.",
     ]
     path = out_dir / "README.md"
     atomic_write_text(path, "\n".join(lines) + "\n")
