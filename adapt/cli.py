@@ -275,8 +275,30 @@ def _register_export(sub) -> None:
     p.set_defaults(func=cmd_export)
 
 
+class IntermixedParser(argparse.ArgumentParser):
+    """A parser whose commands take their flags anywhere among their positionals, as users
+    of Hydra-style overrides type them (``adapt eval CONFIG a.b=c --overwrite d.e=f``).
+
+    argparse's intermixed parsing refuses a parser with subcommands, so the command groups
+    parse as usual and each leaf command (a parser without subcommands) parses intermixed;
+    subparsers are made of this class too (argparse's default ``parser_class``)."""
+
+    _intermixed = False
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self._subparsers is not None or self._intermixed:
+            return super().parse_known_args(args, namespace)
+        # parse_known_intermixed_args calls back into parse_known_args: the flag routes those
+        # inner calls to argparse's own parsing
+        self._intermixed = True
+        try:
+            return self.parse_known_intermixed_args(args, namespace)
+        finally:
+            self._intermixed = False
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="adapt", description=__doc__, epilog=PRESETS_HELP)
+    parser = IntermixedParser(prog="adapt", description=__doc__, epilog=PRESETS_HELP)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     parser.add_argument("--version", action="version", version=f"adapt {version()}")
     sub = parser.add_subparsers(dest="command", required=True)
