@@ -16,7 +16,6 @@ an export is never replaced.
 from __future__ import annotations
 
 import hashlib
-import os
 import logging
 import tempfile
 from dataclasses import dataclass
@@ -35,7 +34,7 @@ from adapt.models.vpr import VPRModel
 from adapt.recipes.loading import load, off_the_shelf
 from adapt.utils.confine import remove_tree, replace_folder
 from adapt.utils.extras import require
-from adapt.utils.io import atomic_write_json, read_json_object
+from adapt.utils.io import atomic_write_json, read_json_object, temp_dir
 
 MIN_COSINE = 0.9999  # the export must reproduce the torch model's descriptors to this, in fp32
 FILES = {"openvino": "model.xml", "onnx": "model.onnx"}
@@ -177,10 +176,7 @@ def export_model(source: Source, fmt: str, out: Path | None = None, overwrite: b
     if old is not None and not overwrite:
         raise ConfigError(f"--out {out}: holds an export of other weights or settings ({old.get('source', {}).get('name')}); add --overwrite to replace it")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp's 0700 would stay on the published folder
+    tmp = temp_dir(out.parent, prefix=f".{out.name}.", suffix=".tmp")
     try:
         with torch.no_grad():
             # one graph for both formats: torch.export with the batch dimension left free

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -26,6 +25,7 @@ from typing import Iterator
 from adapt.errors import DataError
 from adapt.utils.confine import check_name, remove_tree, replace_folder
 from adapt.data.formats.route import read_meta
+from adapt.utils.io import temp_dir
 from adapt.utils.lock import exclusive
 
 DEFAULT_ROOT = "routes"
@@ -123,7 +123,7 @@ class RouteStore:
 
     def staging(self) -> Path:
         (self.dir / ".staging").mkdir(parents=True, exist_ok=True)
-        return Path(tempfile.mkdtemp(dir=self.dir / ".staging"))
+        return temp_dir(self.dir / ".staging")
 
     def discard(self, path: Path) -> None:
         """Delete ``path`` (a staged folder, a finished run's resume state), never outside the route."""

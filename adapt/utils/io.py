@@ -23,6 +23,21 @@ import numpy as np
 from adapt.errors import DataError
 
 
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
+
+def temp_dir(parent: str | os.PathLike, prefix: str = "", suffix: str = "") -> Path:
+    """A new folder in ``parent`` with the permissions mkdir would give it: mkdtemp's 0700
+    would otherwise stay on a folder that is published by renaming it (a robot that runs its
+    localiser under another user could not read the map)."""
+    path = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=parent))
+    os.chmod(path, 0o777 & ~_umask())
+    return path
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; rename it over ``path`` only on success."""
@@ -32,9 +47,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     os.close(fd)
     tmp = Path(tmp)
     # mkstemp creates 0600; give the final file the permissions open() would have given it
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    os.chmod(tmp, 0o666 & ~_umask())
     try:
         yield tmp
         os.replace(tmp, path)

@@ -1,3 +1,4 @@
+import os
 
 import numpy as np
 import pytest
@@ -80,3 +81,17 @@ def test_read_json_object_names_the_file_in_one_line(tmp_path, content, why):
 def test_read_json_object_or_empty_reads_an_object(tmp_path):
     (tmp_path / "m.json").write_text('{"queries": {"night": 3}}')
     assert read_json_object_or_empty(tmp_path / "m.json") == read_json_object(tmp_path / "m.json") == {"queries": {"night": 3}}
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o755), (0o027, 0o750), (0o077, 0o700)])
+def test_temp_dirs_and_staged_route_folders_follow_the_umask(tmp_path, umask, mode):
+    from adapt.routes.store import RouteStore
+    from adapt.utils.io import temp_dir
+
+    old = os.umask(umask)
+    try:
+        assert temp_dir(tmp_path).stat().st_mode & 0o777 == mode
+        # what route ingest and route map publish by renaming
+        assert RouteStore(tmp_path, "campus").staging().stat().st_mode & 0o777 == mode
+    finally:
+        os.umask(old)
