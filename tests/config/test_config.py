@@ -13,7 +13,7 @@ from adapt.utils.paths import REPO_ROOT
 def test_defaults_are_frozen():
     cfg = load_config()
     assert dataclasses.replace(cfg, name="") == Config()
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.seed = 3
 
 

@@ -1,25 +1,26 @@
-import math
-
 import numpy as np
 import pytest
 
 from adapt.training.schedules import cosine_schedule, linear_warmup, teacher_temp_schedule
 
 
-def test_cosine_schedule_matches_dino_formula():
-    base, final, epochs, iters, warm = 0.5, 0.01, 5, 3, 2
-    got = cosine_schedule(base, final, epochs, iters, warmup_epochs=warm, start_warmup=0.1)
-    assert got.shape == (15,)
-    n_warm = warm * iters
-    expected = [0.1 + (base - 0.1) * i / (n_warm - 1) for i in range(n_warm)]
-    rest = epochs * iters - n_warm
-    expected += [final + 0.5 * (base - final) * (1 + math.cos(math.pi * i / rest)) for i in range(rest)]
-    np.testing.assert_allclose(got, expected)
+# the values of DINO's utils.cosine_scheduler (facebookresearch/dino) for base 0.5, final 0.01,
+# 5 epochs of 3 iterations, 2 warm-up epochs from 0.1: a linspace warm-up of 6 values, then
+# 9 cosine values that never reach the final one (DINO's arange stops one short)
+DINO_LR = [0.1, 0.18, 0.26, 0.34, 0.42, 0.5, 0.5, 0.485225, 0.442681, 0.3775, 0.297544, 0.212456, 0.1325, 0.067319, 0.024775]
+# DINO's teacher momentum, 0.996 -> 1 over 100 epochs of 10 iterations: steps 0, 250, 500, 999
+DINO_MOMENTUM = [0.996, 0.99658579, 0.998, 0.99999999]
+
+
+def test_cosine_schedule_gives_dinos_values():
+    got = cosine_schedule(0.5, 0.01, 5, 3, warmup_epochs=2, start_warmup=0.1)
+    np.testing.assert_allclose(got, DINO_LR, atol=5e-7)
 
 
 def test_ema_momentum_schedule_rises_from_0996_towards_1():
-    m = cosine_schedule(0.996, 1.0, 20, 10)
-    assert m[0] == 0.996 and np.all(np.diff(m) > 0) and 0.99999 < m[-1] < 1.0
+    m = cosine_schedule(0.996, 1.0, 100, 10)
+    np.testing.assert_allclose(m[[0, 250, 500, 999]], DINO_MOMENTUM, atol=5e-9)
+    assert np.all(np.diff(m) > 0)
 
 
 def test_teacher_temperature_schedule_values():
