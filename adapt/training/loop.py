@@ -27,7 +27,7 @@ from adapt.training.settings import LoopSettings
 from adapt.training.student import make_optimizer, set_trainable
 from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
 from adapt.training.step import distill_loss, distill_targets, retrieval_loss, student_inputs
-from adapt.utils.console import notice, progress_bar
+from adapt.utils.console import StepProgress, notice
 from adapt.utils.device import autocast
 
 
@@ -193,7 +193,7 @@ class StageRunner:
         self.model = distributed.data_parallel(self.student, self.world, self.device)
         if self.model is not self.student:
             notice(f"stage {stage.name}: DistributedDataParallel over {self.world.size} ranks ({distributed.backend()})")
-        bar = progress_bar(total=stage.epochs * steps, initial=epoch0 * steps + step0, desc=stage.name, disable=not self.world.main, leave=False)
+        bar = StepProgress(stage.epochs * steps, epoch0 * steps + step0, desc=f"stage {stage.name}")
         for epoch in range(epoch0, stage.epochs):
             plan = self.planner.plan(index, epoch, stage.retrieval, stage.distill)
             batches = self.batches(stage, plan, cache, lowlight, step0 if epoch == epoch0 else 0)
@@ -211,9 +211,8 @@ class StageRunner:
                 it = epoch * steps + step
                 logged = self._step(stage, batch, optimizer, sched, it, epoch, cache)
                 self.global_step += 1
-                bar.update(1)
                 self.last_losses = {k: v for k, v in logged.items() if k.startswith("loss")}
-                bar.set_postfix({k: f"{v:.3f}" for k, v in self.last_losses.items()})
+                bar.update({k: f"{v:.3f}" for k, v in self.last_losses.items()})
                 self._log({"stage": stage.name, "epoch": epoch, "step": step, "global_step": self.global_step, **logged})
                 if self.monitor_every and self.global_step % self.monitor_every == 0:
                     # before the checkpoint of the same step: a run resumed from that

@@ -50,3 +50,35 @@ def test_progress_bars_draw_only_on_a_terminal_and_keep_leave_false():
     shown.close()
     # a caller's own disable stays
     assert console.progress_bar(range(3), file=Terminal(), disable=True).disable
+
+
+def test_step_progress_off_a_terminal_prints_the_plan_an_estimate_and_eta_lines(monkeypatch):
+    clock = iter([0.0, 2.0, 30.0, 70.0, 75.0, 200.0])
+    monkeypatch.setattr(console.time, "perf_counter", lambda: next(clock))
+    out = io.StringIO()
+    p = console.StepProgress(10, done=5, desc="stage joint", every_s=60, stream=out)
+    for _ in range(5):
+        p.update({"loss": "1.000"})
+    p.close()
+    assert out.getvalue().splitlines() == [
+        "stage joint: 5 steps to run (5 of 10 done)",
+        "stage joint: first step 2.0 s; about 8 s for the other 4",
+        # 70 s after the start, 60 s after it last spoke: 3 steps in 70 s
+        "stage joint: step 8/10 (80 %), 23.33 s/step, ETA 47 s, loss 1.000",
+        "stage joint: step 10/10 (100 %), 40.00 s/step, ETA 0 s, loss 1.000",
+    ]
+
+
+def test_step_progress_is_silent_on_a_terminal_and_on_other_ranks(monkeypatch):
+    monkeypatch.delenv("RANK", raising=False)
+    tty = Terminal()
+    p = console.StepProgress(3, desc="x", every_s=0, stream=tty)
+    p.update()
+    p.close()
+    assert "steps to run" not in tty.getvalue()
+    monkeypatch.setenv("RANK", "1")
+    other = io.StringIO()
+    p = console.StepProgress(3, desc="x", every_s=0, stream=other)
+    p.update()
+    p.close()
+    assert other.getvalue() == ""
