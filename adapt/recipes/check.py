@@ -9,6 +9,7 @@ training. Both raise the error ``fit`` would raise.
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 from pathlib import Path
 
@@ -42,10 +43,22 @@ def plan_check(cfg: Config, routes: dict | None = None) -> dict[str, int]:
     return step_counts(stages, planner)
 
 
+def smallest_batches(cfg: Config) -> Config:
+    """``cfg`` with the smallest batches that still run every branch: 2 retrieval pairs (an
+    anchor needs a negative) and 1 distillation sample. A full-size first batch proves no more
+    than its plan, which ``plan_check`` checks at the configured sizes, and costs a minute on
+    a CPU."""
+    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, batch_ret=min(cfg.train.batch_ret, 2),
+                                                              batch_dist=min(cfg.train.batch_dist, 1)))
+
+
 def check_run(cfg: Config) -> None:
-    """Everything ``fit(cfg)`` builds before its first optimiser step, then one forward pass
-    per stage (without gradients) on that stage's first batch. Retrieval images are always
-    decoded here, where a frozen-backbone stage would read cached tokens."""
+    """Everything ``fit(cfg)`` builds before its first optimiser step (its step plans at the
+    configured batch sizes), then one forward pass per stage (without gradients) on the first
+    batch of the smallest batches (``smallest_batches``). Retrieval images are always decoded
+    here, where a frozen-backbone stage would read cached tokens."""
+    plan_check(cfg)
+    cfg = smallest_batches(cfg)
     device = resolve_device(cfg.runtime.device)
     route = build.build_route(cfg.data)
     database, _ = build.select_traversals(route, cfg.data, cfg.eval.split)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import fnmatch
 import time
@@ -142,12 +143,27 @@ def run_grid(grid: Grid, run_cell: RunCell, only: str | None = None, dry_run: bo
     return outcomes
 
 
+def setting_key(cfg: Config) -> str:
+    """What a feasibility check depends on: the config less its seed and run dir (seeds of
+    one setting train the same shapes on the same data)."""
+    return to_yaml(dataclasses.replace(cfg, seed=0, name="", out_dir=""))
+
+
 def check_cells(cells: list[Cell], check: Callable[[Config], object], unchecked: tuple[type, ...] = (), progress: bool = False) -> list[Outcome]:
-    """``check(cell.cfg)`` for every cell, writing nothing: ok, or failed with the one-line
-    error it raised; an error of a type in ``unchecked`` (e.g. missing data in a dry run)
-    leaves the cell unchecked instead. KeyboardInterrupt stops the checks."""
-    outcomes = []
+    """``check(cell.cfg)`` for each distinct setting (``setting_key``), writing nothing: ok, or
+    failed with the one-line error it raised, for every cell of that setting; an error of a
+    type in ``unchecked`` (e.g. missing data in a dry run) leaves the cells unchecked
+    instead. KeyboardInterrupt stops the checks."""
+    outcomes, done = [], {}
     for i, cell in enumerate(cells, 1):
+        key = setting_key(cell.cfg)
+        if key in done:
+            first = done[key]
+            outcome = Outcome(cell, first.status, 0.0, first.error)
+            if progress:
+                print(f"[{i}/{len(cells)}] {cell.id}: {outcome.status} (the setting of {first.cell.id})", flush=True)
+            outcomes.append(outcome)
+            continue
         start = time.perf_counter()
         try:
             check(cell.cfg)
@@ -156,6 +172,7 @@ def check_cells(cells: list[Cell], check: Callable[[Config], object], unchecked:
             outcome = Outcome(cell, "unchecked", time.perf_counter() - start, one_line(e))
         except Exception as e:  # noqa: BLE001 - every way a cell can fail is a finding to report
             outcome = Outcome(cell, "failed", time.perf_counter() - start, one_line(e))
+        done[key] = outcome
         outcomes.append(outcome)
         if progress:
             note = f": {outcome.error}" if outcome.error else ""

@@ -38,11 +38,15 @@ def test_every_gardens_point_day_setting_passes_the_check(gardens_point_root, mo
     assert code == 0, out.err
     assert all(": ok (" in line for line in lines), lines
     stages = {(cell, stage) for cell, stage, *_ in forwards}
-    # the paper's +-3 rows really ran: window3's head stage and the joint stage, with 64 anchors
+    # the paper's +-3 rows really ran: window3's head stage and the joint stage; their plans at
+    # 64 anchors were made, their forward passes at the smallest batches that run each branch
     assert {("gardens_day__salad_window3__seed0", "backbone"), ("gardens_day__salad_window3__seed0", "head"),
-            ("gardens_day__salad_joint__seed0", "joint"), ("gardens_day__salad_joint_320__seed0", "joint")} <= stages
+            ("gardens_day__salad_joint__seed0", "joint")} <= stages
     joint = next(f for f in forwards if f[:2] == ("gardens_day__salad_joint__seed0", "joint"))
-    assert joint[2] == 64 and joint[3] >= 1
+    assert joint[2] == 2 and joint[3] == 1
+    # at toy sizes the 320 px row is the joint row's setting: checked once
+    assert "gardens_day__salad_joint_320__seed0: ok (the setting of gardens_day__salad_joint__seed0)" in out.out
+    assert len(forwards) == len(stages)
 
 
 @pytest.mark.shared_data
@@ -54,3 +58,19 @@ def test_a_cell_that_cannot_be_built_fails_the_check_with_one_line(gardens_point
     fail = next(line for line in err if line.startswith("fails: gardens_day__gem__seed0: "))
     assert str(missing) in fail and "1 cell(s) would fail" in err
     assert not (tmp_path / "runs").exists()
+
+
+def test_seeds_of_one_setting_are_checked_once(tmp_path, capsys):
+    from adapt.recipes.grid import check_cells, load_grid
+
+    (tmp_path / "base.yaml").write_text("data:\n  queries: [night]\n")
+    (tmp_path / "g.yaml").write_text(yaml.safe_dump({
+        "base": "base.yaml", "out_dir": str(tmp_path / "runs"),
+        "axes": {"setting": {"a": {"features": "A"}, "b": {"features": "B", "overrides": {"head.name": "salad"}}},
+                 "seed": {"key": "seed", "values": [0, 1, 2]}},
+    }))
+    grid = load_grid(tmp_path / "g.yaml")
+    seen = []
+    outcomes = check_cells(list(grid.cells), lambda cfg: seen.append((cfg.head.name, cfg.seed)), progress=True)
+    assert seen == [("gem", 0), ("salad", 0)] and [o.status for o in outcomes] == ["ok"] * 6
+    assert "seed2__a: ok (the setting of seed0__a)" in capsys.readouterr().out
