@@ -1,0 +1,137 @@
+"""The Bayes filter matcher against a naive loop, and on hand-made drives."""
+
+import math
+
+import numpy as np
+import pytest
+
+from adapt.evaluation.sequence import SequenceSettings
+from adapt.evaluation.sequence.filter import FilterMatcher
+from tests.evaluation.sequence.conftest import MAP, drive, naive_contrast, wrong_frames
+
+
+def naive_filter(similarities, s: SequenceSettings):
+    """Explicit loops over t, j and the shifts: predict, drop what left the map, relocalise, update."""
+    q, n = similarities.shape
+    shifts = set(range(math.floor(s.v_min), math.ceil(s.v_max) + 1))
+    if s.reverse:
+        shifts |= {-x for x in shifts}
+    belief, out = None, []
+    for t in range(q):
+        row = naive_contrast(similarities[t], s.contrast_window) if s.contrast else similarities[t]
+        if belief is None:
+            prior = [1 / n] * n
+        else:
+            moved = [0.0] * n
+            for j in range(n):
+                for x in shifts:
+                    if 0 <= j - x < n:
+                        moved[j] += belief[j - x] / len(shifts)
+            total = sum(moved)
+            prior = [(1 - s.relocalise) * (m / total if total > 0 else 1 / n) + s.relocalise / n for m in moved]
+        top = max(row)
+        posterior = [prior[j] * math.exp((row[j] - top) / s.temperature) for j in range(n)]
+        belief = [p / sum(posterior) for p in posterior]
+        out.append(belief)
+    return np.array(out)
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {},
+        {"contrast": False},
+        {"temperature": 1.0, "v_min": 0, "v_max": 1.5, "reverse": True},
+        {"contrast": False, "relocalise": 0.0, "temperature": 0.2},
+        {"v_min": 1.5, "v_max": 3, "relocalise": 0.3, "contrast_window": 5},
+    ],
+)
+def test_matches_naive(settings):
+    similarities = np.random.default_rng(len(settings)).uniform(-1, 1, (14, 25))
+    s = SequenceSettings(**settings)
+    np.testing.assert_allclose(FilterMatcher(s, 25).match(similarities), naive_filter(similarities, s), rtol=0, atol=1e-9)
+
+
+def test_a_map_shorter_than_a_step_matches_naive():
+    similarities = np.random.default_rng(2).uniform(-1, 1, (8, 3))
+    s = SequenceSettings(v_min=2, v_max=4, reverse=True, contrast=False, temperature=0.3)
+    np.testing.assert_allclose(FilterMatcher(s, 3).match(similarities), naive_filter(similarities, s), rtol=0, atol=1e-9)
+
+
+def test_the_posterior_starts_uniform_and_sums_to_one():
+    similarities = np.random.default_rng(3).uniform(-1, 1, (10, 30))
+    s = SequenceSettings(contrast=False, temperature=0.5)
+    scores = FilterMatcher(s, 30).match(similarities)
+    first = np.exp(similarities[0] / 0.5)
+    np.testing.assert_allclose(scores[0], first / first.sum(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(scores.sum(axis=1), 1, rtol=0, atol=1e-12)
+    assert (scores >= 0).all()
+
+
+def test_length_and_velocities_do_not_apply():
+    similarities = np.random.default_rng(4).uniform(-1, 1, (10, 30))
+    one = FilterMatcher(SequenceSettings(length=1, velocities=1), 30).match(similarities)
+    np.testing.assert_array_equal(one, FilterMatcher(SequenceSettings(length=20, velocities=9), 30).match(similarities))
+
+
+def test_a_belief_that_drove_off_the_map_starts_over_uniform():
+    # so sharp a likelihood that all belief sits on the last frame, which every shift leaves
+    m = FilterMatcher(SequenceSettings(v_min=1, v_max=1, contrast=False, temperature=1e-3), 5)
+    row = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
+    first = m.step(row)
+    assert first[4] == 1.0
+    np.testing.assert_array_equal(m.step(row), first)
+
+
+# the default temperature is for raw cosine similarities; contrast makes the rows z-scores
+TRACKING = [{"contrast": False}, {"temperature": 1.0}]
+
+
+def tracked(path, **settings):
+    return FilterMatcher(SequenceSettings(**settings), MAP).match(drive(path))
+
+
+@pytest.mark.parametrize("likelihood", TRACKING)
+def test_a_constant_speed_drive_is_tracked_where_single_frames_fail(likelihood):
+    path = [5 + t for t in range(40)]
+    assert wrong_frames(drive(path), path) == list(range(40))
+    assert set(wrong_frames(tracked(path, **likelihood), path)) <= {0}
+
+
+@pytest.mark.parametrize("likelihood", TRACKING)
+def test_a_stop_and_a_speed_change_are_tracked(likelihood):
+    stop = list(range(5, 15)) + [15] * 8 + list(range(16, 30))
+    assert set(wrong_frames(tracked(stop, v_min=0, v_max=1.5, **likelihood), stop)) <= {0}
+    faster = list(range(15)) + [15 + math.floor(1.5 * k + 0.5) for k in range(25)]
+    assert set(wrong_frames(tracked(faster, v_min=1, v_max=1.5, **likelihood), faster)) <= {0}
+
+
+@pytest.mark.parametrize("likelihood", TRACKING)
+def test_a_reverse_drive_is_tracked_with_reverse(likelihood):
+    path = [55 - t for t in range(40)]
+    assert set(wrong_frames(tracked(path, reverse=True, **likelihood), path)) <= {0}
+
+
+@pytest.mark.parametrize("likelihood", TRACKING)
+def test_map_ends(likelihood):
+    assert set(wrong_frames(tracked(list(range(30)), **likelihood), list(range(30)))) <= {0}
+    # entering the map at its first frame after 6 queries off the route takes a few frames
+    entering = [None] * 6 + list(range(30))
+    assert set(wrong_frames(tracked(entering, **likelihood), entering)) <= set(range(6, 10))
+    leaving = list(range(40, MAP)) + [None] * 6
+    assert set(wrong_frames(tracked(leaving, **likelihood), leaving)) <= {0}
+    backwards = [MAP - 1 - t for t in range(30)]
+    assert set(wrong_frames(tracked(backwards, reverse=True, **likelihood), backwards)) <= {0}
+
+
+@pytest.mark.parametrize("likelihood", TRACKING)
+def test_off_route_queries_are_recovered_from_within_a_few_frames(likelihood):
+    path = list(range(15)) + [None] * 6 + list(range(25, 50))
+    assert set(wrong_frames(tracked(path, **likelihood), path)) <= {0, 21, 22, 23}
+
+
+def test_recovering_far_from_the_belief_needs_relocalise():
+    # back on the route at t = 21 twenty-five map frames on, where no drive from the belief reaches
+    path = list(range(15)) + [None] * 6 + list(range(40, 59))
+    assert set(wrong_frames(tracked(path, contrast=False), path)) <= {0, 21, 22, 23}
+    assert set(range(21, 27)) <= set(wrong_frames(tracked(path, contrast=False, relocalise=0.0), path))
