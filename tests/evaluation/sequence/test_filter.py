@@ -83,8 +83,8 @@ def test_a_belief_that_drove_off_the_map_starts_over_uniform():
     np.testing.assert_array_equal(m.step(row), first)
 
 
-# the default temperature is for raw cosine similarities; contrast makes the rows z-scores
-TRACKING = [{"contrast": False}, {"temperature": 1.0}]
+# the default temperature is for the z-scores of contrast; raw cosine similarities need a sharper one
+TRACKING = [{"contrast": False, "temperature": 0.05}, {}]
 
 
 def tracked(path, **settings):
@@ -133,5 +133,6 @@ def test_off_route_queries_are_recovered_from_within_a_few_frames(likelihood):
 def test_recovering_far_from_the_belief_needs_relocalise():
     # back on the route at t = 21 twenty-five map frames on, where no drive from the belief reaches
     path = list(range(15)) + [None] * 6 + list(range(40, 59))
-    assert set(wrong_frames(tracked(path, contrast=False), path)) <= {0, 21, 22, 23}
-    assert set(range(21, 27)) <= set(wrong_frames(tracked(path, contrast=False, relocalise=0.0), path))
+    raw = {"contrast": False, "temperature": 0.05}
+    assert set(wrong_frames(tracked(path, **raw), path)) <= {0, 21, 22, 23}
+    assert set(range(21, 27)) <= set(wrong_frames(tracked(path, **raw, relocalise=0.0), path))
