@@ -297,6 +297,36 @@ class RuntimeConfig:
 
 
 @dataclass(frozen=True)
+class SequenceConfig:
+    # sequence matching along the route (adapt.evaluation.sequence), beside single-frame
+    # matching: none | windowed (SeqSLAM: the best straight trajectory through the last
+    # `length` query frames' similarities) | filter (a Bayes filter over map frames with a
+    # motion model); evaluation reports both, named single-frame and sequence
+    method: Literal["none", "windowed", "filter"] = "windowed"
+    # query frames a windowed trajectory spans (the filter's memory is its belief)
+    length: int = rule(10, at_least(1))
+    # the robot's speed in map frames per query frame; 0 <= v_min (0: it may stand still)
+    v_min: float = rule(0.8, at_least(0))
+    v_max: float = rule(1.2, positive())
+    # velocities sampled in [v_min, v_max] by the windowed method
+    velocities: int = rule(5, at_least(1))
+    # also match the route driven backwards
+    reverse: bool = False
+    # local contrast normalisation of each similarity row over contrast_window map frames
+    contrast: bool = True
+    contrast_window: int = rule(10, at_least(2))
+    # filter: likelihood exp(similarity / temperature) (of z-scores under contrast), and the
+    # mass spread uniformly over the map each step so that it recovers after frames off the route
+    temperature: float = rule(1.0, positive())
+    relocalise: float = rule(0.01, between(0, 1, hi_open=True))
+
+    def cross_check(self) -> str | None:
+        if self.v_min > self.v_max:
+            return f"v_min={self.v_min:g} > v_max={self.v_max:g}: the velocity range is empty"
+        return None
+
+
+@dataclass(frozen=True)
 class EvalConfig:
     # which temporal block of every traversal is evaluated: test | val | train | all
     split: Literal["test", "val", "train", "all"] = "test"
@@ -330,6 +360,8 @@ class EvalConfig:
     # recall against training steps; 0 = off. Nothing is selected from it (choose schedules on a
     # validation world); each pass costs one evaluation without the descriptor cache
     monitor_every: int = rule(0, at_least(0))
+    # sequence matching, reported beside the single-frame results
+    sequence: SequenceConfig = field(default_factory=SequenceConfig)
 
 
 @dataclass(frozen=True)

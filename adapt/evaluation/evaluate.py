@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Sequence
@@ -15,7 +16,9 @@ from adapt.data.traversal import Route, Traversal
 from adapt.errors import DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.recall import recall_at_k
+from adapt.evaluation.precision_recall import pr_curve, pr_summary
 from adapt.evaluation.search import build_index, search
+from adapt.evaluation.sequence import SequenceSettings, build_matcher
 from adapt.evaluation.stats import chance_band, chance_recall
 
 log = logging.getLogger(__name__)
@@ -27,6 +30,15 @@ class SearchOptions:
     save_top_k: int = 10
     index: str = "flat"
     index_kwargs: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SequenceOptions:
+    """Sequence matching beside single-frame search: ``method`` a name of
+    ``adapt.evaluation.sequence.MATCHERS``, or none."""
+
+    method: str = "none"
+    settings: SequenceSettings = field(default_factory=SequenceSettings)
 
 
 @dataclass
@@ -55,8 +67,14 @@ def evaluate(
     queries: Sequence[Traversal],
     extract: ExtractOptions,
     search_opts: SearchOptions = SearchOptions(),
+    sequence: SequenceOptions = SequenceOptions(),
 ) -> EvalResult:
-    """Recall@K of each query traversal against ``database`` (both already cut to a split)."""
+    """Recall@K of each query traversal against ``database`` (both already cut to a split),
+    single-frame and, with ``sequence``, along the route (``seq R@K``), each with the
+    precision-recall of its top-1 answers over their scores (AUC-PR, R@100%P, R@99%P)."""
+    if sequence.method != "none":
+        for t in (database, *queries):
+            check_temporal_order(t)
     t0 = time.perf_counter()
     fingerprint = model.fingerprint() if extract.cache_dir else ""
     db_desc, database, skipped = _describe(model, database, extract, fingerprint)
@@ -77,14 +95,67 @@ def evaluate(
         result = recall_at_k(ranked, positives, search_opts.ks)
         metrics[q.name] = {
             **{f"R@{k}": v for k, v in result.recalls.items()},
+            **confidence(scores[:, 0], result),
             "queries": result.n_evaluated,
             "queries_without_positive": int((~result.has_positive).sum()),
             "database_size": len(database),
             "chance": chance_levels(positives, len(database), search_opts.ks),
         }
-        frames.append(_per_query(q, database, scores, ranked, positives, result, search_opts.save_top_k))
+        rows = _per_query(q, database, scores, ranked, positives, result, search_opts.save_top_k)
+        if sequence.method != "none":
+            seq_scores = match_along_route(q, q_desc @ db_desc.T, sequence)
+            seq_ranked = np.argsort(-seq_scores, axis=1, kind="stable")[:, :k_max]
+            seq_top = np.take_along_axis(seq_scores, seq_ranked, axis=1)
+            # a map smaller than K leaves slots empty, marked -1 as FAISS marks them
+            pad = k_max - seq_ranked.shape[1]
+            seq_ranked = np.pad(seq_ranked, ((0, 0), (0, pad)), constant_values=-1)
+            seq_top = np.pad(seq_top, ((0, 0), (0, pad)), constant_values=np.nan)
+            seq = recall_at_k(seq_ranked, positives, search_opts.ks)
+            metrics[q.name].update({f"seq R@{k}": v for k, v in seq.recalls.items()})
+            metrics[q.name].update({f"seq {k}": v for k, v in confidence(seq_top[:, 0], seq).items()})
+            metrics[q.name]["sequence"] = {"method": sequence.method, **dataclasses.asdict(sequence.settings)}
+            top = search_opts.save_top_k
+            seq_ids = np.where(seq_ranked >= 0, database.ids[np.clip(seq_ranked, 0, None)], -1)
+            rows["seq_top_ids"] = [r.tolist() for r in seq_ids[:, :top]]
+            rows["seq_top_scores"] = [np.round(r, 6).tolist() for r in seq_top[:, :top].astype(np.float64)]
+            rows["seq_top_correct"] = [c.tolist() for c in seq.correct[:, :top]]
+        frames.append(rows)
     t_search = time.perf_counter() - t0
     return EvalResult(metrics, pd.concat(frames, ignore_index=True), skipped, {"extract": t_extract, "search": t_search})
+
+
+def check_temporal_order(t: Traversal) -> None:
+    """Sequence matching reads a traversal as the video it was: frames in the order taken."""
+    back = np.flatnonzero(np.diff(t.ids) <= 0)
+    if not len(back):
+        back = np.flatnonzero(np.diff(t.timestamps) < 0)
+    if len(back):
+        i = int(back[0])
+        raise DataError(
+            f"traversal '{t.name}': frame {t.frames[i + 1]} comes after {t.frames[i]} but was taken before it; "
+            "sequence matching needs frames in the order they were taken (or set eval.sequence.method=none)"
+        )
+
+
+def match_along_route(q: Traversal, similarities: np.ndarray, sequence: SequenceOptions) -> np.ndarray:
+    """(Q, N) sequence scores of ``q``'s frames against the map; a gap in the frame ids (frames
+    a split guard or an unreadable image left out) starts a new stream, as a robot's would
+    restart where its video breaks."""
+    matcher = build_matcher(sequence.method, similarities.shape[1], **dataclasses.asdict(sequence.settings))
+    out = np.empty(similarities.shape, dtype=np.float64)
+    starts = [0, *(np.flatnonzero(np.diff(q.ids) > 1) + 1).tolist(), len(q)]
+    for a, b in zip(starts[:-1], starts[1:]):
+        out[a:b] = matcher.match(similarities[a:b].astype(np.float64))
+    return out
+
+
+def confidence(top_scores: np.ndarray, result) -> dict:
+    """AUC-PR, R@100%P and R@99%P of the top-1 answers accepted by their score."""
+    try:
+        return pr_summary(pr_curve(np.asarray(top_scores, np.float64), result.correct[:, 0], result.has_positive))
+    except ValueError:
+        # no query with a true match, or no answer at all: no curve to summarise
+        return {"AUC-PR": float("nan"), "R@100%P": float("nan"), "R@99%P": float("nan")}
 
 
 def chance_levels(positives, database: int, ks) -> dict:

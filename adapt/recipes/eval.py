@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from adapt.recipes.build import build_model, build_route, extract_options, search_options, select_traversals
+from adapt.recipes.build import build_model, build_route, extract_options, search_options, select_traversals, sequence_options
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError
 from adapt.evaluation.evaluate import EvalResult, evaluate
@@ -69,14 +69,14 @@ def evaluate_and_save(
     how many optimiser steps trained each branch: every results table shows them. ``others``
     (network name -> model) are evaluated too, into metrics.json's ``networks`` and their own
     per-query files, so that regimes can be compared network for network."""
-    extract, search = extract_options(cfg), search_options(cfg)
+    extract, search, sequence = extract_options(cfg), search_options(cfg), sequence_options(cfg)
     for line in split_lines(route, database, queries, cfg.eval.split):
         notice(line)
     other_results = {}
     for name, other in (others or {}).items():
-        other_results[name] = evaluate(other, route, database, queries, extract, search)
+        other_results[name] = evaluate(other, route, database, queries, extract, search, sequence)
         print_recalls(other_results[name], database.name, cfg.eval.recall_ks, f"{name}: ")
-    result = evaluate(model, route, database, queries, extract, search)
+    result = evaluate(model, route, database, queries, extract, search, sequence)
     summary = {
         "name": cfg.name,
         "dataset": route.name,
@@ -140,3 +140,8 @@ def print_recalls(result: EvalResult, database: str, ks, prefix: str = "") -> No
         recalls = "  ".join(f"R@{k} {m[f'R@{k}']:.3f}" for k in ks)
         chance = "  ".join(f"R@{k} {m['chance'][f'R@{k}']:.3f}" for k in ks)
         print(f"{prefix}{qname} -> {database}: {recalls}  ({m['queries']} queries; at random {chance})")
+        if "sequence" in m:
+            q = m["sequence"]
+            seq = "  ".join(f"R@{k} {m[f'seq R@{k}']:.3f}" for k in ks)
+            print(f"{prefix}{qname} -> {database}, sequence ({q['method']}, L {q['length']}): {seq}  "
+                  f"AUC-PR {m['seq AUC-PR']:.3f} (single-frame {m['AUC-PR']:.3f})")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from tabulate import tabulate
 
-from adapt.recipes.build import cut_blocks, extract_options, search_options
+from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.evaluate import evaluate
 from adapt.evaluation.stats import paired_effect
@@ -43,8 +43,8 @@ def evaluate_route(store: RouteStore, query: str, database: str, split: str | No
     q, db = cut_blocks(route, cfg.data, (query, database), split)
     if not len(q) or not len(db):
         raise ConfigError(f"--split {split}: the block is empty (data.splits={list(cfg.data.splits)})")
-    extract, search = extract_options(cfg), search_options(cfg)
-    results = [evaluate(model, route, db, [q], extract, search) for model in (off_the_shelf(cfg), adapted)]
+    extract, search, sequence = extract_options(cfg), search_options(cfg), sequence_options(cfg)
+    results = [evaluate(model, route, db, [q], extract, search, sequence) for model in (off_the_shelf(cfg), adapted)]
     before, after = (r.metrics[query] for r in results)
     # R@1 query by query (the same queries, in route order): ΔR@1 with the interval of the study
     first = [r.per_query.sort_values("query_id")["top_correct"].map(lambda c: float(bool(c) and c[0])).to_numpy() for r in results]

@@ -35,6 +35,7 @@ from adapt.recipes.build.model import (
 from adapt.recipes.build.evaluation import (
     extract_options,
     search_options,
+    sequence_options,
     build_monitor,
     build_fit_monitor,
 )
@@ -79,6 +80,7 @@ __all__ = [
     "pretrain_frames",
     "search_options",
     "select_traversals",
+    "sequence_options",
     "split_route",
     "stages_for",
     "train_precision",

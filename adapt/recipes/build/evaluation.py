@@ -6,7 +6,8 @@ from __future__ import annotations
 from adapt.config import Config
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import ConfigError
-from adapt.evaluation.evaluate import SearchOptions
+from adapt.evaluation.evaluate import SearchOptions, SequenceOptions
+from adapt.evaluation.sequence import SequenceSettings
 from adapt.evaluation.extract import ExtractOptions
 from adapt.models.backbone import ViTBackbone
 from adapt.models.heads import HEADS
@@ -38,6 +39,15 @@ def extract_options(cfg: Config, device=None, size: tuple[int, int] | None = Non
         cache_dir=cache_dir(cfg.cache.descriptors_dir, "descriptors"),
         compile=e.compile,
     )
+
+def sequence_options(cfg: Config) -> SequenceOptions:
+    """How ``eval.sequence`` matches along the route, beside single-frame search."""
+    q = cfg.eval.sequence
+    settings = SequenceSettings(length=q.length, v_min=q.v_min, v_max=q.v_max, velocities=q.velocities, reverse=q.reverse,
+                                contrast=q.contrast, contrast_window=q.contrast_window, temperature=q.temperature,
+                                relocalise=q.relocalise)
+    return SequenceOptions(q.method, settings)
+
 
 def search_options(cfg: Config) -> SearchOptions:
     """How ``eval.*`` searches the map: the recall Ks, the saved top K and the index."""
