@@ -1,12 +1,16 @@
 """``adapt route localize``: the top-K map frames for each query image.
 
 A query is an image file, a folder of frames, a video or a bag; all but single images are
-read like an ingested recording (same sampling options) into a temporary folder first.
+read like an ingested recording (same sampling options) into a temporary folder first. The
+frames of a recording are a robot's stream: they are matched along the route with the
+route's sequence matcher (``eval.sequence``), one stream per recording, unless
+``single_frame``; a single image is always matched alone.
 """
 
 from __future__ import annotations
 
 import tempfile
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +34,7 @@ class QueryFrame:
     file: Path
     t: float | None = None  # seconds on the recording's clock
     xy: tuple[float, float] | None = None  # the recording's own position (GPS: the map's UTM zone)
+    stream: int | None = None  # which recording it is a frame of (None: an image on its own)
 
 
 def query_frames(paths: list[Path], tmp: Path, topic: str | None, pose_topic: str | None, sampling: Sampling,
@@ -46,7 +51,7 @@ def query_frames(paths: list[Path], tmp: Path, topic: str | None, pose_topic: st
         clock = meta["clock"] == "source"
         for k, (f, t) in enumerate(zip(trav.frames, trav.timestamps)):
             xy = None if trav.positions is None else (float(trav.positions[k, 0]), float(trav.positions[k, 1]))
-            out.append(QueryFrame(f"{p}@{t:.3f}s" if clock else f"{p}#{k}", f, float(t) if clock else None, xy))
+            out.append(QueryFrame(f"{p}@{t:.3f}s" if clock else f"{p}#{k}", f, float(t) if clock else None, xy, stream=i))
     return out
 
 
@@ -70,6 +75,7 @@ def localize(
     sampling: Sampling = Sampling(),
     rerun: Path | None = None,
     export: Path | None = None,
+    single_frame: bool = False,
 ) -> dict:
     """{"route", "map", "checkpoint_sha1", "queries": [{"query", "t", "position", "matches":
     [{"rank", "id", "frame", "score", "t", "x", "y"}]}], "unreadable"}; with ``rerun`` also an
@@ -93,12 +99,14 @@ def localize(
     with tempfile.TemporaryDirectory(prefix="adapt-localize-") as tmp:
         items = query_frames(queries, Path(tmp), topic, pose_topic, sampling, zone=store.utm_zone())
         # query frames are new every call: never cached, and a bad one is reported, not fatal
-        found = localizer.localize([q.file for q in items], k, skip_bad=True)
+        streams = not single_frame and localizer.sequence.method != "none" and any(q.stream is not None for q in items)
+        found = _along_streams(localizer, items, k) if streams else localizer.localize([q.file for q in items], k, skip_bad=True)
         bad = [q.label for q, matches in zip(items, found) if matches is None]
         if len(bad) == len(items):
             raise DataError(f"no query image could be read (first: {_why_unreadable(items[0].file, bad[0])})")
         results = [{"query": q.label, "t": q.t, "position": q.xy, "matches": matches} for q, matches in zip(items, found) if matches is not None]
-        result = {"route": store.name, "map": m.traversal, "checkpoint_sha1": sha, "queries": results, "unreadable": bad}
+        how = {"method": localizer.sequence.method, **dataclasses.asdict(localizer.sequence.settings)} if streams else {"method": "single-frame"}
+        result = {"route": store.name, "map": m.traversal, "checkpoint_sha1": sha, "matching": how, "queries": results, "unreadable": bad}
         if rerun is not None:
             from adapt.routes.recording import record_localization
 
@@ -107,6 +115,26 @@ def localize(
             record_localization(rerun, result, files, map_frames, m.frames[["x", "y"]].to_numpy(float), localizer.model.transform.size,
                                 map_t=m.frames["t"].to_numpy(float))
     return result
+
+
+def _along_streams(localizer: Localizer, items: list[QueryFrame], k: int) -> list[list[dict] | None]:
+    """Each recording's frames matched along the route in their order, a new stream per
+    recording; an image on its own is matched alone. An unreadable frame is None and leaves
+    its stream going (a robot's camera drops a frame, the robot drives on)."""
+    out: list[list[dict] | None] = []
+    stream = object()
+    for q in items:
+        if q.stream is None:
+            out.append(localizer.localize([q.file], k, skip_bad=True)[0])
+            continue
+        if q.stream != stream:
+            localizer.reset()
+            stream = q.stream
+        try:
+            out.append(localizer.step(q.file, k))
+        except BadImageError:
+            out.append(None)
+    return out
 
 
 def format_table(result: dict) -> str:

@@ -9,6 +9,7 @@ transform gives numpy arrays)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import queue
@@ -16,17 +17,36 @@ import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+import faiss
 import numpy as np
 import torch
 
-from adapt.errors import BadImageError, ConfigError
+from adapt.config import load_config
+from adapt.errors import BadImageError, ConfigError, DataError
+from adapt.evaluation.evaluate import SequenceOptions
 from adapt.evaluation.search import search
+from adapt.evaluation.sequence import MATCHERS, build_matcher
+from adapt.recipes.build import sequence_options
 from adapt.routes.mapping import load_map
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name
 
 # decoded batches waiting for the network: enough to hide decoding, little memory
 PREFETCH = 2
+
+
+def _sequence_options(store: RouteStore, sequence) -> SequenceOptions:
+    """``sequence`` as options: given, a method name with the route's settings, or the route's
+    own ``eval.sequence`` (its adapted config; the defaults without one)."""
+    if isinstance(sequence, SequenceOptions):
+        return sequence
+    path = store.model_dir / "config.yaml"
+    options = sequence_options(load_config(path)) if path.is_file() else SequenceOptions(load_config().eval.sequence.method)
+    if sequence is None:
+        return options
+    if sequence != "none" and sequence not in MATCHERS:
+        raise ConfigError(f"sequence={sequence!r}: valid: none, {', '.join(sorted(MATCHERS))}")
+    return dataclasses.replace(options, method=sequence)
 
 
 def _num(v) -> float | None:
@@ -93,17 +113,43 @@ def prefetch_batches(images: Sequence, transform, batch_size: int, skip_bad: boo
         thread.join()
 
 
+def map_descriptors(index) -> np.ndarray:
+    """(N, D) the map's descriptors, row i = map frame i: exact from a flat index; an
+    approximate index gives back its reconstructions."""
+    try:
+        return index.reconstruct_n(0, index.ntotal)
+    except RuntimeError:
+        # IVF lists hold no row order until asked for one
+        faiss.extract_index_ivf(index).make_direct_map()
+        return index.reconstruct_n(0, index.ntotal)
+
+
+def check_map_order(m, route: str) -> None:
+    """A sequence runs along the map's frames: they must be the traversal's, in the order taken."""
+    ids, t = m.frames["id"].to_numpy(), m.frames["t"].to_numpy(float)
+    if np.any(np.diff(ids) <= 0) or np.any(np.diff(t[~np.isnan(t)]) < 0):
+        raise DataError(f"map '{m.traversal}' of route '{route}' is not in frame order: sequence matching needs the traversal's "
+                        f"frames in the order they were taken; rebuild it with `adapt route map {route} --traversal {m.traversal}` "
+                        "or localise frame by frame (sequence='none', --single-frame)")
+
+
 class Localizer:
     """``Localizer("routes/campus").localize(["a.jpg", pil_image], top_k=5)``: per image, its
     top-k map frames as dicts {rank, id, frame, score, t, x, y} (t, x, y None where the map
-    has none), best first.
+    has none), best first, each image alone.
+
+    A robot's stream: ``step(image)`` localises its next frame along the route with the
+    sequence matcher ``sequence`` (default: the route's ``eval.sequence``; "none" matches each
+    frame alone), the score of each match being its sequence score and ``similarity`` its
+    single-frame one; ``reset()`` starts a new stream (after the robot was moved).
 
     ``route`` is a route folder (``<root>/<name>``) or a RouteStore; ``map`` the mapped
     traversal (default: the route's only map); ``model`` another descriptor backend (see the
     module docstring); ``device``, ``precision`` and ``batch_size`` go to ``adapt.load``."""
 
     def __init__(self, route: str | os.PathLike | RouteStore, *, map: str | None = None, model=None,
-                 device: str = "auto", precision: str | None = None, batch_size: int = 32):
+                 device: str = "auto", precision: str | None = None, batch_size: int = 32,
+                 sequence: str | SequenceOptions | None = None):
         from adapt.recipes.loading import load
 
         store = route if isinstance(route, RouteStore) else RouteStore(Path(route).parent, Path(route).name)
@@ -118,6 +164,38 @@ class Localizer:
         f = self.map.frames
         self._frames = list(zip(f["id"].astype(int).tolist(), f["frame"].astype(str).tolist(),
                                 *([_num(v) for v in f[c].tolist()] for c in ("t", "x", "y"))))
+        self.sequence = _sequence_options(store, sequence)
+        self._descriptors: np.ndarray | None = None
+        self._matcher = None
+
+    def reset(self) -> None:
+        """Forget the stream: the next ``step`` is its first frame."""
+        if self._matcher is not None:
+            self._matcher.reset()
+
+    def step(self, image, top_k: int = 5) -> list[dict]:
+        """The top-k map frames of the stream's next frame ``image`` (a file, a PIL image, a
+        uint8 array) along the route: dicts {rank, id, frame, score, similarity, t, x, y}, best
+        sequence score first."""
+        if top_k < 1:
+            raise ConfigError(f"--top-k: must be >= 1, got {top_k}")
+        if self._descriptors is None:
+            if self.sequence.method != "none":
+                check_map_order(self.map, self.store.name)
+                self._matcher = build_matcher(self.sequence.method, self.map.index.ntotal, **dataclasses.asdict(self.sequence.settings))
+            self._descriptors = map_descriptors(self.map.index)
+        batch, _ = _decode([image], self.model.transform, skip_bad=False)
+        similarity = self._descriptors @ self.model.describe(batch)[0]
+        scores = similarity if self._matcher is None else self._matcher.step(similarity.astype(np.float64))
+        k = min(top_k, len(scores))
+        best = np.argpartition(-scores, k - 1)[:k]
+        best = best[np.argsort(-scores[best], kind="stable")]
+        matches = []
+        for rank, i in enumerate(best.tolist(), start=1):
+            fid, frame, t, x, y = self._frames[i]
+            matches.append({"rank": rank, "id": fid, "frame": frame, "score": float(scores[i]), "similarity": float(similarity[i]),
+                            "t": t, "x": x, "y": y})
+        return matches
 
     def localize(self, images, top_k: int = 5, *, skip_bad: bool = False) -> list[list[dict] | None]:
         """The matches of each of ``images`` (file paths, PIL images, uint8 arrays; one image

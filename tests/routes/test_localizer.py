@@ -223,3 +223,57 @@ def test_a_moved_route_localises_without_its_starting_checkpoint(tmp_path, legac
     assert out.returncode == 0, out.stderr
     assert "000006.jpg" in out.stdout.splitlines()[2]
     assert "RANDOMLY" not in out.stderr and "backbone.pth" not in out.stderr
+
+
+def test_a_stream_along_the_route_equals_offline_matching_frame_by_frame(route):
+    from adapt.evaluation.sequence import build_matcher
+
+    store, _ = route
+    frames = sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))
+    loc = adapt.Localizer(store.dir, sequence="windowed")
+    assert loc.sequence.method == "windowed" and loc.sequence.settings.length == 10
+    stream = [loc.step(f, top_k=3) for f in frames]
+    # offline: the same descriptors, their similarities to the map, the matcher over the whole stream
+    model = adapt.load(store.dir)
+    d = model.describe(frames)
+    sims = (d @ d.T).astype(np.float64)
+    scores = build_matcher("windowed", FRAMES, length=10).match(sims)
+    for t, matches in enumerate(stream):
+        assert [m["id"] for m in matches] == list(np.argsort(-scores[t], kind="stable")[:3])
+        assert matches[0]["score"] == pytest.approx(scores[t].max(), abs=1e-5)
+        assert matches[0]["similarity"] == pytest.approx(sims[t, matches[0]["id"]], abs=1e-5)
+    # reset starts a new stream: the first frame again scores as a stream's first frame
+    loc.reset()
+    assert loc.step(frames[0], top_k=3) == stream[0]
+
+
+def test_single_frame_stream_and_bad_sequence_settings(route):
+    store, _ = route
+    frames = sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))
+    single = adapt.Localizer(store.dir, sequence="none")
+    steps = [single.step(f, top_k=2) for f in frames[:4]]
+    alone = single.localize(frames[:4], top_k=2)
+    assert [[m["id"] for m in s] for s in steps] == [[m["id"] for m in a] for a in alone]
+    assert all(m["score"] == m["similarity"] for s in steps for m in s)
+    with pytest.raises(ConfigError, match="sequence='seqslam': valid: none, filter, windowed"):
+        adapt.Localizer(store.dir, sequence="seqslam")
+
+
+def test_a_map_out_of_frame_order_is_refused_for_sequences(route):
+    store, _ = route
+    loc = adapt.Localizer(store.dir, sequence="filter")
+    loc.map.frames = loc.map.frames.iloc[::-1].reset_index(drop=True)
+    with pytest.raises(DataError, match="map 'rec' of route 'campus' is not in frame order"):
+        loc.step(sorted((store.traversal_dir("rec") / "frames").glob("*.jpg"))[0])
+
+
+def test_route_localize_streams_a_recording_along_the_route_unless_told_not_to(route):
+    store, _ = route
+    folder = store.traversal_dir("rec") / "frames"
+    along = localize(store, [folder], k=2)
+    assert along["matching"]["method"] == "windowed" and along["matching"]["length"] == 10
+    assert [q["matches"][0]["id"] for q in along["queries"]] == list(range(FRAMES))
+    assert all("similarity" in m for q in along["queries"] for m in q["matches"])
+    assert localize(store, [folder], k=2, single_frame=True)["matching"] == {"method": "single-frame"}
+    # an image on its own is matched alone
+    assert localize(store, [sorted(folder.glob("*.jpg"))[3]], k=2)["matching"] == {"method": "single-frame"}

@@ -1,0 +1,182 @@
+"""Sequence matching against single frames, on real and procedural routes, off the shelf.
+
+    python benchmarks/sequence.py [--size 224]
+
+Data: Gardens Point day_right against day_left (../shared/data, +-3 frames), the procedural
+world's day_offset and night against day (data/synth, within 3.5 m) and Corridor's query
+against ref (+-2 frames), whole traversals. Features: ViT-S/16 + GeM with random init and from
+the generic checkpoint made here, off the shelf, extracted as ``adapt eval`` extracts them.
+Rows: single-frame, the windowed matcher at L in {1, 3, 5, 10, 20} and the filter, with
+``eval.sequence``'s defaults otherwise; and the classic as an anchor, SeqSLAM on
+patch-normalised 64 x 32 grayscale pixels (8 x 8 patches) with the windowed matcher.
+Columns: R@1, R@5, AUC-PR and recall at 100 % precision of the top-1 answers over their score.
+Then, per hard condition, ΔR@1 of the default method against single frames with the paired
+interval of ``adapt.evaluation.stats`` (one run a side: the queries' variation only), and a
+stream with another route's frames inserted mid-way: how many of them the default accepts at
+the threshold that reaches 99 % precision on the route's own frames, and how many frames the
+matches take to be right again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import numpy as np
+import torch
+from PIL import Image
+
+from _common import ROOT, machine, write
+
+from adapt.config import load_config
+from adapt.evaluation.evaluate import confidence
+from adapt.evaluation.extract import extract_descriptors
+from adapt.evaluation.recall import recall_at_k
+from adapt.evaluation.sequence import SequenceSettings, build_matcher
+from adapt.evaluation.stats import paired_effect
+from adapt.evaluation.precision_recall import pr_curve
+from adapt.recipes.build import build_model, build_route, extract_options, sequence_options
+from adapt.utils.paths import shared_data
+
+LENGTHS = (1, 3, 5, 10, 20)
+GENERIC = ["model.backbone=vit_small_patch16_224", "model.weights=experiments/pretrain/generic_vits16.safetensors"]
+FEATURES = {"random init": ["model.backbone=vit_small_patch16_224", "model.weights=none"], "generic": GENERIC}
+
+
+def datasets() -> dict[str, list[str]]:
+    """name -> config overrides of every pair that is present on this machine."""
+    out = {}
+    gp, corridor = shared_data("gardens_point_walking"), shared_data("corridor")
+    if gp is not None:
+        out["Gardens Point day_right"] = [f"_base_={ROOT / 'configs/datasets/gardens_point.yaml'}", f"data.root={gp}", "data.queries=[day_right]"]
+    if (ROOT / "data" / "synth" / "world.json").is_file():
+        base = f"_base_={ROOT / 'configs/datasets/synth.yaml'}"
+        out["procedural day_offset"] = [base, f"data.root={ROOT / 'data/synth'}", "data.queries=[day_offset]"]
+        out["procedural night"] = [base, f"data.root={ROOT / 'data/synth'}", "data.queries=[night]"]
+    if corridor is not None:
+        out["Corridor"] = [f"_base_={ROOT / 'configs/datasets/corridor.yaml'}", f"data.root={corridor}"]
+    return out
+
+
+def config(data: list[str], features: list[str], size: int):
+    base = [o.split("=", 1)[1] for o in data if o.startswith("_base_=")]
+    rest = [o for o in data if not o.startswith("_base_=")]
+    return load_config(base[0] if base else None, [*rest, *features, "head.name=gem", f"data.image_size=[{size},{size}]", "eval.split=all",
+                                                    "cache.descriptors_dir=", "runtime.device=cpu"])
+
+
+def pixels(frames) -> np.ndarray:
+    """SeqSLAM's image: 64 x 32 grayscale, each 8 x 8 patch normalised to zero mean, unit std."""
+    out = []
+    for f in frames:
+        a = np.asarray(Image.open(f).convert("L").resize((64, 32), Image.BILINEAR), np.float64)
+        p = a.reshape(4, 8, 8, 8).transpose(0, 2, 1, 3).reshape(32, 64)
+        p = (p - p.mean(1, keepdims=True)) / (p.std(1, keepdims=True) + 1e-6)
+        out.append(p.reshape(-1))
+    return np.stack(out)
+
+
+def scores_of(sims: np.ndarray, method: str, settings: SequenceSettings) -> np.ndarray:
+    if method == "single":
+        return sims
+    return build_matcher(method, sims.shape[1], **dataclasses.asdict(settings)).match(sims)
+
+
+def measure(scores: np.ndarray, positives) -> dict:
+    ranked = np.argsort(-scores, axis=1, kind="stable")[:, :10]
+    r = recall_at_k(ranked, positives, (1, 5, 10))
+    top = np.take_along_axis(scores, ranked[:, :1], axis=1)[:, 0]
+    return {"R@1": r.recalls[1], "R@5": r.recalls[5], **confidence(top, r), "correct": r.correct[:, 0], "top": top, "has": r.has_positive}
+
+
+def rows_for(sims, positives, default: SequenceSettings, default_method: str) -> dict[str, dict]:
+    rows = {"single-frame": measure(sims, positives)}
+    for length in LENGTHS:
+        rows[f"windowed L={length}"] = measure(scores_of(sims, "windowed", dataclasses.replace(default, length=length)), positives)
+    rows["filter"] = measure(scores_of(sims, "filter", default), positives)
+    rows["default"] = rows[f"windowed L={default.length}"] if default_method == "windowed" else rows["filter"]
+    return rows
+
+
+def inserted_stream(sims: np.ndarray, other: np.ndarray, positives, method: str, settings: SequenceSettings, at: int, n: int) -> dict:
+    """Another route's ``n`` frames inserted at query ``at``: how many of them the default
+    accepts at the 99 %-precision threshold of the route's own frames, and how many route
+    frames after them the top-1 takes to be right again (where single frames are right)."""
+    stream = np.concatenate([sims[:at], other[:n], sims[at:]])
+    scores = scores_of(stream, method, settings)
+    own = np.r_[0:at, at + n : len(stream)]
+    m = measure(scores[own], positives)
+    point = pr_curve(m["top"], m["correct"], m["has"]).threshold_for_precision(0.99)
+    threshold = point.threshold if point is not None else np.inf
+    accepted = int((scores[at : at + n].max(1) >= threshold).sum())
+    after = m["correct"][at:]
+    back = int(np.argmax(after)) if after.any() else len(after)
+    return {"accepted": accepted, "inserted": n, "back_after": back, "threshold": float(threshold)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--size", type=int, default=224)
+    args = p.parse_args()
+    torch.manual_seed(0)
+    defaults = load_config().eval.sequence
+    default_opts = sequence_options(load_config())
+    table, deltas, streams, data = [], [], [], {}
+    for dname, dover in datasets().items():
+        for fname, fover in FEATURES.items():
+            cfg = config(dover, fover, args.size)
+            route = build_route(cfg.data)
+            db, q = route.traversal(cfg.data.database), route.traversal(cfg.data.queries[0])
+            positives = route.positives(q, db)
+            model, _ = build_model(cfg)
+            opts = extract_options(cfg)
+            d_db, _ = extract_descriptors(model, db.frames, opts)
+            d_q, _ = extract_descriptors(model, q.frames, opts)
+            sims = (d_q @ d_db.T).astype(np.float64)
+            rows = rows_for(sims, positives, default_opts.settings, defaults.method)
+            for name, r in rows.items():
+                if name != "default":
+                    table.append((dname, fname, name, r))
+            e = paired_effect(rows["default"]["correct"][rows["default"]["has"]][None].astype(float),
+                              rows["single-frame"]["correct"][rows["single-frame"]["has"]][None].astype(float))
+            deltas.append((dname, fname, e))
+            data[f"{dname} / {fname}"] = {k: {m: v for m, v in r.items() if m not in ("correct", "top", "has")} for k, r in rows.items()}
+            # another route's frames inside the stream: the first dataset's, or the second's into it
+            streams.append((dname, fname, sims, positives))
+        pdb, pq = pixels(db.frames), pixels(q.frames)
+        # SeqSLAM compares patch-normalised images by the sum of absolute differences
+        anchor = np.stack([-np.abs(row[None] - pdb).mean(-1) for row in pq])
+        settings = SequenceSettings(v_min=0.8, v_max=1.25)
+        for name, r in rows_for(anchor, positives, settings, "windowed").items():
+            if name != "default" and name != "filter":
+                table.append((dname, "SeqSLAM pixels (anchor)", name, r))
+    others = {}
+    for i, (dname, fname, sims, positives) in enumerate(streams):
+        other = next((s for d, f, s, _ in streams if d != dname and f == fname and s.shape[1] == sims.shape[1]), None)
+        if other is None:
+            # no other route with a map of this size: another route's frames are rows of its own
+            # similarities shuffled against this map
+            other = np.random.default_rng(i).permutation(sims, axis=1)[: 10]
+        others[(dname, fname)] = inserted_stream(sims, other, positives, defaults.method, default_opts.settings, len(sims) // 2, 10)
+    lines = ["| data | features | matching | R@1 | R@5 | AUC-PR | R@100%P |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for dname, fname, name, r in table:
+        lines.append(f"| {dname} | {fname} | {name} | {r['R@1']:.3f} | {r['R@5']:.3f} | {r['AUC-PR']:.3f} | {r['R@100%P']:.3f} |")
+    method = f"{defaults.method}" + (f" L={defaults.length}" if defaults.method == "windowed" else "")
+    lines += ["", f"The default (`eval.sequence`: {method}, v {defaults.v_min:g}-{defaults.v_max:g}) against single frames, "
+                  "ΔR@1 with the 95 % interval over the queries (one run a side):", "",
+              "| data | features | ΔR@1 [95% CI] | effective queries |", "| --- | --- | --- | --- |"]
+    for dname, fname, e in deltas:
+        lo, hi = e.ci()
+        lines.append(f"| {dname} | {fname} | {e.delta:+.3f} [{lo:+.3f}, {hi:+.3f}] | {e.effective_queries:.0f} of {e.queries} |")
+    lines += ["", "Ten frames of another route inserted mid-stream (another dataset's, or this map's similarities shuffled "
+                  "where no other map has its size): frames the default accepted at the threshold of 99 % precision on the "
+                  "route's own frames, and route frames until its top-1 was right again:", "",
+              "| data | features | accepted of 10 | frames to be right again |", "| --- | --- | --- | --- |"]
+    for (dname, fname), s in others.items():
+        lines.append(f"| {dname} | {fname} | {s['accepted']} | {s['back_after']} |")
+    write("sequence", "Sequence matching against single frames (off the shelf)", "\n".join(lines) + "\n",
+          {"machine": machine(), "rows": data, "inserted": {f"{d} / {f}": s for (d, f), s in others.items()}})
+
+
+if __name__ == "__main__":
+    main()
