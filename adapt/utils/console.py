@@ -55,10 +55,12 @@ class StepProgress:
     """Progress of ``total`` steps: a bar on a terminal; elsewhere (a log file, a pipe, a
     robot's process manager, where a bar prints nothing for minutes) the plan at the start,
     an estimate after the first step and a line with the rate and ETA every ``every_s``
-    seconds. Rank 0 only."""
+    seconds. Rank 0 only. The bar draws on stderr and the lines go to stdout, beside the run's
+    other notices: a failing command's stderr is its one-line error."""
 
     def __init__(self, total: int, done: int = 0, desc: str = "", every_s: float = PROGRESS_EVERY_S, stream=None):
         self.stream = stream or sys.stderr
+        self.lines = stream or sys.stdout
         self.total, self.done, self.desc, self.every_s = total, done, desc, every_s
         self.main = is_main_process()
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
@@ -69,7 +71,7 @@ class StepProgress:
 
     def _say(self, line: str) -> None:
         if self.main and not self.tty:
-            print(line, file=self.stream, flush=True)
+            print(line, file=self.lines, flush=True)
 
     def update(self, postfix: dict | None = None) -> None:
         self.done += 1

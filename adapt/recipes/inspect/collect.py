@@ -17,6 +17,7 @@ import pandas as pd
 import torch
 from PIL import Image
 
+from adapt.evaluation.recall import recall_k
 from adapt.recipes.build import build_route, extract_options, select_traversals
 from adapt.config import Config, load_config
 from adapt.data.images import cover_size, load_rgb, to_tensor
@@ -44,7 +45,7 @@ class Run:
     @property
     def recalls(self) -> dict[int, float]:
         m = self.metrics["queries"][self.traversal]
-        return {int(k[2:]): v for k, v in m.items() if k.startswith("R@")}
+        return {recall_k(k): v for k, v in m.items() if recall_k(k) is not None}
 
     @property
     def correct1(self) -> np.ndarray:

@@ -7,6 +7,7 @@ from pathlib import Path
 import pandas as pd
 
 from adapt.errors import DataError
+from adapt.evaluation.recall import recall_k
 from adapt.recipes.runs import check_results_config
 from adapt.utils.io import atomic_write_text, read_json_object
 
@@ -39,7 +40,7 @@ def _run_metrics(run_dir: Path) -> dict:
     if not isinstance(m["queries"], dict) or not m["queries"]:
         raise DataError(f"{path}: 'queries' holds no query traversal's results")
     for qname, q in m["queries"].items():
-        if not isinstance(q, dict) or "queries" not in q or not any(k.startswith("R@") for k in q):
+        if not isinstance(q, dict) or "queries" not in q or not any(recall_k(k) for k in q):
             raise DataError(f"{path}: queries.{qname} has no Recall@K values")
     return m
 
@@ -52,7 +53,8 @@ def recall_rows(run_dirs: list[Path]) -> pd.DataFrame:
         m = _run_metrics(Path(run_dir))
         check_results_config(Path(run_dir), m)
         for qname, q in m["queries"].items():
-            recalls = {k: v for k, v in q.items() if k.startswith("R@")}
+            # R@K only: a run also has R@100%P and R@99%P, recall at a precision
+            recalls = {k: v for k, v in q.items() if recall_k(k)}
             rows.append(
                 {
                     "run": m.get("name", Path(run_dir).name),
