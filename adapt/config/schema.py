@@ -362,6 +362,9 @@ class EvalConfig:
     monitor_every: int = rule(0, at_least(0))
     # sequence matching, reported beside the single-frame results
     sequence: SequenceConfig = field(default_factory=SequenceConfig)
+    # precision that `adapt route map` calibrates the confidence threshold of its map to, on
+    # the test blocks of the route's other recordings with ground truth
+    calibrate_precision: float = rule(0.99, between(0, 1, lo_open=True))
 
 
 @dataclass(frozen=True)

@@ -167,6 +167,15 @@ class Localizer:
         self.sequence = _sequence_options(store, sequence)
         self._descriptors: np.ndarray | None = None
         self._matcher = None
+        # the map's calibrated thresholds by matching mode (adapt.routes.mapping.calibrate)
+        calibration = self.map.info.get("calibration") or {}
+        self.thresholds = {mode: point["threshold"] for mode, point in calibration.items() if isinstance(point, dict) and "threshold" in point}
+
+    def _confidence(self, mode: str, score: float) -> dict:
+        """``confident`` and the ``threshold`` it was judged at, where the map was calibrated
+        for ``mode``; nothing (never a guess) where it was not."""
+        threshold = self.thresholds.get(mode)
+        return {} if threshold is None else {"confident": bool(score >= threshold), "threshold": threshold}
 
     def reset(self) -> None:
         """Forget the stream: the next ``step`` is its first frame."""
@@ -190,11 +199,12 @@ class Localizer:
         k = min(top_k, len(scores))
         best = np.argpartition(-scores, k - 1)[:k]
         best = best[np.argsort(-scores[best], kind="stable")]
+        mode = "single-frame" if self._matcher is None else self.sequence.method
         matches = []
         for rank, i in enumerate(best.tolist(), start=1):
             fid, frame, t, x, y = self._frames[i]
             matches.append({"rank": rank, "id": fid, "frame": frame, "score": float(scores[i]), "similarity": float(similarity[i]),
-                            "t": t, "x": x, "y": y})
+                            **self._confidence(mode, float(scores[i])), "t": t, "x": x, "y": y})
         return matches
 
     def localize(self, images, top_k: int = 5, *, skip_bad: bool = False) -> list[list[dict] | None]:
@@ -220,5 +230,6 @@ class Localizer:
         # an approximate index pads with id -1 when its probed lists hold fewer than k frames
         for rank, (score, i) in enumerate(((s, i) for s, i in zip(scores, ids) if i >= 0), start=1):
             fid, frame, t, x, y = self._frames[int(i)]
-            matches.append({"rank": rank, "id": fid, "frame": frame, "score": float(score), "t": t, "x": x, "y": y})
+            matches.append({"rank": rank, "id": fid, "frame": frame, "score": float(score), **self._confidence("single-frame", float(score)),
+                            "t": t, "x": x, "y": y})
         return matches

@@ -18,11 +18,14 @@ import faiss
 import numpy as np
 import pandas as pd
 
+from adapt.data.formats import route as dataset
 from adapt.data.formats.common import read_csv_table
 from adapt.errors import DataError
+from adapt.evaluation.evaluate import evaluate
 from adapt.evaluation.extract import extract_descriptors
+from adapt.evaluation.precision_recall import pr_curve
 from adapt.evaluation.search import build_index
-from adapt.recipes.build import extract_options, search_options
+from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
 from adapt.data.formats.route import read_traversal
 from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
@@ -69,9 +72,44 @@ def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
     pos = trav.positions if trav.positions is not None else np.full((len(trav), 2), np.nan)
     frames = pd.DataFrame({"id": trav.ids, "frame": [f.name for f in trav.frames], "t": trav.timestamps, "x": pos[:, 0], "y": pos[:, 1]})
     info = {"checkpoint_sha1": sha, "traversal_fingerprint": fingerprint, "dim": int(desc.shape[1]), "index": search.index,
-            "image_size": list(cfg.data.image_size)}
+            "image_size": list(cfg.data.image_size), "calibration": calibrate(store, cfg, model, traversal)}
     save_map(store, traversal, index, frames, info)
     return out, True
+
+
+def calibrate(store: RouteStore, cfg, model, traversal: str) -> dict:
+    """The score thresholds at which the route's own frames reach ``eval.calibrate_precision``
+    against the map of ``traversal``, single-frame and along the route (``eval.sequence``).
+
+    The frames are the test blocks of every other recording with ground truth against the map
+    (positions in one UTM zone, or equal lengths): frames adaptation never trained on, matched
+    against the whole map as a robot's would be. A threshold chosen on these frames is applied
+    to other frames later; where none reaches the precision, or no traversal has ground truth,
+    the calibration says so and no match is ever called confident."""
+    target = cfg.eval.calibrate_precision
+    route = dataset.load(store.dir, cfg.data.match, cfg.data.window, cfg.data.radius_m)
+    c = route.correspondence
+    others = [name for name in route.traversals if name != traversal and c.recordings[name] != c.recordings[traversal]
+              and c.rule(name, traversal) is not None]
+    if not others:
+        return {"calibrated": False, "target_precision": target,
+                "why": f"no other recording of route '{store.name}' has ground truth against '{traversal}' (positions in one UTM zone or equal lengths)"}
+    extract, search, sequence = extract_options(cfg), search_options(cfg), sequence_options(cfg)
+    database = route.traversal(traversal)
+    queries = [q for q in cut_blocks(route, cfg.data, others, "test") if len(q)]
+    if not queries:
+        return {"calibrated": False, "target_precision": target, "why": f"the test blocks of {', '.join(others)} are empty"}
+    rows = evaluate(model, route, database, queries, extract, search, sequence).per_query
+    out = {"calibrated": True, "target_precision": target, "queries": [q.name for q in queries], "frames": int(len(rows))}
+    modes = {"single-frame": ("top_scores", "top_correct")}
+    if sequence.method != "none":
+        modes[sequence.method] = ("seq_top_scores", "seq_top_correct")
+    has = rows["positive_ids"].map(len).to_numpy() > 0
+    for mode, (score, correct) in modes.items():
+        curve = pr_curve(rows[score].map(lambda s: s[0]).to_numpy(np.float64), rows[correct].map(lambda c: bool(c[0])).to_numpy(), has)
+        point = curve.threshold_for_precision(target)
+        out[mode] = None if point is None else {"threshold": point.threshold, "precision": point.precision, "recall": point.recall}
+    return out
 
 
 def save_map(store: RouteStore, traversal: str, index: faiss.Index, frames: pd.DataFrame, info: dict) -> Path:

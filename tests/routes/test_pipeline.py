@@ -10,11 +10,15 @@ import torch
 import yaml
 
 from adapt.cli import main
+from adapt.data.formats import route as dataset
 from adapt.errors import ConfigError, DataError
-from adapt.routes.adaptation import adapt_route
+from adapt.evaluation.evaluate import evaluate
+from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
+from adapt.routes.adaptation import adapt_route, load_adapted
 from adapt.routes.compare import evaluate_route
 from adapt.routes.ingest import ingest
 from adapt.routes.localize import localize
+from adapt.routes.localizer import Localizer
 from adapt.routes.mapping import build_map
 from adapt.routes.sampling import Sampling
 from adapt.routes.store import RouteStore
@@ -114,3 +118,48 @@ def test_single_traversal_route_self_check(recordings, tmp_path):
     metrics = json.loads((store.model_dir / "metrics.json").read_text())
     assert metrics["database"] == "drive_ros2.even" and set(metrics["queries"]) == {"drive_ros2.odd"}
     assert metrics["train_frames"] == round(0.6 * FRAMES)  # trained on the recording, not on its halves
+
+
+def test_the_map_calibrates_its_confidence_threshold_on_held_out_frames(route):
+    folder, _ = build_map(route, "drive_ros2")
+    cal = json.loads((folder / "map.json").read_text())["calibration"]
+    assert cal["calibrated"] and cal["target_precision"] == 0.99
+    # the other recordings with ground truth against the map: the ROS 1 bag by GPS, the video
+    # (no GPS) by its equal length, and any an earlier test of this module ingested
+    assert {"drive", "drive_ros1"} <= set(cal["queries"]) and "drive_ros2" not in cal["queries"]
+    # a hand count: queries by falling top-1 score; the threshold is the lowest score whose
+    # accepted queries are still right 99 % of the time
+    cfg, model, _ = load_adapted(route)
+    r = dataset.load(route.dir, cfg.data.match, cfg.data.window, cfg.data.radius_m)
+    rows = evaluate(model, r, r.traversal("drive_ros2"), cut_blocks(r, cfg.data, cal["queries"], "test"),
+                    extract_options(cfg), search_options(cfg), sequence_options(cfg)).per_query
+    for mode, score, correct in (("single-frame", "top_scores", "top_correct"), ("windowed", "seq_top_scores", "seq_top_correct")):
+        pairs = sorted(((s[0], bool(c[0])) for s, c in zip(rows[score], rows[correct])), key=lambda p: -p[0])
+        best = None
+        for i, (s, _) in enumerate(pairs):
+            accepted = [c for t, c in pairs if t >= s]
+            if sum(accepted) / len(accepted) >= 0.99 and (i + 1 == len(pairs) or pairs[i + 1][0] < s):
+                best = s
+        assert (cal[mode] is None) == (best is None)
+        if best is not None:
+            assert cal[mode]["threshold"] == pytest.approx(best) and cal[mode]["precision"] >= 0.99
+    # localisation says per match whether it clears the threshold, and at which
+    loc = Localizer(route.dir, map="drive_ros2")
+    frame = route.traversals_dir / "drive_ros1" / "frames" / "000003.jpg"
+    for m in loc.localize([frame])[0] + loc.step(frame):
+        mode = "single-frame" if "similarity" not in m else "windowed"
+        if cal[mode] is None:
+            assert "confident" not in m
+        else:
+            assert m["threshold"] == cal[mode]["threshold"] and m["confident"] == (m["score"] >= m["threshold"])
+
+
+def test_without_ground_truth_no_threshold_is_calibrated(recordings, tmp_path):
+    store = RouteStore(tmp_path / "routes", "alone")
+    ingest(store, [recordings["video"]])
+    assert adapt_route(store, None, TINY_ROUTE)[1]
+    folder, _ = build_map(store, "drive")
+    cal = json.loads((folder / "map.json").read_text())["calibration"]
+    assert not cal["calibrated"] and "no other recording of route 'alone' has ground truth against 'drive'" in cal["why"]
+    matches = localize(store, [store.traversals_dir / "drive" / "frames" / "000001.jpg"], k=2)["queries"][0]["matches"]
+    assert all("confident" not in m and "threshold" not in m for m in matches)
