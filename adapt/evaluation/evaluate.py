@@ -15,8 +15,8 @@ import torch
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
+from adapt.evaluation.precision_recall import PRCurve, pr_curve, pr_summary
 from adapt.evaluation.recall import recall_at_k
-from adapt.evaluation.precision_recall import pr_curve, pr_summary
 from adapt.evaluation.search import build_index, search
 from adapt.evaluation.sequence import SequenceSettings, build_matcher
 from adapt.evaluation.stats import chance_band, chance_recall
@@ -47,6 +47,9 @@ class EvalResult:
     per_query: pd.DataFrame  # one row per query frame
     skipped: list[str]  # undecodable files dropped under on_bad_image=skip
     seconds: dict  # wall time of extraction and search
+    # per query traversal, the precision-recall curve of its top-1 answers by matching mode
+    # ("single-frame" and the sequence method's name); absent where no query had a positive
+    curves: dict[str, dict[str, PRCurve]] = field(default_factory=dict)
 
 
 def _describe(model, traversal: Traversal, opts: ExtractOptions, fingerprint: str) -> tuple[np.ndarray, Traversal, list[str]]:
@@ -88,14 +91,15 @@ def evaluate(
     t0 = time.perf_counter()
     index = build_index(db_desc, search_opts.index, **search_opts.index_kwargs)
     k_max = max(max(search_opts.ks), search_opts.save_top_k)
-    metrics, frames = {}, []
+    metrics, frames, curves = {}, [], {}
     for q, q_desc in described:
         scores, ranked = search(index, q_desc, k_max)
         positives = route.positives(q, database)
         result = recall_at_k(ranked, positives, search_opts.ks)
+        curves[q.name] = {}
         metrics[q.name] = {
             **{f"R@{k}": v for k, v in result.recalls.items()},
-            **confidence(scores[:, 0], result),
+            **confidence(scores[:, 0], result, curves[q.name], "single-frame"),
             "queries": result.n_evaluated,
             "queries_without_positive": int((~result.has_positive).sum()),
             "database_size": len(database),
@@ -112,7 +116,7 @@ def evaluate(
             seq_top = np.pad(seq_top, ((0, 0), (0, pad)), constant_values=np.nan)
             seq = recall_at_k(seq_ranked, positives, search_opts.ks)
             metrics[q.name].update({f"seq R@{k}": v for k, v in seq.recalls.items()})
-            metrics[q.name].update({f"seq {k}": v for k, v in confidence(seq_top[:, 0], seq).items()})
+            metrics[q.name].update({f"seq {k}": v for k, v in confidence(seq_top[:, 0], seq, curves[q.name], sequence.method).items()})
             metrics[q.name]["sequence"] = {"method": sequence.method, **dataclasses.asdict(sequence.settings)}
             top = search_opts.save_top_k
             seq_ids = np.where(seq_ranked >= 0, database.ids[np.clip(seq_ranked, 0, None)], -1)
@@ -121,7 +125,7 @@ def evaluate(
             rows["seq_top_correct"] = [c.tolist() for c in seq.correct[:, :top]]
         frames.append(rows)
     t_search = time.perf_counter() - t0
-    return EvalResult(metrics, pd.concat(frames, ignore_index=True), skipped, {"extract": t_extract, "search": t_search})
+    return EvalResult(metrics, pd.concat(frames, ignore_index=True), skipped, {"extract": t_extract, "search": t_search}, curves)
 
 
 def check_temporal_order(t: Traversal) -> None:
@@ -149,10 +153,12 @@ def match_along_route(q: Traversal, similarities: np.ndarray, sequence: Sequence
     return out
 
 
-def confidence(top_scores: np.ndarray, result) -> dict:
-    """AUC-PR, R@100%P and R@99%P of the top-1 answers accepted by their score."""
+def confidence(top_scores: np.ndarray, result, curves: dict, mode: str) -> dict:
+    """AUC-PR, R@100%P and R@99%P of the top-1 answers accepted by their score; the curve goes
+    into ``curves[mode]``."""
     try:
-        return pr_summary(pr_curve(np.asarray(top_scores, np.float64), result.correct[:, 0], result.has_positive))
+        curves[mode] = pr_curve(np.asarray(top_scores, np.float64), result.correct[:, 0], result.has_positive)
+        return pr_summary(curves[mode])
     except ValueError:
         # no query with a true match, or no answer at all: no curve to summarise
         return {"AUC-PR": float("nan"), "R@100%P": float("nan"), "R@99%P": float("nan")}

@@ -9,6 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 
 RECALL_NAME = re.compile(r"^R@(\d+)$")  # the metric names of Recall@K in metrics.json and results tables
+# every metric of a query traversal that a results table may show: Recall@K and the summaries
+# of its top-1 precision-recall, single-frame or along the route (the "seq " prefix)
+METRIC_NAME = re.compile(r"^(seq )?(R@\d+|AUC-PR|R@100%P|R@99%P)$")
+METRIC_FORMS = "R@K, AUC-PR, R@100%P, R@99%P, each also with the prefix 'seq '"
 
 
 def recall_k(name: str) -> int | None:

@@ -5,12 +5,14 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from adapt.recipes.build import build_model, build_route, extract_options, search_options, select_traversals, sequence_options
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError
 from adapt.evaluation.evaluate import EvalResult, evaluate
+from adapt.recipes.build import build_model, build_route, extract_options, search_options, select_traversals, sequence_options
+from adapt.recipes.reports.plots import plot_pr_curves
 from adapt.recipes.runs import claim_run_dir, config_sha1, prepare_run_dir, run_dir_of, seed_everything, supersede
 from adapt.utils.console import notice
+from adapt.utils.extras import MissingExtra
 from adapt.utils.io import atomic_path, atomic_write_json, require_writable
 from adapt.utils.lock import exclusive
 from adapt.utils.paths import cache_dir
@@ -91,9 +93,20 @@ def evaluate_and_save(
         **extra,
         "config_sha1": config_sha1(to_yaml(cfg)),
     }
+    # metrics.json last: it marks a finished run
+    save_pr_plot(run_dir, result, f"{cfg.name}: top-1 precision-recall against {database.name}")
     save_result(run_dir, result, summary, other_results)
     print_recalls(result, database.name, cfg.eval.recall_ks, f"{network}: " if other_results else "")
     return result
+
+
+def save_pr_plot(run_dir: Path, result: EvalResult, title: str) -> None:
+    """``pr_curves.png`` in the run dir; without matplotlib (the plots extra) the run is still
+    complete and says what it left out."""
+    try:
+        plot_pr_curves(result.curves, run_dir / "pr_curves.png", title)
+    except MissingExtra as e:
+        notice(f"no pr_curves.png: {e}")
 
 
 def split_lines(route, database, queries, split: str) -> list[str]:

@@ -99,12 +99,14 @@ def calibrate(store: RouteStore, cfg, model, traversal: str) -> dict:
     queries = [q for q in cut_blocks(route, cfg.data, others, "test") if len(q)]
     if not queries:
         return {"calibrated": False, "target_precision": target, "why": f"the test blocks of {', '.join(others)} are empty"}
-    rows = evaluate(model, route, database, queries, extract, search, sequence).per_query
-    out = {"calibrated": True, "target_precision": target, "queries": [q.name for q in queries], "frames": int(len(rows))}
+    result = evaluate(model, route, database, queries, extract, search, sequence)
+    out = {"calibrated": True, "target_precision": target, "queries": [q.name for q in queries], "frames": int(len(result.per_query))}
+    rows = result.per_query
+    has = rows["positive_ids"].map(len).to_numpy() > 0
     modes = {"single-frame": ("top_scores", "top_correct")}
     if sequence.method != "none":
         modes[sequence.method] = ("seq_top_scores", "seq_top_correct")
-    has = rows["positive_ids"].map(len).to_numpy() > 0
+    # one curve over every query traversal's frames: the threshold must hold wherever the robot is
     for mode, (score, correct) in modes.items():
         curve = pr_curve(rows[score].map(lambda s: s[0]).to_numpy(np.float64), rows[correct].map(lambda c: bool(c[0])).to_numpy(), has)
         point = curve.threshold_for_precision(target)

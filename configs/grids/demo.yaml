@@ -76,10 +76,14 @@ tables:
   table1:
     title: "Demo Table I: off-the-shelf vs in-context adaptation (procedural world)"
     rows: [features, adaptation]
+    # single-frame beside along the route (eval.sequence), and the top-1 precision-recall
+    metrics: [R@1, R@5, R@10, seq R@1, AUC-PR, seq AUC-PR]
     columns: [dataset]
     baseline: {features: ViT-S + GeM, adaptation: none}
   table2:
     title: "Demo Table II: aggregation heads, frozen vs two-stage vs joint (procedural world)"
     rows: [dataset, training, aggregation]
+    # single-frame beside along the route (eval.sequence), and the top-1 precision-recall
+    metrics: [R@1, R@5, R@10, seq R@1, AUC-PR, seq AUC-PR]
     baseline: {training: off-the-shelf, aggregation: GeM}
 plots: {by: [dataset], lines: [aggregation, training]}

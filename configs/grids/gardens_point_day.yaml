@@ -56,6 +56,8 @@ tables:
   table2:
     title: "Table II settings on Gardens Point, day_right against day_left"
     rows: [dataset, training, aggregation]
+    # single-frame beside along the route (eval.sequence), and the top-1 precision-recall
+    metrics: [R@1, R@5, R@10, seq R@1, AUC-PR, seq AUC-PR]
     # each row's R@1 against the in-context GeM, paired over the same queries
     baseline: {aggregation: GeM (baseline)}
 plots: {by: [dataset], lines: [aggregation]}

@@ -63,11 +63,15 @@ tables:
   table1:
     title: "Study Table I: off-the-shelf vs in-context adaptation (procedural world, 5 seeds)"
     rows: [features, adaptation]
+    # single-frame beside along the route (eval.sequence), and the top-1 precision-recall
+    metrics: [R@1, R@5, R@10, seq R@1, AUC-PR, seq AUC-PR]
     columns: [dataset]
     baseline: {features: ViT-S generic + GeM, adaptation: none}
   table2:
     title: "Study Table II: aggregation heads, frozen vs joint, against in-context GeM (procedural world, 5 seeds)"
     rows: [dataset, training, aggregation]
+    # single-frame beside along the route (eval.sequence), and the top-1 precision-recall
+    metrics: [R@1, R@5, R@10, seq R@1, AUC-PR, seq AUC-PR]
     # the paper's Table II baseline: GeM on the in-context backbone
     baseline: {training: in-context backbone (temporal DINO), aggregation: GeM (baseline)}
 plots: {by: [dataset], lines: [aggregation, training]}

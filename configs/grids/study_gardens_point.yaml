@@ -47,6 +47,8 @@ tables:
   gardens_point:
     title: "Study on Gardens Point (day_right against day_left), from the generic ViT-S/16, 5 seeds"
     rows: [start, adaptation, aggregation]
+    # single-frame beside along the route (eval.sequence), and the top-1 precision-recall
+    metrics: [R@1, R@5, R@10, seq R@1, AUC-PR, seq AUC-PR]
     columns: [dataset]
     baseline: {start: generic ViT-S, adaptation: none}
 plots: {by: [dataset], lines: [start, aggregation]}

@@ -43,6 +43,8 @@ tables:
   validation:
     title: "Study validation world: off-the-shelf and in-context regimes, one seed, 96 steps"
     rows: [features, adaptation]
+    # single-frame beside along the route (eval.sequence), and the top-1 precision-recall
+    metrics: [R@1, R@5, R@10, seq R@1, AUC-PR, seq AUC-PR]
     columns: [dataset]
     baseline: {features: ViT-S generic + GeM, adaptation: none}
 plots: {by: [dataset], lines: [features, adaptation]}

@@ -52,6 +52,8 @@ tables:
   table1:
     title: "Table I: off-the-shelf pretrained features vs in-context (target video) adaptation"
     rows: [features, adaptation]
+    # single-frame beside along the route (eval.sequence), and the top-1 precision-recall
+    metrics: [R@1, R@5, R@10, seq R@1, AUC-PR, seq AUC-PR]
     columns: [dataset]
     # each row's R@1 against the generic DoRA off the shelf, paired over the same queries
     baseline: {features: DoRA, adaptation: none}

@@ -59,6 +59,8 @@ tables:
   table2:
     title: "Table II: SALAD/CriSALAD variants with frozen DoRA and joint DoRA+SALAD"
     rows: [dataset, training, aggregation]
+    # single-frame beside along the route (eval.sequence), and the top-1 precision-recall
+    metrics: [R@1, R@5, R@10, seq R@1, AUC-PR, seq AUC-PR]
     # each row's R@1 against the in-context GeM of its dataset, paired over the same queries
     baseline: {aggregation: GeM (baseline)}
 plots: {by: [dataset], lines: [aggregation]}

@@ -36,6 +36,9 @@ def test_sequence_recall_beside_single_frame_and_l1_reproduces_it(generic_route,
     rows = pd.read_json(tmp_path / "runs" / "l1" / "per_query.jsonl", lines=True)
     assert (rows["seq_top_correct"].map(lambda c: c[0]) == rows["top_correct"].map(lambda c: c[0])).all()
     assert {"seq_top_ids", "seq_top_scores"} <= set(rows.columns)
+    # one precision-recall plot per run, single-frame and along the route per query traversal
+    png = (tmp_path / "runs" / "l1" / "pr_curves.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 5000
 
 
 def test_no_sequence_metrics_when_it_is_off(generic_route, tmp_path):

@@ -21,7 +21,8 @@ from the working directory::
         title: Table I                    # default: the table's name
         rows: [features, adaptation]      # label keys that make a row (required)
         columns: [dataset]                # label keys that make a column group (default none)
-        metrics: [R@1, R@5, R@10]         # default R@1 R@5 R@10
+        metrics: [R@1, R@5, R@10]         # default R@1 R@5 R@10; also AUC-PR, R@100%P,
+                                          # R@99%P and any of these along the route: seq R@1
         baseline: {features: DoRA, adaptation: none}   # optional: every other row gets a column
                                           # of its R@1 difference and a paired test over queries
     plots: {by: [dataset], lines: [features, adaptation]}
@@ -57,7 +58,7 @@ from typing import Any, Callable
 from adapt.config import presets
 from adapt.config import Config, load_config, read_overrides, read_yaml, to_yaml
 from adapt.errors import ConfigError
-from adapt.evaluation.recall import RECALL_NAME, recall_k
+from adapt.evaluation.recall import METRIC_FORMS, METRIC_NAME, recall_k
 from adapt.recipes.start import STARTS, check_starts_generic
 from adapt.utils.confine import NAME, NAME_MAX
 
@@ -137,14 +138,14 @@ class _Where:
                 self.fail(f"{key}.{k}" if key else str(k), f"unknown key; valid: {', '.join(allowed)}")
         return value
 
-    def names(self, value, key: str, known: set[str] | None = None, pattern: re.Pattern | None = None) -> tuple[str, ...]:
+    def names(self, value, key: str, known: set[str] | None = None, pattern: re.Pattern | None = None, forms: str = "") -> tuple[str, ...]:
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             self.fail(key, f"expected a list of names, got {value!r}")
         for v in value:
             if known is not None and v not in known:
                 self.fail(key, f"unknown label '{v}'; labels: {', '.join(sorted(known))}")
             if pattern is not None and not pattern.match(v):
-                self.fail(key, f"invalid name {v!r}")
+                self.fail(key, f"invalid name {v!r}" + (f"; valid: {forms}" if forms else ""))
         return tuple(value)
 
     def name(self, value, key: str) -> str:
@@ -239,7 +240,7 @@ def _table(w: _Where, name: str, raw, labels: set[str]) -> TableSpec:
     columns = w.names(raw.get("columns", []), f"{key}.columns", labels)
     if not rows or set(rows) & set(columns):
         w.fail(f"{key}.rows", f"needs at least one label, none shared with columns, got {list(rows)}")
-    metrics = w.names(raw.get("metrics", ["R@1", "R@5", "R@10"]), f"{key}.metrics", pattern=RECALL_NAME)
+    metrics = w.names(raw.get("metrics", ["R@1", "R@5", "R@10"]), f"{key}.metrics", pattern=METRIC_NAME, forms=METRIC_FORMS)
     title = raw.get("title", name)
     if not isinstance(title, str):
         w.fail(f"{key}.title", f"expected a string, got {title!r}")

@@ -1,4 +1,5 @@
-"""Report figures: Recall@K curves per dataset and loss curves per training run (PNG).
+"""Report figures: Recall@K curves per dataset, loss curves per training run and the
+precision-recall curves of one run (PNG).
 
 Figures are drawn on ``matplotlib.figure.Figure`` (the Agg canvas) rather than pyplot, so
 report writing never touches a display or global pyplot state. matplotlib is the ``plots``
@@ -21,6 +22,8 @@ from adapt.utils.io import atomic_path
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
+
+    from adapt.evaluation.precision_recall import PRCurve
 
 
 
@@ -118,3 +121,25 @@ def plot_loss_curves(run_dirs: dict[str, Path], out_dir: Path) -> list[Path]:
         if log.is_file() and (p := plot_loss_curve(log, Path(out_dir) / f"loss_{name}.png", name)):
             paths.append(p)
     return paths
+
+
+def plot_pr_curves(curves: dict[str, dict[str, PRCurve]], out_path: Path, title: str) -> Path | None:
+    """Precision against recall of the top-1 answers, one colour per query traversal and one
+    line style per matching mode (single-frame solid, along the route dashed), AUC-PR in the
+    legend; None when no traversal has a curve."""
+    if not any(curves.values()):
+        return None
+    fig = new_figure(figsize=(5, 3.6))
+    ax = fig.add_subplot()
+    styles = ("-", "--", ":", "-.")
+    for colour, (query, modes) in enumerate(curves.items()):
+        for style, (mode, curve) in zip(styles, modes.items()):
+            # a step plot from (0, first precision): precision holds until the next answer is accepted
+            recall = [0.0, *curve.recall.tolist()]
+            precision = [float(curve.precision[0]), *curve.precision.tolist()]
+            ax.step(recall, precision, where="post", color=f"C{colour % 10}", linestyle=style, linewidth=1.2,
+                    label=f"{query}, {mode} (AUC-PR {curve.auc():.3f})")
+    ax.set(xlabel="recall (top-1 answers accepted by score)", ylabel="precision", title=title, xlim=(0, 1.02), ylim=(0, 1.02))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, loc="lower left")
+    return _save(fig, out_path)

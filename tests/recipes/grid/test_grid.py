@@ -105,7 +105,8 @@ def test_defaults_for_name_and_folders(tmp_path):
     ({"axes": {"d": {"a": {"overrides": {"eval.split": "tset"}}}}}, "g.yaml: cell a: eval.split: expected one of"),
     ({"tables": {"t": {"rows": ["feature"]}}}, "g.yaml: tables.t.rows: unknown label 'feature'"),
     ({"tables": {"t": {"rows": ["features"], "colums": []}}}, "g.yaml: tables.t.colums: unknown key"),
-    ({"tables": {"t": {"rows": ["features"], "metrics": ["mAP"]}}}, "g.yaml: tables.t.metrics: invalid name 'mAP'"),
+    ({"tables": {"t": {"rows": ["features"], "metrics": ["mAP"]}}}, "g.yaml: tables.t.metrics: invalid name 'mAP'; valid: R@K, AUC-PR"),
+    ({"tables": {"t": {"rows": ["features"], "metrics": ["seq mAP"]}}}, "g.yaml: tables.t.metrics: invalid name 'seq mAP'"),
 ])
 def test_schema_errors_name_the_file_and_key(tmp_path, change, message):
     with pytest.raises(ConfigError, match="^" + str(tmp_path / "g.yaml")) as e:

@@ -239,3 +239,22 @@ def test_tables_end_with_the_chance_row_and_show_unequal_step_budgets(grid, tmp_
     assert "**" not in lines[-1]
     df = pd.read_csv(tmp_path / "reports" / "results.csv", skiprows=1).set_index("cell")
     assert df.loc["a__x__seed1", "chance R@1"] == 0.07
+
+
+def test_tables_show_sequence_recall_and_auc_pr_beside_single_frame(tmp_path):
+    (tmp_path / "base.yaml").write_text("data:\n  queries: [night]\n")
+    spec = {"base": "base.yaml", "out_dir": str(tmp_path / "runs"), "report_dir": str(tmp_path / "reports"),
+            "axes": {"setting": {"x": {"features": "X"}, "y": {"features": "Y"}}},
+            "tables": {"t": {"rows": ["features"], "metrics": ["R@1", "seq R@1", "AUC-PR", "seq R@100%P"]}}}
+    (tmp_path / "g.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    grid = load_grid(tmp_path / "g.yaml")
+    for cell, (r1, seq1) in zip(grid.cells, ((0.2, 0.5), (0.3, 0.4))):
+        cell.run_dir.mkdir(parents=True)
+        q = {"R@1": r1, "seq R@1": seq1, "AUC-PR": r1 / 2, "seq R@100%P": 0.1, "queries": 5}
+        (cell.run_dir / "metrics.json").write_text(json.dumps({"dataset": "route", "queries": {"night": q}}))
+    write_reports(grid, COMMAND)
+    lines = (tmp_path / "reports" / "t.md").read_text().splitlines()
+    assert next(line for line in lines if line.startswith("| features")) == "| features | R@1 | seq R@1 | AUC-PR | seq R@100%P |"
+    assert "| X | 0.200 | **0.500** | 0.100 | **0.100** |" in lines
+    df = pd.read_csv(tmp_path / "reports" / "results.csv", skiprows=1)
+    assert {"seq R@1", "AUC-PR", "seq R@100%P"} <= set(df.columns)
