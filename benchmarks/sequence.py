@@ -12,9 +12,15 @@ patch-normalised 64 x 32 grayscale pixels (8 x 8 patches) with the windowed matc
 Columns: R@1, R@5, AUC-PR and recall at 100 % precision of the top-1 answers over their score.
 Then, per hard condition, ΔR@1 of the default method against single frames with the paired
 interval of ``adapt.evaluation.stats`` (one run a side: the queries' variation only), and a
-stream with another route's frames inserted mid-way: how many of them the default accepts at
-the threshold that reaches 99 % precision on the route's own frames, and how many frames the
-matches take to be right again.
+stream with another route's frames (another dataset's queries against this map) inserted
+mid-way: how many of them the default accepts at the threshold that reaches 99 % precision on
+the route's own frames, and how many route frames after them its top-1 takes to be what the
+uninterrupted stream's is again.
+
+Last, the confidence signal, chosen on the validation world (data/study/val, never reported
+as a result): AUC-PR and R@99%P of the top-1 answers ranked by their raw score, or by their
+margin over the best competitor outside the positive window, single-frame and along the
+route, with the filter's posterior beside them.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.sequence import SequenceSettings, build_matcher
 from adapt.evaluation.stats import paired_effect
-from adapt.evaluation.precision_recall import pr_curve
+from adapt.evaluation.precision_recall import margin_scores, pr_curve
 from adapt.recipes.build import build_model, build_route, extract_options, sequence_options
 from adapt.utils.paths import shared_data
 
@@ -86,7 +92,8 @@ def measure(scores: np.ndarray, positives) -> dict:
     ranked = np.argsort(-scores, axis=1, kind="stable")[:, :10]
     r = recall_at_k(ranked, positives, (1, 5, 10))
     top = np.take_along_axis(scores, ranked[:, :1], axis=1)[:, 0]
-    return {"R@1": r.recalls[1], "R@5": r.recalls[5], **confidence(top, r), "correct": r.correct[:, 0], "top": top, "has": r.has_positive}
+    return {"R@1": r.recalls[1], "R@5": r.recalls[5], **confidence(top, r, {}, "top-1"), "correct": r.correct[:, 0], "top": top,
+            "has": r.has_positive}
 
 
 def rows_for(sims, positives, default: SequenceSettings, default_method: str) -> dict[str, dict]:
@@ -98,20 +105,58 @@ def rows_for(sims, positives, default: SequenceSettings, default_method: str) ->
     return rows
 
 
-def inserted_stream(sims: np.ndarray, other: np.ndarray, positives, method: str, settings: SequenceSettings, at: int, n: int) -> dict:
-    """Another route's ``n`` frames inserted at query ``at``: how many of them the default
-    accepts at the 99 %-precision threshold of the route's own frames, and how many route
-    frames after them the top-1 takes to be right again (where single frames are right)."""
-    stream = np.concatenate([sims[:at], other[:n], sims[at:]])
+def inserted_stream(sims: np.ndarray, foreign: np.ndarray, positives, method: str, settings: SequenceSettings, at: int) -> dict:
+    """``foreign`` (F, N): another route's frames against this map, inserted at query ``at``.
+    How many of them the default accepts at the 99 %-precision threshold of the route's own
+    frames, and how many route frames after them its top-1 takes to equal the top-1 of the
+    stream without them."""
+    n = len(foreign)
+    stream = np.concatenate([sims[:at], foreign, sims[at:]])
     scores = scores_of(stream, method, settings)
+    clean = scores_of(sims, method, settings)
     own = np.r_[0:at, at + n : len(stream)]
     m = measure(scores[own], positives)
     point = pr_curve(m["top"], m["correct"], m["has"]).threshold_for_precision(0.99)
     threshold = point.threshold if point is not None else np.inf
     accepted = int((scores[at : at + n].max(1) >= threshold).sum())
-    after = m["correct"][at:]
-    back = int(np.argmax(after)) if after.any() else len(after)
+    same = scores[own].argmax(1)[at:] == clean.argmax(1)[at:]
+    back = int(np.argmax(same)) if same.any() else len(same)
     return {"accepted": accepted, "inserted": n, "back_after": back, "threshold": float(threshold)}
+
+
+def signals(sims: np.ndarray, db_ids: np.ndarray, positives, window: int, default_opts) -> dict[str, dict]:
+    """AUC-PR and R@99%P of each confidence signal on one query traversal."""
+    out = {}
+    seq = scores_of(sims, default_opts.method, default_opts.settings)
+    posterior = scores_of(sims, "filter", default_opts.settings)
+    for name, scores in (("single-frame", sims), (f"sequence ({default_opts.method})", seq), ("filter", posterior)):
+        ranked = np.argsort(-scores, axis=1, kind="stable")[:, :10]
+        r = recall_at_k(ranked, positives, (1,))
+        top = np.take_along_axis(scores, ranked, axis=1)
+        out[f"{name}, raw score"] = confidence(top[:, 0], r, {}, "raw")
+        out[f"{name}, margin"] = confidence(margin_scores(top, db_ids[ranked], window), r, {}, "margin")
+    return out
+
+
+def validation_signals(size: int, default_opts) -> dict[str, dict]:
+    """The confidence signals of ``signals`` on every hard condition of the validation world."""
+    root = ROOT / "data" / "study" / "val"
+    if not (root / "world.json").is_file():
+        return {}
+    out = {}
+    cfg = config([f"_base_={ROOT / 'configs/datasets/synth.yaml'}", f"data.root={root}", "data.queries=[night]"], GENERIC, size)
+    route = build_route(cfg.data)
+    model, _ = build_model(cfg)
+    opts = extract_options(cfg)
+    db = route.traversal(cfg.data.database)
+    d_db, _ = extract_descriptors(model, db.frames, opts)
+    for cond in ("day_offset", "night", "late_afternoon"):
+        if cond not in route.traversals:
+            continue
+        q = route.traversal(cond)
+        d_q, _ = extract_descriptors(model, q.frames, opts)
+        out[cond] = signals((d_q @ d_db.T).astype(np.float64), db.ids, route.positives(q, db), cfg.infonce.pos_window, default_opts)
+    return out
 
 
 def main() -> None:
@@ -141,8 +186,8 @@ def main() -> None:
                               rows["single-frame"]["correct"][rows["single-frame"]["has"]][None].astype(float))
             deltas.append((dname, fname, e))
             data[f"{dname} / {fname}"] = {k: {m: v for m, v in r.items() if m not in ("correct", "top", "has")} for k, r in rows.items()}
-            # another route's frames inside the stream: the first dataset's, or the second's into it
-            streams.append((dname, fname, sims, positives))
+            # another route's frames inside the stream: another dataset's queries against this map
+            streams.append((dname, fname, sims, positives, d_db, d_q))
         pdb, pq = pixels(db.frames), pixels(q.frames)
         # SeqSLAM compares patch-normalised images by the sum of absolute differences
         anchor = np.stack([-np.abs(row[None] - pdb).mean(-1) for row in pq])
@@ -151,13 +196,12 @@ def main() -> None:
             if name != "default" and name != "filter":
                 table.append((dname, "SeqSLAM pixels (anchor)", name, r))
     others = {}
-    for i, (dname, fname, sims, positives) in enumerate(streams):
-        other = next((s for d, f, s, _ in streams if d != dname and f == fname and s.shape[1] == sims.shape[1]), None)
-        if other is None:
-            # no other route with a map of this size: another route's frames are rows of its own
-            # similarities shuffled against this map
-            other = np.random.default_rng(i).permutation(sims, axis=1)[: 10]
-        others[(dname, fname)] = inserted_stream(sims, other, positives, defaults.method, default_opts.settings, len(sims) // 2, 10)
+    for dname, fname, sims, positives, d_db, _ in streams:
+        other = next((d_q for d, f, *_, d_q in streams if d != dname and f == fname), None)
+        if other is not None:
+            others[(dname, fname)] = inserted_stream(sims, (other[:10] @ d_db.T).astype(np.float64), positives,
+                                                     defaults.method, default_opts.settings, len(sims) // 2)
+    signal_rows = validation_signals(args.size, default_opts)
     lines = ["| data | features | matching | R@1 | R@5 | AUC-PR | R@100%P |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for dname, fname, name, r in table:
         lines.append(f"| {dname} | {fname} | {name} | {r['R@1']:.3f} | {r['R@5']:.3f} | {r['AUC-PR']:.3f} | {r['R@100%P']:.3f} |")
@@ -168,14 +212,21 @@ def main() -> None:
     for dname, fname, e in deltas:
         lo, hi = e.ci()
         lines.append(f"| {dname} | {fname} | {e.delta:+.3f} [{lo:+.3f}, {hi:+.3f}] | {e.effective_queries:.0f} of {e.queries} |")
-    lines += ["", "Ten frames of another route inserted mid-stream (another dataset's, or this map's similarities shuffled "
-                  "where no other map has its size): frames the default accepted at the threshold of 99 % precision on the "
-                  "route's own frames, and route frames until its top-1 was right again:", "",
-              "| data | features | accepted of 10 | frames to be right again |", "| --- | --- | --- | --- |"]
+    lines += ["", "Ten frames of another route (another dataset's queries against this map) inserted mid-stream: frames "
+                  "the default accepted at the threshold of 99 % precision on the route's own frames, and route frames after "
+                  f"them until its top-1 was the uninterrupted stream's again (L = {defaults.length}):", "",
+              "| data | features | accepted of 10 | frames to recover |", "| --- | --- | --- | --- |"]
     for (dname, fname), s in others.items():
         lines.append(f"| {dname} | {fname} | {s['accepted']} | {s['back_after']} |")
+    lines += ["", "Confidence signals on the validation world (data/study/val, generic features; chosen here, never on "
+                  "the data reported above), per query condition against day:", "",
+              "| condition | signal | AUC-PR | R@99%P |", "| --- | --- | --- | --- |"]
+    for cond, rows in signal_rows.items():
+        for name, c in rows.items():
+            lines.append(f"| {cond} | {name} | {c['AUC-PR']:.3f} | {c['R@99%P']:.3f} |")
     write("sequence", "Sequence matching against single frames (off the shelf)", "\n".join(lines) + "\n",
-          {"machine": machine(), "rows": data, "inserted": {f"{d} / {f}": s for (d, f), s in others.items()}})
+          {"machine": machine(), "rows": data, "inserted": {f"{d} / {f}": s for (d, f), s in others.items()},
+           "signals": signal_rows})
 
 
 if __name__ == "__main__":
