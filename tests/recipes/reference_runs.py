@@ -119,10 +119,10 @@ def main() -> int:
         real = build_training.build_model
         build_training.build_model = perturbed(real)
         try:
-            perturbed = sketch(_train(root, tmp, f"{regime}-ulp", regime))
+            ulp = sketch(_train(root, tmp, f"{regime}-ulp", regime))
         finally:
             build_training.build_model = real
-        regimes[regime] = {"noise": distance(plain, perturbed), "sketch": plain}
+        regimes[regime] = {"noise": distance(plain, ulp), "sketch": plain}
     made_with = {
         "command": "python -m tests.recipes.reference_runs",
         "cpu": next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("model name")), platform.processor()),
