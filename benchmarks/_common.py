@@ -7,12 +7,15 @@ ratios stay meaningful on a loaded or different machine.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
 
@@ -138,6 +141,22 @@ def write(name: str, title: str, body: str, data: dict, script: str | None = Non
     atomic_write_json(BENCH / f"{name}.json", data)
     print(md.read_text())
     return md
+
+
+@contextlib.contextmanager
+def busy_cores(n: int) -> Iterator[None]:
+    """``n`` busy-loop processes for the block: a CPU shared with other work, as a robot's
+    is. They are killed on the way out, on an error or Ctrl-C too."""
+    procs = []
+    try:
+        for _ in range(n):
+            procs.append(subprocess.Popen([sys.executable, "-c", "while True: pass"]))
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
 
 
 def device_arg() -> torch.device:

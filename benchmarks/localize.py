@@ -1,7 +1,7 @@
 """Localisation as a robot runs it: one image at a time through ``adapt.Localizer``, end to end
 (decode a JPEG file, preprocess, forward, FAISS search), against a map of 10k frames.
 
-    python benchmarks/localize.py [--depth 12] [--size 224] [--map-size 10000] [--images 200] [--rounds 3]
+    python benchmarks/localize.py [--depth 12] [--size 224] [--map-size 10000] [--images 200] [--rounds 3] [--loaded-images 50]
 
 The route is built here as ``adapt route adapt`` and ``adapt route map`` write one: a
 ViT-S/16 + the route model's default head (SALAD, 8448-d) with random weights (the timing
@@ -18,7 +18,15 @@ files at batch 32 (``extract_descriptors``, adapt's extraction path; ``ExportedM
 for the export). Rounds interleave the rows so that a load that comes and goes touches all
 alike; figures are medians over rounds. A last pass times each stage of one image's
 latency apart: decode + preprocess, forward, search. With the ``[deploy]`` extra the same
-rows run on an OpenVINO export of the route (``adapt export``), what a robot would run.
+rows run on an OpenVINO export of the route (``adapt export``), what a robot would run. These
+rows run on all of torch's threads (the Localizer's ``threads``), as extraction does.
+
+Last, the CPU a robot has: one image at a time against the exact map on 1 thread and on every
+core (``Localizer(threads=...)``; the export is compiled for each count), first on the idle
+CPU, then with a busy-loop process on every core, p50 and p95 over ``--loaded-images`` images,
+rounds interleaved as above. ``runtime.localize_threads`` defaults to 1 from issue 23's
+measurement of this case (a loaded 2-core CPU: 1096 ms p50 on 2 threads, 26 ms on 1); these
+rows check that choice.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib.util
+import os
 import shlex
 import statistics
 import sys
@@ -37,7 +46,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from _common import ROOT, machine, write
+from _common import ROOT, busy_cores, machine, write
 
 import adapt
 from adapt.recipes.build import build_model, extract_options, model_spec, search_options
@@ -141,11 +150,29 @@ def throughput(fn, files: list[Path]) -> float:
     return len(files) / (time.perf_counter() - t0)
 
 
-def localizers(store: RouteStore, backends: dict, batch: int) -> dict:
-    """(model, map, batch 1 or ``batch``) -> Localizer; those of one model share it, each holds
-    its own map."""
-    return {(name, kind, b): adapt.Localizer(store.dir, map=kind, model=model, batch_size=b)
+def localizers(store: RouteStore, backends: dict, batch: int, threads: int) -> dict:
+    """(model, map, batch 1 or ``batch``) -> Localizer on ``threads``; those of one model share
+    it, each holds its own map."""
+    return {(name, kind, b): adapt.Localizer(store.dir, map=kind, model=model, batch_size=b, threads=threads)
             for name, model in backends.items() for kind in INDEXES for b in (1, batch)}
+
+
+def under_load(store: RouteStore, backends: dict, files: list[Path], k: int, rounds: int) -> tuple[list[int], dict, dict]:
+    """(thread counts, idle figures, loaded figures): (model, threads) -> per round the latency
+    of ``localize(file)`` of each of ``files`` on the exact map, on the idle CPU and then with a
+    busy process on every core."""
+    from adapt.deploy.runtime import ExportedModel
+
+    cores = os.cpu_count() or 1
+    counts = sorted({1, cores})
+    # torch's count is set per call; an export's runtime is compiled for its count
+    locs = {(name, t): adapt.Localizer(store.dir, map="flat", model=model.folder if isinstance(model, ExportedModel) else model, batch_size=1, threads=t)
+            for name, model in backends.items() for t in counts}
+    by_key = {key: (lambda fs, loc=loc: latencies(loc, fs, k), files[:3]) for key, loc in locs.items()}
+    idle = interleaved(by_key, files, rounds)
+    with busy_cores(cores):
+        loaded = interleaved(by_key, files, rounds)
+    return counts, idle, loaded
 
 
 def tasks(locs: dict, cfg, backends: dict, files: list[Path], k: int, batch: int) -> dict:
@@ -200,14 +227,37 @@ def spread(values: list[float], scale: float = 1.0) -> str:
     return f"{statistics.median(values) * scale:.1f} ({min(values) * scale:.1f}-{max(values) * scale:.1f})"
 
 
-def report(args, command: str, source: str, threads: int, names: list[str], figures: dict, stages: dict, maps: dict) -> None:
+def percentiles(rounds: list[list[float]]) -> tuple[list[float], list[float]]:
+    """Per round, the p50 and p95 of its latencies."""
+    return [float(np.percentile(r, 50)) for r in rounds], [float(np.percentile(r, 95)) for r in rounds]
+
+
+def loaded_table(names: list[str], load: tuple[list[int], dict, dict]) -> tuple[str, list[dict]]:
+    counts, idle, loaded = load
+    med = statistics.median
+    rows, data = [], []
+    for name in names:
+        one = med(percentiles(loaded[(name, 1)])[0])
+        for t in counts:
+            (i50, i95), (l50, l95) = percentiles(idle[(name, t)]), percentiles(loaded[(name, t)])
+            data.append({"model": name, "threads": t, "idle_p50_ms": med(i50) * 1e3, "idle_p95_ms": med(i95) * 1e3, "loaded_p50_ms": med(l50) * 1e3,
+                         "loaded_p95_ms": med(l95) * 1e3, "loaded_p50_vs_1_thread": med(l50) / one,
+                         "rounds": {"idle_p50_s": i50, "idle_p95_s": i95, "loaded_p50_s": l50, "loaded_p95_s": l95}})
+            rows.append(f"| {name} | {t} | {spread(i50, 1e3)} | {spread(i95, 1e3)} | {spread(l50, 1e3)} | {spread(l95, 1e3)} | "
+                        f"**{data[-1]['loaded_p50_vs_1_thread']:.2f}** |")
+    header = ("| model | threads | p50 ms, idle | p95 ms, idle | p50 ms, loaded | p95 ms, loaded | loaded p50 / 1 thread's |\n"
+              "| --- | --- | --- | --- | --- | --- | --- |\n")
+    return header + "\n".join(rows) + "\n", data
+
+
+def report(args, command: str, source: str, threads: int, names: list[str], figures: dict, stages: dict, maps: dict,
+           load: tuple[list[int], dict, dict]) -> None:
     rows, data = [], []
     med = statistics.median
     for name in names:
         extract = figures[("extract", name, None, args.batch)]
         for kind in INDEXES:
-            lat = figures[("latency", name, kind, 1)]
-            p50, p95 = [float(np.percentile(r, 50)) for r in lat], [float(np.percentile(r, 95)) for r in lat]
+            p50, p95 = percentiles(figures[("latency", name, kind, 1)])
             s1, sb = figures[("stream", name, kind, 1)], figures[("stream", name, kind, args.batch)]
             entry = {"model": name, "map": kind, "p50_ms": med(p50) * 1e3, "p95_ms": med(p95) * 1e3, "p50_vs_target": med(p50) * 1e3 / TARGET_MS,
                      "stream_b1_images_per_s": med(s1), f"stream_b{args.batch}_images_per_s": med(sb),
@@ -218,6 +268,7 @@ def report(args, command: str, source: str, threads: int, names: list[str], figu
             rows.append(f"| {name} | {kind} | {spread(p50, 1e3)} | {spread(p95, 1e3)} | **{entry['p50_vs_target']:.2f}** | {spread(s1)} | {spread(sb)} | "
                         f"{spread(extract)} | {entry['stream_b1_vs_extract']:.2f} | **{entry[f'stream_b{args.batch}_vs_extract']:.2f}** |")
     split = [f"| {name} | " + " | ".join(f"{stages[name][s]:.2f}" for s in stages[name]) + " |" for name in names]
+    loaded, loaded_data = loaded_table(names, load)
     stage_names = list(stages[names[0]])
     info = machine()
     versions = {}
@@ -242,12 +293,16 @@ def report(args, command: str, source: str, threads: int, names: list[str], figu
         "Stream: `localize(files)` over all of them, decoding in the background thread while the network runs. Extraction: "
         f"the same files through `extract_descriptors` (the export: `ExportedModel.extract`) at batch {b}, decoding included, no search.\n\n"
         "Where one image's time goes (median ms per image at batch 1, each stage timed on its own, one pass after the rounds):\n\n"
-        "| model | " + " | ".join(stage_names) + " |\n| --- | " + " | ".join("---" for _ in stage_names) + " |\n" + "\n".join(split) + "\n"
+        "| model | " + " | ".join(stage_names) + " |\n| --- | " + " | ".join("---" for _ in stage_names) + " |\n" + "\n".join(split) + "\n\n"
+        f"A loaded CPU, as a robot's is: `localize(file)` of {args.loaded_images} of the images one at a time against the exact map, "
+        f"on 1 thread and on all {os.cpu_count()} cores (`Localizer(threads=...)`, the export compiled for each), on the idle CPU and "
+        f"then with a busy-loop process on every core; {args.rounds} interleaved rounds each, medians (min-max) over rounds. "
+        "`runtime.localize_threads` (`--threads`, `Localizer(threads=)`) defaults to 1, the count these rows are to confirm.\n\n" + loaded
     )
     write("localize", "Localisation latency: one image at a time through adapt.Localizer", body,
           {"machine": info, "versions": versions, "command": command, "depth": args.depth, "size": args.size, "map_size": args.map_size,
            "images": args.images, "query_source": source, "rounds": args.rounds, "batch": b, "top_k": args.top_k, "target_ms": TARGET_MS,
-           "torch_threads": threads, "maps": maps, "rows": data, "stages_ms": stages})
+           "torch_threads": threads, "maps": maps, "rows": data, "stages_ms": stages, "loaded_images": args.loaded_images, "loaded": loaded_data})
 
 
 def main() -> None:
@@ -259,7 +314,10 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=3, help="interleaved rounds (the medians are over these)")
     p.add_argument("--batch", type=int, default=32, help="batch of the extraction the stream is compared with")
     p.add_argument("--top-k", type=int, default=5)
+    p.add_argument("--loaded-images", type=int, default=50, help="images of the loaded-CPU rows (on every core, one can take a second)")
     args = p.parse_args()
+    if not 1 <= args.loaded_images <= args.images:
+        p.error(f"--loaded-images must be 1..--images ({args.images}), got {args.loaded_images}")
     command = shlex.join(["python", "benchmarks/localize.py", *sys.argv[1:]])
     files, source = query_images(args.images)
     cfg = route_config(args.depth, args.size)
@@ -267,11 +325,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-localize-") as tmp:
         store = make_route(Path(tmp), cfg, args.map_size)
         backends = models(store, threads)
-        locs = localizers(store, backends, args.batch)
+        locs = localizers(store, backends, args.batch, threads)
         figures = interleaved(tasks(locs, cfg, backends, files, args.top_k, args.batch), files, args.rounds)
         maps = {kind: locs[(next(iter(backends)), kind, 1)].map for kind in INDEXES}
         stages = breakdown(backends, {kind: m.index for kind, m in maps.items()}, files, args.top_k)
-    report(args, command, source, threads, list(backends), figures, stages, {kind: m.info for kind, m in maps.items()})
+        load = under_load(store, backends, files[: args.loaded_images], args.top_k, args.rounds)
+    report(args, command, source, threads, list(backends), figures, stages, {kind: m.info for kind, m in maps.items()}, load)
 
 
 if __name__ == "__main__":

@@ -294,6 +294,12 @@ class RuntimeConfig:
     precision: Literal["auto", "bf16", "fp16", "fp32"] = "auto"
     # data-loading worker processes of training (each prepares whole batches)
     num_workers: int = rule(0, at_least(0))
+    # torch threads (and an export's runtime threads) of localisation (`adapt route localize`,
+    # adapt.Localizer), set for each call and restored after it. 1: a robot's CPU is shared
+    # with its other processes, and under that load one image took 26 ms on one thread and
+    # 1096 ms on two of a 2-core CPU (issue 23; benchmarks/localize.py's loaded-CPU rows
+    # check it); more threads pay only for batches on an idle machine
+    localize_threads: int = rule(1, at_least(1))
 
 
 @dataclass(frozen=True)

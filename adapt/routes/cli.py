@@ -3,7 +3,7 @@
     adapt route ingest SOURCE... --route NAME [--topic T] [--fps F | --every-metres D]
     adapt route adapt NAME [CONFIG] [overrides]
     adapt route map NAME --traversal T
-    adapt route localize NAME QUERY... [--map T] [--top-k K] [--model EXPORT_DIR] [--json FILE] [--rerun FILE.rrd]
+    adapt route localize NAME QUERY... [--map T] [--top-k K] [--model EXPORT_DIR] [--threads N] [--json FILE] [--rerun FILE.rrd]
     adapt route eval NAME --query T1 --database T2
 
 Only argparse is imported here; each command imports what it runs.
@@ -77,7 +77,7 @@ def cmd_localize(args) -> int:
     result = localize(
         _store(args), [Path(q) for q in args.queries], map_traversal=args.map, k=args.top_k,
         topic=args.topic, pose_topic=args.pose_topic, sampling=_sampling(args), rerun=args.rerun and Path(args.rerun),
-        export=args.model and Path(args.model), single_frame=args.single_frame,
+        export=args.model and Path(args.model), single_frame=args.single_frame, threads=args.threads,
     )
     print(format_table(result))
     m = result["matching"]
@@ -143,6 +143,8 @@ def register(sub) -> None:
     q.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording: each query beside its matches")
     q.add_argument("--model", metavar="EXPORT_DIR", help="run the network from an `adapt export` folder (OpenVINO or ONNX; needs [deploy]) instead of the route's model.pt")
     q.add_argument("--single-frame", action="store_true", help="match every frame alone (default: a recording's frames along the route, eval.sequence)")
+    q.add_argument("--threads", type=int, metavar="N", help="torch (and an export's runtime) threads (default: the route's runtime.localize_threads, 1: "
+                   "what a CPU shared with other processes runs one image fastest on)")
     _sampling_args(q, "query frames")
     q.set_defaults(func=cmd_localize)
 

@@ -2,9 +2,11 @@
 
 A traversal is written in the generic traversal format (``frames/``, ``poses.csv`` when the
 recording has positions, else ``timestamps.csv``, and ``meta.json``), built under the route's
-``.staging/`` folder and renamed into ``traversals/`` when complete. Its meta.json records a
-fingerprint of the source (path, size, mtime, topics, sampling): ingesting the same
-recording the same way again changes nothing.
+``.staging/`` folder and renamed into ``traversals/`` when complete. Frames are renamed in
+order (``000000.jpg`` ...); the table's ``source`` column keeps each one's name in the
+recording (its file name in a folder, ``drive.mp4#12`` in a video or a bag), which maps and
+localisation show. Its meta.json records a fingerprint of the source (path, size, mtime,
+topics, sampling): ingesting the same recording the same way again changes nothing.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from PIL import Image
 
 from adapt.errors import ConfigError, DataError
@@ -67,6 +70,7 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
     frames_dir.mkdir(parents=True)
     sampler = Sampler(sampling, track)
     times: list[float] = []
+    sources: list[str] = []
     size = None
     outside = 0
     first_corrupt = ""
@@ -94,6 +98,7 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
             _save(frames_dir / f"{len(times):06d}.jpg", image, item.copy_from)
             sampler.take(item.t)
             times.append(item.t)
+            sources.append(item.name)
     skipped = {k: v for k, v in {**source.stats, "outside_positions": outside}.items() if v}
     if not times:
         why = f" ({', '.join(f'{k} {v}' for k, v in skipped.items())})" if skipped else ""
@@ -102,13 +107,13 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
         log.warning("%s: kept %d frames; skipped %s%s", source.path, len(times), ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in skipped.items()),
                     f" (first corrupt: {first_corrupt})" if first_corrupt else "")
     t = np.asarray(times)
-    names = [f"{i:06d}.jpg" for i in range(len(t))]
+    table = pd.DataFrame({"frame": [f"{i:06d}.jpg" for i in range(len(t))], "t": [f"{ti:.6f}" for ti in t]})
     if track is not None:
         xy = track.at(t)
-        rows = [f"{n},{ti:.6f},{x:.4f},{y:.4f}" for n, ti, (x, y) in zip(names, t, xy)]
-        (folder / "poses.csv").write_text("frame,t,x,y\n" + "\n".join(rows) + "\n")
-    else:
-        (folder / "timestamps.csv").write_text("frame,t\n" + "\n".join(f"{n},{ti:.6f}" for n, ti in zip(names, t)) + "\n")
+        table["x"], table["y"] = [f"{x:.4f}" for x in xy[:, 0]], [f"{y:.4f}" for y in xy[:, 1]]
+    # pandas quotes a source name that holds a comma or a quote
+    table["source"] = sources
+    table.to_csv(folder / ("poses.csv" if track is not None else "timestamps.csv"), index=False)
     steps = np.diff(t)
     rate = 1.0 / float(np.median(steps)) if source.clock and len(t) > 1 and np.median(steps) > 0 else None
     return {

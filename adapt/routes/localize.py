@@ -4,7 +4,8 @@ A query is an image file, a folder of frames, a video or a bag; all but single i
 read like an ingested recording (same sampling options) into a temporary folder first. The
 frames of a recording are a robot's stream: they are matched along the route with the
 route's sequence matcher (``eval.sequence``), one stream per recording, unless
-``single_frame``; a single image is always matched alone.
+``single_frame``; a single image is always matched alone. A query is named by its source: the
+file (a folder's frames too), or the recording and the frame's number in it (``drive.mp4#12``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from tabulate import tabulate
 from adapt.config import load_config
 from adapt.data.images import IMAGE_EXTS, load_rgb
 from adapt.errors import BadImageError, ConfigError, DataError
-from adapt.data.formats.route import read_traversal
+from adapt.data.formats.route import frame_sources, read_traversal
 from adapt.routes.ingest import write_traversal
 from adapt.routes.localizer import Localizer
 from adapt.routes.sampling import Sampling
@@ -30,7 +31,7 @@ from adapt.utils.confine import check_name
 
 @dataclass(frozen=True)
 class QueryFrame:
-    label: str  # the file, or the recording and the frame's time (or number)
+    label: str  # the file, or the recording and the frame's number in it
     file: Path
     t: float | None = None  # seconds on the recording's clock
     xy: tuple[float, float] | None = None  # the recording's own position (GPS: the map's UTM zone)
@@ -47,11 +48,13 @@ def query_frames(paths: list[Path], tmp: Path, topic: str | None, pose_topic: st
             continue
         folder = tmp / f"query{i}"
         meta = write_traversal(open_source(p, topic, pose_topic), folder, sampling, zone=zone, desc=f"query {p.name}")
-        trav = read_traversal(folder)
+        trav, sources = read_traversal(folder), frame_sources(folder)
         clock = meta["clock"] == "source"
+        # a folder's frames are its files; a video's or a bag's are named after it (drive.mp4#12)
+        within = p if meta["kind"] == "folder" else p.parent
         for k, (f, t) in enumerate(zip(trav.frames, trav.timestamps)):
             xy = None if trav.positions is None else (float(trav.positions[k, 0]), float(trav.positions[k, 1]))
-            out.append(QueryFrame(f"{p}@{t:.3f}s" if clock else f"{p}#{k}", f, float(t) if clock else None, xy, stream=i))
+            out.append(QueryFrame(str(within / sources[f.name]), f, float(t) if clock else None, xy, stream=i))
     return out
 
 
@@ -76,24 +79,27 @@ def localize(
     rerun: Path | None = None,
     export: Path | None = None,
     single_frame: bool = False,
+    threads: int | None = None,
 ) -> dict:
-    """{"route", "map", "checkpoint_sha1", "queries": [{"query", "t", "position", "matches":
-    [{"rank", "id", "frame", "score", "t", "x", "y"}]}], "unreadable"}; with ``rerun`` also an
-    inspection recording at that path. One Localizer serves every query frame: the model and
-    the map are read once. With ``export`` (an ``adapt export`` folder) the network runs on
-    OpenVINO or ONNX Runtime and no PyTorch model is built: the route needs only its map."""
+    """{"route", "map", "map_clock", "checkpoint_sha1", "queries": [{"query", "t", "position",
+    "matches": [{"rank", "id", "frame", "source", "score", "t", "x", "y"}]}], "unreadable"};
+    with ``rerun`` also an inspection recording at that path. A match's ``frame`` is its file in
+    the map's traversal and ``source`` its name in the recording it was ingested from; its
+    ``t`` is what ``map_clock`` says: seconds ("source") or the frame's number in its
+    recording ("frame index"). One Localizer serves every query frame: the model and the map
+    are read once, on ``threads`` (default: the route's ``runtime.localize_threads``). With
+    ``export`` (an ``adapt export`` folder) the network runs on OpenVINO or ONNX Runtime and no
+    PyTorch model is built: the route needs only its map."""
     if k < 1:
         raise ConfigError(f"--top-k: must be >= 1, got {k}")
     if map_traversal is not None:
         check_name(map_traversal, "--map")  # before anything is read: a bad name is the first error
     store.require()
     if export is not None:
-        from adapt.deploy.runtime import ExportedModel
-
-        localizer = Localizer(store, map=map_traversal, model=ExportedModel(export))
+        localizer = Localizer(store, map=map_traversal, model=export, threads=threads)
     else:
         cfg = load_config(store.model_file().parent / "config.yaml")  # no model.pt: says to adapt first
-        localizer = Localizer(store, map=map_traversal, device=cfg.runtime.device, batch_size=cfg.eval.batch_size)
+        localizer = Localizer(store, map=map_traversal, device=cfg.runtime.device, batch_size=cfg.eval.batch_size, threads=threads)
     sha, m = localizer.model.checkpoint_sha1, localizer.map
     # query frames decoded from videos and bags live in ``tmp`` until the recording is written
     with tempfile.TemporaryDirectory(prefix="adapt-localize-") as tmp:
@@ -106,14 +112,16 @@ def localize(
             raise DataError(f"no query image could be read (first: {_why_unreadable(items[0].file, bad[0])})")
         results = [{"query": q.label, "t": q.t, "position": q.xy, "matches": matches} for q, matches in zip(items, found) if matches is not None]
         how = {"method": localizer.sequence.method, **dataclasses.asdict(localizer.sequence.settings)} if streams else {"method": "single-frame"}
-        result = {"route": store.name, "map": m.traversal, "checkpoint_sha1": sha, "matching": how, "queries": results, "unreadable": bad}
+        result = {"route": store.name, "map": m.traversal, "map_clock": m.clock, "checkpoint_sha1": sha, "matching": how,
+                  "queries": results, "unreadable": bad}
         if rerun is not None:
             from adapt.routes.recording import record_localization
 
             map_frames = store.traversal_dir(m.traversal) / "frames"
             files = [q.file for q, matches in zip(items, found) if matches is not None]
             record_localization(rerun, result, files, map_frames, m.frames[["x", "y"]].to_numpy(float), localizer.model.transform.size,
-                                map_t=m.frames["t"].to_numpy(float))
+                                map_t=m.frames["t"].to_numpy(float), localizer=localizer,
+                                streams=[q.stream for q, matches in zip(items, found) if matches is not None])
     return result
 
 
@@ -137,14 +145,21 @@ def _along_streams(localizer: Localizer, items: list[QueryFrame], k: int) -> lis
     return out
 
 
+# the header of the map frames' t, by what it holds (the map's clock; None: no map or
+# traversal says)
+T_HEADERS = {"source": "t (s)", "frame index": "frame no. in recording", None: "t"}
+
+
 def format_table(result: dict) -> str:
     def fmt(v, digits):
         return "" if v is None else f"{v:.{digits}f}"
 
+    t_digits = 0 if result["map_clock"] == "frame index" else 3
     rows = [
-        [q["query"] if m["rank"] == 1 else "", m["rank"], m["id"], m["frame"], f"{m['score']:.4f}", fmt(m["t"], 3), fmt(m["x"], 2), fmt(m["y"], 2)]
+        [q["query"] if m["rank"] == 1 else "", m["rank"], m["id"], m["frame"], m["source"] or "", f"{m['score']:.4f}", fmt(m["t"], t_digits),
+         fmt(m["x"], 2), fmt(m["y"], 2)]
         for q in result["queries"]
         for m in q["matches"]
     ]
-    headers = ["query", "rank", "map id", "map frame", "score", "t (s)", "x (m)", "y (m)"]
+    headers = ["query", "rank", "map id", "map frame", "map source", "score", T_HEADERS[result["map_clock"]], "x (m)", "y (m)"]
     return tabulate(rows, headers=headers, tablefmt="simple", disable_numparse=True)

@@ -1,11 +1,13 @@
 """``adapt.Localizer``: a route's model and map loaded once, then any number of queries.
 
 The descriptor backend is whatever ``model`` is: by default the route's ``model.pt`` through
-``adapt.load``, or any object with ``transform(image) -> (3, H, W) tensor``,
-``describe(batch) -> (B, D) float32 array`` on stacked transformed images, and
-``checkpoint_sha1`` (the sha1 of the ``model.pt`` its weights come from, which the map must
-have been built with), e.g. an exported network (``adapt.deploy.runtime.ExportedModel``, whose
-transform gives numpy arrays)."""
+``adapt.load``; the path of an ``adapt export`` folder (run by
+``adapt.deploy.runtime.ExportedModel``, no PyTorch model built); or any object with
+``transform(image) -> (3, H, W) tensor``, ``describe(batch) -> (B, D) float32 array`` on
+stacked transformed images, and ``checkpoint_sha1`` (the sha1 of the ``model.pt`` its weights
+come from, which the map must have been built with), e.g. an ``ExportedModel`` (whose
+transform gives numpy arrays).
+"""
 
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from adapt.evaluation.evaluate import SequenceOptions
 from adapt.evaluation.search import search
 from adapt.evaluation.sequence import MATCHERS, build_matcher
 from adapt.recipes.build import sequence_options
+from adapt.routes.backends import check_threads, open_backend, torch_threads
 from adapt.routes.mapping import load_map
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name
@@ -35,13 +38,18 @@ from adapt.utils.confine import check_name
 PREFETCH = 2
 
 
-def _sequence_options(store: RouteStore, sequence) -> SequenceOptions:
+def _route_config(store: RouteStore):
+    """The route's adapted config; the defaults where it has none (a robot with only an export)."""
+    path = store.model_dir / "config.yaml"
+    return load_config(path if path.is_file() else None)
+
+
+def _sequence_options(cfg, sequence) -> SequenceOptions:
     """``sequence`` as options: given, a method name with the route's settings, or the route's
-    own ``eval.sequence`` (its adapted config; the defaults without one)."""
+    own ``eval.sequence``."""
     if isinstance(sequence, SequenceOptions):
         return sequence
-    path = store.model_dir / "config.yaml"
-    options = sequence_options(load_config(path)) if path.is_file() else SequenceOptions(load_config().eval.sequence.method)
+    options = sequence_options(cfg)
     if sequence is None:
         return options
     if sequence != "none" and sequence not in MATCHERS:
@@ -135,8 +143,10 @@ def check_map_order(m, route: str) -> None:
 
 class Localizer:
     """``Localizer("routes/campus").localize(["a.jpg", pil_image], top_k=5)``: per image, its
-    top-k map frames as dicts {rank, id, frame, score, t, x, y} (t, x, y None where the map
-    has none), best first, each image alone.
+    top-k map frames as dicts {rank, id, frame, source, score, t, x, y} (``source`` the frame's
+    name in the recording it was ingested from; source, t, x, y None where the map has none; t
+    in seconds, or the frame's number in its recording where that had no clock: ``map.clock``),
+    best first, each image alone.
 
     A robot's stream: ``step(image)`` localises its next frame along the route with the
     sequence matcher ``sequence`` (default: the route's ``eval.sequence``; "none" matches each
@@ -144,27 +154,34 @@ class Localizer:
     single-frame one; ``reset()`` starts a new stream (after the robot was moved).
 
     ``route`` is a route folder (``<root>/<name>``) or a RouteStore; ``map`` the mapped
-    traversal (default: the route's only map); ``model`` another descriptor backend (see the
-    module docstring); ``device``, ``precision`` and ``batch_size`` go to ``adapt.load``."""
+    traversal (default: the route's only map); ``model`` another descriptor backend or the path
+    of an ``adapt export`` folder (see the module docstring); ``device``, ``precision`` and
+    ``batch_size`` go to ``adapt.load``.
+
+    ``threads``: torch's threads during each call, and an export's runtime threads (default:
+    the route's ``runtime.localize_threads``, 1). torch's count is the process's: each call
+    sets it and restores the caller's after, so a robot's other torch work keeps its own (a
+    torch call from another Python thread during a call runs on ``threads`` too)."""
 
     def __init__(self, route: str | os.PathLike | RouteStore, *, map: str | None = None, model=None,
                  device: str = "auto", precision: str | None = None, batch_size: int = 32,
-                 sequence: str | SequenceOptions | None = None):
-        from adapt.recipes.loading import load
-
+                 sequence: str | SequenceOptions | None = None, threads: int | None = None):
         store = route if isinstance(route, RouteStore) else RouteStore(Path(route).parent, Path(route).name)
         if map is not None:
             check_name(map, "--map")
         self.store = store.require()
-        self.model = model if model is not None else load(store.model_file(), device=device, precision=precision, batch_size=batch_size)
+        cfg = _route_config(store)
+        self.threads = check_threads(cfg.runtime.localize_threads if threads is None else threads)
+        self.model = open_backend(model, store, device=device, precision=precision, batch_size=batch_size, threads=self.threads)
         self.batch_size = batch_size
         self.map = load_map(store, map, self.model.checkpoint_sha1)
         # each map frame's fields as plain values, read once: a pandas row lookup per match
         # costs tens of microseconds, several per query
         f = self.map.frames
-        self._frames = list(zip(f["id"].astype(int).tolist(), f["frame"].astype(str).tolist(),
+        sources = [s if isinstance(s, str) and s else None for s in f["source"].tolist()] if "source" in f else [None] * len(f)
+        self._frames = list(zip(f["id"].astype(int).tolist(), f["frame"].astype(str).tolist(), sources,
                                 *([_num(v) for v in f[c].tolist()] for c in ("t", "x", "y"))))
-        self.sequence = _sequence_options(store, sequence)
+        self.sequence = _sequence_options(cfg, sequence)
         self._descriptors: np.ndarray | None = None
         self._matcher = None
         # the map's calibrated thresholds by matching mode (adapt.routes.mapping.calibrate)
@@ -184,17 +201,23 @@ class Localizer:
 
     def step(self, image, top_k: int = 5) -> list[dict]:
         """The top-k map frames of the stream's next frame ``image`` (a file, a PIL image, a
-        uint8 array) along the route: dicts {rank, id, frame, score, similarity, t, x, y}, best
-        sequence score first."""
+        uint8 array) along the route: dicts {rank, id, frame, source, score, similarity, t, x, y},
+        best sequence score first."""
         if top_k < 1:
             raise ConfigError(f"--top-k: must be >= 1, got {top_k}")
+        with torch_threads(self.threads):
+            return self._step(image, top_k)
+
+    def _step(self, image, top_k: int) -> list[dict]:
         if self._descriptors is None:
             if self.sequence.method != "none":
                 check_map_order(self.map, self.store.name)
                 self._matcher = build_matcher(self.sequence.method, self.map.index.ntotal, **dataclasses.asdict(self.sequence.settings))
             self._descriptors = map_descriptors(self.map.index)
         batch, _ = _decode([image], self.model.transform, skip_bad=False)
-        similarity = self._descriptors @ self.model.describe(batch)[0]
+        # torch's product, on ``threads``: numpy's OpenBLAS would run on threads of its own
+        query = np.ascontiguousarray(self.model.describe(batch)[0], dtype=np.float32)
+        similarity = (torch.from_numpy(self._descriptors) @ torch.from_numpy(query)).numpy()
         scores = similarity if self._matcher is None else self._matcher.step(similarity.astype(np.float64))
         k = min(top_k, len(scores))
         best = np.argpartition(-scores, k - 1)[:k]
@@ -202,8 +225,8 @@ class Localizer:
         mode = "single-frame" if self._matcher is None else self.sequence.method
         matches = []
         for rank, i in enumerate(best.tolist(), start=1):
-            fid, frame, t, x, y = self._frames[i]
-            matches.append({"rank": rank, "id": fid, "frame": frame, "score": float(scores[i]), "similarity": float(similarity[i]),
+            fid, frame, source, t, x, y = self._frames[i]
+            matches.append({"rank": rank, "id": fid, "frame": frame, "source": source, "score": float(scores[i]), "similarity": float(similarity[i]),
                             **self._confidence(mode, float(scores[i])), "t": t, "x": x, "y": y})
         return matches
 
@@ -216,20 +239,21 @@ class Localizer:
         images = [images] if not isinstance(images, (list, tuple)) else list(images)
         k = min(top_k, self.map.index.ntotal)
         out: list[list[dict] | None] = []
-        for batch, ok in prefetch_batches(images, self.model.transform, self.batch_size, skip_bad):
-            if batch is None:
-                out.extend(None for _ in ok)
-                continue
-            scores, ids = search(self.map.index, self.model.describe(batch), k)
-            rows = iter(zip(scores, ids))
-            out.extend(self._matches(*next(rows)) if good else None for good in ok)
+        with torch_threads(self.threads):
+            for batch, ok in prefetch_batches(images, self.model.transform, self.batch_size, skip_bad):
+                if batch is None:
+                    out.extend(None for _ in ok)
+                    continue
+                scores, ids = search(self.map.index, self.model.describe(batch), k)
+                rows = iter(zip(scores, ids))
+                out.extend(self._matches(*next(rows)) if good else None for good in ok)
         return out
 
     def _matches(self, scores: np.ndarray, ids: np.ndarray) -> list[dict]:
         matches = []
         # an approximate index pads with id -1 when its probed lists hold fewer than k frames
         for rank, (score, i) in enumerate(((s, i) for s, i in zip(scores, ids) if i >= 0), start=1):
-            fid, frame, t, x, y = self._frames[int(i)]
-            matches.append({"rank": rank, "id": fid, "frame": frame, "score": float(score), **self._confidence("single-frame", float(score)),
+            fid, frame, source, t, x, y = self._frames[int(i)]
+            matches.append({"rank": rank, "id": fid, "frame": frame, "source": source, "score": float(score), **self._confidence("single-frame", float(score)),
                             "t": t, "x": x, "y": y})
         return matches

@@ -1,7 +1,7 @@
 """``adapt route map``: one traversal's descriptors in a saved FAISS index.
 
 ``maps/<T>/`` holds ``index.faiss`` (row i = frames.csv row i), ``frames.csv`` (id, frame,
-t, x, y) and ``map.json``, which ties the map to the sha1 of the ``model.pt`` that made it:
+source, t, x, y) and ``map.json``, which ties the map to the sha1 of the ``model.pt`` that made it:
 descriptors of another checkpoint live in another space, so a map whose checkpoint is not
 the route's current one is refused rather than searched.
 """
@@ -26,7 +26,7 @@ from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.precision_recall import pr_curve
 from adapt.evaluation.search import build_index
 from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
-from adapt.data.formats.route import read_traversal
+from adapt.data.formats.route import frame_sources, read_traversal
 from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name
@@ -39,8 +39,13 @@ log = logging.getLogger(__name__)
 class Map:
     traversal: str
     index: faiss.Index
-    frames: pd.DataFrame  # id, frame, t, x, y (x, y empty without positions)
+    # id, frame, t, x, y (x, y empty without positions) and, where ingest kept it, source: the
+    # frame's name in its recording
+    frames: pd.DataFrame
     info: dict
+    # what frames' t holds: "source" (seconds on the recording's clock) or "frame index" (its
+    # number in the recording); None where neither the map nor its traversal says
+    clock: str | None
 
 
 def build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
@@ -54,7 +59,8 @@ def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
     folder = store.traversal_dir(traversal)
     out = store.maps_dir / traversal
     cfg, model, sha = load_adapted(store)
-    fingerprint = store.meta(traversal).get("fingerprint")
+    meta = store.meta(traversal)
+    fingerprint = meta.get("fingerprint")
     if (out / "map.json").is_file():
         old = read_json_object(out / "map.json")
         if old.get("checkpoint_sha1") == sha and old.get("traversal_fingerprint") == fingerprint:
@@ -70,8 +76,10 @@ def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
     trav = trav.subset(keep)
     index = build_index(desc[keep], search.index, **search.index_kwargs)
     pos = trav.positions if trav.positions is not None else np.full((len(trav), 2), np.nan)
-    frames = pd.DataFrame({"id": trav.ids, "frame": [f.name for f in trav.frames], "t": trav.timestamps, "x": pos[:, 0], "y": pos[:, 1]})
-    info = {"checkpoint_sha1": sha, "traversal_fingerprint": fingerprint, "dim": int(desc.shape[1]), "index": search.index,
+    sources = frame_sources(folder)
+    frames = pd.DataFrame({"id": trav.ids, "frame": [f.name for f in trav.frames], "source": [sources.get(f.name, "") for f in trav.frames],
+                           "t": trav.timestamps, "x": pos[:, 0], "y": pos[:, 1]})
+    info = {"checkpoint_sha1": sha, "traversal_fingerprint": fingerprint, "clock": meta.get("clock"), "dim": int(desc.shape[1]), "index": search.index,
             "image_size": list(cfg.data.image_size), "calibration": calibrate(store, cfg, model, traversal)}
     save_map(store, traversal, index, frames, info)
     return out, True
@@ -116,13 +124,13 @@ def calibrate(store: RouteStore, cfg, model, traversal: str) -> dict:
 
 def save_map(store: RouteStore, traversal: str, index: faiss.Index, frames: pd.DataFrame, info: dict) -> Path:
     """Publish ``maps/<traversal>/`` (under ``store.writer()``): the index, its frames table
-    (id, frame, t, x, y; row i = index entry i) and ``map.json``, which is ``info``
+    (id, frame, t, x, y and source where given; row i = index entry i) and ``map.json``, which is ``info``
     (checkpoint_sha1 at least) with the route, traversal, frame count and build time."""
     out = store.maps_dir / traversal
     staged = store.staging()
     try:
         faiss.write_index(index, str(staged / "index.faiss"))
-        frames[["id", "frame", "t", "x", "y"]].to_csv(staged / "frames.csv", index=False)
+        frames[[c for c in ("id", "frame", "source", "t", "x", "y") if c in frames]].to_csv(staged / "frames.csv", index=False)
         meta = {"route": store.name, "traversal": traversal, **info, "frames": len(frames), "built": datetime.now(timezone.utc).isoformat()}
         (staged / "map.json").write_text(json.dumps(meta, indent=2) + "\n")
         store.publish(staged, out, replace=True)
@@ -159,4 +167,7 @@ def load_map(store: RouteStore, traversal: str | None, checkpoint_sha1: str) -> 
         raise DataError(f"{folder / 'index.faiss'}: unreadable FAISS index ({first_line(e)}); rebuild it with `adapt route map {store.name} --traversal {traversal}`") from None
     if index.ntotal != len(frames):
         raise DataError(f"{folder}: index.faiss has {index.ntotal} entries, frames.csv {len(frames)} rows")
-    return Map(traversal, index, frames, info)
+    # a map built before map.json said takes its traversal's word
+    meta = store.traversals_dir / traversal / "meta.json"
+    clock = info.get("clock") or (read_json_object(meta).get("clock") if meta.is_file() else None)
+    return Map(traversal, index, frames, info, clock)

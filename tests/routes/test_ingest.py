@@ -10,6 +10,7 @@ import pytest
 from PIL import Image
 
 from adapt.cli import main
+from adapt.data.formats.route import frame_sources
 from adapt.errors import ConfigError, DataError
 from adapt.routes.ingest import ingest
 from adapt.routes.sampling import Sampling
@@ -116,3 +117,28 @@ def test_cli_errors_are_one_line_with_exit_2(tmp_path, recordings, capsys):
     assert "drive_ros1: 20 frames, positions" in capsys.readouterr().out
     meta = json.loads((tmp_path / "routes" / "r" / "traversals" / "drive_ros1" / "meta.json").read_text())
     assert meta["sampling"] == {"mode": "fps", "fps": 1.0} and meta["source"] == str(recordings["ros1"].resolve())
+
+
+def test_each_frame_keeps_its_name_in_the_recording(tmp_path, recordings):
+    """Ingest renames frames in order; the table beside them keeps each one's source name: the
+    file of a folder (a comma in it quoted), the recording and frame number of a video or a bag."""
+    folder = tmp_path / "shots"
+    folder.mkdir()
+    for name in ("shot, 10.png", "shot, 2.png", "shot, 3.png"):  # natural order: 2, 3, 10
+        Image.new("RGB", (8, 8)).save(folder / name)
+    store = RouteStore(tmp_path / "routes", "r")
+    ingest(store, [folder])
+    ingest(store, [recordings["video"]], sampling=Sampling(fps=1.0))
+    ingest(store, [recordings["mcap"]])
+    assert frame_sources(store.traversal_dir("shots")) == {"000000.jpg": "shot, 2.png", "000001.jpg": "shot, 3.png", "000002.jpg": "shot, 10.png"}
+    table = pd.read_csv(store.traversal_dir("shots") / "timestamps.csv")
+    assert list(table.columns) == ["frame", "t", "source"] and table["t"].tolist() == [0.0, 1.0, 2.0]
+    # 2 Hz sampled at 1 Hz: every other frame of the video, numbered as in the video
+    video = frame_sources(store.traversal_dir("drive"))
+    assert len(video) == FRAMES // 2 and video["000000.jpg"] == "drive.mp4#0" and video["000003.jpg"] == "drive.mp4#6"
+    poses = pd.read_csv(store.traversal_dir("drive_ros2") / "poses.csv")
+    assert list(poses.columns) == ["frame", "t", "x", "y", "source"] and poses["source"].tolist() == [f"drive_ros2.mcap#{i}" for i in range(FRAMES)]
+    old = tmp_path / "old"  # a traversal ingested before sources were kept
+    old.mkdir()
+    (old / "timestamps.csv").write_text("frame,t\n000000.jpg,0.0\n")
+    assert frame_sources(old) == {}

@@ -33,12 +33,13 @@ REPO = Path(__file__).resolve().parents[2]
 FRAMES = 12
 
 
-def make_route(tmp_path: Path, legacy: bool = False) -> tuple[RouteStore, Path]:
-    """A route of one 12-frame traversal whose model (GeM over a 2-block ViT started from a
-    checkpoint file) is written as `adapt route adapt` writes it, and mapped."""
+def make_route(tmp_path: Path, legacy: bool = False, frame_name: str = "{:06d}.jpg") -> tuple[RouteStore, Path]:
+    """A route of one 12-frame traversal (a folder of frames named ``frame_name``) whose model
+    (GeM over a 2-block ViT started from a checkpoint file) is written as `adapt route adapt`
+    writes it, and mapped."""
     rec = tmp_path / "rec"
     for i in range(FRAMES):
-        write_image(rec / f"{i:06d}.jpg", place_image(i, size=(40, 56)))
+        write_image(rec / frame_name.format(i), place_image(i, size=(40, 56)))
     store = RouteStore(tmp_path / "routes", "campus")
     ingest(store, [rec])
     ckpt = tmp_path / "backbone.pth"

@@ -3,7 +3,9 @@ model on them, map one traversal, localise held-out frames, compare Recall@K bef
 
 from __future__ import annotations
 
+import itertools
 import json
+import re
 
 import pytest
 import torch
@@ -62,12 +64,17 @@ def test_map_and_localize(route, world, recordings, tmp_path, capsys):
     assert result["map"] == "drive_ros2" and len(result["queries"]) == 1 + 3 + 5 + 5
     first = result["queries"][0]["matches"]
     assert first[0]["id"] == 12 and first[0]["score"] == pytest.approx(1.0, abs=1e-3)
+    # each map frame keeps its name in the bag it was ingested from; the map's t is seconds
+    assert all(m["source"] == f"drive_ros2.mcap#{m['id']}" for m in first) and result["map_clock"] == "source"
     for q in result["queries"]:
         scores = [m["score"] for m in q["matches"]]
         assert len(scores) == 3 and scores == sorted(scores, reverse=True)
         assert all(m["x"] is not None and 0 <= m["id"] < FRAMES for m in q["matches"])
     video, bag = result["queries"][8], result["queries"][9]
-    assert video["query"].endswith("drive.mp4@16.000s") and video["t"] == 16.0 and video["position"] is None
+    # a video's frame is named by its number in the video: 2 Hz, so 16 s is frame 32
+    assert video["query"].endswith("drive.mp4#32") and video["t"] == 16.0 and video["position"] is None
+    numbers = [int(q["query"].removeprefix(f"{recordings['ros1']}#")) for q in result["queries"][9:]]
+    assert [b - a for a, b in itertools.pairwise(numbers)] == [8] * 4  # 2 Hz at one frame per 4 s
     # a GPS-tagged query is projected into the map's UTM zone: its position compares with the matches'
     assert abs(bag["position"][0] - bag["matches"][0]["x"]) < 100
     assert (tmp_path / "loc.rrd").stat().st_size > 0
@@ -76,7 +83,7 @@ def test_map_and_localize(route, world, recordings, tmp_path, capsys):
     args = ["route", "localize", "drive", str(own), "--root", str(route.root), "-k", "2", "--json", str(out)]
     assert main(args) == 0
     table = capsys.readouterr().out
-    assert "000012.jpg   1.0000" in table and "map frame" in table
+    assert re.search(r"000012\.jpg\s+drive_ros2\.mcap#12\s+1\.0000", table) and "map source" in table and "t (s)" in table
     assert json.loads(out.read_text())["queries"][0]["matches"][0]["frame"] == "000012.jpg"
 
 

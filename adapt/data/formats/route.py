@@ -51,6 +51,19 @@ def read_traversal(folder: Path) -> Traversal:
     return t
 
 
+def frame_sources(folder: Path) -> dict[str, str]:
+    """Frame file name -> the frame's name in the recording it was ingested from (the
+    ``source`` column of ``poses.csv`` or ``timestamps.csv``); empty for a traversal ingested
+    before ingest kept them."""
+    table_file = next((folder / n for n in ("poses.csv", "timestamps.csv") if (folder / n).is_file()), None)
+    if table_file is None:
+        return {}
+    table = read_csv_table(table_file, ("frame",))
+    if "source" not in table:
+        return {}
+    return {str(f): str(s) for f, s in zip(table["frame"], table["source"]) if isinstance(s, str) and s}
+
+
 def halves(t: Traversal) -> dict[str, Traversal]:
     """The even and odd frames of ``t`` (original frame ids kept), named T.even and T.odd."""
     n = len(t) - len(t) % 2  # equal halves

@@ -24,6 +24,9 @@ class CorruptFrame(DataError):
 @dataclass(frozen=True)
 class ImageItem:
     t: float  # seconds on the source's clock (frame index when it has none)
+    # the frame's own name in its recording: a folder's file name, else the recording's name and
+    # the frame's number in it (drive.mp4#12), which ingest keeps beside the traversal's own name
+    name: str
     decode: Callable[[], np.ndarray]  # -> (H, W, 3) uint8 RGB, or raises CorruptFrame
     copy_from: Path | None = None  # a JPEG file that can be copied as is once it decodes
 

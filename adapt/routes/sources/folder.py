@@ -57,4 +57,4 @@ class FolderSource(Source):
     def images(self) -> Iterator[ImageItem]:
         for f, t in zip(self.files, self.times):
             jpeg = f.suffix.lower() in (".jpg", ".jpeg")
-            yield ImageItem(t, lambda f=f: _decode(f), copy_from=f if jpeg else None)
+            yield ImageItem(t, f.name, lambda f=f: _decode(f), copy_from=f if jpeg else None)

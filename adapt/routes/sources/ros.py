@@ -132,8 +132,8 @@ class BagSource(Source):
 
     def images(self) -> Iterator[ImageItem]:
         kind = self.types[self.topic]
-        for log_time, msg in self._messages(self.topic):
-            yield ImageItem(stamp(msg, log_time), lambda m=msg: decode_image(m, kind))
+        for n, (log_time, msg) in enumerate(self._messages(self.topic)):
+            yield ImageItem(stamp(msg, log_time), f"{self.path.name}#{n}", lambda m=msg: decode_image(m, kind))
 
     def poses(self) -> PoseSamples | None:
         if self.pose_topic is None:

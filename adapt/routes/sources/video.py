@@ -73,7 +73,7 @@ class VideoSource(Source):
                     continue
                 for frame in frames:
                     t = frame.time if frame.time is not None else n / (self.rate or 1.0)
+                    yield ImageItem(float(t), f"{self.path.name}#{n}", lambda f=frame: np.ascontiguousarray(f.to_ndarray(format="rgb24")))
                     n += 1
-                    yield ImageItem(float(t), lambda f=frame: np.ascontiguousarray(f.to_ndarray(format="rgb24")))
         if self.image_count and n < self.image_count:
             self.count("missing_frames", self.image_count - n)
