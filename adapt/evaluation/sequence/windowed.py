@@ -53,6 +53,19 @@ class WindowedMatcher(Matcher):
         recent = [self._rows[(self._seen - 1 - k) % length] for k in range(m)]
         return self._along_drives(recent).max(axis=0) / m
 
+    def drive(self, j: int) -> np.ndarray:
+        """(m,) the map frames of the drive that gave map frame ``j`` its last score, for the
+        queries t, t-1, ..., t-m+1 (m = min(L, seen)): the trajectory a viewer draws behind a
+        match. A frame beyond a map end lies outside 0..N-1 (it added 0)."""
+        if not self._seen:
+            raise ValueError("drive: no query has been matched since the last reset")
+        length, pad = self.settings.length, self._pad
+        m = min(length, self._seen)
+        recent = [self._rows[(self._seen - 1 - k) % length] for k in range(m)]
+        totals = [sum(row[pad + j - d] for row, d in zip(recent, offsets)) for offsets in self._offsets[:, :m]]
+        # of drives that tie, the first: step() scored j by their max, so any of them gave it its score
+        return j - self._offsets[int(np.argmax(totals)), :m]
+
     def _along_drives(self, padded: list[np.ndarray]) -> np.ndarray:
         """(V, N) for each drive v and map frame j, the sum over k < len(padded) of
         padded[k][P + j - offset[v, k]], padded[k] a padded (N + 2 P,) row of query t - k."""

@@ -51,6 +51,17 @@ class Run:
     def correct1(self) -> np.ndarray:
         return np.array([bool(c[0]) if c else False for c in self.rows.top_correct])
 
+    @property
+    def sequence(self) -> dict | None:
+        """How the run matched along the route (eval.sequence's method and settings), where its
+        rows hold those matches (seq_top_ids, seq_top_scores, seq_top_correct)."""
+        seq = self.metrics["queries"][self.traversal].get("sequence")
+        return seq if seq and "seq_top_ids" in self.rows else None
+
+    def first(self, column: str) -> np.ndarray:
+        """Each row's rank-1 entry of a per-query list column (top_scores, seq_top_correct, ...)."""
+        return np.array([v[0] for v in self.rows[column]])
+
 
 def load_run(path: str | Path, traversal: str | None = None) -> Run:
     path = Path(path)

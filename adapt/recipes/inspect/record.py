@@ -6,17 +6,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from adapt.config import to_dict
 from adapt.errors import DataError
 from adapt.recipes.build import eval_precision
 from adapt.utils.console import progress_bar
 from adapt.visualization import rerun_views as views
+from adapt.recipes.inspect.along_route import along_route, stream_starts
 from adapt.recipes.inspect.collect import (
     Frames, Run, disagreements, display_image, is_salad, load_model, load_run, native_image, nearest_positive, offset_label,
     patch_maps, rebuild_frames, select, similarity,
 )
+from adapt.recipes.inspect.describe import rank_label, route_layout, run_markdown, run_thresholds, threshold_legend, verdict_label
 
 HEAT_PERCENTILES = (2, 98)
 
@@ -47,7 +47,8 @@ def inspect(run_dirs: list[str], queries: str | None = None, failures_only: bool
         model = load_model(runs[0])
         geo = frames.database.latlon is not None and frames.query.latlon is not None
         map_kind = "dustbin" if is_salad(model.head) else "attention"
-        blueprint = views.single_blueprint(top_k, map_kind, geo, sizes[0], f"colours: p{HEAT_PERCENTILES[0]}-p{HEAT_PERCENTILES[1]} of the shown maps")
+        blueprint = views.single_blueprint(top_k, map_kind, geo, sizes[0], f"colours: p{HEAT_PERCENTILES[0]}-p{HEAT_PERCENTILES[1]} of the shown maps",
+                                           (runs[0].sequence or {}).get("method"))
     else:
         names = run_names(runs)
         blueprint = views.compare_blueprint(top_k, names, sizes)
@@ -92,11 +93,25 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
     cells = np.array([(r, c) for r, p in enumerate(positives) for c in p], dtype=np.int64).reshape(-1, 2)
     correct = run.correct1
     top1 = db_pos([ids[0] for ids in run.rows.top_ids])
+    method = (run.sequence or {}).get("method")
+    seq_correct = run.first("seq_top_correct").astype(bool) if method else None
 
-    views.log_markdown(rec, "run", run_markdown(run, len(rows)))
-    views.log_recall(rec, "recall", run.recalls)
-    views.log_series_styles(rec)
+    views.log_series_styles(rec, method)
     views.log_similarity(rec, sim, cells)
+    along = None
+    if method:
+        settings = {k: v for k, v in run.sequence.items() if k != "method"}
+        along = along_route(sim, stream_starts(run.rows.query_id), method, settings, db_pos(run.first("seq_top_ids")))
+        views.log_trajectory(rec, "similarity", along.top1, along.starts, sim.shape)
+        if method == "filter":
+            views.log_belief(rec, along.scores, along.top1, along.starts)
+    points = run_thresholds(run, method, seq_correct)
+    thresholds = {}
+    for mode, (what, point) in points.items():
+        views.log_score_styles(rec, mode, what, threshold_legend(point, run.cfg.eval.calibrate_precision))
+        thresholds[mode] = None if point is None else point.threshold
+    views.log_markdown(rec, "run", run_markdown(run, len(rows), points))
+    views.log_recall(rec, "recall", run.recalls)
     db_xy, q_xy, axes = route_layout(frames)
     q_xy = q_xy[frames.q_pos(run.rows.query_id)]
     q_ll = None if frames.query.latlon is None else frames.query.latlon[frames.q_pos(run.rows.query_id)]
@@ -124,24 +139,38 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
         views.set_query(rec, n, row.query_id)
         for entity, m in maps.items():
             photo, window = native_image(files[entity][n], size, crop)
-            label = f"query f{row.query_id}" if entity == "query" else rank_label(run, row, frames, 0)
+            if entity == "query":
+                label = verdict_label(row.query_id, correct[i], method, None if seq_correct is None else seq_correct[i])
+                shape = photo.shape[:2]  # placeholders, where a photo is missing, take the query's size
+            else:
+                label = rank_label(run, row, frames, 0)
             views.log_photo(rec, entity, photo, label, None if entity == "query" else bool(correct[i]), window)
             views.log_patch_maps(rec, entity, m.patch, window[:2], value_range, *(None if a is None else a[n] for a in (m.assign, m.dustbin, m.attention)),
                                  opacity=opacity)
-        log_ranking(rec, "retrieved", run, row, frames, top_k)
+        log_ranking(rec, "retrieved", run, row, frames, top_k, shape)
         best = sim[i, positives[i]].max() if len(positives[i]) else None
         rank = int(row.first_positive_rank) or (int((sim[i] > best).sum()) + 1 if best is not None else None)
         truth = nearest_positive(row, frames)
-        if truth is not None:
+        if truth is None:
+            views.log_placeholder(rec, "truth", shape, "no true match in the database")
+        else:
             score = sim[i, db_pos(truth)[0]]
             label = f"true f{truth} {score:.3f} ({offset_label(frames, row.query_id, truth)}; best true rank {rank})"
             views.log_photo(rec, "truth", native_image(frames.database.frames[db_pos(truth)[0]], size, crop)[0], label, True)
         # a query without a true match has no best true score: the gap to the runner-up instead
         runner_up = np.sort(sim[i])[-2] if sim.shape[1] > 1 else sim[i, top1[i]]
         margin = float(sim[i, top1[i]] - (runner_up if best is None else best))
-        views.log_query_row(rec, int(row.query_id), bool(correct[i]), rank, float(sim[i, top1[i]]), margin)
+        seq = (None, None) if along is None else (bool(seq_correct[i]), float(row.seq_top_scores[0]))
+        views.log_query_row(rec, int(row.query_id), bool(correct[i]), rank, float(sim[i, top1[i]]), margin, *seq)
         views.log_route_current(rec, q_xy[i], db_xy[top1[i]], bool(correct[i]))
         views.log_similarity_current(rec, i, int(top1[i]), sim.shape, bool(correct[i]))
+        views.log_score(rec, "single_frame", row.top_scores[0], thresholds["single_frame"])
+        if along is not None:
+            views.log_score(rec, "sequence", row.seq_top_scores[0], thresholds["sequence"])
+            if along.drives:
+                views.log_drive(rec, i, along.drives[i], sim.shape, bool(seq_correct[i]))
+            if method == "filter":
+                views.log_belief_current(rec, i, int(along.top1[i]), sim.shape, bool(seq_correct[i]))
 
 
 def record_compare(rec, runs: list[Run], names: list[str], shown_ids, frames: Frames, top_k: int) -> None:
@@ -156,60 +185,44 @@ def record_compare(rec, runs: list[Run], names: list[str], shown_ids, frames: Fr
                f"| {names[0]} wrong, {names[1]} right | {counts.get('a_wrong_b_right', 0)} |\n"
                f"| agree | {counts.get('agree', 0)} |\n\nShown: the {len(differ)} disagreements among the selected queries.")
     views.log_markdown(rec, "compare/summary", summary)
-    for run, name, colour, shift in zip(runs, names, ((80, 140, 230), (240, 160, 40)), (-0.2, 0.2)):
+    # one colour per run, in its line, its bars and the legend: the chart legends cannot all name runs
+    colours = views.RUN_COLOURS
+    views.log_legend(rec, "legend/runs", names, 1, colours=colours)
+    views.log_compare_styles(rec, names, colours)
+    for run, name, colour, shift in zip(runs, names, colours, (-0.2, 0.2)):
         views.log_recall(rec, f"recall/{views.entity_part(name)}", run.recalls, colour, shift=shift, width=0.4)
+    rows = [r.rows.set_index("query_id", drop=False) for r in runs]
+    size, crop = a.cfg.data.image_size, a.cfg.data.crop_ratio
     running = {names[0]: 0, names[1]: 0}
-    for q, kind in zip(both.query_id, both.kind):
+    shown = set(differ.query_id.tolist())
+    for q, kind in progress_bar(list(zip(both.query_id, both.kind)), desc="recording", unit="query"):
         if kind == "agree":
             continue
         running[names[0] if kind == "a_right_b_wrong" else names[1]] += 1
+        # every logged time shows the photos: a time with counts alone would open on empty panels
+        if q not in shown:
+            continue
         views.set_query(rec, q, q)
         views.log_compare_counts(rec, running)
-    rows = [r.rows.set_index("query_id", drop=False) for r in runs]
-    size, crop = a.cfg.data.image_size, a.cfg.data.crop_ratio
-    for q in progress_bar(differ.query_id, desc="recording", unit="query"):
-        views.set_query(rec, q, q)
         row_a = rows[0].loc[q]
-        views.log_photo(rec, "query", native_image(row_a.query_frame, size, crop)[0], f"query f{q}", None)
+        photo = native_image(row_a.query_frame, size, crop)[0]
+        views.log_photo(rec, "query", photo, f"query f{q}", None)
         for run, name, r in zip(runs, names, rows):
-            log_ranking(rec, f"{views.entity_part(name)}/retrieved", run, r.loc[q], frames, top_k)
+            log_ranking(rec, f"{views.entity_part(name)}/retrieved", run, r.loc[q], frames, top_k, photo.shape[:2])
         truth = nearest_positive(row_a, frames)
-        if truth is not None:
+        if truth is None:
+            views.log_placeholder(rec, "truth", photo.shape[:2], "no true match in the database")
+        else:
             image = native_image(frames.database.frames[frames.db_pos(truth)[0]], size, crop)[0]
             views.log_photo(rec, "truth", image, f"true f{truth} ({offset_label(frames, q, truth)})", True)
 
 
-def log_ranking(rec, entity: str, run: Run, row, frames: Frames, top_k: int) -> None:
+def log_ranking(rec, entity: str, run: Run, row, frames: Frames, top_k: int, size: tuple[int, int]) -> None:
+    """The top-K photos; ``size`` (h, w) that of the placeholder standing in for a rank the
+    search left empty (FAISS pads a database smaller than K)."""
     for r, db_id in enumerate(row.top_ids[:top_k]):
-        if db_id < 0:  # FAISS padding: the database is smaller than K
+        if db_id < 0:
+            views.log_placeholder(rec, f"{entity}/{r}", size, f"#{r + 1}: the database has fewer frames")
             continue
         image = native_image(frames.database.frames[frames.db_pos(db_id)[0]], run.cfg.data.image_size, run.cfg.data.crop_ratio)[0]
         views.log_photo(rec, f"{entity}/{r}", image, rank_label(run, row, frames, r), bool(row.top_correct[r]))
-
-
-def rank_label(run: Run, row, frames: Frames, r: int) -> str:
-    db_id = int(row.top_ids[r])
-    return f"#{r + 1} f{db_id} {row.top_scores[r]:.3f} ({offset_label(frames, row.query_id, db_id)})"
-
-
-def route_layout(frames: Frames) -> tuple[np.ndarray, np.ndarray, tuple]:
-    """Database and query positions to plot, and the axes' (x label, y label, y ticks):
-    metric positions when both traversals have them; else frame id along a line, the database
-    on one row and the queries on another a tenth of the route's length above it."""
-    db, q = frames.database, frames.query
-    if db.positions is not None and q.positions is not None:
-        return db.positions.astype(np.float32), q.positions.astype(np.float32), ("x (m)", "y (m)", None)
-    gap = 0.1 * max(float(np.ptp(np.concatenate([db.ids, q.ids]))), 1.0)
-    db_xy = np.stack([db.ids, np.zeros(len(db))], 1).astype(np.float32)
-    q_xy = np.stack([q.ids, np.full(len(q), gap)], 1).astype(np.float32)
-    return db_xy, q_xy, ("frame index", "", {0.0: "database", gap: "queries"})
-
-
-def run_markdown(run: Run, shown: int) -> str:
-    m = run.metrics
-    recalls = "\n".join(f"| R@{k} | {v:.3f} |" for k, v in sorted(run.recalls.items()))
-    q = m["queries"][run.traversal]
-    return (f"# {m.get('name', run.path.name)}\n\n`{run.traversal}` -> `{m.get('database')}` ({m.get('dataset')}, split "
-            f"{m.get('split')}): {q.get('queries')} queries, {shown} shown; head `{m.get('head')}`, regime "
-            f"`{m.get('regime', 'none (eval)')}`, weights `{m.get('weights')}`\n\n| metric | value |\n|---|---|\n{recalls}\n\n"
-            f"## config\n\n```yaml\n{yaml.safe_dump(to_dict(run.cfg), sort_keys=False)}```\n")

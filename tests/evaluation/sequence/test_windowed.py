@@ -119,3 +119,28 @@ def test_off_route_queries_are_forgotten_within_l_frames():
     # 6 queries off the route (rows of noise), back on it 10 map frames further on at t = 21
     path = list(range(15)) + [None] * 6 + list(range(25, 50))
     assert set(wrong_frames(windowed(path), path)) <= {0, *range(21, 21 + 5 - 1)}
+
+
+def test_drive_is_the_trajectory_behind_a_score():
+    # two map frames per query frame, among drives of 1, 1.5 and 2: the drive behind the true
+    # frame's score is the path itself, newest first
+    path = [5 + 2 * t for t in range(12)]
+    matcher = WindowedMatcher(SequenceSettings(length=5, v_min=1.0, v_max=2.0, velocities=3), MAP)
+    for t, row in enumerate(drive(path)):
+        matcher.step(row)
+        np.testing.assert_array_equal(matcher.drive(path[t]), path[t::-1][:5])
+
+
+def test_drive_sums_to_the_score_and_needs_a_step():
+    similarities = np.random.default_rng(3).uniform(-1, 1, (9, 20))
+    matcher = WindowedMatcher(SequenceSettings(length=4, v_min=0, v_max=2, velocities=5, reverse=True, contrast=False), 20)
+    with pytest.raises(ValueError, match="no query has been matched"):
+        matcher.drive(0)
+    for t, row in enumerate(similarities):
+        scores = matcher.step(row)
+        for j in (0, 7, 19):
+            frames = matcher.drive(j)
+            # terms off the map add 0, as in the score
+            inside = [similarities[t - k, i] for k, i in enumerate(frames) if 0 <= i < 20]
+            assert len(frames) == min(4, t + 1) and frames[0] == j
+            assert sum(inside) / len(frames) == pytest.approx(scores[j], abs=1e-12)

@@ -15,7 +15,7 @@ import pytest
 import timm
 import torch
 from PIL import Image
-from rerun.blueprint.components import PlayState
+from rerun.blueprint.components import LoopMode, PlayState
 from rerun.chunk import RrdReader
 from rerun.components import Colormap
 
@@ -36,13 +36,16 @@ GRID = (2, 3)
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """A SALAD and a GeM run (no training: evaluation only) on a 40-frame route."""
+    """A SALAD and a GeM run (no training: evaluation only) on a 40-frame route, matched along
+    the route by the windowed method (the default) and the filter."""
     tmp = tmp_path_factory.mktemp("inspect")
     for seed, name in enumerate(["day", "day_offset", "night"]):
         write_generic_traversal(tmp / "route" / name, 40, seed)
+    method = {"salad": "windowed", "gem": "filter"}
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("HF_HUB_OFFLINE", "1")
-        made = {h: fit(load_config(None, train_args(tmp / "route", tmp / "runs", h, "train.regime=none", f"head.name={h}", *SIZE)))
+        made = {h: fit(load_config(None, train_args(tmp / "route", tmp / "runs", h, "train.regime=none", f"head.name={h}",
+                                                    f"eval.sequence.method={method[h]}", *SIZE)))
                 for h in ("salad", "gem")}
     return made
 
@@ -59,9 +62,10 @@ def read(rrd: Path, blueprint: bool = False) -> dict[str, list]:
 
 
 def timed(chunks, entity: str, name: str, timeline: str = "query") -> list:
-    """(time, value) of every row of ``entity`` on ``timeline``, in time order."""
+    """(time, value) of every row of ``entity`` on ``timeline``, in time order (static rows,
+    a series' style, have no time)."""
     pairs = []
-    for c in chunks[entity]:
+    for c in (c for c in chunks[entity] if not c.is_static):
         batch = c.to_record_batch()
         pairs += zip(batch.column(timeline).to_pylist(), batch.column(name).to_pylist())
     return sorted(pairs)
@@ -73,6 +77,26 @@ def blueprint_value(rrd: Path, name: str) -> list:
             if name in b.schema.names for v in b.column(name).to_pylist()]
 
 
+def blueprint_views(rrd: Path) -> dict[str, dict]:
+    """The default blueprint's views by display name: origin, contents and any other
+    component (e.g. 'PlotLegend:visible') logged under the view."""
+    views_ = defaultdict(dict)
+    for path, cs in read(rrd, blueprint=True).items():
+        if not path.startswith("/view/"):
+            continue
+        view = "/".join(path.split("/")[:3])
+        for c in cs:
+            batch = c.to_record_batch()
+            views_[view].update({n: batch.column(n).to_pylist()[-1] for n in batch.schema.names if ":" in n})
+    return {v["ViewBlueprint:display_name"][0]: v for v in views_.values() if "ViewBlueprint:display_name" in v}
+
+
+def at_first_query(chunks, entity: str, name: str):
+    """``entity``'s value at query 0, where the viewer opens (None: no data there)."""
+    found = [v for t, v in timed(chunks, entity, name) if t == 0]
+    return found[0] if found else None
+
+
 def rows(chunks, entity: str, static: bool = False) -> int:
     """Rows logged on the query timeline (or, with ``static``, once for the whole recording)."""
     return sum(c.num_rows for c in chunks.get(entity, []) if c.is_static == static)
@@ -80,6 +104,11 @@ def rows(chunks, entity: str, static: bool = False) -> int:
 
 def column(chunks, entity: str, name: str) -> list:
     return [v for c in chunks[entity] for v in c.to_record_batch().column(name).to_pylist()]
+
+
+def style(chunks, entity: str, name: str) -> list:
+    """A series' static style component (its temporal rows hold the values)."""
+    return next(c for c in chunks[entity] if c.is_static).to_record_batch().column(name).to_pylist()[0]
 
 
 def verify(rrd: Path) -> None:
@@ -99,7 +128,8 @@ def test_salad_recording_has_every_view(runs, tmp_path):
     chunks = read(out)
     queries = [r for r in query_rows(runs["salad"]) if r["query_traversal"] == "day_offset"]
     n = len(queries)
-    for entity in ("/query/image", "/top1/image", "/truth/image", "/query/dustbin", "/top1/dustbin", "/scalars/correct_at_1", "/scalars/margin"):
+    for entity in ("/query/image", "/top1/image", "/truth/image", "/query/dustbin", "/top1/dustbin", "/scalars/correct/single_frame",
+                   "/scalars/correct/sequence", "/scalars/margin", "/scores/single_frame/top1", "/scores/sequence/top1", "/similarity/drive"):
         assert rows(chunks, entity) == n, entity
     assert [rows(chunks, f"/retrieved/{r}/image") for r in range(4)] == [n, n, n, 0]
     for entity in ("/query/image/assignment", "/top1/image/assignment"):
@@ -108,7 +138,8 @@ def test_salad_recording_has_every_view(runs, tmp_path):
         assert all(o[0] == pytest.approx(0.3) for o in column(chunks, entity, "SegmentationImage:opacity"))
     assert len(column(chunks, "/route/queries", "Points2D:positions")[0]) == n
     assert len(column(chunks, "/route/top1", "LineStrips2D:strips")[0]) == n
-    for entity in ("/route/database", "/similarity/matrix", "/similarity/truth", "/recall", "/run", "/", "/legend/clusters"):
+    for entity in ("/route/database", "/similarity/matrix", "/similarity/truth", "/similarity/colorbar", "/similarity/trajectory", "/recall",
+                   "/run", "/", "/legend/clusters/swatches", "/legend/clusters/labels"):
         assert rows(chunks, entity, static=True) == 1, entity
     labels = column(chunks, "/retrieved/0/image/border", "Boxes2D:labels")
     assert all(lab[0].startswith("#1 f") and " fr, " in lab[0] and lab[0].endswith(" m)") for lab in labels)
@@ -143,7 +174,7 @@ def test_salad_recording_opens_on_the_first_failure_with_a_query_table(runs, tmp
     assert blueprint_value(out, "TimePanelBlueprint:timeline") == [["query"]]
     assert blueprint_value(out, "TimePanelBlueprint:play_state") == [[PlayState.Paused.value]]
     assert blueprint_value(out, "DataframeQuery:timeline") == [["query"]]
-    assert blueprint_value(out, "DataframeQuery:entity_order") == [[[f"/table/{c}" for c in views.TABLE]]]
+    assert blueprint_value(out, "DataframeQuery:entity_order") == [[[f"/table/{c}" for c in views.TABLE + views.SEQ_TABLE]]]
 
 
 def test_photos_keep_their_aspect_and_maps_their_colour_range(runs, tmp_path):
@@ -165,7 +196,7 @@ def test_photos_keep_their_aspect_and_maps_their_colour_range(runs, tmp_path):
     assert [c["class_description"]["info"]["label"] for c in context][:2] == ["cluster 0", "cluster 1"]
     r, g, b = views.cluster_colour(1)
     assert context[1]["class_description"]["info"]["color"] == (r << 24) | (g << 16) | (b << 8) | 255
-    legend = chunks["/legend/clusters"][0].to_record_batch()
+    legend = chunks["/legend/clusters/swatches"][0].to_record_batch()
     assert legend.column("Boxes2D:class_ids").to_pylist()[0] == list(range(clusters))
     assert len(legend.column("Boxes2D:half_sizes").to_pylist()[0]) == clusters  # one swatch each
     # dustbin maps keep their values, on one colormap and one range stretched to the data
@@ -193,8 +224,8 @@ def test_gem_shows_cls_attention_for_chosen_queries(runs, tmp_path):
     assert column(chunks, "/query/attention", "DepthImage:format")[0][0]["height"] == GRID[0]
     assert rows(chunks, "/query/attention/colorbar", static=True) == 1
     assert "/query/image/assignment" not in chunks
-    assert sorted(column(chunks, "/query/image/border", "Boxes2D:labels")) == [[f"query f{ids[0]}"], [f"query f{ids[1]}"]]
-    assert "/legend/clusters" not in chunks
+    assert sorted(column(chunks, "/query/image/border", "Boxes2D:labels")) == [[f"query f{i}: single-frame right, filter right"] for i in ids]
+    assert not any(p.startswith("/legend") for p in chunks)
 
 
 def test_cls_attention_matches_timm_explicit_softmax():
@@ -255,7 +286,7 @@ def test_compare_shows_only_disagreements_under_run_names(runs, tmp_path):
     assert f"| {a} right, {b} wrong | 1 |" in summary and f"| {a} wrong, {b} right | 0 |" in summary
     # and the failing copy alone, failures only: exactly that query
     assert main(["inspect", str(tmp_path / "worse"), "--failures-only", "--out", str(tmp_path / "f.rrd")]) == 0
-    assert column(read(tmp_path / "f.rrd"), "/query/image/border", "Boxes2D:labels") == [[f"query f{flipped}"]]
+    assert column(read(tmp_path / "f.rrd"), "/query/image/border", "Boxes2D:labels") == [[f"query f{flipped}: single-frame wrong, windowed right"]]
 
 
 def test_two_runs_of_one_name_get_told_apart(runs, tmp_path):
@@ -287,6 +318,150 @@ def test_one_line_errors(runs, tmp_path, capsys):
     assert lines[0].startswith("adapt: error:") and "metrics.json, per_query.jsonl" in lines[0]
     assert "--queries: 3 is not a query frame id" in lines[1]
     assert "not an id or a range" in lines[2] and "--opacity: must lie in 0..1" in lines[3] and len(lines) == 4
+
+
+def day_offset(run_dir: Path) -> list[dict]:
+    return sorted((r for r in query_rows(run_dir) if r["query_traversal"] == "day_offset"), key=lambda r: r["query_id"])
+
+
+def test_the_cluster_legend_numbers_each_swatch_without_overlap(runs, tmp_path):
+    out = tmp_path / "salad.rrd"
+    assert main(["inspect", str(runs["salad"]), "--out", str(out)]) == 0
+    chunks = read(out)
+    clusters = load_config(runs["salad"] / "config.yaml").head.salad.clusters
+    swatches = chunks["/legend/clusters/swatches"][0].to_record_batch()
+    assert "Boxes2D:labels" not in swatches.schema.names  # a box's label wraps to its width and runs into the next row
+    centres = np.array(swatches.column("Boxes2D:centers").to_pylist()[0])
+    labels = chunks["/legend/clusters/labels"][0].to_record_batch()
+    assert labels.column("Points2D:labels").to_pylist()[0] == [str(k) for k in range(clusters)]
+    # each number under its own swatch, the numbers a swatch and a gap apart
+    points = np.array(labels.column("Points2D:positions").to_pylist()[0])
+    np.testing.assert_allclose(points, centres + [0, 0.5])
+    gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)[~np.eye(clusters, dtype=bool)]
+    assert gaps.min() >= 1.5
+    # the swatches are filled squares: an outline as wide as the box
+    half, radius = swatches.column("Boxes2D:half_sizes").to_pylist()[0][0], swatches.column("Boxes2D:radii").to_pylist()[0][0]
+    assert half == [radius, radius]
+
+
+def test_a_plain_query_photo_stands_beside_the_cluster_overlay(runs, tmp_path):
+    out = tmp_path / "salad.rrd"
+    assert main(["inspect", str(runs["salad"]), "--out", str(out)]) == 0
+    shown = blueprint_views(out)
+    assert shown["query"]["ViewBlueprint:space_origin"] == ["/query"]
+    assert shown["query"]["ViewContents:query"] == ["+ /query/image/**", "- /query/image/assignment/**"]
+    assert shown["query + clusters"]["ViewContents:query"] == ["/query/image/**"]
+    assert "/query/image/assignment" in read(out)  # the overlay is there, in its own view
+
+
+def test_the_similarity_matrix_has_a_colour_bar_on_its_range(runs, tmp_path):
+    out = tmp_path / "salad.rrd"
+    assert main(["inspect", str(runs["salad"]), "--out", str(out)]) == 0
+    chunks = read(out)
+    (lo, hi), = column(chunks, "/similarity/colorbar", "DepthImage:depth_range")[0:1][0]
+    scores = [s for r in day_offset(runs["salad"]) for s in r["top_scores"] if s is not None]
+    # the matrix holds every saved score: its range spans them
+    assert lo <= min(scores) + 1e-5 and max(scores) - 1e-5 <= hi
+    assert column(chunks, "/similarity/colorbar", "DepthImage:colormap")[0] == [Colormap.Inferno.value]
+    assert column(chunks, "/similarity/colorbar_labels", "Points2D:labels")[0] == [f"{lo:.3g}", f"{hi:.3g} cosine similarity"]
+    height = column(chunks, "/similarity/matrix", "Image:format")[0][0]["height"]
+    assert column(chunks, "/similarity/colorbar", "Transform3D:translation")[0][0][1] > height  # under the matrix
+
+
+def test_the_sequence_trajectory_thresholds_and_verdicts(runs, tmp_path):
+    # the lowest-scored query's single-frame match made wrong: 99 % precision is reached from the
+    # second-lowest score up (a hand count), while along the route every match stays right
+    shutil.copytree(runs["salad"], tmp_path / "run")
+    rows_ = query_rows(runs["salad"])
+    mine = day_offset(runs["salad"])
+    low = min(mine, key=lambda r: r["top_scores"][0])
+    for r in rows_:
+        if r["query_traversal"] == "day_offset" and r["query_id"] == low["query_id"]:
+            r["top_correct"][0] = False
+    (tmp_path / "run" / "per_query.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows_))
+    out = tmp_path / "salad.rrd"
+    assert main(["inspect", str(tmp_path / "run"), "--out", str(out)]) == 0
+    chunks = read(out)
+    order = [low] + [r for r in mine if r is not low]  # failures first
+    single = sorted(r["top_scores"][0] for r in mine)[1]
+    assert [v[0] for _, v in timed(chunks, "/scores/single_frame/threshold", "Scalars:scalars")] == pytest.approx([single] * len(mine))
+    assert [v[0] for _, v in timed(chunks, "/scores/single_frame/top1", "Scalars:scalars")] == pytest.approx([r["top_scores"][0] for r in order])
+    sequence = min(r["seq_top_scores"][0] for r in mine)
+    assert [v[0] for _, v in timed(chunks, "/scores/sequence/threshold", "Scalars:scalars")] == pytest.approx([sequence] * len(mine))
+    legend = style(chunks, "/scores/single_frame/threshold", "SeriesLines:names")[0]
+    assert legend == f"threshold {single:.4g}: 99% precision on this run's own queries"
+    assert "## score thresholds" in column(chunks, "/run", "TextDocument:text")[0][0]
+    # per query, whether the single-frame and the sequence match were right
+    assert [v[0] for _, v in timed(chunks, "/table/correct_at_1", "Scalars:scalars")] == [0.0] + [1.0] * (len(mine) - 1)
+    assert [v[0] for _, v in timed(chunks, "/table/seq_correct_at_1", "Scalars:scalars")] == [float(r["seq_top_correct"][0]) for r in order]
+    assert [v[0] for _, v in timed(chunks, "/scalars/correct/sequence", "Scalars:scalars")] == [float(r["seq_top_correct"][0]) for r in order]
+    assert column(chunks, "/query/image/border", "Boxes2D:labels")[0] == [f"query f{low['query_id']}: single-frame wrong, windowed right"]
+    # the trajectory: each query's sequence match over the matrix (rows in route order, one stream)
+    db = sorted({i for r in mine for i in r["top_ids"] if i >= 0})
+    cells = [[db.index(r["seq_top_ids"][0]) + 0.5, row + 0.5] for row, r in enumerate(mine)]
+    assert column(chunks, "/similarity/trajectory", "LineStrips2D:strips")[0] == [cells]
+    # and the windowed drive behind each match: the last min(L, t + 1) queries, ending at it
+    for t, strips in timed(chunks, "/similarity/drive", "LineStrips2D:strips", "frame"):
+        row = [r["query_id"] for r in mine].index(t)
+        assert len(strips[0]) == min(10, row + 1) and strips[0][0] == cells[row]
+
+
+def test_the_filter_shows_its_belief_over_the_map_against_time(runs, tmp_path):
+    out = tmp_path / "gem.rrd"
+    assert main(["inspect", str(runs["gem"]), "--out", str(out)]) == 0
+    chunks = read(out)
+    n = len(day_offset(runs["gem"]))
+    for entity in ("/belief/matrix", "/belief/colorbar", "/belief/trajectory"):
+        assert rows(chunks, entity, static=True) == 1, entity
+    assert column(chunks, "/belief/matrix", "Image:format")[0][0]["height"] == n
+    lo, hi = column(chunks, "/belief/colorbar", "DepthImage:depth_range")[0][0]
+    assert np.log10(views.BELIEF_FLOOR) <= lo < hi <= 0
+    assert column(chunks, "/belief/colorbar_labels", "Points2D:labels")[0][1].endswith("log10 belief")
+    assert rows(chunks, "/belief/current") == n and "/similarity/drive" not in chunks  # the filter has no drive
+    shown = blueprint_views(out)
+    assert shown["filter belief over the map (rows: queries in time)"]["ViewBlueprint:space_origin"] == ["/belief"]
+    assert shown["filter top-1 score"]["ViewBlueprint:space_origin"] == ["/scores/sequence"]
+
+
+def test_every_photo_panel_has_data_where_the_viewer_opens(runs, tmp_path):
+    # the first failure has no true match in the database, and 7 ranks of a 5-frame database:
+    # its truth panel and the last two ranks would be empty at the query the viewer opens on
+    shutil.copytree(runs["salad"], tmp_path / "run")
+    rows_ = query_rows(runs["salad"])
+    first = next(r for r in rows_ if r["query_traversal"] == "day_offset")
+    first["positive_ids"], first["top_correct"], first["first_positive_rank"] = [], [False] * len(first["top_correct"]), 0
+    (tmp_path / "run" / "per_query.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows_))
+    out = tmp_path / "salad.rrd"
+    assert main(["inspect", str(tmp_path / "run"), "--top-k", "7", "--out", str(out)]) == 0
+    chunks = read(out)
+    photos = ["/query/image", "/top1/image", "/truth/image", "/query/dustbin", "/top1/dustbin", *(f"/retrieved/{r}/image" for r in range(7))]
+    for entity in photos:
+        assert any(t == 0 for c in chunks[entity] for t in c.to_record_batch().column("query").to_pylist()), entity
+    assert at_first_query(chunks, "/truth/image/border", "Boxes2D:labels") == ["no true match in the database"]
+    assert at_first_query(chunks, "/retrieved/6/image/border", "Boxes2D:labels") == ["#7: the database has fewer frames"]
+    # no wall-clock timeline to open on, and the paused viewer opens at the first query, not the last loaded
+    assert not any("log_time" in c.to_record_batch().schema.names for cs in chunks.values() for c in cs)
+    assert blueprint_value(out, "TimePanelBlueprint:loop_mode") == [[LoopMode.All.value]]
+    assert blueprint_value(out, "TimePanelBlueprint:play_state") == [[PlayState.Paused.value]]
+
+
+def test_compare_gives_each_run_one_colour_and_its_name_everywhere(runs, tmp_path):
+    flip_one(runs["salad"], tmp_path / "worse")
+    out = tmp_path / "compare.rrd"
+    assert main(["inspect", str(runs["salad"]), str(tmp_path / "worse"), "--out", str(out)]) == 0
+    chunks = read(out)
+    names = [runs["salad"].name, "worse"]
+    line = [style(chunks, f"/compare/only_right/{n}", "SeriesLines:colors")[0] for n in names]
+    bars = [column(chunks, f"/recall/{n}", "BarChart:color")[0][0] for n in names]
+    swatches = column(chunks, "/legend/runs/swatches", "Boxes2D:colors")[0]
+    assert line == bars == swatches and line[0] != line[1]
+    # the legends say run names: the line chart's series and the runs' own legend; the bar
+    # chart's, which could only say entity paths, is hidden
+    assert [style(chunks, f"/compare/only_right/{n}", "SeriesLines:names") for n in names] == [[n] for n in names]
+    assert column(chunks, "/legend/runs/labels", "Points2D:labels")[0] == names
+    shown = blueprint_views(out)
+    assert shown["Recall@K (colours: legend)"]["PlotLegend:visible"] == [False]
+    assert shown["runs"]["ViewBlueprint:space_origin"] == ["/legend/runs"]
 
 
 def _screenshot_module():

@@ -1,0 +1,142 @@
+"""The default layouts: one run's failures, two runs' disagreements, a localisation; and each
+view of a layout alone (for one screenshot per view)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import rerun.blueprint as rrb
+
+from adapt.visualization.rerun_views.stream import entity_part
+from adapt.visualization.rerun_views.style import SEQ_TABLE, TABLE
+
+
+def _photo_view(origin: str, name: str, size: tuple[int, int], contents=None) -> rrb.Spatial2DView:
+    # room below the photo: the border's label (rank, score, offset) is drawn under the box
+    h, w = size
+    bounds = rrb.VisualBounds2D(x_range=[-0.02 * w, 1.02 * w], y_range=[-0.02 * h, 1.2 * h])
+    return rrb.Spatial2DView(origin=origin, contents=contents or f"{origin}/image/**", name=name, visual_bounds=bounds)
+
+
+def plain_contents(origin: str) -> list[str]:
+    """The photo, its crop and its label without the cluster overlay, which hides the photo
+    under it."""
+    return [f"+ {origin}/image/**", f"- {origin}/image/assignment/**"]
+
+
+def _heat_view(origin: str, name: str, kind: str) -> rrb.Spatial2DView:
+    return rrb.Spatial2DView(origin=f"{origin}/{kind}", name=name)
+
+
+def _table_view(columns: tuple[str, ...]) -> rrb.DataframeView:
+    # rows follow the query timeline (failures first); clicking a row moves the time cursor there
+    query = rrb.archetypes.DataframeQuery(timeline="query", entity_order=[f"/table/{c}" for c in columns], auto_scroll=True)
+    return rrb.DataframeView(origin="/table", name="queries (failures first)", query=query)
+
+
+def _time_panel(timeline: str) -> rrb.TimePanel:
+    # paused at the timeline's start: the first failure (or disagreement). A paused viewer puts a
+    # timeline's cursor at the newest data it has received unless it loops (it follows the end by
+    # default): looping over everything makes it open on the first query logged, where every
+    # panel has data, however far the stream has loaded
+    return rrb.TimePanel(state="collapsed", timeline=timeline, play_state="paused", loop_mode="all")
+
+
+def _score_views(sequence: str | None) -> rrb.Vertical:
+    views = [rrb.TimeSeriesView(origin="/scores/single_frame", name="single-frame top-1 score")]
+    if sequence:
+        views.append(rrb.TimeSeriesView(origin="/scores/sequence", name=f"{sequence} top-1 score"))
+    return rrb.Vertical(*views)
+
+
+def _matching_views(sequence: str | None) -> list[rrb.View]:
+    """The similarity matrix with the sequence matches' trajectory; the filter's belief beside it."""
+    name = "similarity (rows: queries)" + (f", {sequence} trajectory" if sequence else "")
+    found = [rrb.Spatial2DView(origin="/similarity", name=name)]
+    if sequence == "filter":
+        found.append(rrb.Spatial2DView(origin="/belief", name="filter belief over the map (rows: queries in time)"))
+    return found
+
+
+def _verdict_view(sequence: str | None) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(origin="/scalars/correct", name="right at 1: single-frame" + (f" | {sequence}" if sequence else ""))
+
+
+def single_blueprint(top_k: int, map_kind: str, geo: bool, size: tuple[int, int], heat_note: str,
+                     sequence: str | None = None) -> rrb.Blueprint:
+    """Photos and patch maps on top, the K retrievals below, then the query table, route,
+    matrix, scores and charts. ``map_kind`` is 'dustbin' (SALAD family) or 'attention';
+    ``size`` is the photos' (h, w); ``heat_note`` says how the heat maps' colour range was
+    chosen; ``sequence`` names the method the run matched along the route with (None: none)."""
+    salad = map_kind == "dustbin"
+    photos = rrb.Horizontal(
+        *([_photo_view("/query", "query", size, plain_contents("/query"))] if salad else []),
+        _photo_view("/query", "query + clusters" if salad else "query", size),
+        _heat_view("/query", f"query {map_kind} ({heat_note})", map_kind),
+        _photo_view("/top1", "top-1 + clusters" if salad else "top-1", size),
+        _heat_view("/top1", f"top-1 {map_kind}", map_kind),
+        _photo_view("/truth", "nearest true match", size),
+        *([rrb.Spatial2DView(origin="/legend/clusters", name="cluster legend (cluster id under each colour)")] if salad else []),
+    )
+    ranks = rrb.Horizontal(*[_photo_view(f"/retrieved/{r}", f"#{r + 1}", size) for r in range(top_k)])
+    charts = rrb.Vertical(_verdict_view(sequence), *[rrb.TimeSeriesView(origin=f"/scalars/{s}", name=s) for s in ("first_positive_rank", "margin")])
+    info = rrb.Tabs(rrb.TextDocumentView(origin="/run", name="run"), rrb.BarChartView(origin="/recall", name="Recall@K"),
+                    charts, *([rrb.MapView(origin="/geo", name="map")] if geo else []))
+    columns = TABLE + (SEQ_TABLE if sequence else ())
+    bottom = rrb.Horizontal(_table_view(columns), rrb.Spatial2DView(origin="/route", name="route (green: correct@1)"),
+                            *_matching_views(sequence), _score_views(sequence), info)
+    return _blueprint(rrb.Vertical(photos, ranks, bottom, row_shares=[2.2, 1.3, 2.0]), "query")
+
+
+def compare_blueprint(top_k: int, names: list[str], sizes: list[tuple[int, int]]) -> rrb.Blueprint:
+    """The query and its true match, each run's ranking in a row of its own, counts and recalls
+    in each run's colour, named in one legend."""
+    # a bar chart's legend can only say entity paths: the runs' legend says their names instead
+    recall = rrb.BarChartView(origin="/recall", name="Recall@K (colours: legend)", plot_legend=rrb.PlotLegend(visible=False))
+    top = rrb.Horizontal(_photo_view("/query", "query", sizes[0]), _photo_view("/truth", "nearest true match", sizes[0]),
+                         rrb.TextDocumentView(origin="/compare/summary", name="disagreements"),
+                         rrb.TimeSeriesView(origin="/compare/only_right", name="queries only this run gets right"), recall,
+                         rrb.Spatial2DView(origin="/legend/runs", name="runs"), column_shares=[2, 2, 2, 2, 2, 1])
+    rows = [rrb.Horizontal(*[_photo_view(f"/{entity_part(n)}/retrieved/{r}", f"{n} #{r + 1}", size) for r in range(top_k)])
+            for n, size in zip(names, sizes)]
+    return _blueprint(rrb.Vertical(top, *rows, row_shares=[1.6, 1.2, 1.2]), "query")
+
+
+def localize_blueprint(top_k: int, positions: bool, timeline: str, sequence: str | None = None, matching: bool = False) -> rrb.Blueprint:
+    """``timeline`` is 'time' when the query frames have timestamps, else 'query';
+    ``matching``: the similarity matrix, scores and verdicts below the photos, ``sequence``
+    the method the frames were matched along the route with."""
+    def photo(origin: str, name: str) -> rrb.Spatial2DView:
+        return rrb.Spatial2DView(origin=origin, contents=f"{origin}/image/**", name=name)
+
+    top = [photo("/query", "query"), *([rrb.Spatial2DView(origin="/route", name="map route (orange: top-1)")] if positions else []),
+           rrb.TextDocumentView(origin="/matches", name="matches")]
+    ranks = rrb.Horizontal(*[photo(f"/retrieved/{r}", f"#{r + 1}") for r in range(top_k)])
+    rows = [rrb.Horizontal(*top), ranks]
+    if matching:
+        rows.append(rrb.Horizontal(*_matching_views(sequence), _score_views(sequence), _verdict_view(sequence)))
+    return rrb.Blueprint(rrb.Vertical(*rows, row_shares=[2.0, 1.2, 1.6][: len(rows)]), _time_panel(timeline))
+
+
+def one_view_blueprints(blueprint: rrb.Blueprint, out_dir: Path) -> dict[str, Path]:
+    """Each view of ``blueprint`` alone, saved as a blueprint file (for one screenshot per
+    view); keys are file-safe view names."""
+    found: dict[str, Path] = {}
+
+    def walk(node) -> None:
+        if isinstance(node, rrb.View):
+            key = "".join(c if c.isalnum() else "_" for c in (node.name or node.origin)).strip("_").lower()
+            path = out_dir / f"{key}.rbl"
+            # a fresh view of the same kind and settings: a view object belongs to one blueprint
+            rrb.Blueprint(node, rrb.BlueprintPanel(state="hidden"), rrb.SelectionPanel(state="hidden"), blueprint.time_panel).save("adapt_inspect", path)
+            found[key] = path
+        for child in getattr(node, "contents", None) or []:
+            walk(child)
+
+    walk(blueprint.root_container)
+    return found
+
+
+def _blueprint(root, timeline: str) -> rrb.Blueprint:
+    # side panels collapsed so the views get the room; the time panel stays to scrub queries
+    return rrb.Blueprint(root, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"), _time_panel(timeline))
