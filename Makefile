@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: install dev browser demo pretrain study test bench clean
+.PHONY: install dev browser demo pretrain study test bench architecture clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -43,7 +43,7 @@ demo: $(VENV)/.installed data/synth/world.json
 	$(BIN)/adapt grid configs/grids/demo.yaml --start $$start
 	@echo "demo reports: reports/demo/ (table1.md, table2.md, results.csv, offtheshelf.md, plots)"
 
-# the generic ViT-S/16 of configs/backbones/generic_vits16.yaml, from scratch (see README.md);
+# the generic ViT-S/16 of configs/backbones/generic_vits16.yaml, from scratch (see docs/reproducing.md);
 # the validation world (seed 500) and the corpus (seeds 1000-1199) share no seed with the demo
 data/pretrain/val/world.json: | $(VENV)/.installed
 	$(BIN)/adapt synth --out data/pretrain/val --overwrite --seed 500 --frames 120
@@ -83,6 +83,11 @@ test: $(VENV)/.installed-dev browser
 
 bench: $(VENV)/.installed-dev data/synth/world.json
 	$(BIN)/python benchmarks/run_all.py
+
+# docs/architecture.md's picture of the layers, redrawn from adapt/utils/layers.py and the
+# package docstrings; it reads the sources only, so it needs no venv
+architecture:
+	$(PYTHON) -m adapt.utils.layers
 
 clean:
 	rm -rf runs data/synth data/pretrain data/study

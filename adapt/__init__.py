@@ -4,7 +4,7 @@
 ``adapt.Localizer(route)`` localises images on a mapped route; both import torch only when
 first used, so ``import adapt`` stays cheap."""
 
-__version__ = "0.1.0"
+from adapt.version import __version__
 
 __all__ = ["Localizer", "load", "__version__"]
 

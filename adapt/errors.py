@@ -1,4 +1,4 @@
-"""Exceptions the CLI turns into one-line messages and a non-zero exit."""
+"""Exceptions the CLI turns into one-line messages and exit status 2."""
 
 
 class AdaptError(Exception):

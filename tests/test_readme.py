@@ -1,7 +1,8 @@
-"""README.md's code blocks run as written. Each block carries a marker on the line above it:
-``<!-- readme-test: run -->`` (run here, in an empty folder outside the clone, with ``adapt`` on
-PATH) or ``<!-- readme-test: skip (REASON) -->``; ```` ```text ```` blocks (trees, layouts) are
-never run. A block with neither marker fails, so no new block goes untested silently."""
+"""The code blocks of README.md and docs/*.md run as written. Each block carries a marker on the
+line above it: ``<!-- readme-test: run -->`` (run here, in an empty folder outside the clone,
+with ``adapt`` on PATH) or ``<!-- readme-test: skip (REASON) -->``; ```` ```text ```` blocks
+(trees, layouts) and ```` ```mermaid ```` pictures are never run. A block with neither marker
+fails, so no new block goes untested silently."""
 
 from __future__ import annotations
 
@@ -15,13 +16,15 @@ import pytest
 
 from adapt.utils.paths import REPO_ROOT
 
-README = REPO_ROOT / "README.md"
+PAGES = [REPO_ROOT / "README.md", *sorted((REPO_ROOT / "docs").glob("*.md"))]
 MARKER = re.compile(r"^<!-- readme-test: (run|skip \((?P<reason>[^)]*\))) -->$")
 RUNNERS = ("bash", "python")
+PICTURES = ("text", "mermaid")
 
 
 @dataclass(frozen=True)
 class Block:
+    page: str  # relative to the repository root
     line: int  # of the opening fence, 1-based
     lang: str
     code: str
@@ -29,10 +32,10 @@ class Block:
 
     @property
     def id(self) -> str:
-        return f"README.md:{self.line}"
+        return f"{self.page}:{self.line}"
 
 
-def blocks(text: str) -> list[Block]:
+def blocks(text: str, page: str = "README.md") -> list[Block]:
     found, lines, i = [], text.split("\n"), 0
     while i < len(lines):
         if lines[i].startswith("```"):
@@ -41,18 +44,18 @@ def blocks(text: str) -> list[Block]:
             while i < len(lines) and lines[i].rstrip() != "```":
                 i += 1
             if i == len(lines):
-                raise AssertionError(f"README.md:{start + 1}: code block never closed")
+                raise AssertionError(f"{page}:{start + 1}: code block never closed")
             above = lines[start - 1].strip() if start else ""
-            found.append(Block(start + 1, lang, "\n".join(lines[start + 1:i]) + "\n", above if above.startswith("<!--") else None))
+            found.append(Block(page, start + 1, lang, "\n".join(lines[start + 1:i]) + "\n", above if above.startswith("<!--") else None))
         i += 1
     return found
 
 
-ALL = blocks(README.read_text())
+ALL = [b for p in PAGES for b in blocks(p.read_text(), p.relative_to(REPO_ROOT).as_posix())]
 RUN = [b for b in ALL if b.marker == "<!-- readme-test: run -->"]
 
 
-@pytest.mark.parametrize("block", [b for b in ALL if b.lang != "text"], ids=lambda b: b.id)
+@pytest.mark.parametrize("block", [b for b in ALL if b.lang not in PICTURES], ids=lambda b: b.id)
 def test_every_block_is_marked(block):
     assert block.marker, f"{block.id}: add <!-- readme-test: run --> or <!-- readme-test: skip (REASON) --> on the line above"
     m = MARKER.match(block.marker)
@@ -66,10 +69,11 @@ def test_every_block_is_marked(block):
 def test_markers_parse_as_meant():
     text = "a\n<!-- readme-test: run -->\n```bash\necho hi\n```\n```text\ntree\n```\n<!-- readme-test: skip (no data) -->\n```python\nx\n```\n"
     got = blocks(text)
-    assert [(b.line, b.lang, b.code, b.marker) for b in got] == [
-        (3, "bash", "echo hi\n", "<!-- readme-test: run -->"), (6, "text", "tree\n", None), (10, "python", "x\n", "<!-- readme-test: skip (no data) -->"),
+    assert [(b.page, b.line, b.lang, b.code, b.marker) for b in got] == [
+        ("README.md", 3, "bash", "echo hi\n", "<!-- readme-test: run -->"), ("README.md", 6, "text", "tree\n", None),
+        ("README.md", 10, "python", "x\n", "<!-- readme-test: skip (no data) -->"),
     ]
-    assert RUN, "the README runs no block at all"
+    assert any(b.page == "README.md" for b in RUN), "the README runs no block at all"
 
 
 @pytest.fixture

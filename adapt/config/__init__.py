@@ -2,7 +2,7 @@
 ``load`` (YAML with ``_base_`` inheritance, ``a.b=c`` overrides, validation, output), ``moved``
 (where each key of the flat layout went) and ``presets`` (the YAML files shipped in ``configs/``).
 
-Only ``adapt.config``, ``adapt.recipes``, ``adapt.routes`` and ``adapt.cli`` import this
+Layer 4. Only ``adapt.config``, ``adapt.recipes``, ``adapt.routes`` and ``adapt.cli`` import this
 package: the layers below take plain arguments (``adapt.recipes.build`` maps a Config to
 them). It may import ``adapt.utils``, ``adapt.errors`` and, for the names it checks at load,
 the registries of ``adapt.models.heads``, ``adapt.data.formats`` and ``adapt.training.monitor``.

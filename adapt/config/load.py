@@ -251,7 +251,7 @@ def _build(cls, tree, prefix: str):
         if f"{prefix}{k}" in MOVED:
             new = MOVED[f"{prefix}{k}"]
             also = " (and the other heads' sections that have it)" if new.startswith("head.") else ""
-            raise ConfigError(f"'{prefix}{k}' has moved to '{new}'{also}: the config's sections were split (README, Configuration)")
+            raise ConfigError(f"'{prefix}{k}' has moved to '{new}'{also}: the config's sections were split (docs/configuration.md)")
         if k not in hints:
             # a misspelt key of the old layout (head.clustrs) points at its new place
             moved = {key[len(prefix):]: new for key, new in MOVED.items() if key.startswith(prefix) and "." not in key[len(prefix):]}

@@ -3,8 +3,8 @@
 A CONFIG or GRID argument that is not an existing file is a preset name: its path under
 ``configs/`` without ``.yaml`` (``demo``, ``datasets/corridor``, ``grids/demo``), or just the last
 part when that is unique among presets of its kind (``corridor``). A leading ``configs/`` and the
-``.yaml`` suffix are ignored, so the README's ``configs/datasets/corridor.yaml`` also works
-outside a clone. Config commands see every preset but the grids; ``adapt grid`` sees the grids.
+``.yaml`` suffix are ignored, so docs/configuration.md's ``configs/datasets/corridor.yaml`` also
+works outside a clone. Config commands see every preset but the grids; ``adapt grid`` sees the grids.
 ``_base_`` and grid ``base`` paths are relative to their file, so they resolve among the presets.
 """
 

@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-import adapt
 from adapt.config import Config, load_config, to_yaml
 from adapt.data.decode import IMAGENET_MEAN, IMAGENET_STD
 from adapt.deploy.runtime import EXPORT_VERSION, INPUT, OUTPUT, ExportedModel, read_export
@@ -35,6 +34,7 @@ from adapt.recipes.loading import load, off_the_shelf
 from adapt.utils.confine import remove_tree, replace_folder
 from adapt.utils.extras import require
 from adapt.utils.io import atomic_write_json, read_json_object, temp_dir
+from adapt.version import __version__
 
 MIN_COSINE = 0.9999  # the export must reproduce the torch model's descriptors to this, in fp32
 FILES = {"openvino": "model.xml", "onnx": "model.onnx"}
@@ -128,7 +128,7 @@ def describe_export(source: Source, fmt: str, dim: int, versions: dict) -> dict:
             "fingerprint": source.model.fingerprint(), "backbone": source.cfg.model.backbone,
             "weights": source.cfg.model.weights, "head": source.cfg.head.name,
         },
-        "versions": {"adapt": adapt.__version__, "torch": torch.__version__.split("+")[0], **versions},
+        "versions": {"adapt": __version__, "torch": torch.__version__.split("+")[0], **versions},
     }
 
 

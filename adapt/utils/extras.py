@@ -10,6 +10,7 @@ from types import ModuleType
 
 from adapt.errors import AdaptError
 from adapt.utils.paths import checkout_root
+from adapt.version import __version__
 
 DIST = "adapt-vpr"
 
@@ -29,13 +30,11 @@ class MissingExtra(AdaptError):
 
 def version() -> str:
     """The installed distribution's version; from a checkout that was never installed, the
-    source's own ``adapt.__version__`` (which pyproject.toml reads as the version)."""
+    source's own ``adapt.version.__version__`` (which pyproject.toml reads as the version)."""
     try:
         return metadata.version(DIST)
     except metadata.PackageNotFoundError:
-        import adapt
-
-        return f"{adapt.__version__} (not installed)"
+        return f"{__version__} (not installed)"
 
 
 def install_command(extra: str) -> str:

@@ -1,4 +1,5 @@
-"""A procedural street, rendered as camera traversals: the default dataset for demos and tests.
+"""A procedural street, rendered as camera traversals: the default dataset for demos and tests,
+and the generic pretraining corpus (``adapt synth``).
 
 ``render_route`` writes a world in the generic traversal format; ``render_frame`` renders one
 image in memory (what the benchmark times); ``montage`` lays out the same places across
