@@ -27,6 +27,11 @@ CPU, then with a busy-loop process on every core, p50 and p95 over ``--loaded-im
 rounds interleaved as above. ``runtime.localize_threads`` defaults to 1 from issue 23's
 measurement of this case (a loaded 2-core CPU: 1096 ms p50 on 2 threads, 26 ms on 1); these
 rows check that choice.
+
+And a stream: the per-frame cost of each sequence matcher's update on its own (``step`` of
+a similarity row against the ``--map-size`` map; target at most 2 ms median), and the p50 of
+``Localizer.step(file)`` (sequence matching on the route's default) beside ``localize(file)``
+on the same Localizer settings (target within 10 %), rounds interleaved.
 """
 
 from __future__ import annotations
@@ -49,18 +54,22 @@ import torch
 from _common import ROOT, busy_cores, machine, write
 
 import adapt
-from adapt.recipes.build import build_model, extract_options, model_spec, search_options
+from adapt.recipes.build import build_model, extract_options, model_spec, search_options, sequence_options
 from adapt.config import load_config, to_yaml
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.search import build_index, search
+from adapt.evaluation.sequence import MATCHERS, build_matcher
 from adapt.models.portable import save_model
 from adapt.routes.adaptation import ROUTE_DEFAULTS
 from adapt.routes.mapping import save_map
 from adapt.routes.store import RouteStore
+from adapt.utils.device import resolve_precision
 from adapt.utils.io import sha1_file
 from adapt.utils.paths import shared_data
 
 TARGET_MS = 60  # issue 16: p50 per 224 px image on the 2-core build machine
+SEQUENCE_STEP_MS = 2.0  # issue 23: median cost of one sequence update on a 10k-frame map
+STREAM_OVER_SINGLE = 1.10  # issue 23: streaming p50 within 10 % of single-frame localisation
 INDEXES = ("flat", "ivfpq")
 
 
@@ -114,7 +123,9 @@ def make_route(root: Path, cfg, map_size: int) -> RouteStore:
 def models(store: RouteStore, threads: int) -> dict:
     """label -> descriptor backend: the route's model.pt through ``adapt.load`` and, with the
     [deploy] extra, its OpenVINO export at the runtime's default precision."""
-    out = {"PyTorch, bf16 weights (adapt.load)": adapt.load(store.dir, device="cpu")}
+    model = adapt.load(store.dir, device="cpu")
+    # precision "auto": bf16 weights only where this CPU multiplies bf16 natively
+    out = {f"PyTorch, {resolve_precision(model.precision, model.device)} (adapt.load)": model}
     if importlib.util.find_spec("openvino") is not None:
         from adapt.recipes.export import export_model
         from adapt.routes.adaptation import export_source
@@ -173,6 +184,47 @@ def under_load(store: RouteStore, backends: dict, files: list[Path], k: int, rou
     with busy_cores(cores):
         loaded = interleaved(by_key, files, rounds)
     return counts, idle, loaded
+
+
+def step_costs(map_size: int, steps: int = 300) -> dict:
+    """method -> per-step seconds of its matcher's update on random similarity rows."""
+    rng = np.random.default_rng(0)
+    rows = rng.uniform(-1, 1, (steps, map_size))
+    settings = dataclasses.asdict(sequence_options(load_config(None, [])).settings)
+    out = {}
+    for method in sorted(MATCHERS):
+        matcher = build_matcher(method, map_size, **settings)
+        for r in rows[:5]:
+            matcher.step(r)
+        times = []
+        for r in rows:
+            t0 = time.perf_counter()
+            matcher.step(r)
+            times.append(time.perf_counter() - t0)
+        out[method] = times
+    return out
+
+
+def streaming(store: RouteStore, backends: dict, files: list[Path], k: int, rounds: int, threads: int) -> dict:
+    """(model, "single" | "stream") -> per round the latency of ``localize(file)`` or of
+    ``step(file)`` along the route, each image once in order."""
+    by_key = {}
+    for name, model in backends.items():
+        single = adapt.Localizer(store.dir, map="flat", model=model, batch_size=1, threads=threads)
+        stream = adapt.Localizer(store.dir, map="flat", model=model, batch_size=1, threads=threads)
+
+        def steps(fs, loc=stream):
+            loc.reset()
+            out = []
+            for f in fs:
+                t0 = time.perf_counter()
+                loc.step(f, top_k=k)
+                out.append(time.perf_counter() - t0)
+            return out
+
+        by_key[(name, "single")] = (lambda fs, loc=single: latencies(loc, fs, k), files[:3])
+        by_key[(name, "stream")] = (steps, files[:3])
+    return interleaved(by_key, files, rounds)
 
 
 def tasks(locs: dict, cfg, backends: dict, files: list[Path], k: int, batch: int) -> dict:
@@ -251,7 +303,7 @@ def loaded_table(names: list[str], load: tuple[list[int], dict, dict]) -> tuple[
 
 
 def report(args, command: str, source: str, threads: int, names: list[str], figures: dict, stages: dict, maps: dict,
-           load: tuple[list[int], dict, dict]) -> None:
+           load: tuple[list[int], dict, dict], seq: tuple[dict, dict]) -> None:
     rows, data = [], []
     med = statistics.median
     for name in names:
@@ -298,11 +350,30 @@ def report(args, command: str, source: str, threads: int, names: list[str], figu
         f"on 1 thread and on all {os.cpu_count()} cores (`Localizer(threads=...)`, the export compiled for each), on the idle CPU and "
         f"then with a busy-loop process on every core; {args.rounds} interleaved rounds each, medians (min-max) over rounds. "
         "`runtime.localize_threads` (`--threads`, `Localizer(threads=)`) defaults to 1, the count these rows are to confirm.\n\n" + loaded
+        + "\n" + sequence_text(args, names, seq, threads)
     )
     write("localize", "Localisation latency: one image at a time through adapt.Localizer", body,
           {"machine": info, "versions": versions, "command": command, "depth": args.depth, "size": args.size, "map_size": args.map_size,
            "images": args.images, "query_source": source, "rounds": args.rounds, "batch": b, "top_k": args.top_k, "target_ms": TARGET_MS,
-           "torch_threads": threads, "maps": maps, "rows": data, "stages_ms": stages, "loaded_images": args.loaded_images, "loaded": loaded_data})
+           "torch_threads": threads, "maps": maps, "rows": data, "stages_ms": stages, "loaded_images": args.loaded_images, "loaded": loaded_data,
+           "sequence_step_s": seq[0], "streaming": {f"{n} / {m}": v for (n, m), v in seq[1].items()}})
+
+
+def sequence_text(args, names: list[str], seq: tuple[dict, dict], threads: int) -> str:
+    costs, stream = seq
+    med = statistics.median
+    lines = [f"Sequence matching: one update of each matcher against the {args.map_size:,}-frame map (median ms over {len(next(iter(costs.values())))} "
+             f"steps on random similarity rows; target at most {SEQUENCE_STEP_MS:g} ms), and `Localizer.step(file)` along the route against "
+             f"`localize(file)`, {args.loaded_images} images in order on {threads} threads, {args.rounds} interleaved rounds "
+             f"(target: stream p50 within {STREAM_OVER_SINGLE - 1:.0%}):", "",
+             "| matcher | median ms per update | p95 ms | median / target |", "| --- | --- | --- | --- |"]
+    for method, times in costs.items():
+        lines.append(f"| {method} | {med(times) * 1e3:.3f} | {np.percentile(times, 95) * 1e3:.3f} | **{med(times) * 1e3 / SEQUENCE_STEP_MS:.2f}** |")
+    lines += ["", "| model | p50 ms, single frame | p50 ms, along the route | stream / single |", "| --- | --- | --- | --- |"]
+    for name in names:
+        one, along = percentiles(stream[(name, "single")])[0], percentiles(stream[(name, "stream")])[0]
+        lines.append(f"| {name} | {spread(one, 1e3)} | {spread(along, 1e3)} | **{med(along) / med(one):.3f}** |")
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
@@ -330,7 +401,8 @@ def main() -> None:
         maps = {kind: locs[(next(iter(backends)), kind, 1)].map for kind in INDEXES}
         stages = breakdown(backends, {kind: m.index for kind, m in maps.items()}, files, args.top_k)
         load = under_load(store, backends, files[: args.loaded_images], args.top_k, args.rounds)
-    report(args, command, source, threads, list(backends), figures, stages, {kind: m.info for kind, m in maps.items()}, load)
+        seq = (step_costs(args.map_size), streaming(store, backends, files[: args.loaded_images], args.top_k, args.rounds, threads))
+    report(args, command, source, threads, list(backends), figures, stages, {kind: m.info for kind, m in maps.items()}, load, seq)
 
 
 if __name__ == "__main__":
