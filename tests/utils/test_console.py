@@ -35,7 +35,9 @@ def test_notices_print_on_rank_0_only(monkeypatch, rank, world, shown):
 def test_an_error_prints_once_under_torchrun(monkeypatch, capsys, tmp_path, rank, lines):
     monkeypatch.setenv("RANK", rank)
     monkeypatch.setenv("WORLD_SIZE", "4")
-    monkeypatch.setattr(logging.root, "handlers", [])  # basicConfig configures afresh, as in a new process
+    # basicConfig configures afresh, as in a new process; the level it sets is put back after
+    monkeypatch.setattr(logging.root, "handlers", [])
+    monkeypatch.setattr(logging.root, "level", logging.root.level)
     assert main(["config", "show", "head.nmae=gem"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == lines and all(line.startswith("adapt: error: unknown key 'head.nmae'") for line in err)
