@@ -81,6 +81,15 @@ study: $(VENV)/.installed data/study/target/world.json data/study/val/world.json
 test: $(VENV)/.installed-dev browser
 	$(BIN)/python -m pytest -q
 
+# the unit tests alone (the `slow` marker holds the end-to-end ones): a couple of minutes
+test-fast: $(VENV)/.installed-dev
+	$(BIN)/python -m pytest -q -m "not slow"
+
+# ruff's linter and formatter, configured in pyproject.toml; `ruff format .` fixes the layout
+lint: $(VENV)/.installed-dev
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
 bench: $(VENV)/.installed-dev data/synth/world.json
 	$(BIN)/python benchmarks/run_all.py
 

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 from adapt.errors import AdaptError, ConfigError
-from adapt.utils.extras import require_extra, version
 from adapt.utils.console import is_main_process, notice
+from adapt.utils.extras import require_extra, version
 from adapt.utils.io import no_space_message, out_of_space
 
 SYNTH_TRAVERSALS = "day,day_offset,night"  # the demo target world's traversals
@@ -26,8 +26,7 @@ def _config_args(p: argparse.ArgumentParser) -> None:
 
 
 def _overwrite_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace a run of another config in the run dir (it moves to RUN_DIR/superseded/)")
+    p.add_argument("--overwrite", action="store_true", help="replace a run of another config in the run dir (it moves to RUN_DIR/superseded/)")
 
 
 def _split_config(args) -> tuple[str | None, list[str]]:
@@ -50,8 +49,8 @@ def _block(b) -> str:
 
 
 def cmd_data_show(args) -> int:
-    from adapt.recipes.build import data_summary
     from adapt.config import load_config
+    from adapt.recipes.build import data_summary
 
     path, overrides = _split_config(args)
     d = load_config(path, overrides).data
@@ -183,8 +182,8 @@ def cmd_report(args) -> int:
 
 
 def cmd_grid(args) -> int:
-    from adapt.recipes.grid import find_cell, load_grid, run_grid, select_cells, show_cell
     from adapt.recipes.fit import fit
+    from adapt.recipes.grid import find_cell, load_grid, run_grid, select_cells, show_cell
     from adapt.recipes.reports.paper_tables import write_reports
     from adapt.recipes.start import pick_start
 
@@ -217,8 +216,8 @@ def _grid_checks(grid, cells, dry_run: bool) -> int:
     the data, builds no model); --check: build every cell's model and first batches and run
     one forward pass. Exit 1 if any cell fails."""
     from adapt.errors import DataError
-    from adapt.recipes.grid import check_cells, describe
     from adapt.recipes.check import check_run, plan_check
+    from adapt.recipes.grid import check_cells, describe
 
     if dry_run:
         print(describe(cells), end="")
@@ -260,8 +259,10 @@ def cmd_export(args) -> int:
     from adapt.deploy.runtime import read_export
 
     meta = read_export(out)
-    print(f"{meta['format']} export of {source.kind} {source.name} in {out}: {meta['descriptor']['dim']}-d descriptors, "
-          f"fp32, min cosine {meta['check']['min_cosine_fp32']:.6f} to the torch model")
+    print(
+        f"{meta['format']} export of {source.kind} {source.name} in {out}: {meta['descriptor']['dim']}-d descriptors, "
+        f"fp32, min cosine {meta['check']['min_cosine_fp32']:.6f} to the torch model"
+    )
     return 0
 
 
@@ -334,14 +335,24 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(func=cmd_data_show)
 
     p = sub.add_parser("synth", help="render the procedural route world, or ('corpus') the pretraining corpus")
-    p.add_argument("what", nargs="?", choices=["world", "corpus"], default="world",
-                   help="world: one seed's traversals (the demo's target is seed 0); corpus: one drawn world per seed >= 1000")
+    p.add_argument(
+        "what",
+        nargs="?",
+        choices=["world", "corpus"],
+        default="world",
+        help="world: one seed's traversals (the demo's target is seed 0); corpus: one drawn world per seed >= 1000",
+    )
     p.add_argument("--out", required=True, help="output folder (generic traversal format)")
     p.add_argument("--seed", type=int, default=0, help="world seed (world only)")
     p.add_argument("--seeds", default=None, help="corpus seeds, e.g. 1000-1199 or 1000,1005-1010 (corpus only; default 1000-1199)")
     p.add_argument("--frames", type=int, default=None, help="frames per traversal (default: world 300, corpus 120)")
     p.add_argument("--traversals", default=SYNTH_TRAVERSALS, help="comma-separated presets (world only)")
-    p.add_argument("--size", type=int, default=None, help="square frame size in pixels (default 224, as the demo's world: a corpus rendered smaller differs from its downsampled frames)")
+    p.add_argument(
+        "--size",
+        type=int,
+        default=None,
+        help="square frame size in pixels (default 224, as the demo's world: a corpus rendered smaller differs from its downsampled frames)",
+    )
     p.add_argument("--montage", default="", help="also write a montage PNG (world: the same places; corpus: one frame per traversal)")
     p.add_argument("--overwrite", action="store_true", help="world only: replace the world adapt synth wrote in a non-empty --out (its other files stay)")
     p.set_defaults(func=cmd_synth)
@@ -358,8 +369,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check", action="store_true", help="build every cell's model, data plan and first batch, run one forward pass; train nothing")
     p.add_argument("--show", metavar="CELL", default=None, help="print a cell's resolved config (YAML) and where its values came from")
     p.add_argument("--set", action="extend", nargs="+", metavar="A.B=C", help="overrides for every cell, after its own (not name/out_dir)")
-    p.add_argument("--start", choices=("auto", "dino", "generic"), default=None,
-                   help="the backbone every cell starts from, in place of the grid's generic ViT-S/16: dino (DINO ViT-S/16 from the hub), generic (the ViT-S/16 made here) or auto (dino where this machine can get it; what make demo uses)")
+    p.add_argument(
+        "--start",
+        choices=("auto", "dino", "generic"),
+        default=None,
+        help="the backbone every cell starts from, in place of the grid's generic ViT-S/16: dino (DINO ViT-S/16 from the hub), generic (the ViT-S/16 made here) or auto (dino where this machine can get it; what make demo uses)",
+    )
     p.add_argument("--report-only", action="store_true", help="only (re)write the reports from the run dirs")
     p.set_defaults(func=cmd_grid)
 

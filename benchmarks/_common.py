@@ -95,7 +95,7 @@ def gemm_peak(dtype: torch.dtype, device: torch.device, runs: int = 5) -> dict:
     for m, k, n in GEMM_SHAPES:
         a = torch.randn(m, k, device=device).to(dtype)
         b = torch.randn(k, n, device=device).to(dtype)
-        t = timed(lambda: torch.matmul(a, b), runs=runs, warmup=2, device=device)
+        t = timed(lambda a=a, b=b: torch.matmul(a, b), runs=runs, warmup=2, device=device)
         shapes[f"{m}x{k}x{n}"] = {**t, "gflops": 2 * m * k * n / t["median"] / 1e9}
     best = max(shapes, key=lambda s: shapes[s]["gflops"])
     return {"gflops": shapes[best]["gflops"], "best_shape": best, "shapes": shapes}
@@ -161,4 +161,3 @@ def busy_cores(n: int) -> Iterator[None]:
 
 def device_arg() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-

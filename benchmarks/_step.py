@@ -3,12 +3,11 @@ teacher), built for a given shape of batch, shared by compute.py and pretrain_st
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import timm
 import torch
-
 from _common import ROOT, dino_head_flops, salad_flops, vit_flops
 
 from adapt.config import load_config
@@ -17,8 +16,8 @@ from adapt.models.dino_head import DINOHead
 from adapt.models.heads.salad import SALAD
 from adapt.models.vpr import VPRModel
 from adapt.training.ema import ema_update
-from adapt.training.student import Student, Teacher, make_optimizer
 from adapt.training.step import LossParams, distill_loss, distill_targets, retrieval_loss, student_inputs
+from adapt.training.student import Student, Teacher, make_optimizer
 from adapt.utils.device import autocast
 
 
@@ -59,8 +58,14 @@ def pretrain_shape(path=ROOT / "configs" / "pretrain" / "generic.yaml") -> StepS
     c, d, o = cfg.crops, cfg.dino, cfg.optim
     globals_ = (c.global_size,) * c.n_global
     return StepShape(
-        0, cfg.train.batch_dist, globals_, globals_ + (c.local_size,) * c.n_local,
-        (d.out_dim, d.hidden, d.bottleneck), cfg.model.drop_path, True, o.lr * o.lr_batch / 256,  # the schedule's peak, one process
+        0,
+        cfg.train.batch_dist,
+        globals_,
+        globals_ + (c.local_size,) * c.n_local,
+        (d.out_dim, d.hidden, d.bottleneck),
+        cfg.model.drop_path,
+        True,
+        o.lr * o.lr_batch / 256,  # the schedule's peak, one process
     )
 
 

@@ -24,7 +24,6 @@ import sys
 import time
 
 import torch
-
 from _common import fmt, gemm_peak, machine, salad_flops, timed, vit_flops, write
 from _step import JOINT, FusedAttentionBackbone, StepShape, build_step, make_batch, pretrain_shape, step_flops, vpr
 
@@ -136,9 +135,13 @@ def main() -> None:
         for shape, g in peak[k]["shapes"].items():
             rows.append(f"| GEMM {shape} {k} | {fmt(g, 1e3, ' ms')} | - | {g['gflops']:.0f} | {g['gflops'] / bf16_peak:.2f} | - |")
     for label, e in ext.items():
-        rows.append(f"| extraction ViT-S/16+SALAD 224 px b32, {label} | {fmt(e, 1e3, ' ms')} | {e['images_per_s']:.1f} img/s | {e['gflops']:.0f} | {e['gflops'] / bf16_peak:.2f} | >= 0.6 (bf16) |")
+        rows.append(
+            f"| extraction ViT-S/16+SALAD 224 px b32, {label} | {fmt(e, 1e3, ' ms')} | {e['images_per_s']:.1f} img/s | {e['gflops']:.0f} | {e['gflops'] / bf16_peak:.2f} | >= 0.6 (bf16) |"
+        )
     for label, st in step.items():
-        rows.append(f"| joint train step (16 pairs + 8 clips), {label} | {fmt(st, 1, ' s')} | {st['samples_per_s']:.1f} samples/s | {st['gflops']:.0f} | {st['gflops'] / bf16_peak:.2f} | >= 0.35 (bf16) |")
+        rows.append(
+            f"| joint train step (16 pairs + 8 clips), {label} | {fmt(st, 1, ' s')} | {st['samples_per_s']:.1f} samples/s | {st['gflops']:.0f} | {st['gflops'] / bf16_peak:.2f} | >= 0.35 (bf16) |"
+        )
     rows += pre_rows
     e_fp32, e_bf16, e_comp = (ext[k] for k in EXTRACTION)
     malloc_label = "bf16, glibc malloc defaults (child process)"
@@ -169,18 +172,28 @@ def main() -> None:
         speed["train_compiled_vs_eager"] = s_bf16["median"] / c["median"]
         notes.append(
             f"torch.compile of the ViT for training runs {speed['train_compiled_vs_eager']:.2f}x the eager bf16 step after "
-            f"{c['first_step_s']:.0f} s of compiling"
-            + (", so training has no compile option." if speed["train_compiled_vs_eager"] < 1.1 else ".")
+            f"{c['first_step_s']:.0f} s of compiling" + (", so training has no compile option." if speed["train_compiled_vs_eager"] < 1.1 else ".")
         )
-    body = f"bf16 peak: {bf16_peak:.0f} GFLOP/s ({peak['bf16']['best_shape']}), fp32 peak: {peak['fp32']['gflops']:.0f} GFLOP/s.\n\n" + "\n".join(rows) + "\n\n" + "\n\n".join(notes) + (
-        "\n\nFLOPs are counted from the shapes (2 per multiply-add: ViT blocks, patch embedding, SALAD MLPs and "
-        "aggregation, DINO head; backward = 2x forward). A sample of the training step is one retrieval image "
-        "or one distillation clip; one of the pretraining step is an image with all its crops.\n"
+    body = (
+        f"bf16 peak: {bf16_peak:.0f} GFLOP/s ({peak['bf16']['best_shape']}), fp32 peak: {peak['fp32']['gflops']:.0f} GFLOP/s.\n\n"
+        + "\n".join(rows)
+        + "\n\n"
+        + "\n\n".join(notes)
+        + (
+            "\n\nFLOPs are counted from the shapes (2 per multiply-add: ViT blocks, patch embedding, SALAD MLPs and "
+            "aggregation, DINO head; backward = 2x forward). A sample of the training step is one retrieval image "
+            "or one distillation clip; one of the pretraining step is an image with all its crops.\n"
+        )
     )
     # on a CUDA machine the figures land beside the CPU ones instead of replacing them
     name = "compute" if device.type == "cpu" else "compute_cuda"
-    write(name, "Compute: extraction and training step vs the GEMM peak" + ("" if device.type == "cpu" else " (CUDA)"), body, script="compute",
-          data={"machine": machine(), "peak": peak, "extraction": ext, "train_step": step, "pretrain_step": pre, "speedup": speed})
+    write(
+        name,
+        "Compute: extraction and training step vs the GEMM peak" + ("" if device.type == "cpu" else " (CUDA)"),
+        body,
+        script="compute",
+        data={"machine": machine(), "peak": peak, "extraction": ext, "train_step": step, "pretrain_step": pre, "speedup": speed},
+    )
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import yaml
-
 from _common import ROOT, machine, write
 
 
@@ -34,7 +33,15 @@ def main() -> None:
         steps = {
             "render the world (adapt synth)": timed_run([*adapt, "synth", "--out", str(tmp / "synth")]),
             "off-the-shelf table (experiments/offtheshelf.py)": timed_run(
-                [sys.executable, "experiments/offtheshelf.py", "configs/demo.yaml", f"data.root={tmp / 'synth'}", f"out_dir={tmp / 'runs'}", "--out", str(tmp / "ots")]
+                [
+                    sys.executable,
+                    "experiments/offtheshelf.py",
+                    "configs/demo.yaml",
+                    f"data.root={tmp / 'synth'}",
+                    f"out_dir={tmp / 'runs'}",
+                    "--out",
+                    str(tmp / "ots"),
+                ]
             ),
             "demo grid (adapt grid configs/grids/demo.yaml)": timed_run([*adapt, "grid", str(tmp / "demo.yaml")]),
         }

@@ -26,8 +26,16 @@ from adapt.visualization.rerun_views import free_port, viewer_command
 
 CHROMIUM = "/usr/bin/chromium"
 # software rendering (no GPU in a container), and no traffic to Google's services
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--no-first-run"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-angle=swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 
 
 def unavailable() -> str | None:
@@ -67,8 +75,16 @@ def varied(png: Path) -> float:
     return float((tiles > 12).mean())
 
 
-def screenshot(rrd: Path, out: Path, width: int = 1800, height: int = 1100, settle: float = 6.0, timeout: float = 70.0,
-               min_varied: float = 0.08, blueprint: Path | None = None) -> float:
+def screenshot(
+    rrd: Path,
+    out: Path,
+    width: int = 1800,
+    height: int = 1100,
+    settle: float = 6.0,
+    timeout: float = 70.0,
+    min_varied: float = 0.08,
+    blueprint: Path | None = None,
+) -> float:
     """Serve, open, wait for the canvas and then for varied pixels; save ``out``. Returns the
     varied-tile fraction; raises when the views never fill in within ``timeout`` seconds."""
     from playwright.sync_api import sync_playwright
@@ -77,8 +93,9 @@ def screenshot(rrd: Path, out: Path, width: int = 1800, height: int = 1100, sett
     proc, url = serve(rrd, blueprint)
     try:
         with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
-            ctx = pw.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, headless=True, args=FLAGS,
-                                                        viewport={"width": width, "height": height})
+            ctx = pw.chromium.launch_persistent_context(
+                profile, executable_path=CHROMIUM, headless=True, args=FLAGS, viewport={"width": width, "height": height}
+            )
             page = ctx.new_page()
             page.goto(url, wait_until="load", timeout=timeout * 1000)
             page.wait_for_selector("canvas", state="attached", timeout=timeout * 1000)

@@ -50,16 +50,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
-
 from _common import ROOT, busy_cores, machine, write
 
 import adapt
-from adapt.recipes.build import build_model, extract_options, model_spec, search_options, sequence_options
 from adapt.config import load_config, to_yaml
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.search import build_index, search
 from adapt.evaluation.sequence import MATCHERS, build_matcher
 from adapt.models.portable import save_model
+from adapt.recipes.build import build_model, extract_options, model_spec, search_options, sequence_options
 from adapt.routes.adaptation import ROUTE_DEFAULTS
 from adapt.routes.mapping import save_map
 from adapt.routes.store import RouteStore
@@ -87,10 +86,17 @@ def query_images(n: int) -> tuple[list[Path], str]:
 
 
 def route_config(depth: int, size: int):
-    return load_config(None, [
-        *(f"{k}={v}" for k, v in ROUTE_DEFAULTS.items()), "model.backbone=vit_small_patch16_224", f"model.depth={depth}",
-        "model.weights=none", f"data.image_size=[{size},{size}]", "runtime.device=cpu",
-    ])
+    return load_config(
+        None,
+        [
+            *(f"{k}={v}" for k, v in ROUTE_DEFAULTS.items()),
+            "model.backbone=vit_small_patch16_224",
+            f"model.depth={depth}",
+            "model.weights=none",
+            f"data.image_size=[{size},{size}]",
+            "runtime.device=cpu",
+        ],
+    )
 
 
 def make_route(root: Path, cfg, map_size: int) -> RouteStore:
@@ -115,8 +121,19 @@ def make_route(root: Path, cfg, map_size: int) -> RouteStore:
         for kind in INDEXES:
             search_opts = search_options(dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, index=kind)))
             index = build_index(desc, kind, **search_opts.index_kwargs)
-            save_map(store, kind, index, frames, {"checkpoint_sha1": sha, "dim": dim, "index": kind, "image_size": list(cfg.data.image_size),
-                                                   "index_kwargs": search_opts.index_kwargs if kind != "flat" else {}})
+            save_map(
+                store,
+                kind,
+                index,
+                frames,
+                {
+                    "checkpoint_sha1": sha,
+                    "dim": dim,
+                    "index": kind,
+                    "image_size": list(cfg.data.image_size),
+                    "index_kwargs": search_opts.index_kwargs if kind != "flat" else {},
+                },
+            )
     return store
 
 
@@ -127,9 +144,9 @@ def models(store: RouteStore, threads: int) -> dict:
     # precision "auto": bf16 weights only where this CPU multiplies bf16 natively
     out = {f"PyTorch, {resolve_precision(model.precision, model.device)} (adapt.load)": model}
     if importlib.util.find_spec("openvino") is not None:
+        from adapt.deploy.runtime import ExportedModel
         from adapt.recipes.export import export_model
         from adapt.routes.adaptation import export_source
-        from adapt.deploy.runtime import ExportedModel
 
         folder, _ = export_model(export_source(store.name, store.root), "openvino")
         # torch's thread count, so both run on the same cores (OpenVINO would otherwise take all)
@@ -164,8 +181,12 @@ def throughput(fn, files: list[Path]) -> float:
 def localizers(store: RouteStore, backends: dict, batch: int, threads: int) -> dict:
     """(model, map, batch 1 or ``batch``) -> Localizer on ``threads``; those of one model share
     it, each holds its own map."""
-    return {(name, kind, b): adapt.Localizer(store.dir, map=kind, model=model, batch_size=b, threads=threads)
-            for name, model in backends.items() for kind in INDEXES for b in (1, batch)}
+    return {
+        (name, kind, b): adapt.Localizer(store.dir, map=kind, model=model, batch_size=b, threads=threads)
+        for name, model in backends.items()
+        for kind in INDEXES
+        for b in (1, batch)
+    }
 
 
 def under_load(store: RouteStore, backends: dict, files: list[Path], k: int, rounds: int) -> tuple[list[int], dict, dict]:
@@ -177,8 +198,11 @@ def under_load(store: RouteStore, backends: dict, files: list[Path], k: int, rou
     cores = os.cpu_count() or 1
     counts = sorted({1, cores})
     # torch's count is set per call; an export's runtime is compiled for its count
-    locs = {(name, t): adapt.Localizer(store.dir, map="flat", model=model.folder if isinstance(model, ExportedModel) else model, batch_size=1, threads=t)
-            for name, model in backends.items() for t in counts}
+    locs = {
+        (name, t): adapt.Localizer(store.dir, map="flat", model=model.folder if isinstance(model, ExportedModel) else model, batch_size=1, threads=t)
+        for name, model in backends.items()
+        for t in counts
+    }
     by_key = {key: (lambda fs, loc=loc: latencies(loc, fs, k), files[:3]) for key, loc in locs.items()}
     idle = interleaved(by_key, files, rounds)
     with busy_cores(cores):
@@ -248,7 +272,7 @@ def interleaved(by_key: dict, files: list[Path], rounds: int) -> dict:
     keys = list(by_key)
     figures = {key: [] for key in keys}
     for r in range(rounds):
-        for key in keys[r % len(keys):] + keys[: r % len(keys)]:
+        for key in keys[r % len(keys) :] + keys[: r % len(keys)]:
             figures[key].append(by_key[key][0](files))
         print(f"round {r + 1}/{rounds} done", flush=True)
     return figures
@@ -292,18 +316,41 @@ def loaded_table(names: list[str], load: tuple[list[int], dict, dict]) -> tuple[
         one = med(percentiles(loaded[(name, 1)])[0])
         for t in counts:
             (i50, i95), (l50, l95) = percentiles(idle[(name, t)]), percentiles(loaded[(name, t)])
-            data.append({"model": name, "threads": t, "idle_p50_ms": med(i50) * 1e3, "idle_p95_ms": med(i95) * 1e3, "loaded_p50_ms": med(l50) * 1e3,
-                         "loaded_p95_ms": med(l95) * 1e3, "loaded_p50_vs_1_thread": med(l50) / one,
-                         "rounds": {"idle_p50_s": i50, "idle_p95_s": i95, "loaded_p50_s": l50, "loaded_p95_s": l95}})
-            rows.append(f"| {name} | {t} | {spread(i50, 1e3)} | {spread(i95, 1e3)} | {spread(l50, 1e3)} | {spread(l95, 1e3)} | "
-                        f"**{data[-1]['loaded_p50_vs_1_thread']:.2f}** |")
-    header = ("| model | threads | p50 ms, idle | p95 ms, idle | p50 ms, loaded | p95 ms, loaded | loaded p50 / 1 thread's |\n"
-              "| --- | --- | --- | --- | --- | --- | --- |\n")
+            data.append(
+                {
+                    "model": name,
+                    "threads": t,
+                    "idle_p50_ms": med(i50) * 1e3,
+                    "idle_p95_ms": med(i95) * 1e3,
+                    "loaded_p50_ms": med(l50) * 1e3,
+                    "loaded_p95_ms": med(l95) * 1e3,
+                    "loaded_p50_vs_1_thread": med(l50) / one,
+                    "rounds": {"idle_p50_s": i50, "idle_p95_s": i95, "loaded_p50_s": l50, "loaded_p95_s": l95},
+                }
+            )
+            rows.append(
+                f"| {name} | {t} | {spread(i50, 1e3)} | {spread(i95, 1e3)} | {spread(l50, 1e3)} | {spread(l95, 1e3)} | "
+                f"**{data[-1]['loaded_p50_vs_1_thread']:.2f}** |"
+            )
+    header = (
+        "| model | threads | p50 ms, idle | p95 ms, idle | p50 ms, loaded | p95 ms, loaded | loaded p50 / 1 thread's |\n"
+        "| --- | --- | --- | --- | --- | --- | --- |\n"
+    )
     return header + "\n".join(rows) + "\n", data
 
 
-def report(args, command: str, source: str, threads: int, names: list[str], figures: dict, stages: dict, maps: dict,
-           load: tuple[list[int], dict, dict], seq: tuple[dict, dict]) -> None:
+def report(
+    args,
+    command: str,
+    source: str,
+    threads: int,
+    names: list[str],
+    figures: dict,
+    stages: dict,
+    maps: dict,
+    load: tuple[list[int], dict, dict],
+    seq: tuple[dict, dict],
+) -> None:
     rows, data = [], []
     med = statistics.median
     for name in names:
@@ -311,14 +358,24 @@ def report(args, command: str, source: str, threads: int, names: list[str], figu
         for kind in INDEXES:
             p50, p95 = percentiles(figures[("latency", name, kind, 1)])
             s1, sb = figures[("stream", name, kind, 1)], figures[("stream", name, kind, args.batch)]
-            entry = {"model": name, "map": kind, "p50_ms": med(p50) * 1e3, "p95_ms": med(p95) * 1e3, "p50_vs_target": med(p50) * 1e3 / TARGET_MS,
-                     "stream_b1_images_per_s": med(s1), f"stream_b{args.batch}_images_per_s": med(sb),
-                     f"extract_b{args.batch}_images_per_s": med(extract), "stream_b1_vs_extract": med(s1) / med(extract),
-                     f"stream_b{args.batch}_vs_extract": med(sb) / med(extract),
-                     "rounds": {"p50_s": p50, "p95_s": p95, "stream_b1": s1, f"stream_b{args.batch}": sb, "extract": extract}}
+            entry = {
+                "model": name,
+                "map": kind,
+                "p50_ms": med(p50) * 1e3,
+                "p95_ms": med(p95) * 1e3,
+                "p50_vs_target": med(p50) * 1e3 / TARGET_MS,
+                "stream_b1_images_per_s": med(s1),
+                f"stream_b{args.batch}_images_per_s": med(sb),
+                f"extract_b{args.batch}_images_per_s": med(extract),
+                "stream_b1_vs_extract": med(s1) / med(extract),
+                f"stream_b{args.batch}_vs_extract": med(sb) / med(extract),
+                "rounds": {"p50_s": p50, "p95_s": p95, "stream_b1": s1, f"stream_b{args.batch}": sb, "extract": extract},
+            }
             data.append(entry)
-            rows.append(f"| {name} | {kind} | {spread(p50, 1e3)} | {spread(p95, 1e3)} | **{entry['p50_vs_target']:.2f}** | {spread(s1)} | {spread(sb)} | "
-                        f"{spread(extract)} | {entry['stream_b1_vs_extract']:.2f} | **{entry[f'stream_b{args.batch}_vs_extract']:.2f}** |")
+            rows.append(
+                f"| {name} | {kind} | {spread(p50, 1e3)} | {spread(p95, 1e3)} | **{entry['p50_vs_target']:.2f}** | {spread(s1)} | {spread(sb)} | "
+                f"{spread(extract)} | {entry['stream_b1_vs_extract']:.2f} | **{entry[f'stream_b{args.batch}_vs_extract']:.2f}** |"
+            )
     split = [f"| {name} | " + " | ".join(f"{stages[name][s]:.2f}" for s in stages[name]) + " |" for name in names]
     loaded, loaded_data = loaded_table(names, load)
     stage_names = list(stages[names[0]])
@@ -336,7 +393,8 @@ def report(args, command: str, source: str, threads: int, names: list[str], figu
         f"saved as a route's model.pt and run through `adapt.Localizer`; a map of {args.map_size:,} random unit descriptors, "
         f"exact (`flat`) or IVF-PQ ({ivfpq}, eval's defaults); top {args.top_k}. Queries: {args.images} {source}, each a file "
         f"decoded by the Localizer. {args.rounds} interleaved rounds after a warm-up call each; medians (min-max) over rounds; "
-        f"torch threads {threads}" + (f", OpenVINO {versions['openvino']} on as many threads" if versions else ", no OpenVINO (the [deploy] extra is not installed)")
+        f"torch threads {threads}"
+        + (f", OpenVINO {versions['openvino']} on as many threads" if versions else ", no OpenVINO (the [deploy] extra is not installed)")
         + f". Target: p50 at most {TARGET_MS} ms per 224 px image, and streaming within 20 % of batch extraction.\n\n"
         f"| model | map | p50 ms, batch 1 | p95 ms, batch 1 | p50 / {TARGET_MS} ms | stream img/s, batch 1 | stream img/s, batch {b} | "
         f"extraction img/s, batch {b} | stream batch 1 / extraction | stream batch {b} / extraction |\n"
@@ -349,24 +407,52 @@ def report(args, command: str, source: str, threads: int, names: list[str], figu
         f"A loaded CPU, as a robot's is: `localize(file)` of {args.loaded_images} of the images one at a time against the exact map, "
         f"on 1 thread and on all {os.cpu_count()} cores (`Localizer(threads=...)`, the export compiled for each), on the idle CPU and "
         f"then with a busy-loop process on every core; {args.rounds} interleaved rounds each, medians (min-max) over rounds. "
-        "`runtime.localize_threads` (`--threads`, `Localizer(threads=)`) defaults to 1, the count these rows are to confirm.\n\n" + loaded
-        + "\n" + sequence_text(args, names, seq, threads)
+        "`runtime.localize_threads` (`--threads`, `Localizer(threads=)`) defaults to 1, the count these rows are to confirm.\n\n"
+        + loaded
+        + "\n"
+        + sequence_text(args, names, seq, threads)
     )
-    write("localize", "Localisation latency: one image at a time through adapt.Localizer", body,
-          {"machine": info, "versions": versions, "command": command, "depth": args.depth, "size": args.size, "map_size": args.map_size,
-           "images": args.images, "query_source": source, "rounds": args.rounds, "batch": b, "top_k": args.top_k, "target_ms": TARGET_MS,
-           "torch_threads": threads, "maps": maps, "rows": data, "stages_ms": stages, "loaded_images": args.loaded_images, "loaded": loaded_data,
-           "sequence_step_s": seq[0], "streaming": {f"{n} / {m}": v for (n, m), v in seq[1].items()}})
+    write(
+        "localize",
+        "Localisation latency: one image at a time through adapt.Localizer",
+        body,
+        {
+            "machine": info,
+            "versions": versions,
+            "command": command,
+            "depth": args.depth,
+            "size": args.size,
+            "map_size": args.map_size,
+            "images": args.images,
+            "query_source": source,
+            "rounds": args.rounds,
+            "batch": b,
+            "top_k": args.top_k,
+            "target_ms": TARGET_MS,
+            "torch_threads": threads,
+            "maps": maps,
+            "rows": data,
+            "stages_ms": stages,
+            "loaded_images": args.loaded_images,
+            "loaded": loaded_data,
+            "sequence_step_s": seq[0],
+            "streaming": {f"{n} / {m}": v for (n, m), v in seq[1].items()},
+        },
+    )
 
 
 def sequence_text(args, names: list[str], seq: tuple[dict, dict], threads: int) -> str:
     costs, stream = seq
     med = statistics.median
-    lines = [f"Sequence matching: one update of each matcher against the {args.map_size:,}-frame map (median ms over {len(next(iter(costs.values())))} "
-             f"steps on random similarity rows; target at most {SEQUENCE_STEP_MS:g} ms), and `Localizer.step(file)` along the route against "
-             f"`localize(file)`, {args.loaded_images} images in order on {threads} threads, {args.rounds} interleaved rounds "
-             f"(target: stream p50 within {STREAM_OVER_SINGLE - 1:.0%}):", "",
-             "| matcher | median ms per update | p95 ms | median / target |", "| --- | --- | --- | --- |"]
+    lines = [
+        f"Sequence matching: one update of each matcher against the {args.map_size:,}-frame map (median ms over {len(next(iter(costs.values())))} "
+        f"steps on random similarity rows; target at most {SEQUENCE_STEP_MS:g} ms), and `Localizer.step(file)` along the route against "
+        f"`localize(file)`, {args.loaded_images} images in order on {threads} threads, {args.rounds} interleaved rounds "
+        f"(target: stream p50 within {STREAM_OVER_SINGLE - 1:.0%}):",
+        "",
+        "| matcher | median ms per update | p95 ms | median / target |",
+        "| --- | --- | --- | --- |",
+    ]
     for method, times in costs.items():
         lines.append(f"| {method} | {med(times) * 1e3:.3f} | {np.percentile(times, 95) * 1e3:.3f} | **{med(times) * 1e3 / SEQUENCE_STEP_MS:.2f}** |")
     lines += ["", "| model | p50 ms, single frame | p50 ms, along the route | stream / single |", "| --- | --- | --- | --- |"]

@@ -18,7 +18,6 @@ import json
 import time
 
 import torch
-
 from _common import BENCH, fmt, machine, timed, write
 from _step import JOINT, build_step, make_batch, vpr
 
@@ -77,23 +76,28 @@ def main() -> None:
     rows = {}
     for label, measure in FIGURES.items():
         rows[label] = {prec: measure(prec, args.runs) for prec in ("fp32", "bf16")}
-    section = {"machine": info, "auto": auto, "native_bf16": native_bf16(torch.device("cpu")), "rows": rows,
-               "seconds": time.perf_counter() - t0}
+    section = {"machine": info, "auto": auto, "native_bf16": native_bf16(torch.device("cpu")), "rows": rows, "seconds": time.perf_counter() - t0}
     path = BENCH / "precision.json"
     kinds = json.loads(path.read_text())["kinds"] if path.is_file() else {}
     kinds[kind] = section
     body = []
     for name, s in kinds.items():
         m = s["machine"]
-        body += [f"## {name}", "",
-                 f"{m['cpu']} ({m['cores']} cores), torch {m['torch']}, {m['date']}: `precision=auto` resolves to **{s['auto']}** here.", "",
-                 "| figure | fp32 median (min-max) | bf16 median (min-max) | bf16 / fp32 time | auto | auto is the faster |",
-                 "| --- | --- | --- | --- | --- | --- |"]
+        body += [
+            f"## {name}",
+            "",
+            f"{m['cpu']} ({m['cores']} cores), torch {m['torch']}, {m['date']}: `precision=auto` resolves to **{s['auto']}** here.",
+            "",
+            "| figure | fp32 median (min-max) | bf16 median (min-max) | bf16 / fp32 time | auto | auto is the faster |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
         for label, r in s["rows"].items():
             ratio = r["bf16"]["median"] / r["fp32"]["median"]
             faster = "bf16" if ratio < 1 else "fp32"
-            body.append(f"| {label} | {fmt(r['fp32'], 1e3, ' ms')} | {fmt(r['bf16'], 1e3, ' ms')} | {ratio:.2f} | {s['auto']} | "
-                        f"{'yes' if faster == s['auto'] else 'no'} |")
+            body.append(
+                f"| {label} | {fmt(r['fp32'], 1e3, ' ms')} | {fmt(r['bf16'], 1e3, ' ms')} | {ratio:.2f} | {s['auto']} | "
+                f"{'yes' if faster == s['auto'] else 'no'} |"
+            )
         body.append("")
     write("precision", "Precision: bf16 against fp32, per CPU kind", "\n".join(body), {"kinds": kinds})
 

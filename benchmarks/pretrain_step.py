@@ -23,10 +23,9 @@ import sys
 import time
 
 import torch
-from torch import nn
-
 from _common import BENCH, gemm_peak, machine, write
 from _step import FusedAttentionBackbone, build_step, make_batch, pretrain_shape, step_flops
+from torch import nn
 
 
 def fused_sdpa(student, teacher):
@@ -148,8 +147,13 @@ def compare(names: list[str], steps: int, device) -> dict:
         med = statistics.median(t)
         out[name] = {
             "label": "adapt's step (baseline)" if name == "baseline" else CANDIDATES[name][0],
-            "median": med, "min": min(t), "max": max(t), "runs": len(t), "first_steps_s": times[name][:2],
-            "images_per_s": shape.samples / med, "gflops": flops / med / 1e9,
+            "median": med,
+            "min": min(t),
+            "max": max(t),
+            "runs": len(t),
+            "first_steps_s": times[name][:2],
+            "images_per_s": shape.samples / med,
+            "gflops": flops / med / 1e9,
             "speedup": statistics.median(times["baseline"][2:]) / med,
             "losses": losses[name],
             "max_abs_loss_diff": max(abs(a - b) for a, b in zip(losses[name], losses["baseline"])),
@@ -167,7 +171,7 @@ def report(data: dict) -> None:
     ]
     for run in data["runs"]:
         peak = run.get("peak_gflops")  # measured in the run; the early runs kept none
-        for name, r in run["results"].items():
+        for r in run["results"].values():
             fraction = f"{r['gflops'] / peak:.2f}" if peak else "-"
             rows.append(
                 f"| {r['label']} ({run['id']}, {run['steps']} steps) | {r['median']:.2f} s ({r['min']:.2f}-{r['max']:.2f}) | {r['images_per_s']:.1f} | {fraction} | "

@@ -25,13 +25,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-
 from _common import machine, write
 
 from adapt.config import load_config
-from adapt.recipes.export import Source, export_model
 from adapt.deploy.runtime import ExportedModel
 from adapt.evaluation.extract import inference_forward
+from adapt.recipes.export import Source, export_model
 from adapt.recipes.loading import off_the_shelf
 from adapt.utils.extras import require
 
@@ -39,10 +38,17 @@ CPU = torch.device("cpu")
 
 
 def model_config(depth: int, size: int):
-    return load_config(None, [
-        "model.backbone=vit_small_patch16_224", f"model.depth={depth}", "model.weights=none",
-        f"data.image_size=[{size},{size}]", "data.crop_ratio=1.0", "head.name=salad",
-    ])
+    return load_config(
+        None,
+        [
+            "model.backbone=vit_small_patch16_224",
+            f"model.depth={depth}",
+            "model.weights=none",
+            f"data.image_size=[{size},{size}]",
+            "data.crop_ratio=1.0",
+            "head.name=salad",
+        ],
+    )
 
 
 def torch_runner(model, precision: str):
@@ -60,8 +66,7 @@ def runners(model, cfg, folder: Path) -> dict:
     for module in ("openvino", "onnxruntime", "onnx", "onnxscript"):
         require(module, "benchmarks/runtimes.py", "deploy")
     source = Source("run", "bench", folder, cfg, model, None)
-    out = {"PyTorch fp32 eager": (torch_runner(model, "fp32"), "f32"),
-           "PyTorch, bf16 weights (adapt's extraction path)": (torch_runner(model, "bf16"), "bf16")}
+    out = {"PyTorch fp32 eager": (torch_runner(model, "fp32"), "f32"), "PyTorch, bf16 weights (adapt's extraction path)": (torch_runner(model, "bf16"), "bf16")}
     for fmt, label in (("openvino", "OpenVINO, default CPU precision"), ("onnx", "ONNX Runtime")):
         exported = ExportedModel(export_model(source, fmt, folder / fmt)[0])
         out[f"{label} ({exported.precision})"] = (exported.forward, exported.precision)
@@ -76,7 +81,7 @@ def interleaved(run_by_name: dict, x: np.ndarray, rounds: int) -> dict:
     names = list(run_by_name)
     times = {name: [] for name in names}
     for r in range(rounds):
-        for name in names[r % len(names):] + names[: r % len(names)]:
+        for name in names[r % len(names) :] + names[: r % len(names)]:
             run = run_by_name[name][0]
             t0 = time.perf_counter()
             run(x)
@@ -121,8 +126,17 @@ def main() -> None:
             f"| {name} | {ips:.1f} ({args.batch / b['max']:.1f}-{args.batch / b['min']:.1f}) | {ips / ref_ips:.2f}x | "
             f"{s['median'] * 1e3:.1f} ({s['min'] * 1e3:.1f}-{s['max'] * 1e3:.1f}) | {single[base]['median'] / s['median']:.2f}x | {cos[name]:.6f} |"
         )
-        data.append({"runtime": name, "precision": run_by_name[name][1], "batch": b, "batch1": s, "images_per_s": ips,
-                     "vs_bf16_torch": ips / ref_ips, "min_cosine_to_fp32": cos[name]})
+        data.append(
+            {
+                "runtime": name,
+                "precision": run_by_name[name][1],
+                "batch": b,
+                "batch1": s,
+                "images_per_s": ips,
+                "vs_bf16_torch": ips / ref_ips,
+                "min_cosine_to_fp32": cos[name],
+            }
+        )
     info = machine()
     v = versions()
     model_name = "ViT-S/16" if args.depth == 12 else f"ViT-S/16 cut to {args.depth} blocks"
@@ -135,9 +149,21 @@ def main() -> None:
         "batch-1 speed vs PyTorch on bf16 weights | lowest cosine to PyTorch fp32 |\n"
         "| --- | --- | --- | --- | --- | --- |\n" + "\n".join(rows) + "\n"
     )
-    write("runtimes", "Runtimes: PyTorch, OpenVINO and ONNX Runtime on the CPU", body,
-          {"machine": info, "versions": v, "command": command, "depth": args.depth, "size": args.size, "batch": args.batch,
-           "rounds": args.rounds, "runtimes": data})
+    write(
+        "runtimes",
+        "Runtimes: PyTorch, OpenVINO and ONNX Runtime on the CPU",
+        body,
+        {
+            "machine": info,
+            "versions": v,
+            "command": command,
+            "depth": args.depth,
+            "size": args.size,
+            "batch": args.batch,
+            "rounds": args.rounds,
+            "runtimes": data,
+        },
+    )
 
 
 if __name__ == "__main__":

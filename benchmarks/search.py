@@ -16,7 +16,6 @@ import time
 
 import faiss
 import numpy as np
-
 from _common import machine, write
 
 from adapt.evaluation.search import build_index, search
@@ -75,8 +74,17 @@ def main() -> None:
         _, top_pq = search(approx, q, 1)
         agree = float((top_pq[:, 0] == top_exact[:, 0]).mean())
         mem_exact, mem_pq = n * DIM * 4, faiss.serialize_index(approx).nbytes
-        entry = {"n": n, "exact_ms": t_exact * 1e3, "ivfpq_ms": t_pq * 1e3, "exact_mib": mem_exact / 2**20, "ivfpq_mib": mem_pq / 2**20,
-                 "compression": mem_exact / mem_pq, "r1_agreement": agree, "ivfpq_build_s": t_build, "lists": lists}
+        entry = {
+            "n": n,
+            "exact_ms": t_exact * 1e3,
+            "ivfpq_ms": t_pq * 1e3,
+            "exact_mib": mem_exact / 2**20,
+            "ivfpq_mib": mem_pq / 2**20,
+            "compression": mem_exact / mem_pq,
+            "r1_agreement": agree,
+            "ivfpq_build_s": t_build,
+            "lists": lists,
+        }
         data.append(entry)
         rows.append(
             f"| {n:,} | {entry['exact_ms']:.3f} | {entry['ivfpq_ms']:.3f} | {entry['exact_mib']:.0f} | {entry['ivfpq_mib']:.1f} | "

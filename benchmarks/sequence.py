@@ -30,17 +30,16 @@ import dataclasses
 
 import numpy as np
 import torch
-from PIL import Image
-
 from _common import ROOT, machine, write
+from PIL import Image
 
 from adapt.config import load_config
 from adapt.evaluation.evaluate import confidence
 from adapt.evaluation.extract import extract_descriptors
+from adapt.evaluation.precision_recall import margin_scores, pr_curve
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.sequence import SequenceSettings, build_matcher
 from adapt.evaluation.stats import paired_effect
-from adapt.evaluation.precision_recall import margin_scores, pr_curve
 from adapt.recipes.build import build_model, build_route, extract_options, sequence_options
 from adapt.utils.paths import shared_data
 
@@ -67,8 +66,10 @@ def datasets() -> dict[str, list[str]]:
 def config(data: list[str], features: list[str], size: int):
     base = [o.split("=", 1)[1] for o in data if o.startswith("_base_=")]
     rest = [o for o in data if not o.startswith("_base_=")]
-    return load_config(base[0] if base else None, [*rest, *features, "head.name=gem", f"data.image_size=[{size},{size}]", "eval.split=all",
-                                                    "cache.descriptors_dir=", "runtime.device=cpu"])
+    return load_config(
+        base[0] if base else None,
+        [*rest, *features, "head.name=gem", f"data.image_size=[{size},{size}]", "eval.split=all", "cache.descriptors_dir=", "runtime.device=cpu"],
+    )
 
 
 def pixels(frames) -> np.ndarray:
@@ -92,8 +93,7 @@ def measure(scores: np.ndarray, positives) -> dict:
     ranked = np.argsort(-scores, axis=1, kind="stable")[:, :10]
     r = recall_at_k(ranked, positives, (1, 5, 10))
     top = np.take_along_axis(scores, ranked[:, :1], axis=1)[:, 0]
-    return {"R@1": r.recalls[1], "R@5": r.recalls[5], **confidence(top, r, {}, "top-1"), "correct": r.correct[:, 0], "top": top,
-            "has": r.has_positive}
+    return {"R@1": r.recalls[1], "R@5": r.recalls[5], **confidence(top, r, {}, "top-1"), "correct": r.correct[:, 0], "top": top, "has": r.has_positive}
 
 
 def rows_for(sims, positives, default: SequenceSettings, default_method: str) -> dict[str, dict]:
@@ -182,8 +182,10 @@ def main() -> None:
             for name, r in rows.items():
                 if name != "default":
                     table.append((dname, fname, name, r))
-            e = paired_effect(rows["default"]["correct"][rows["default"]["has"]][None].astype(float),
-                              rows["single-frame"]["correct"][rows["single-frame"]["has"]][None].astype(float))
+            e = paired_effect(
+                rows["default"]["correct"][rows["default"]["has"]][None].astype(float),
+                rows["single-frame"]["correct"][rows["single-frame"]["has"]][None].astype(float),
+            )
             deltas.append((dname, fname, e))
             data[f"{dname} / {fname}"] = {k: {m: v for m, v in r.items() if m not in ("correct", "top", "has")} for k, r in rows.items()}
             # another route's frames inside the stream: another dataset's queries against this map
@@ -199,34 +201,53 @@ def main() -> None:
     for dname, fname, sims, positives, d_db, _ in streams:
         other = next((d_q for d, f, *_, d_q in streams if d != dname and f == fname), None)
         if other is not None:
-            others[(dname, fname)] = inserted_stream(sims, (other[:10] @ d_db.T).astype(np.float64), positives,
-                                                     defaults.method, default_opts.settings, len(sims) // 2)
+            others[(dname, fname)] = inserted_stream(
+                sims, (other[:10] @ d_db.T).astype(np.float64), positives, defaults.method, default_opts.settings, len(sims) // 2
+            )
     signal_rows = validation_signals(args.size, default_opts)
     lines = ["| data | features | matching | R@1 | R@5 | AUC-PR | R@100%P |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for dname, fname, name, r in table:
         lines.append(f"| {dname} | {fname} | {name} | {r['R@1']:.3f} | {r['R@5']:.3f} | {r['AUC-PR']:.3f} | {r['R@100%P']:.3f} |")
     method = f"{defaults.method}" + (f" L={defaults.length}" if defaults.method == "windowed" else "")
-    lines += ["", f"The default (`eval.sequence`: {method}, v {defaults.v_min:g}-{defaults.v_max:g}) against single frames, "
-                  "ΔR@1 with the 95 % interval over the queries (one run a side):", "",
-              "| data | features | ΔR@1 [95% CI] | effective queries |", "| --- | --- | --- | --- |"]
+    lines += [
+        "",
+        f"The default (`eval.sequence`: {method}, v {defaults.v_min:g}-{defaults.v_max:g}) against single frames, "
+        "ΔR@1 with the 95 % interval over the queries (one run a side):",
+        "",
+        "| data | features | ΔR@1 [95% CI] | effective queries |",
+        "| --- | --- | --- | --- |",
+    ]
     for dname, fname, e in deltas:
         lo, hi = e.ci()
         lines.append(f"| {dname} | {fname} | {e.delta:+.3f} [{lo:+.3f}, {hi:+.3f}] | {e.effective_queries:.0f} of {e.queries} |")
-    lines += ["", "Ten frames of another route (another dataset's queries against this map) inserted mid-stream: frames "
-                  "the default accepted at the threshold of 99 % precision on the route's own frames, and route frames after "
-                  f"them until its top-1 was the uninterrupted stream's again (L = {defaults.length}):", "",
-              "| data | features | accepted of 10 | frames to recover |", "| --- | --- | --- | --- |"]
+    lines += [
+        "",
+        "Ten frames of another route (another dataset's queries against this map) inserted mid-stream: frames "
+        "the default accepted at the threshold of 99 % precision on the route's own frames, and route frames after "
+        f"them until its top-1 was the uninterrupted stream's again (L = {defaults.length}):",
+        "",
+        "| data | features | accepted of 10 | frames to recover |",
+        "| --- | --- | --- | --- |",
+    ]
     for (dname, fname), s in others.items():
         lines.append(f"| {dname} | {fname} | {s['accepted']} | {s['back_after']} |")
-    lines += ["", "Confidence signals on the validation world (data/study/val, generic features; chosen here, never on "
-                  "the data reported above), per query condition against day:", "",
-              "| condition | signal | AUC-PR | R@99%P |", "| --- | --- | --- | --- |"]
+    lines += [
+        "",
+        "Confidence signals on the validation world (data/study/val, generic features; chosen here, never on "
+        "the data reported above), per query condition against day:",
+        "",
+        "| condition | signal | AUC-PR | R@99%P |",
+        "| --- | --- | --- | --- |",
+    ]
     for cond, rows in signal_rows.items():
         for name, c in rows.items():
             lines.append(f"| {cond} | {name} | {c['AUC-PR']:.3f} | {c['R@99%P']:.3f} |")
-    write("sequence", "Sequence matching against single frames (off the shelf)", "\n".join(lines) + "\n",
-          {"machine": machine(), "rows": data, "inserted": {f"{d} / {f}": s for (d, f), s in others.items()},
-           "signals": signal_rows})
+    write(
+        "sequence",
+        "Sequence matching against single frames (off the shelf)",
+        "\n".join(lines) + "\n",
+        {"machine": machine(), "rows": data, "inserted": {f"{d} / {f}": s for (d, f), s in others.items()}, "signals": signal_rows},
+    )
 
 
 if __name__ == "__main__":

@@ -18,18 +18,17 @@ import tempfile
 import time
 
 import torch
-
 from _common import ROOT, machine, salad_flops, timed, vit_flops, write
 
-from adapt.recipes import build
 from adapt.config import load_config
+from adapt.recipes import build
+from adapt.recipes.build import train_traversals
 from adapt.training.batches import StepBatches
 from adapt.training.distributed import World
 from adapt.training.feature_cache import FeatureCache
-from adapt.recipes.build import train_traversals
 from adapt.training.plan import TrainFrames
-from adapt.training.student import Student, Teacher, make_optimizer, set_trainable
 from adapt.training.step import LossParams, distill_loss, distill_targets, retrieval_loss, student_inputs
+from adapt.training.student import Student, Teacher, make_optimizer, set_trainable
 from adapt.utils.device import autocast
 
 WORLD = ROOT / "data" / "synth"
@@ -79,7 +78,14 @@ def head_epoch(runs: int) -> dict:
     patches, c = (h // 16) * (w // 16), cfg.head.salad
     head = 3 * salad_flops(patches, clusters=c.clusters, cluster_dim=c.cluster_dim, token_dim=c.token_dim, hidden=c.hidden)
     ceiling = (vit_flops(patches + 1) + head) / head
-    return {"steps": len(plan), "cached": cached, "uncached": plain, "cache_build_s": build_s, "speedup": plain["median"] / cached["median"], "flop_ceiling": ceiling}
+    return {
+        "steps": len(plan),
+        "cached": cached,
+        "uncached": plain,
+        "cache_build_s": build_s,
+        "speedup": plain["median"] / cached["median"],
+        "flop_ceiling": ceiling,
+    }
 
 
 def pipeline_vs_step(runs: int) -> dict:
@@ -113,14 +119,34 @@ def pipeline_vs_step(runs: int) -> dict:
 
     step_t = timed(step_all, runs=runs, warmup=1)
     data_rate, step_rate = steps * samples / data_t["median"], steps * samples / step_t["median"]
-    return {"samples_per_step": samples, "steps": steps, "data": data_t, "step": step_t, "data_samples_per_s": data_rate, "step_samples_per_s": step_rate, "ratio": data_rate / step_rate}
+    return {
+        "samples_per_step": samples,
+        "steps": steps,
+        "data": data_t,
+        "step": step_t,
+        "data_samples_per_s": data_rate,
+        "step_samples_per_s": step_rate,
+        "ratio": data_rate / step_rate,
+    }
 
 
 def peak_rss_of_demo_training() -> dict:
     """Peak resident memory of one joint demo cell, run as a child process in a scratch dir."""
     out = tempfile.mkdtemp(prefix="adapt_bench_")
-    cmd = [sys.executable, "-m", "adapt", "train", str(ROOT / "configs" / "demo_train.yaml"), f"data.root={WORLD}",
-           "train.regime=joint", "head.name=salad", "model.weights=none", "name=bench_rss", f"out_dir={out}", "cache.descriptors_dir="]
+    cmd = [
+        sys.executable,
+        "-m",
+        "adapt",
+        "train",
+        str(ROOT / "configs" / "demo_train.yaml"),
+        f"data.root={WORLD}",
+        "train.regime=joint",
+        "head.name=salad",
+        "model.weights=none",
+        "name=bench_rss",
+        f"out_dir={out}",
+        "cache.descriptors_dir=",
+    ]
     t0 = time.perf_counter()
     try:
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -142,20 +168,25 @@ def main() -> None:
     rss = peak_rss_of_demo_training()
     body = f"""| figure | value | target |
 | --- | --- | --- |
-| head epoch ({head['steps']} steps, SALAD, frozen ViT-S) with the feature cache | {head['cached']['median']:.2f} s ({head['cached']['min']:.2f}-{head['cached']['max']:.2f}) | - |
-| the same epoch running the backbone every step | {head['uncached']['median']:.2f} s ({head['uncached']['min']:.2f}-{head['uncached']['max']:.2f}) | - |
-| speed-up of the cache (one-off build: {head['cache_build_s']:.1f} s) | **{head['speedup']:.1f}x** | >= 20x |
-| its FLOP ceiling: (ViT-S forward + SALAD fwd+bwd) / SALAD fwd+bwd per image | {head['flop_ceiling']:.1f}x | - |
-| data pipeline, joint batches (decode, crops, augmentation; 1 process) | {pipe['data_samples_per_s']:.1f} samples/s | - |
-| joint training step on prepared batches (bf16) | {pipe['step_samples_per_s']:.1f} samples/s | - |
-| pipeline / step sample rate | **{pipe['ratio']:.1f}x** | >= 3x |
-| peak RSS of a joint demo cell (`adapt train configs/demo_train.yaml train.regime=joint`) | {rss['peak_rss_gib']:.2f} GiB | <= 8 GB |
+| head epoch ({head["steps"]} steps, SALAD, frozen ViT-S) with the feature cache | {head["cached"]["median"]:.2f} s ({head["cached"]["min"]:.2f}-{head["cached"]["max"]:.2f}) | - |
+| the same epoch running the backbone every step | {head["uncached"]["median"]:.2f} s ({head["uncached"]["min"]:.2f}-{head["uncached"]["max"]:.2f}) | - |
+| speed-up of the cache (one-off build: {head["cache_build_s"]:.1f} s) | **{head["speedup"]:.1f}x** | >= 20x |
+| its FLOP ceiling: (ViT-S forward + SALAD fwd+bwd) / SALAD fwd+bwd per image | {head["flop_ceiling"]:.1f}x | - |
+| data pipeline, joint batches (decode, crops, augmentation; 1 process) | {pipe["data_samples_per_s"]:.1f} samples/s | - |
+| joint training step on prepared batches (bf16) | {pipe["step_samples_per_s"]:.1f} samples/s | - |
+| pipeline / step sample rate | **{pipe["ratio"]:.1f}x** | >= 3x |
+| peak RSS of a joint demo cell (`adapt train configs/demo_train.yaml train.regime=joint`) | {rss["peak_rss_gib"]:.2f} GiB | <= 8 GB |
 
 Config: `configs/demo_train.yaml` on the procedural world (112 px, ViT-S/16, SALAD 16 clusters,
 DINO head 4096). A sample is one retrieval image or one distillation clip. Timings are medians
 (min-max) of {args.runs} runs after a warm-up.
 """
-    write("training", "Training: feature cache, data pipeline and memory (demo config)", body, {"machine": machine(), "head_epoch": head, "pipeline": pipe, "memory": rss})
+    write(
+        "training",
+        "Training: feature cache, data pipeline and memory (demo config)",
+        body,
+        {"machine": machine(), "head_epoch": head, "pipeline": pipe, "memory": rss},
+    )
 
 
 if __name__ == "__main__":

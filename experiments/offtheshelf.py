@@ -26,7 +26,12 @@ def main() -> int:
     p.add_argument("--heads", default="cls,mean,gem")
     p.add_argument("--random-init", default="gem", help="heads also evaluated on the random-init backbone (model.weights=none), or 'none'")
     p.add_argument("--out", default="reports/demo/offtheshelf")
-    p.add_argument("--start", choices=CHOICES, default=None, help="start from dino (DINO ViT-S/16), generic (the ViT-S/16 made here) or auto (dino where this machine can get it) in place of the config's generic ViT-S/16")
+    p.add_argument(
+        "--start",
+        choices=CHOICES,
+        default=None,
+        help="start from dino (DINO ViT-S/16), generic (the ViT-S/16 made here) or auto (dino where this machine can get it) in place of the config's generic ViT-S/16",
+    )
     args = p.parse_args()
     start = pick_start(args.start) if args.start else ""
     if start:

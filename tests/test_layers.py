@@ -70,8 +70,10 @@ def test_arrows_point_down(path):
 def test_the_rule_catches_upward_and_config_imports(tmp_path):
     # the checker itself, on late imports inside a function
     bad = tmp_path / "bad.py"
-    bad.write_text("def f():\n    from adapt.config import load_config\n    from adapt.recipes import build\n    import adapt.utils.io\n"
-                   "    from adapt import __version__\n    from adapt.version import __version__\n")
+    bad.write_text(
+        "def f():\n    from adapt.config import load_config\n    from adapt.recipes import build\n    import adapt.utils.io\n"
+        "    from adapt import __version__\n    from adapt.version import __version__\n"
+    )
     found = violations(bad, "training")
     assert len(found) == 3 and "imports adapt.config (layer 4)" in found[0] and "imports adapt.recipes (layer 5)" in found[1]
     # the version has its own module: reaching it through the façade is an upward arrow
@@ -108,8 +110,12 @@ def test_package_docstrings_state_the_rule_as_layers_does(init):
     assert package.parent != PACKAGE or STATED_LAYER.search(text), f"{init}: the docstring states no layer (LAYERS: {LAYERS[mine]})"
     wrong = misstatements(text, mine)
     if "never the config" in text:
-        wrong += [f"says never the config, but {p}:{line} imports {m}" for p in sorted(package.rglob("*.py"))
-                  for line, m in imports(p) if m.startswith("adapt.config")]
+        wrong += [
+            f"says never the config, but {p}:{line} imports {m}"
+            for p in sorted(package.rglob("*.py"))
+            for line, m in imports(p)
+            if m.startswith("adapt.config")
+        ]
     assert not wrong, f"{init}: " + "; ".join(wrong)
 
 
@@ -123,4 +129,7 @@ def test_the_config_names_the_layers_that_see_it():
 def test_the_docstring_check_catches_a_wrong_layer():
     text = "Layer 3, beside ``adapt.data`` and ``adapt.models``: may import those and ``adapt.recipes``; never ``adapt.cli``."
     assert misstatements(text, "losses") == [
-        "says layer 3, LAYERS has 2", "says it is beside adapt.data (layer 1)", "says it may import adapt.recipes (layer 5)"]
+        "says layer 3, LAYERS has 2",
+        "says it is beside adapt.data (layer 1)",
+        "says it may import adapt.recipes (layer 5)",
+    ]

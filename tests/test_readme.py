@@ -46,7 +46,7 @@ def blocks(text: str, page: str = "README.md") -> list[Block]:
             if i == len(lines):
                 raise AssertionError(f"{page}:{start + 1}: code block never closed")
             above = lines[start - 1].strip() if start else ""
-            found.append(Block(page, start + 1, lang, "\n".join(lines[start + 1:i]) + "\n", above if above.startswith("<!--") else None))
+            found.append(Block(page, start + 1, lang, "\n".join(lines[start + 1 : i]) + "\n", above if above.startswith("<!--") else None))
         i += 1
     return found
 
@@ -70,7 +70,8 @@ def test_markers_parse_as_meant():
     text = "a\n<!-- readme-test: run -->\n```bash\necho hi\n```\n```text\ntree\n```\n<!-- readme-test: skip (no data) -->\n```python\nx\n```\n"
     got = blocks(text)
     assert [(b.page, b.line, b.lang, b.code, b.marker) for b in got] == [
-        ("README.md", 3, "bash", "echo hi\n", "<!-- readme-test: run -->"), ("README.md", 6, "text", "tree\n", None),
+        ("README.md", 3, "bash", "echo hi\n", "<!-- readme-test: run -->"),
+        ("README.md", 6, "text", "tree\n", None),
         ("README.md", 10, "python", "x\n", "<!-- readme-test: skip (no data) -->"),
     ]
     assert any(b.page == "README.md" for b in RUN), "the README runs no block at all"
@@ -84,8 +85,7 @@ def shell_env(tmp_path) -> dict[str, str]:
     shim = bin_dir / "adapt"
     shim.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m adapt "$@"\n')
     shim.chmod(0o755)
-    return {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "PYTHONPATH": str(REPO_ROOT),
-            "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1"}
+    return {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "PYTHONPATH": str(REPO_ROOT), "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1"}
 
 
 @pytest.mark.parametrize("block", RUN, ids=lambda b: b.id)

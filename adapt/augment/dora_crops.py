@@ -8,12 +8,11 @@ from collections.abc import Sequence
 
 import torch
 from torchvision import transforms
-from torchvision.transforms import InterpolationMode
-from torchvision.transforms import v2
+from torchvision.transforms import InterpolationMode, v2
 from torchvision.transforms.v2 import functional as TF
 
-from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD
 from adapt.augment.multicrop import _blur
+from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD
 
 # DoRA crops the clip to 300 px before its 224 px global crops
 PRECROP_PER_GLOBAL = 300 / 224

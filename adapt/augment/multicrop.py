@@ -4,8 +4,7 @@ small local crops (student only)."""
 from __future__ import annotations
 
 import torch
-from torchvision.transforms import InterpolationMode
-from torchvision.transforms import v2
+from torchvision.transforms import InterpolationMode, v2
 
 from adapt.data.images import IMAGENET_MEAN, IMAGENET_STD
 
@@ -61,9 +60,7 @@ class MultiCrop:
 
         self._global = [
             v2.Compose([to_uint8, crop(global_size, global_scale), flip_jitter, _blur(1.0), normalize]),
-            v2.Compose(
-                [to_uint8, crop(global_size, global_scale), flip_jitter, _blur(0.1), v2.RandomSolarize(128, p=0.2), normalize]
-            ),
+            v2.Compose([to_uint8, crop(global_size, global_scale), flip_jitter, _blur(0.1), v2.RandomSolarize(128, p=0.2), normalize]),
         ]
         self._local = v2.Compose([to_uint8, crop(local_size, local_scale), flip_jitter, _blur(0.5), normalize])
 

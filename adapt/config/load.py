@@ -144,9 +144,7 @@ def _check_consistent(cfg: Config) -> None:
         return
     distills = t.regime in ("backbone", "two_stage", "joint")
     if distills and t.distill == "temporal_dino" and v.clip_len < 2:
-        raise ConfigError(
-            f"video.clip_len={v.clip_len}: must be >= 2 for train.distill=temporal_dino (the teacher's frame is not the student's)"
-        )
+        raise ConfigError(f"video.clip_len={v.clip_len}: must be >= 2 for train.distill=temporal_dino (the teacher's frame is not the student's)")
     if distills and t.distill == "dino" and c.n_global + c.n_local < 2:
         raise ConfigError(
             f"crops.n_global={c.n_global}, crops.n_local={c.n_local}: must total >= 2 for train.distill=dino "
@@ -254,7 +252,7 @@ def _build(cls, tree, prefix: str):
             raise ConfigError(f"'{prefix}{k}' has moved to '{new}'{also}: the config's sections were split (docs/configuration.md)")
         if k not in hints:
             # a misspelt key of the old layout (head.clustrs) points at its new place
-            moved = {key[len(prefix):]: new for key, new in MOVED.items() if key.startswith(prefix) and "." not in key[len(prefix):]}
+            moved = {key[len(prefix) :]: new for key, new in MOVED.items() if key.startswith(prefix) and "." not in key[len(prefix) :]}
             near = difflib.get_close_matches(str(k), names + list(moved), n=1)
             hint = f" (did you mean '{moved.get(near[0]) or prefix + near[0]}'?)" if near else ""
             raise ConfigError(f"unknown key '{prefix}{k}'{hint}; valid keys of {where}: {', '.join(names)}")

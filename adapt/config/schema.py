@@ -97,6 +97,7 @@ class ModelConfig:
     # 0.1); the EMA teacher and every evaluation run in eval mode, without it
     drop_path: float = rule(0.1, between(0, 1, hi_open=True))
 
+
 def _head_config() -> type:
     """``head``: the name of the head, and one section per registered head holding its
     settings (``head.salad.clusters``), made of the dataclass each head file registers

@@ -57,8 +57,9 @@ class AdaptedModel(VPRModel):
     under ``precision="bf16"``, the head in fp32; ``auto`` is bf16 where the device multiplies
     it natively, else fp32)."""
 
-    def __init__(self, model: VPRModel, transform: Preprocess, *, precision: str = "auto", batch_size: int = 32,
-                 checkpoint_sha1: str = "", info: dict | None = None):
+    def __init__(
+        self, model: VPRModel, transform: Preprocess, *, precision: str = "auto", batch_size: int = 32, checkpoint_sha1: str = "", info: dict | None = None
+    ):
         super().__init__(model.backbone, model.head)
         self.transform = transform
         self.precision = precision

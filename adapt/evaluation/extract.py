@@ -80,14 +80,16 @@ def frame_stamp(frame) -> bytes:
     return os.fsencode(path) + f"|{st.st_size}|{st.st_mtime_ns}\n".encode()
 
 
-def cache_key(
-    fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0, skip_bad: bool = False, batch_size: int | None = None
-) -> str:
+def cache_key(fingerprint: str, frames, size, precision: str, crop_ratio: float = 1.0, skip_bad: bool = False, batch_size: int | None = None) -> str:
     """``batch_size`` only for a model whose descriptors depend on their batch
     (``batch_dependent``); the frames' order is in the key for every model."""
     fields = {
-        "model": fingerprint, "size": list(size), "crop": crop_ratio, "precision": precision,
-        "forward": FORWARD_VERSION, "torch": torch.__version__,
+        "model": fingerprint,
+        "size": list(size),
+        "crop": crop_ratio,
+        "precision": precision,
+        "forward": FORWARD_VERSION,
+        "torch": torch.__version__,
         # an entry written under on_bad_image=skip holds zero rows for the frames it skipped:
         # an ``error`` run must decode them again and fail, not read that entry back
         "on_bad_image": "skip" if skip_bad else "error",
@@ -179,6 +181,7 @@ def inference_forward(
     across the batch (``batch_dependent``).
     """
     if not hasattr(model, "backbone") or (precision != "bf16" and not compile):
+
         def forward(images):
             with autocast(device, precision):
                 return model(images)

@@ -38,8 +38,7 @@ def build_index(db: np.ndarray, kind: str = "flat", *, ivf_lists: int = 64, ivf_
                 raise ConfigError(f"eval.pq_m: {pq_m} must divide the descriptor size {d}")
             if n < PQ_MIN_POINTS:
                 raise ConfigError(
-                    f"eval.index=ivfpq: the map holds {n} descriptors, product quantisation trains on >= {PQ_MIN_POINTS}; "
-                    "use eval.index=flat or ivf"
+                    f"eval.index=ivfpq: the map holds {n} descriptors, product quantisation trains on >= {PQ_MIN_POINTS}; use eval.index=flat or ivf"
                 )
             index = faiss.IndexIVFPQ(quantizer, d, nlist, pq_m, 8, faiss.METRIC_INNER_PRODUCT)
         index.train(db)

@@ -132,8 +132,7 @@ def paired_effect(a: np.ndarray, b: np.ndarray) -> Effect:
             parts.append((seed_var / len(m), len(m) - 1.0))
     var = sum(v for v, _ in parts)
     df = var**2 / sum(v**2 / d for v, d in parts if v > 0) if var > 0 else float(q - 1)
-    return Effect(float(diff.mean()), float(np.sqrt(var)), float(df), float(a.mean()), float(b.mean()),
-                  len(a), len(b), q, window, float(effective))
+    return Effect(float(diff.mean()), float(np.sqrt(var)), float(df), float(a.mean()), float(b.mean()), len(a), len(b), q, window, float(effective))
 
 
 def holm(p: list[float]) -> list[float]:

@@ -7,9 +7,7 @@ from collections.abc import Mapping
 import torch
 
 
-def combine_losses(
-    terms: Mapping[str, torch.Tensor], weights: Mapping[str, float]
-) -> tuple[torch.Tensor, dict[str, float]]:
+def combine_losses(terms: Mapping[str, torch.Tensor], weights: Mapping[str, float]) -> tuple[torch.Tensor, dict[str, float]]:
     """``sum(weights[k] * terms[k])`` and a log of each unweighted term plus ``total``.
 
     Every term needs a weight and every weight a term: a misspelt name would otherwise drop a

@@ -28,10 +28,7 @@ class PatchConv(nn.Conv2d):
 
     @staticmethod
     def fits(conv: nn.Module) -> bool:
-        return (
-            type(conv) is nn.Conv2d and conv.kernel_size == conv.stride and conv.padding == (0, 0)
-            and conv.dilation == (1, 1) and conv.groups == 1
-        )
+        return type(conv) is nn.Conv2d and conv.kernel_size == conv.stride and conv.padding == (0, 0) and conv.dilation == (1, 1) and conv.groups == 1
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.as_matmul:
@@ -104,9 +101,7 @@ class ViTBackbone(nn.Module):
         grid = self.grid(images.shape[-2], images.shape[-1])
         return tokens[:, 0], tokens[:, self.num_prefix_tokens :], grid
 
-    def forward_with_last_attention(
-        self, images: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, tuple[int, int], torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward_with_last_attention(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, tuple[int, int], torch.Tensor, torch.Tensor, torch.Tensor]:
         """``forward`` plus what DoRA tracks objects with, from the last block: the CLS token's
         attention over the patch tokens per head (B, heads, h*w) (softmax over all tokens, as the
         block computes it), and the patch tokens' queries and keys with the heads side by side

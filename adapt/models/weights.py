@@ -153,7 +153,9 @@ def head_state(state: dict, source: str) -> tuple[dict[str, torch.Tensor] | None
         head = {k.replace("mlp.", "mlp.0.", 1) if k.startswith("mlp.") else k: v for k, v in head.items()}
     linears = sorted(int(k.split(".")[1]) for k in head if k.startswith("mlp.") and k.endswith(".weight"))
     if not linears or linears != list(range(0, 2 * len(linears), 2)) or _G not in head or _V not in head:
-        raise DataError(f"model.weights: {source}: the '{prefix}*' keys are not a DINO head (Linear/GELU MLP and a weight-normalised last layer): {', '.join(sorted(head)[:6])}")
+        raise DataError(
+            f"model.weights: {source}: the '{prefix}*' keys are not a DINO head (Linear/GELU MLP and a weight-normalised last layer): {', '.join(sorted(head)[:6])}"
+        )
     first, last, v = head[f"mlp.{linears[0]}.weight"], head[f"mlp.{linears[-1]}.weight"], head[_V]
     dims = dict(in_dim=first.shape[1], hidden=first.shape[0] if len(linears) > 1 else 0, bottleneck=last.shape[0], out_dim=v.shape[0], layers=len(linears))
     return head, dims
@@ -185,10 +187,7 @@ def load_state_into(vit: nn.Module, state: dict[str, torch.Tensor], source: str)
     result = vit.load_state_dict(state, strict=False)
     missing, unexpected = list(result.missing_keys), list(result.unexpected_keys)
     if len(missing) > len(own) // 2:
-        raise DataError(
-            f"model.weights: {source} does not fit the backbone: {len(missing)} of {len(own)} "
-            f"parameters missing (e.g. {', '.join(missing[:3])})"
-        )
+        raise DataError(f"model.weights: {source} does not fit the backbone: {len(missing)} of {len(own)} parameters missing (e.g. {', '.join(missing[:3])})")
     if missing:
         log.warning("%s: %d missing keys left at init: %s", source, len(missing), ", ".join(missing[:10]))
     if unexpected:

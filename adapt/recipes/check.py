@@ -15,14 +15,14 @@ from pathlib import Path
 
 import torch
 
-from adapt.recipes import build
 from adapt.config import Config
 from adapt.data.images import load_rgb, normalize, to_unit
-from adapt.training.plan import TrainFrames
-from adapt.training.distributed import World
+from adapt.recipes import build
 from adapt.recipes.fit import step_counts
+from adapt.training.distributed import World
 from adapt.training.feature_cache import init_head_from_features
 from adapt.training.loop import StageRunner
+from adapt.training.plan import TrainFrames
 from adapt.training.student import Teacher
 from adapt.utils.device import resolve_device
 
@@ -48,8 +48,7 @@ def smallest_batches(cfg: Config) -> Config:
     anchor needs a negative) and 1 distillation sample. A full-size first batch proves no more
     than its plan, which ``plan_check`` checks at the configured sizes, and costs a minute on
     a CPU."""
-    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, batch_ret=min(cfg.train.batch_ret, 2),
-                                                              batch_dist=min(cfg.train.batch_dist, 1)))
+    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, batch_ret=min(cfg.train.batch_ret, 2), batch_dist=min(cfg.train.batch_dist, 1)))
 
 
 def check_run(cfg: Config) -> None:

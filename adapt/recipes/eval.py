@@ -111,6 +111,7 @@ def save_pr_plot(run_dir: Path, result: EvalResult, title: str) -> None:
 
 def split_lines(route, database, queries, split: str) -> list[str]:
     """What is evaluated, one line per query traversal: the block's frames of the whole."""
+
     def full(t) -> int:
         return len(route.traversal(t.name))
 
@@ -156,5 +157,7 @@ def print_recalls(result: EvalResult, database: str, ks, prefix: str = "") -> No
         if "sequence" in m:
             q = m["sequence"]
             seq = "  ".join(f"R@{k} {m[f'seq R@{k}']:.3f}" for k in ks)
-            print(f"{prefix}{qname} -> {database}, sequence ({q['method']}, L {q['length']}): {seq}  "
-                  f"AUC-PR {m['seq AUC-PR']:.3f} (single-frame {m['AUC-PR']:.3f})")
+            print(
+                f"{prefix}{qname} -> {database}, sequence ({q['method']}, L {q['length']}): {seq}  "
+                f"AUC-PR {m['seq AUC-PR']:.3f} (single-frame {m['AUC-PR']:.3f})"
+            )

@@ -19,7 +19,7 @@ import hashlib
 import logging
 import tempfile
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -112,21 +112,36 @@ def describe_export(source: Source, fmt: str, dim: int, versions: dict) -> dict:
         "adapt_export": EXPORT_VERSION,
         "format": fmt,
         "file": FILES[fmt],
-        "input": {"name": INPUT, "shape": [None, 3, *d.image_size], "dtype": "float32", "layout": "NCHW",
-                  "meaning": "RGB frames after the preprocessing below"},
+        "input": {
+            "name": INPUT,
+            "shape": [None, 3, *d.image_size],
+            "dtype": "float32",
+            "layout": "NCHW",
+            "meaning": "RGB frames after the preprocessing below",
+        },
         "output": {"name": OUTPUT, "shape": [None, dim], "dtype": "float32"},
         "preprocessing": {
-            "color": "RGB", "size": list(d.image_size), "crop_ratio": d.crop_ratio,
+            "color": "RGB",
+            "size": list(d.image_size),
+            "crop_ratio": d.crop_ratio,
             "resize": "bilinear, aspect ratio kept, to just cover size / crop_ratio (JPEG draft decoding allowed down to that size)",
-            "crop": "centre, to size", "scale": "1/255", "mean": list(IMAGENET_MEAN), "std": list(IMAGENET_STD),
+            "crop": "centre, to size",
+            "scale": "1/255",
+            "mean": list(IMAGENET_MEAN),
+            "std": list(IMAGENET_STD),
         },
         "descriptor": {"dim": dim, "normalisation": "L2, inside the graph", "similarity": "inner product (= cosine)"},
         "precision": "fp32 weights and graph",
         "source": {
-            "kind": source.kind, "name": source.name, "path": str(source.folder.resolve()),
-            "config_sha1": _config_sha1(source.cfg), "checkpoint_sha1": source.checkpoint_sha1,
-            "fingerprint": source.model.fingerprint(), "backbone": source.cfg.model.backbone,
-            "weights": source.cfg.model.weights, "head": source.cfg.head.name,
+            "kind": source.kind,
+            "name": source.name,
+            "path": str(source.folder.resolve()),
+            "config_sha1": _config_sha1(source.cfg),
+            "checkpoint_sha1": source.checkpoint_sha1,
+            "fingerprint": source.model.fingerprint(),
+            "backbone": source.cfg.model.backbone,
+            "weights": source.cfg.model.weights,
+            "head": source.cfg.head.name,
         },
         "versions": {"adapt": __version__, "torch": torch.__version__.split("+")[0], **versions},
     }
@@ -185,7 +200,7 @@ def export_model(source: Source, fmt: str, out: Path | None = None, overwrite: b
         meta = describe_export(source, fmt, dim, versions)
         atomic_write_json(tmp / "model.json", meta)  # what the check's runtime reads
         meta["check"] = _check(tmp, model, fmt, (h, w))
-        meta["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        meta["created"] = datetime.now(UTC).isoformat(timespec="seconds")
         atomic_write_json(tmp / "model.json", meta)
         # an export already at ``out`` goes into a sibling temp folder, then away
         aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", suffix=".tmp", dir=out.parent))

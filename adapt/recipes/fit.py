@@ -22,11 +22,11 @@ from pathlib import Path
 
 import torch
 
-from adapt.recipes import build
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
-from adapt.recipes.eval import evaluate_and_save, require_output_dirs
 from adapt.models.portable import save_model
+from adapt.recipes import build
+from adapt.recipes.eval import evaluate_and_save, require_output_dirs
 from adapt.recipes.runs import claim_run_dir, holds_other_config, prepare_run_dir, run_dir_of, seed_everything
 from adapt.training import distributed
 from adapt.training.checkpoint import RESUME_KEYS, load_checkpoint
@@ -84,16 +84,30 @@ def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, over
     distributed.barrier(world)
     fits_vocabulary = hasattr(run.model.head, "init_from_features")
     if not run.stages:
-        notice(f"train.regime=none: nothing is trained; evaluating {cfg.model.backbone} with head {cfg.head.name} as built"
-               + (" (its vocabulary fitted to the train blocks)" if fits_vocabulary else ""))
+        notice(
+            f"train.regime=none: nothing is trained; evaluating {cfg.model.backbone} with head {cfg.head.name} as built"
+            + (" (its vocabulary fitted to the train blocks)" if fits_vocabulary else "")
+        )
     if state is None and fits_vocabulary:
         init_head_from_features(run.model.head, run.model.backbone, run.data.frames, run.settings.image_size, run.settings.crop_ratio, device, run.precision)
 
     steps = {"distill_steps": 0, "retrieval_steps": 0}
     if run.stages:
         steps = step_counts(run.stages, run.planner)
-        runner = StageRunner(run.settings, run.student, run.teacher, run.data, run.planner, device, run.precision, world, run_dir, ckpt_path,
-                             monitor=run.monitor, monitor_every=cfg.eval.monitor_every)
+        runner = StageRunner(
+            run.settings,
+            run.student,
+            run.teacher,
+            run.data,
+            run.planner,
+            device,
+            run.precision,
+            world,
+            run_dir,
+            ckpt_path,
+            monitor=run.monitor,
+            monitor_every=cfg.eval.monitor_every,
+        )
         runner.run(run.stages, state)
 
     evaluated = evaluated_network(run.network, run.student, run.teacher)
@@ -145,8 +159,7 @@ def resume_state(path: Path, cfg: Config, command: str = "train", overwrite: boo
     state = load_checkpoint(path, RESUME_KEYS)
     if state.get("config") != to_yaml(cfg):
         raise ConfigError(
-            f"{path} belongs to a different config; resume with `adapt {command} --resume {path.parent.parent}`, "
-            "choose another name= or add --overwrite"
+            f"{path} belongs to a different config; resume with `adapt {command} --resume {path.parent.parent}`, choose another name= or add --overwrite"
         )
     log.info("resuming %s from stage %d epoch %d step %d", cfg.name, state["stage"], state["epoch"], state["step"])
     return state
@@ -160,4 +173,3 @@ def resume_config(run_dir: Path) -> Path:
     if (Path(run_dir) / "metrics.json").is_file():
         log.info("%s already finished (metrics.json: %s)", run_dir, read_json_object(Path(run_dir) / "metrics.json").get("queries"))
     return path
-

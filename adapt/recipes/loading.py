@@ -11,11 +11,11 @@ from pathlib import Path
 
 from adapt.config import Config, load_config
 from adapt.errors import DataError
-from adapt.utils.io import sha1_file
 from adapt.evaluation.adapted import AdaptedModel, Preprocess
 from adapt.models.vpr import VPRModel
 from adapt.recipes.build import build_model
 from adapt.recipes.runs import seed_everything
+from adapt.utils.io import sha1_file
 
 log = logging.getLogger(__name__)
 
@@ -59,8 +59,14 @@ def load(path: str | os.PathLike, *, device: str = "cpu", precision: str | None 
     pre = spec["preprocess"]
     transform = Preprocess(tuple(pre["size"]), pre["crop_ratio"], pre["mean"], pre["std"])
     dev = resolve_device(device)
-    model = AdaptedModel(net, transform, precision=resolve_precision(precision or spec.get("precision", "auto"), dev), batch_size=batch_size,
-                         checkpoint_sha1=sha1_file(file), info={"path": str(file), "spec": spec})
+    model = AdaptedModel(
+        net,
+        transform,
+        precision=resolve_precision(precision or spec.get("precision", "auto"), dev),
+        batch_size=batch_size,
+        checkpoint_sha1=sha1_file(file),
+        info={"path": str(file), "spec": spec},
+    )
     return model.to(dev).eval()
 
 
@@ -70,7 +76,9 @@ def legacy_spec(file: Path) -> dict:
 
     config = file.parent / "config.yaml"
     if not config.is_file():
-        raise DataError(f"{file}: an old model.pt without its architecture and no config.yaml beside it; re-export it with this adapt (rerun its `adapt train` or `adapt route adapt`)")
+        raise DataError(
+            f"{file}: an old model.pt without its architecture and no config.yaml beside it; re-export it with this adapt (rerun its `adapt train` or `adapt route adapt`)"
+        )
     return model_spec(load_config(config))
 
 

@@ -21,14 +21,14 @@ from pathlib import Path
 
 import torch
 
-from adapt.recipes import build
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.models.weights import save_backbone
+from adapt.recipes import build
+from adapt.recipes.fit import locked_run_dir, resume_state, start_process
 from adapt.recipes.reports.pretrain import MONITOR_PNG, final_recalls, read_monitor, write_model_card, write_report
 from adapt.recipes.runs import holds_other_config, prepare_run_dir
 from adapt.training import distributed
-from adapt.recipes.fit import locked_run_dir, resume_state, start_process
 from adapt.training.loop import StageRunner
 from adapt.training.student import Teacher
 from adapt.utils.io import atomic_write_json, read_json_object
@@ -114,14 +114,30 @@ def _pretrain(cfg: Config, argv: list[str] | None, device, world, run_dir: Path,
     state = resume_state(ckpt_path, cfg, "pretrain", overwrite and holds_other_config(run_dir, cfg))
     if world.main:
         prepare_run_dir(cfg, argv, overwrite, "pretrain")
-        validation = {"root": cfg.pretrain.val_root, "database": monitor.database.name, "queries": [q.name for q in monitor.queries],
-                      "frames": len(monitor.database) + sum(len(q) for q in monitor.queries)}
+        validation = {
+            "root": cfg.pretrain.val_root,
+            "database": monitor.database.name,
+            "queries": [q.name for q in monitor.queries],
+            "frames": len(monitor.database) + sum(len(q) for q in monitor.queries),
+        }
         _record_session(run_dir, argv, describe_corpus(Path(cfg.data.root), data.traversals), validation, fresh=state is None)
     distributed.barrier(world)
 
     precision = build.train_precision(cfg)
-    runner = StageRunner(build.loop_settings(cfg), student, teacher, data, planner, device, precision, world, run_dir, ckpt_path,
-                         monitor=monitor if world.main else None, monitor_every=cfg.pretrain.monitor_every)
+    runner = StageRunner(
+        build.loop_settings(cfg),
+        student,
+        teacher,
+        data,
+        planner,
+        device,
+        precision,
+        world,
+        run_dir,
+        ckpt_path,
+        monitor=monitor if world.main else None,
+        monitor_every=cfg.pretrain.monitor_every,
+    )
     runner.run(stages, state)
     if world.main:
         export(cfg, run_dir, teacher.backbone.vit, shlex.join(argv or ["adapt", "pretrain"]))
@@ -142,7 +158,9 @@ def export(cfg: Config, run_dir: Path, vit: torch.nn.Module, command: str) -> Pa
     facts["load it with"] = f"`model.backbone={cfg.model.backbone} model.weights={path}`"
     curve = Path(cfg.pretrain.report_dir) / MONITOR_PNG
     write_report(run_dir, Path(cfg.pretrain.report_dir), command, {**facts, "model card": f"`{path.with_suffix('.md')}`"})
-    write_model_card(path.with_suffix(".md"), f"{path.stem}: {cfg.model.backbone} self-supervised from scratch here", facts, final_recalls(read_monitor(run_dir)), curve)
+    write_model_card(
+        path.with_suffix(".md"), f"{path.stem}: {cfg.model.backbone} self-supervised from scratch here", facts, final_recalls(read_monitor(run_dir)), curve
+    )
     return path
 
 
@@ -162,9 +180,11 @@ def run_facts(cfg: Config, run_dir: Path) -> dict:
         "config": f"`{run_dir / 'config.yaml'}`, sha1 `{config_hash(cfg)}`",
         "code": f"git `{read_json_object(run_dir / 'meta.json').get('git_sha', 'unknown')}`",
         "backbone": f"{cfg.model.backbone}" + (f", depth {cfg.model.depth}" if cfg.model.depth else "") + f", model.weights={cfg.model.weights}",
-        "recipe": (f"train.distill={t.distill}, {c.n_global} global crops of {c.global_size} px + {c.n_local} local of {c.local_size} px, "
-                   f"{t.batch_dist} per step, peak lr {lr:.3g}, DINO head {cfg.dino.out_dim or 65536} prototypes, "
-                   f"{build.train_precision(cfg)} precision"),
+        "recipe": (
+            f"train.distill={t.distill}, {c.n_global} global crops of {c.global_size} px + {c.n_local} local of {c.local_size} px, "
+            f"{t.batch_dist} per step, peak lr {lr:.3g}, DINO head {cfg.dino.out_dim or 65536} prototypes, "
+            f"{build.train_precision(cfg)} precision"
+        ),
         "corpus": f"`{corpus['root']}`: {corpus['traversals']} traversals, {corpus['frames']} frames (all train), world seeds {corpus['seeds']}",
         "validation world": f"`{val['root']}`: {', '.join(val['queries'])} against {val['database']}, {val['frames']} frames; monitor every {p.monitor_every} steps",
         "steps": f"{last['global_step']} optimiser steps ({t.epochs} epochs)",

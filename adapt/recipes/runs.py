@@ -27,9 +27,19 @@ log = logging.getLogger(__name__)
 
 PACKAGES = ("torch", "torchvision", "timm", "faiss-cpu", "numpy", "pandas", "rerun-sdk", "pillow")
 # what a run wrote under its config; --overwrite by a run of another config moves them aside
-RUN_OUTPUTS = ("config.yaml", "meta.json", "metrics.json", "per_query.jsonl", "per_query.student.jsonl", "per_query.teacher.jsonl",
-               "model.pt", "train_log.jsonl", "monitor.jsonl",
-               "pretrain.json", "checkpoints")
+RUN_OUTPUTS = (
+    "config.yaml",
+    "meta.json",
+    "metrics.json",
+    "per_query.jsonl",
+    "per_query.student.jsonl",
+    "per_query.teacher.jsonl",
+    "model.pt",
+    "train_log.jsonl",
+    "monitor.jsonl",
+    "pretrain.json",
+    "checkpoints",
+)
 SUPERSEDED = "superseded"
 
 
@@ -87,8 +97,7 @@ def claim_run_dir(run_dir: Path, cfg: Config, overwrite: bool, command: str) -> 
     if holds_other_config(run_dir, cfg) and not overwrite:
         resume = f" resume it with `adapt {command} --resume {run_dir}`," if command != "eval" else ""
         raise ConfigError(
-            f"{run_dir} holds a run of another config;{resume} choose another name=, or add --overwrite "
-            f"to move it to {Path(run_dir) / SUPERSEDED}/"
+            f"{run_dir} holds a run of another config;{resume} choose another name=, or add --overwrite to move it to {Path(run_dir) / SUPERSEDED}/"
         )
 
 
@@ -144,7 +153,4 @@ def check_results_config(run_dir: Path, metrics: dict) -> None:
         raise DataError(f"{run_dir}: metrics.json without the config.yaml it was written under")
     actual = config_sha1(path.read_text())
     if actual != recorded:
-        raise DataError(
-            f"{run_dir}: config.yaml (sha1 {actual[:12]}) is not the config metrics.json was written under "
-            f"(sha1 {str(recorded)[:12]}); rerun it"
-        )
+        raise DataError(f"{run_dir}: config.yaml (sha1 {actual[:12]}) is not the config metrics.json was written under (sha1 {str(recorded)[:12]}); rerun it")

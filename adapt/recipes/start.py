@@ -80,8 +80,9 @@ def resolve_start(choice: str) -> tuple[Start, str]:
 
 def banner(start: Start, why: str) -> str:
     other = STARTS["generic" if start.name == "dino" else "dino"]
-    return (f"start: {start.title} ({start.file}: {' '.join(start.overrides())}): {why}; "
-            f"--start {other.name} (make START={other.name}) starts from {other.title}")
+    return (
+        f"start: {start.title} ({start.file}: {' '.join(start.overrides())}): {why}; --start {other.name} (make START={other.name}) starts from {other.title}"
+    )
 
 
 def pick_start(choice: str) -> str:

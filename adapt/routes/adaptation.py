@@ -19,16 +19,16 @@ import json
 import logging
 from pathlib import Path
 
-from adapt.recipes import build
 from adapt.config import Config, load_config, read_overrides, to_yaml
-from adapt.evaluation.adapted import AdaptedModel
-from adapt.errors import ConfigError, DataError
 from adapt.data.formats import route as dataset
-from adapt.routes.store import RouteStore
-from adapt.utils.confine import NAME
-from adapt.training.plan import TrainFrames
+from adapt.errors import ConfigError, DataError
+from adapt.evaluation.adapted import AdaptedModel
+from adapt.recipes import build
 from adapt.recipes.fit import fit
 from adapt.recipes.loading import load
+from adapt.routes.store import RouteStore
+from adapt.training.plan import TrainFrames
+from adapt.utils.confine import NAME
 from adapt.utils.console import notice
 from adapt.utils.io import atomic_write_json, read_json_object, sha1_file
 
@@ -167,4 +167,3 @@ def export_source(spec: str, routes_root: str | Path = "routes"):
     store = RouteStore(Path(routes_root), spec).require()
     cfg, adapted, sha = load_adapted(store)
     return Source("route", spec, store.dir, cfg, plain(adapted), sha)
-

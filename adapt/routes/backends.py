@@ -39,13 +39,17 @@ def open_backend(model, store: RouteStore, *, device: str, precision: str | None
 
         path = Path(model)
         if not path.is_dir():
-            raise DataError(f"model={path}: no such folder; expected an `adapt export` folder (model.json beside model.xml or model.onnx), "
-                            f"e.g. {store.dir / 'export' / 'openvino'}")
+            raise DataError(
+                f"model={path}: no such folder; expected an `adapt export` folder (model.json beside model.xml or model.onnx), "
+                f"e.g. {store.dir / 'export' / 'openvino'}"
+            )
         return ExportedModel(path, threads=threads)
     missing = [a for a in BACKEND if not hasattr(model, a)]
     if missing:
-        raise ConfigError(f"model: a {type(model).__name__} has no {', '.join(missing)}; give the path of an `adapt export` folder "
-                          "or a backend with transform, describe and checkpoint_sha1")
+        raise ConfigError(
+            f"model: a {type(model).__name__} has no {', '.join(missing)}; give the path of an `adapt export` folder "
+            "or a backend with transform, describe and checkpoint_sha1"
+        )
     return model
 
 

@@ -75,13 +75,23 @@ def cmd_localize(args) -> int:
     if args.rerun:
         require_extra("viz", "adapt route localize --rerun")
     result = localize(
-        _store(args), [Path(q) for q in args.queries], map_traversal=args.map, k=args.top_k,
-        topic=args.topic, pose_topic=args.pose_topic, sampling=_sampling(args), rerun=args.rerun and Path(args.rerun),
-        export=args.model and Path(args.model), single_frame=args.single_frame, threads=args.threads,
+        _store(args),
+        [Path(q) for q in args.queries],
+        map_traversal=args.map,
+        k=args.top_k,
+        topic=args.topic,
+        pose_topic=args.pose_topic,
+        sampling=_sampling(args),
+        rerun=args.rerun and Path(args.rerun),
+        export=args.model and Path(args.model),
+        single_frame=args.single_frame,
+        threads=args.threads,
     )
     print(format_table(result))
     m = result["matching"]
-    print(f"matching: {m['method']}" + (f" along the route (L {m['length']}; --single-frame matches each frame alone)" if m["method"] != "single-frame" else ""))
+    print(
+        f"matching: {m['method']}" + (f" along the route (L {m['length']}; --single-frame matches each frame alone)" if m["method"] != "single-frame" else "")
+    )
     if result["unreadable"]:
         print(f"{len(result['unreadable'])} unreadable query image(s) left out, first: {result['unreadable'][0]}")
     if args.json:
@@ -141,10 +151,17 @@ def register(sub) -> None:
     q.add_argument("-k", "--top-k", type=int, default=5, help="matches per query (default: 5)")
     q.add_argument("--json", metavar="FILE", help="also write the matches as JSON")
     q.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording: each query beside its matches")
-    q.add_argument("--model", metavar="EXPORT_DIR", help="run the network from an `adapt export` folder (OpenVINO or ONNX; needs [deploy]) instead of the route's model.pt")
+    q.add_argument(
+        "--model", metavar="EXPORT_DIR", help="run the network from an `adapt export` folder (OpenVINO or ONNX; needs [deploy]) instead of the route's model.pt"
+    )
     q.add_argument("--single-frame", action="store_true", help="match every frame alone (default: a recording's frames along the route, eval.sequence)")
-    q.add_argument("--threads", type=int, metavar="N", help="torch (and an export's runtime) threads (default: the route's runtime.localize_threads, 1: "
-                   "what a CPU shared with other processes runs one image fastest on)")
+    q.add_argument(
+        "--threads",
+        type=int,
+        metavar="N",
+        help="torch (and an export's runtime) threads (default: the route's runtime.localize_threads, 1: "
+        "what a CPU shared with other processes runs one image fastest on)",
+    )
     _sampling_args(q, "query frames")
     q.set_defaults(func=cmd_localize)
 

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 from tabulate import tabulate
 
-from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
+from adapt.data.formats import route as dataset
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.evaluate import evaluate
 from adapt.evaluation.stats import paired_effect
-from adapt.data.formats import route as dataset
+from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
 from adapt.recipes.loading import off_the_shelf
 from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
@@ -50,16 +50,25 @@ def evaluate_route(store: RouteStore, query: str, database: str, split: str | No
     first = [r.per_query.sort_values("query_id")["top_correct"].map(lambda c: float(bool(c) and c[0])).to_numpy() for r in results]
     effect = paired_effect(first[1][None], first[0][None]) if len(first[0]) >= 2 else None
     return {
-        "route": store.name, "query": query, "database": database, "split": split, "rule": rule,
-        "radius_m": cfg.data.radius_m if rule == "radius" else None, "window": cfg.data.window if rule == "index" else None,
-        "checkpoint_sha1": sha, "queries": after["queries"], "database_size": after["database_size"],
+        "route": store.name,
+        "query": query,
+        "database": database,
+        "split": split,
+        "rule": rule,
+        "radius_m": cfg.data.radius_m if rule == "radius" else None,
+        "window": cfg.data.window if rule == "index" else None,
+        "checkpoint_sha1": sha,
+        "queries": after["queries"],
+        "database_size": after["database_size"],
         "recall": {k: {"before": before[f"R@{k}"], "after": after[f"R@{k}"], "chance": after["chance"][f"R@{k}"]} for k in cfg.eval.recall_ks},
         "delta_r1": None if effect is None else {"delta": effect.delta, "ci": list(effect.ci()), "effective_queries": effect.effective_queries},
     }
 
 
 def format_table(result: dict) -> str:
-    rows = [[f"R@{k}", f"{v['before']:.3f}", f"{v['after']:.3f}", f"{v['after'] - v['before']:+.3f}", f"{v['chance']:.3f}"] for k, v in result["recall"].items()]
+    rows = [
+        [f"R@{k}", f"{v['before']:.3f}", f"{v['after']:.3f}", f"{v['after'] - v['before']:+.3f}", f"{v['chance']:.3f}"] for k, v in result["recall"].items()
+    ]
     rule = f"within {result['radius_m']:g} m" if result["rule"] == "radius" else f"+-{result['window']} frames"
     head = (
         f"{result['query']} -> {result['database']} ({result['split']} blocks, {result['queries']} queries, "
@@ -72,6 +81,8 @@ def format_table(result: dict) -> str:
     lo, hi = d["ci"]
     # one adapted model: the interval holds the queries' variation along the route, not that of
     # another training seed (the study's intervals hold both)
-    note = (f"ΔR@1 {d['delta']:+.3f}, 95 % interval [{lo:+.3f}, {hi:+.3f}] over these queries "
-            f"(about {d['effective_queries']:.0f} independent along the route; one adapted model, so no seed spread)")
+    note = (
+        f"ΔR@1 {d['delta']:+.3f}, 95 % interval [{lo:+.3f}, {hi:+.3f}] over these queries "
+        f"(about {d['effective_queries']:.0f} independent along the route; one adapted model, so no seed spread)"
+    )
     return head + "\n" + table + "\n" + note

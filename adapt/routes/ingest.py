@@ -15,7 +15,7 @@ import hashlib
 import json
 import logging
 import shutil
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -104,8 +104,13 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
         why = f" ({', '.join(f'{k} {v}' for k, v in skipped.items())})" if skipped else ""
         raise DataError(f"{source.path}: no frame could be read{why}{'; first: ' + first_corrupt if first_corrupt else ''}")
     if skipped:
-        log.warning("%s: kept %d frames; skipped %s%s", source.path, len(times), ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in skipped.items()),
-                    f" (first corrupt: {first_corrupt})" if first_corrupt else "")
+        log.warning(
+            "%s: kept %d frames; skipped %s%s",
+            source.path,
+            len(times),
+            ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in skipped.items()),
+            f" (first corrupt: {first_corrupt})" if first_corrupt else "",
+        )
     t = np.asarray(times)
     table = pd.DataFrame({"frame": [f"{i:06d}.jpg" for i in range(len(t))], "t": [f"{ti:.6f}" for ti in t]})
     if track is not None:
@@ -165,7 +170,7 @@ def _ingest_one(store: RouteStore, p: Path, topic: str | None, pose_topic: str |
     staged = store.staging()
     try:
         meta = write_traversal(source, staged, sampling, zone=store.utm_zone(), desc=f"ingest {tname}")
-        meta = {"name": tname, "condition": "", **meta, "fingerprint": fp, "ingested": datetime.now(timezone.utc).isoformat()}
+        meta = {"name": tname, "condition": "", **meta, "fingerprint": fp, "ingested": datetime.now(UTC).isoformat()}
         (staged / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
         store.publish(staged, store.traversals_dir / tname)
     finally:

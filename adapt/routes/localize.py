@@ -10,17 +10,17 @@ file (a folder's frames too), or the recording and the frame's number in it (``d
 
 from __future__ import annotations
 
-import tempfile
 import dataclasses
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 from tabulate import tabulate
 
 from adapt.config import load_config
+from adapt.data.formats.route import frame_sources, read_traversal
 from adapt.data.images import IMAGE_EXTS, load_rgb
 from adapt.errors import BadImageError, ConfigError, DataError
-from adapt.data.formats.route import frame_sources, read_traversal
 from adapt.routes.ingest import write_traversal
 from adapt.routes.localizer import Localizer
 from adapt.routes.sampling import Sampling
@@ -38,8 +38,7 @@ class QueryFrame:
     stream: int | None = None  # which recording it is a frame of (None: an image on its own)
 
 
-def query_frames(paths: list[Path], tmp: Path, topic: str | None, pose_topic: str | None, sampling: Sampling,
-                 zone: int | None = None) -> list[QueryFrame]:
+def query_frames(paths: list[Path], tmp: Path, topic: str | None, pose_topic: str | None, sampling: Sampling, zone: int | None = None) -> list[QueryFrame]:
     """Every query frame, in the order given; recordings are sampled into ``tmp``."""
     out = []
     for i, p in enumerate(Path(p) for p in paths):
@@ -112,16 +111,23 @@ def localize(
             raise DataError(f"no query image could be read (first: {_why_unreadable(items[0].file, bad[0])})")
         results = [{"query": q.label, "t": q.t, "position": q.xy, "matches": matches} for q, matches in zip(items, found) if matches is not None]
         how = {"method": localizer.sequence.method, **dataclasses.asdict(localizer.sequence.settings)} if streams else {"method": "single-frame"}
-        result = {"route": store.name, "map": m.traversal, "map_clock": m.clock, "checkpoint_sha1": sha, "matching": how,
-                  "queries": results, "unreadable": bad}
+        result = {"route": store.name, "map": m.traversal, "map_clock": m.clock, "checkpoint_sha1": sha, "matching": how, "queries": results, "unreadable": bad}
         if rerun is not None:
             from adapt.routes.recording import record_localization
 
             map_frames = store.traversal_dir(m.traversal) / "frames"
             files = [q.file for q, matches in zip(items, found) if matches is not None]
-            record_localization(rerun, result, files, map_frames, m.frames[["x", "y"]].to_numpy(float), localizer.model.transform.size,
-                                map_t=m.frames["t"].to_numpy(float), localizer=localizer,
-                                streams=[q.stream for q, matches in zip(items, found) if matches is not None])
+            record_localization(
+                rerun,
+                result,
+                files,
+                map_frames,
+                m.frames[["x", "y"]].to_numpy(float),
+                localizer.model.transform.size,
+                map_t=m.frames["t"].to_numpy(float),
+                localizer=localizer,
+                streams=[q.stream for q, matches in zip(items, found) if matches is not None],
+            )
     return result
 
 
@@ -156,8 +162,17 @@ def format_table(result: dict) -> str:
 
     t_digits = 0 if result["map_clock"] == "frame index" else 3
     rows = [
-        [q["query"] if m["rank"] == 1 else "", m["rank"], m["id"], m["frame"], m["source"] or "", f"{m['score']:.4f}", fmt(m["t"], t_digits),
-         fmt(m["x"], 2), fmt(m["y"], 2)]
+        [
+            q["query"] if m["rank"] == 1 else "",
+            m["rank"],
+            m["id"],
+            m["frame"],
+            m["source"] or "",
+            f"{m['score']:.4f}",
+            fmt(m["t"], t_digits),
+            fmt(m["x"], 2),
+            fmt(m["y"], 2),
+        ]
         for q in result["queries"]
         for m in q["matches"]
     ]

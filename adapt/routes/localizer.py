@@ -136,9 +136,11 @@ def check_map_order(m, route: str) -> None:
     """A sequence runs along the map's frames: they must be the traversal's, in the order taken."""
     ids, t = m.frames["id"].to_numpy(), m.frames["t"].to_numpy(float)
     if np.any(np.diff(ids) <= 0) or np.any(np.diff(t[~np.isnan(t)]) < 0):
-        raise DataError(f"map '{m.traversal}' of route '{route}' is not in frame order: sequence matching needs the traversal's "
-                        f"frames in the order they were taken; rebuild it with `adapt route map {route} --traversal {m.traversal}` "
-                        "or localise frame by frame (sequence='none', --single-frame)")
+        raise DataError(
+            f"map '{m.traversal}' of route '{route}' is not in frame order: sequence matching needs the traversal's "
+            f"frames in the order they were taken; rebuild it with `adapt route map {route} --traversal {m.traversal}` "
+            "or localise frame by frame (sequence='none', --single-frame)"
+        )
 
 
 class Localizer:
@@ -163,9 +165,18 @@ class Localizer:
     sets it and restores the caller's after, so a robot's other torch work keeps its own (a
     torch call from another Python thread during a call runs on ``threads`` too)."""
 
-    def __init__(self, route: str | os.PathLike | RouteStore, *, map: str | None = None, model=None,
-                 device: str = "auto", precision: str | None = None, batch_size: int = 32,
-                 sequence: str | SequenceOptions | None = None, threads: int | None = None):
+    def __init__(
+        self,
+        route: str | os.PathLike | RouteStore,
+        *,
+        map: str | None = None,
+        model=None,
+        device: str = "auto",
+        precision: str | None = None,
+        batch_size: int = 32,
+        sequence: str | SequenceOptions | None = None,
+        threads: int | None = None,
+    ):
         store = route if isinstance(route, RouteStore) else RouteStore(Path(route).parent, Path(route).name)
         if map is not None:
             check_name(map, "--map")
@@ -179,8 +190,9 @@ class Localizer:
         # costs tens of microseconds, several per query
         f = self.map.frames
         sources = [s if isinstance(s, str) and s else None for s in f["source"].tolist()] if "source" in f else [None] * len(f)
-        self._frames = list(zip(f["id"].astype(int).tolist(), f["frame"].astype(str).tolist(), sources,
-                                *([_num(v) for v in f[c].tolist()] for c in ("t", "x", "y"))))
+        self._frames = list(
+            zip(f["id"].astype(int).tolist(), f["frame"].astype(str).tolist(), sources, *([_num(v) for v in f[c].tolist()] for c in ("t", "x", "y")))
+        )
         self.sequence = _sequence_options(cfg, sequence)
         self._descriptors: np.ndarray | None = None
         self._matcher = None
@@ -226,8 +238,20 @@ class Localizer:
         matches = []
         for rank, i in enumerate(best.tolist(), start=1):
             fid, frame, source, t, x, y = self._frames[i]
-            matches.append({"rank": rank, "id": fid, "frame": frame, "source": source, "score": float(scores[i]), "similarity": float(similarity[i]),
-                            **self._confidence(mode, float(scores[i])), "t": t, "x": x, "y": y})
+            matches.append(
+                {
+                    "rank": rank,
+                    "id": fid,
+                    "frame": frame,
+                    "source": source,
+                    "score": float(scores[i]),
+                    "similarity": float(similarity[i]),
+                    **self._confidence(mode, float(scores[i])),
+                    "t": t,
+                    "x": x,
+                    "y": y,
+                }
+            )
         return matches
 
     def localize(self, images, top_k: int = 5, *, skip_bad: bool = False) -> list[list[dict] | None]:
@@ -254,6 +278,17 @@ class Localizer:
         # an approximate index pads with id -1 when its probed lists hold fewer than k frames
         for rank, (score, i) in enumerate(((s, i) for s, i in zip(scores, ids) if i >= 0), start=1):
             fid, frame, source, t, x, y = self._frames[int(i)]
-            matches.append({"rank": rank, "id": fid, "frame": frame, "source": source, "score": float(score), **self._confidence("single-frame", float(score)),
-                            "t": t, "x": x, "y": y})
+            matches.append(
+                {
+                    "rank": rank,
+                    "id": fid,
+                    "frame": frame,
+                    "source": source,
+                    "score": float(score),
+                    **self._confidence("single-frame", float(score)),
+                    "t": t,
+                    "x": x,
+                    "y": y,
+                }
+            )
         return matches

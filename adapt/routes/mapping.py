@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import logging
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import faiss
@@ -20,13 +20,13 @@ import pandas as pd
 
 from adapt.data.formats import route as dataset
 from adapt.data.formats.common import read_csv_table
+from adapt.data.formats.route import frame_sources, read_traversal
 from adapt.errors import DataError
 from adapt.evaluation.evaluate import evaluate
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.precision_recall import pr_curve
 from adapt.evaluation.search import build_index
 from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
-from adapt.data.formats.route import frame_sources, read_traversal
 from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name
@@ -77,10 +77,25 @@ def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
     index = build_index(desc[keep], search.index, **search.index_kwargs)
     pos = trav.positions if trav.positions is not None else np.full((len(trav), 2), np.nan)
     sources = frame_sources(folder)
-    frames = pd.DataFrame({"id": trav.ids, "frame": [f.name for f in trav.frames], "source": [sources.get(f.name, "") for f in trav.frames],
-                           "t": trav.timestamps, "x": pos[:, 0], "y": pos[:, 1]})
-    info = {"checkpoint_sha1": sha, "traversal_fingerprint": fingerprint, "clock": meta.get("clock"), "dim": int(desc.shape[1]), "index": search.index,
-            "image_size": list(cfg.data.image_size), "calibration": calibrate(store, cfg, model, traversal)}
+    frames = pd.DataFrame(
+        {
+            "id": trav.ids,
+            "frame": [f.name for f in trav.frames],
+            "source": [sources.get(f.name, "") for f in trav.frames],
+            "t": trav.timestamps,
+            "x": pos[:, 0],
+            "y": pos[:, 1],
+        }
+    )
+    info = {
+        "checkpoint_sha1": sha,
+        "traversal_fingerprint": fingerprint,
+        "clock": meta.get("clock"),
+        "dim": int(desc.shape[1]),
+        "index": search.index,
+        "image_size": list(cfg.data.image_size),
+        "calibration": calibrate(store, cfg, model, traversal),
+    }
     save_map(store, traversal, index, frames, info)
     return out, True
 
@@ -97,11 +112,13 @@ def calibrate(store: RouteStore, cfg, model, traversal: str) -> dict:
     target = cfg.eval.calibrate_precision
     route = dataset.load(store.dir, cfg.data.match, cfg.data.window, cfg.data.radius_m)
     c = route.correspondence
-    others = [name for name in route.traversals if name != traversal and c.recordings[name] != c.recordings[traversal]
-              and c.rule(name, traversal) is not None]
+    others = [name for name in route.traversals if name != traversal and c.recordings[name] != c.recordings[traversal] and c.rule(name, traversal) is not None]
     if not others:
-        return {"calibrated": False, "target_precision": target,
-                "why": f"no other recording of route '{store.name}' has ground truth against '{traversal}' (positions in one UTM zone or equal lengths)"}
+        return {
+            "calibrated": False,
+            "target_precision": target,
+            "why": f"no other recording of route '{store.name}' has ground truth against '{traversal}' (positions in one UTM zone or equal lengths)",
+        }
     extract, search, sequence = extract_options(cfg), search_options(cfg), sequence_options(cfg)
     database = route.traversal(traversal)
     queries = [q for q in cut_blocks(route, cfg.data, others, "test") if len(q)]
@@ -131,7 +148,7 @@ def save_map(store: RouteStore, traversal: str, index: faiss.Index, frames: pd.D
     try:
         faiss.write_index(index, str(staged / "index.faiss"))
         frames[[c for c in ("id", "frame", "source", "t", "x", "y") if c in frames]].to_csv(staged / "frames.csv", index=False)
-        meta = {"route": store.name, "traversal": traversal, **info, "frames": len(frames), "built": datetime.now(timezone.utc).isoformat()}
+        meta = {"route": store.name, "traversal": traversal, **info, "frames": len(frames), "built": datetime.now(UTC).isoformat()}
         (staged / "map.json").write_text(json.dumps(meta, indent=2) + "\n")
         store.publish(staged, out, replace=True)
     finally:
@@ -164,7 +181,9 @@ def load_map(store: RouteStore, traversal: str | None, checkpoint_sha1: str) -> 
     try:
         index = faiss.read_index(str(folder / "index.faiss"))
     except RuntimeError as e:
-        raise DataError(f"{folder / 'index.faiss'}: unreadable FAISS index ({first_line(e)}); rebuild it with `adapt route map {store.name} --traversal {traversal}`") from None
+        raise DataError(
+            f"{folder / 'index.faiss'}: unreadable FAISS index ({first_line(e)}); rebuild it with `adapt route map {store.name} --traversal {traversal}`"
+        ) from None
     if index.ntotal != len(frames):
         raise DataError(f"{folder}: index.faiss has {index.ntotal} entries, frames.csv {len(frames)} rows")
     # a map built before map.json said takes its traversal's word

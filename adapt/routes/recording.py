@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from adapt.visualization import rerun_views as views
 from adapt.recipes.inspect.collect import native_image
 from adapt.routes.replay import Replay, replay
+from adapt.visualization import rerun_views as views
 
 
 def seconds_from_start(stamps: list[float | None]) -> list[float | None]:
@@ -27,9 +27,17 @@ def seconds_from_start(stamps: list[float | None]) -> list[float | None]:
     return [None if t is None else t - t0 for t in stamps]
 
 
-def record_localization(path: Path, result: dict, query_files: list[Path], map_frames: Path, map_xy: np.ndarray,
-                        size: tuple[int, int], map_t: np.ndarray | None = None, localizer=None,
-                        streams: list[int | None] | None = None) -> Path:
+def record_localization(
+    path: Path,
+    result: dict,
+    query_files: list[Path],
+    map_frames: Path,
+    map_xy: np.ndarray,
+    size: tuple[int, int],
+    map_t: np.ndarray | None = None,
+    localizer=None,
+    streams: list[int | None] | None = None,
+) -> Path:
     """Write the recording; ``query_files[i]`` is the image of ``result["queries"][i]`` (named by
     its source, each match by its map frame and its source name),
     ``map_frames`` the mapped traversal's frames/ folder, ``map_xy`` its (N, 2) positions

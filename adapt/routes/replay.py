@@ -33,8 +33,9 @@ class Replay:
 
 def replay(localizer, result: dict, query_files: list[Path], streams: list[int | None], map_xy: np.ndarray) -> Replay:
     """``streams[i]``: which recording query i is a frame of (None: an image matched alone)."""
-    descriptors = np.concatenate([localizer.model.describe(batch) for batch, _ in
-                                  prefetch_batches(query_files, localizer.model.transform, localizer.batch_size, skip_bad=False)])
+    descriptors = np.concatenate(
+        [localizer.model.describe(batch) for batch, _ in prefetch_batches(query_files, localizer.model.transform, localizer.batch_size, skip_bad=False)]
+    )
     sim = descriptors @ map_descriptors(localizer.map.index).T
     streamed = np.array([s is not None for s in streams]) & (result["matching"]["method"] != "single-frame")
     along = None

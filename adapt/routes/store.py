@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import contextlib
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
+from adapt.data.formats.route import read_meta
 from adapt.errors import DataError
 from adapt.utils.confine import check_name, remove_tree, replace_folder
-from adapt.data.formats.route import read_meta
 from adapt.utils.io import temp_dir
 from adapt.utils.lock import exclusive
 
@@ -71,8 +71,7 @@ class RouteStore:
             others = sorted(p.name for p in self.root.iterdir() if (p / "traversals").is_dir()) if self.root.is_dir() else []
             listed = ", ".join(others) or "none"
             raise DataError(
-                f"no route '{self.name}' under {self.root}/ (routes there: {listed}); "
-                f"create it with `adapt route ingest SOURCE --route {self.name}`"
+                f"no route '{self.name}' under {self.root}/ (routes there: {listed}); create it with `adapt route ingest SOURCE --route {self.name}`"
             )
         return self
 

@@ -19,7 +19,6 @@ import torch
 from adapt.errors import DataError
 from adapt.utils.io import atomic_path, load_torch_file
 
-
 RNG_KEYS = ("python", "numpy", "torch", "cuda")
 # what StageRunner._restore and resume_state read from a checkpoint
 RESUME_KEYS = ("config", "stage", "epoch", "step", "global_step", "elapsed_s", "student", "teacher", "center", "optimizer", "scaler", "rng")

@@ -14,22 +14,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from adapt.augment.lowlight import LowLight
 from adapt.errors import AdaptError
 from adapt.losses import combine_losses, update_center
 from adapt.training import distributed
-from adapt.augment.lowlight import LowLight
 from adapt.training.batches import StepBatches
 from adapt.training.checkpoint import CheckpointKeeper, rng_state, set_rng_state, truncate_log
 from adapt.training.ema import ema_update
-from adapt.training.grads import cancel_last_layer_grads, clip_gradients
 from adapt.training.feature_cache import FeatureCache
-from adapt.training.settings import LoopSettings
-from adapt.training.student import make_optimizer, set_trainable
+from adapt.training.grads import cancel_last_layer_grads, clip_gradients
 from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
+from adapt.training.settings import LoopSettings
 from adapt.training.step import distill_loss, distill_targets, retrieval_loss, student_inputs
+from adapt.training.student import make_optimizer, set_trainable
 from adapt.utils.console import StepProgress, notice
 from adapt.utils.device import autocast
-
 
 # the weights' L2 norm may grow to this many times its value at the run's start; beyond,
 # the run has diverged (its next loss would be huge or NaN)
@@ -197,9 +196,7 @@ class StageRunner:
         for epoch in range(epoch0, stage.epochs):
             plan = self.planner.plan(index, epoch, stage.retrieval, stage.distill)
             batches = self.batches(stage, plan, cache, lowlight, step0 if epoch == epoch0 else 0)
-            loader = torch.utils.data.DataLoader(
-                batches, batch_size=None, shuffle=False, num_workers=s.num_workers, generator=torch.Generator().manual_seed(0)
-            )
+            loader = torch.utils.data.DataLoader(batches, batch_size=None, shuffle=False, num_workers=s.num_workers, generator=torch.Generator().manual_seed(0))
             self.student.train()
             if not stage.train_backbone:
                 # a frozen backbone computes features, as at evaluation: no drop path

@@ -14,7 +14,6 @@ from adapt.evaluation.evaluate import SearchOptions, evaluate
 from adapt.evaluation.extract import ExtractOptions
 from adapt.models.vpr import VPRModel
 
-
 # parameter-free heads the pretraining monitor may read features with (GeM with p fixed)
 MONITOR_HEADS = ("cls", "gem", "mean")
 

@@ -51,7 +51,9 @@ def clip_strides(traversals: Sequence[Traversal], frames: int, seconds: float = 
     strides = []
     for t in traversals:
         if seconds and not t.clock:
-            raise ConfigError(f"{key}={target:g}: traversal '{t.name}' has no timestamps (its frames are ordered by {t.order}); use video.clip_stride_m or video.clip_stride")
+            raise ConfigError(
+                f"{key}={target:g}: traversal '{t.name}' has no timestamps (its frames are ordered by {t.order}); use video.clip_stride_m or video.clip_stride"
+            )
         if metres and t.positions is None:
             raise ConfigError(f"{key}={target:g}: traversal '{t.name}' has no positions; use video.clip_stride_s or video.clip_stride")
         if len(t) < 2:  # no step to measure, and no clip of two frames to space
@@ -59,7 +61,9 @@ def clip_strides(traversals: Sequence[Traversal], frames: int, seconds: float = 
             continue
         span = float(t.timestamps[-1] - t.timestamps[0]) if seconds else float(arc_length(t.positions)[-1])
         if span <= 0:
-            raise ConfigError(f"{key}={target:g}: the train block of traversal '{t.name}' {'spans no time' if seconds else 'never moves'}; use video.clip_stride")
+            raise ConfigError(
+                f"{key}={target:g}: the train block of traversal '{t.name}' {'spans no time' if seconds else 'never moves'}; use video.clip_stride"
+            )
         strides.append(max(1, int(np.floor(target * (len(t) - 1) / span + 0.5))))
     return strides
 
@@ -75,8 +79,9 @@ def distill_pool(data: TrainFrames, clips: bool, clip_len: int, clip_stride: int
     return np.concatenate([p for p in pools if len(p)]) if any(len(p) for p in pools) else np.empty((0, clip_len), int)
 
 
-def largest_batches(data: TrainFrames, pos_window: int, clips: bool, clip_len: int, clip_stride: int | Sequence[int], clip_spacing: int,
-                    world_size: int = 1) -> tuple[int, int]:
+def largest_batches(
+    data: TrainFrames, pos_window: int, clips: bool, clip_len: int, clip_stride: int | Sequence[int], clip_spacing: int, world_size: int = 1
+) -> tuple[int, int]:
     """(retrieval pairs, distillation frames or clips) per rank and step that the train
     blocks can fill: the shortest traversal's anchors and the distillation pool, shared by
     ``world_size`` ranks."""

@@ -26,8 +26,7 @@ def check_name(value, what: str) -> str:
     """``value`` if it is a safe single path component, else a ConfigError naming ``what``."""
     if not isinstance(value, str) or not NAME.fullmatch(value) or len(value) > NAME_MAX:
         raise ConfigError(
-            f"{what} {value!r}: a name is one folder name of letters, digits, '.', '_' and '-' "
-            f"(starting with a letter or digit, at most {NAME_MAX} characters)"
+            f"{what} {value!r}: a name is one folder name of letters, digits, '.', '_' and '-' (starting with a letter or digit, at most {NAME_MAX} characters)"
         )
     return value
 

@@ -86,8 +86,7 @@ class StepProgress:
             self._say(f"{self.desc}: first step {per_step:.1f} s; about {_duration(left)} for the other {self.total - self.done}")
         elif now - self.last >= self.every_s or self.done == self.total:
             terms = "".join(f", {k} {v}" for k, v in (postfix or {}).items())
-            self._say(f"{self.desc}: step {self.done}/{self.total} ({100 * self.done / self.total:.0f} %), "
-                      f"{per_step:.2f} s/step, ETA {_duration(left)}{terms}")
+            self._say(f"{self.desc}: step {self.done}/{self.total} ({100 * self.done / self.total:.0f} %), {per_step:.2f} s/step, ETA {_duration(left)}{terms}")
             self.last = now
 
     def close(self) -> None:

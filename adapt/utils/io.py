@@ -8,15 +8,15 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import io
 import json
-import hashlib
 import os
 import pickle
 import re
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -93,7 +93,7 @@ def _mount_point(path: Path) -> Path:
 
 
 def no_space_message(path: str | os.PathLike) -> str:
-    """"no space left on DEVICE while writing FILE", DEVICE the file system holding FILE."""
+    """ "no space left on DEVICE while writing FILE", DEVICE the file system holding FILE."""
     mount = _mount_point(Path(path).parent)
     device = str(mount)
     with contextlib.suppress(OSError):
@@ -184,7 +184,7 @@ def load_object_npy(path: str | os.PathLike):
             major, _ = np.lib.format.read_magic(f)
             read_header = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
             shape, fortran, dtype = read_header(f)
-            if dtype != object:
+            if dtype.kind != "O":
                 f.seek(0)
                 obj = np.load(f, allow_pickle=False)
             else:

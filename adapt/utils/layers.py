@@ -19,14 +19,24 @@ PACKAGE = Path(__file__).resolve().parents[1]
 # bottom to top; a module may import its own layer and the ones below it. ``__init__`` is the
 # public façade (adapt.load, adapt.Localizer), above everything it re-exports
 LAYERS = {
-    "errors": 0, "utils": 0, "version": 0,
-    "data": 1, "augment": 1, "world": 1,
-    "models": 2, "losses": 2, "deploy": 2,
-    "training": 3, "evaluation": 3, "visualization": 3,
+    "errors": 0,
+    "utils": 0,
+    "version": 0,
+    "data": 1,
+    "augment": 1,
+    "world": 1,
+    "models": 2,
+    "losses": 2,
+    "deploy": 2,
+    "training": 3,
+    "evaluation": 3,
+    "visualization": 3,
     "config": 4,
     "recipes": 5,
     "routes": 6,
-    "cli": 7, "__main__": 7, "__init__": 7,
+    "cli": 7,
+    "__main__": 7,
+    "__init__": 7,
 }
 # the layers that may import the config schema
 SEE_CONFIG = {"config", "recipes", "routes", "cli", "__main__"}
@@ -95,7 +105,7 @@ def drawn(text: str) -> str:
     start, end = text.find(BEGIN), text.find(END)
     if start < 0 or end < start:
         raise SystemExit(f"{ARCHITECTURE}: the markers of the drawn block are missing")
-    return text[:start] + render() + text[end + len(END):]
+    return text[:start] + render() + text[end + len(END) :]
 
 
 def main() -> None:

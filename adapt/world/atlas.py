@@ -45,7 +45,9 @@ def mips(rgb: np.ndarray) -> list[np.ndarray]:
     for _ in range(1, LEVELS):
         h, w = max(1, rgb.shape[0] // 2), max(1, rgb.shape[1] // 2)
         if rgb.shape[0] >= 2 and rgb.shape[1] >= 2:
-            rgb = (rgb[0 : 2 * h : 2, 0 : 2 * w : 2] + rgb[1 : 2 * h : 2, 0 : 2 * w : 2] + rgb[0 : 2 * h : 2, 1 : 2 * w : 2] + rgb[1 : 2 * h : 2, 1 : 2 * w : 2]) * np.float32(0.25)
+            rgb = (
+                rgb[0 : 2 * h : 2, 0 : 2 * w : 2] + rgb[1 : 2 * h : 2, 0 : 2 * w : 2] + rgb[0 : 2 * h : 2, 1 : 2 * w : 2] + rgb[1 : 2 * h : 2, 1 : 2 * w : 2]
+            ) * np.float32(0.25)
         out.append(rgb)
     return out
 

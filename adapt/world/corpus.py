@@ -23,23 +23,31 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from adapt.errors import ConfigError, DataError
+from adapt.utils.confine import remove_tree
+from adapt.utils.console import progress_bar
+from adapt.utils.io import atomic_path, atomic_write_json
 from adapt.world.conditions import TRAVERSALS, TraversalSpec
 from adapt.world.export import montage_tile, write_traversals
 from adapt.world.families import FAMILIES
 from adapt.world.sky import SKYLINES
 from adapt.world.world import Variety, WorldParams, build_world
-from adapt.errors import ConfigError, DataError
-from adapt.utils.confine import remove_tree
-from adapt.utils.console import progress_bar
-from adapt.utils.io import atomic_path, atomic_write_json
 
 SOURCE = "adapt synth corpus"
 MIN_SEED = 1000
 # Relative frequency of each condition: daylight dominates as in the photos a generic
 # backbone learns from, but every condition a target route may meet is represented.
 CONDITION_WEIGHTS = {
-    "day": 3.0, "overcast": 2.0, "golden": 1.0, "dusk": 1.0, "night": 1.5, "night_rain": 1.0,
-    "rain": 1.5, "fog": 1.0, "winter": 0.7, "snow": 0.7,
+    "day": 3.0,
+    "overcast": 2.0,
+    "golden": 1.0,
+    "dusk": 1.0,
+    "night": 1.5,
+    "night_rain": 1.0,
+    "rain": 1.5,
+    "fog": 1.0,
+    "winter": 0.7,
+    "snow": 0.7,
 }
 _FOLDER_RE = re.compile(r"^r\d{5,}_\w+$")
 
@@ -53,7 +61,9 @@ class RouteDraw:
 
     def describe(self) -> dict:
         return {
-            "seed": self.seed, "params": dataclasses.asdict(self.params), "variety": dataclasses.asdict(self.variety),
+            "seed": self.seed,
+            "params": dataclasses.asdict(self.params),
+            "variety": dataclasses.asdict(self.variety),
             "traversals": [dataclasses.asdict(t) for t in self.traversals],
         }
 
@@ -64,7 +74,9 @@ def check_seeds(seeds: Sequence[int]) -> list[int]:
         raise ConfigError("corpus seeds: none given")
     low = [s for s in seeds if s < MIN_SEED]
     if low:
-        raise ConfigError(f"corpus seed {low[0]} < {MIN_SEED}: seeds 0-499 are target worlds (the demo's is 0) and 500-999 validation worlds (500), never pretraining data")
+        raise ConfigError(
+            f"corpus seed {low[0]} < {MIN_SEED}: seeds 0-499 are target worlds (the demo's is 0) and 500-999 validation worlds (500), never pretraining data"
+        )
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"corpus seeds repeat: {sorted(s for s in set(seeds) if seeds.count(s) > 1)[:5]}")
     return seeds
@@ -98,25 +110,41 @@ def draw_route(seed: int, image_px: int = 224) -> RouteDraw:
     setback = round(half_road + r(2.6, 5.5), 3)
     width_lo, cross_lo = r(3.0, 6.0), r(30.0, 90.0)
     params = WorldParams(
-        half_road_m=half_road, facade_offset_m=(setback, round(setback + r(0.3, 3.0), 3)),
-        lane_offset_m=round(-half_road * r(0.28, 0.42), 3), camera_height_m=r(0.5, 2.5), hfov_deg=r(60.0, 110.0),
-        facade_width_m=(width_lo, round(width_lo + r(4.0, 14.0), 3)), alias_fraction=r(0.0, 0.2),
-        max_curvature=round(r(0.0, 1.0) / 45.0, 5), lamp_spacing_m=r(16.0, 50.0),
+        half_road_m=half_road,
+        facade_offset_m=(setback, round(setback + r(0.3, 3.0), 3)),
+        lane_offset_m=round(-half_road * r(0.28, 0.42), 3),
+        camera_height_m=r(0.5, 2.5),
+        hfov_deg=r(60.0, 110.0),
+        facade_width_m=(width_lo, round(width_lo + r(4.0, 14.0), 3)),
+        alias_fraction=r(0.0, 0.2),
+        max_curvature=round(r(0.0, 1.0) / 45.0, 5),
+        lamp_spacing_m=r(16.0, 50.0),
         crossing_spacing_m=(cross_lo, round(cross_lo + r(15.0, 60.0), 3)),
-        texels_per_m=int(np.clip(round(20 * image_px / 224), 8, 20)), ground_texels_per_m=int(np.clip(round(16 * image_px / 224), 6, 16)),
+        texels_per_m=int(np.clip(round(20 * image_px / 224), 8, 20)),
+        ground_texels_per_m=int(np.clip(round(16 * image_px / 224), 6, 16)),
     )
     weights = rng.dirichlet(np.full(len(FAMILIES), 0.6))  # often one or two families dominate a street
     tree_lo = r(6.0, 12.0)
     variety = Variety(
         families=tuple((f, round(float(w), 4)) for f, w in zip(FAMILIES, weights) if w >= 0.01),
-        skyline=str(SKYLINES[rng.integers(len(SKYLINES))]), tree_chance=r(0.0, 0.8),
-        tree_spacing_m=(tree_lo, round(tree_lo + r(1.0, 5.0), 3)), autumn=bool(rng.random() < 0.25),
+        skyline=str(SKYLINES[rng.integers(len(SKYLINES))]),
+        tree_chance=r(0.0, 0.8),
+        tree_spacing_m=(tree_lo, round(tree_lo + r(1.0, 5.0), 3)),
+        autumn=bool(rng.random() < 0.25),
     )
     names, p = list(CONDITION_WEIGHTS), np.array(list(CONDITION_WEIGHTS.values()))
     picked = rng.choice(len(names), size=1 + int(rng.random() < 0.5), replace=False, p=p / p.sum())
     traversals = tuple(
-        TraversalSpec(names[k], names[k], r(-0.4, 1.2), r(0.5, 5.0), TRAVERSALS[names[k]].start_time_s,
-                      lead_cars=bool(rng.random() < 0.4), parked_density=r(0.05, 0.7), pedestrians_per_100m=r(0.0, 15.0))
+        TraversalSpec(
+            names[k],
+            names[k],
+            r(-0.4, 1.2),
+            r(0.5, 5.0),
+            TRAVERSALS[names[k]].start_time_s,
+            lead_cars=bool(rng.random() < 0.4),
+            parked_density=r(0.05, 0.7),
+            pedestrians_per_100m=r(0.0, 15.0),
+        )
         for k in picked
     )
     return RouteDraw(seed, params, variety, traversals)
@@ -156,12 +184,23 @@ def render_corpus(out_dir, seeds: Sequence[int], frames_per_route: int = 120, im
     for d in draws:
         for t in d.traversals:
             per_condition[t.condition] = per_condition.get(t.condition, 0) + frames_per_route
-    atomic_write_json(out / "corpus.json", {
-        "source": SOURCE, "seeds": seeds, "frames_per_route": frames_per_route, "image_size": [h, w],
-        "traversals": [p.name for p in dirs],
-        "totals": {"routes": len(draws), "traversals": len(dirs), "frames": len(dirs) * frames_per_route, "frames_per_condition": dict(sorted(per_condition.items()))},
-        "routes": [d.describe() for d in draws],
-    })
+    atomic_write_json(
+        out / "corpus.json",
+        {
+            "source": SOURCE,
+            "seeds": seeds,
+            "frames_per_route": frames_per_route,
+            "image_size": [h, w],
+            "traversals": [p.name for p in dirs],
+            "totals": {
+                "routes": len(draws),
+                "traversals": len(dirs),
+                "frames": len(dirs) * frames_per_route,
+                "frames_per_condition": dict(sorted(per_condition.items())),
+            },
+            "routes": [d.describe() for d in draws],
+        },
+    )
     return dirs
 
 

@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from adapt.errors import ConfigError, DataError
+from adapt.utils.console import progress_bar
+from adapt.utils.io import atomic_path, atomic_write_json, atomic_write_text, read_json_object
 from adapt.world.conditions import traversal_spec
 from adapt.world.render import render_frame, scene
 from adapt.world.scene import FPS
 from adapt.world.world import build_world
-from adapt.errors import ConfigError, DataError
-from adapt.utils.console import progress_bar
-from adapt.utils.io import atomic_path, atomic_write_json, atomic_write_text, read_json_object
 
 SOURCE = "adapt synth"
 JPEG_QUALITY = 90
@@ -57,11 +57,22 @@ def write_traversals(out: Path, world, specs, folders, size: tuple[int, int], pr
         yaw = (poses["yaw"] + np.pi) % (2 * np.pi) - np.pi
         rows = [f"{i:06d}.jpg,{poses['t'][i]:.3f},{poses['x'][i]:.4f},{poses['y'][i]:.4f},{yaw[i]:.6f}" for i in range(frames)]
         atomic_write_text(d / "poses.csv", "frame,t,x,y,yaw\n" + "\n".join(rows) + "\n")
-        atomic_write_json(d / "meta.json", {
-            "name": spec.name, "condition": spec.condition, "source": source, "seed": world.seed, "frames": frames,
-            "image_size": [h, w], "fps": int(FPS), "frame_spacing_m": world.params.frame_spacing_m,
-            "lateral_offset_m": spec.lateral_offset_m, "yaw_jitter_deg": spec.yaw_jitter_deg, **(extra_meta or {}),
-        })
+        atomic_write_json(
+            d / "meta.json",
+            {
+                "name": spec.name,
+                "condition": spec.condition,
+                "source": source,
+                "seed": world.seed,
+                "frames": frames,
+                "image_size": [h, w],
+                "fps": int(FPS),
+                "frame_spacing_m": world.params.frame_spacing_m,
+                "lateral_offset_m": spec.lateral_offset_m,
+                "yaw_jitter_deg": spec.yaw_jitter_deg,
+                **(extra_meta or {}),
+            },
+        )
         dirs.append(d)
         world.cache.pop(("scene", spec))  # keep one baked atlas in memory, not one per condition
         if all(later.condition != spec.condition for later in specs[n + 1 :]):
@@ -93,10 +104,19 @@ def render_route(
     world = build_world(seed, frames)
     out = Path(out_dir)
     dirs = write_traversals(out, world, specs, [s.name for s in specs], (h, w), progress)
-    atomic_write_json(out / "world.json", {
-        "source": SOURCE, "seed": seed, "frames": frames, "traversals": list(traversals), "image_size": [h, w],
-        "fps": int(FPS), "frame_spacing_m": world.params.frame_spacing_m, "world": world.describe(),
-    })
+    atomic_write_json(
+        out / "world.json",
+        {
+            "source": SOURCE,
+            "seed": seed,
+            "frames": frames,
+            "traversals": list(traversals),
+            "image_size": [h, w],
+            "fps": int(FPS),
+            "frame_spacing_m": world.params.frame_spacing_m,
+            "world": world.describe(),
+        },
+    )
     return dirs
 
 
@@ -148,10 +168,14 @@ def claim_world_dir(out_dir, seed: int, frames: int, traversals: Sequence[str], 
         return
     listed = ", ".join(e.name for e in entries[:5]) + (", ..." if len(entries) > 5 else "")
     if not overwrite:
-        raise ConfigError(f"--out: {out} is not empty ({listed}) and does not hold this world; give --overwrite to replace what adapt synth wrote there, or choose an empty folder")
+        raise ConfigError(
+            f"--out: {out} is not empty ({listed}) and does not hold this world; give --overwrite to replace what adapt synth wrote there, or choose an empty folder"
+        )
     foreign = [e for e in entries if (e / "frames").is_dir() and not _written_by_synth(e)]
     if foreign:
-        raise ConfigError(f"--out: {foreign[0]} holds frames adapt synth did not write; --overwrite would leave them in the new world: move them, or choose an empty folder")
+        raise ConfigError(
+            f"--out: {foreign[0]} holds frames adapt synth did not write; --overwrite would leave them in the new world: move them, or choose an empty folder"
+        )
     for e in entries:
         if e.is_dir() and _written_by_synth(e):
             _remove_synth_traversal(e)

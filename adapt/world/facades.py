@@ -13,15 +13,36 @@ import numpy as np
 from adapt.world.canvas import Canvas, Material, stamp_bitmap
 from adapt.world.noise import glyph_strip, grid_noise
 
-WALL_RGB = np.array([
-    (0.86, 0.80, 0.66), (0.80, 0.62, 0.38), (0.58, 0.30, 0.22), (0.42, 0.24, 0.19), (0.62, 0.62, 0.60),
-    (0.90, 0.89, 0.85), (0.60, 0.70, 0.78), (0.84, 0.64, 0.60), (0.60, 0.66, 0.50), (0.32, 0.32, 0.34),
-    (0.74, 0.70, 0.62), (0.93, 0.82, 0.52),
-], dtype=np.float32)
-SIGN_RGB = np.array([
-    (0.75, 0.10, 0.10), (0.10, 0.30, 0.70), (0.10, 0.50, 0.25), (0.95, 0.75, 0.10), (0.15, 0.15, 0.15),
-    (0.55, 0.15, 0.55), (0.95, 0.45, 0.10), (0.90, 0.90, 0.90),
-], dtype=np.float32)
+WALL_RGB = np.array(
+    [
+        (0.86, 0.80, 0.66),
+        (0.80, 0.62, 0.38),
+        (0.58, 0.30, 0.22),
+        (0.42, 0.24, 0.19),
+        (0.62, 0.62, 0.60),
+        (0.90, 0.89, 0.85),
+        (0.60, 0.70, 0.78),
+        (0.84, 0.64, 0.60),
+        (0.60, 0.66, 0.50),
+        (0.32, 0.32, 0.34),
+        (0.74, 0.70, 0.62),
+        (0.93, 0.82, 0.52),
+    ],
+    dtype=np.float32,
+)
+SIGN_RGB = np.array(
+    [
+        (0.75, 0.10, 0.10),
+        (0.10, 0.30, 0.70),
+        (0.10, 0.50, 0.25),
+        (0.95, 0.75, 0.10),
+        (0.15, 0.15, 0.15),
+        (0.55, 0.15, 0.55),
+        (0.95, 0.45, 0.10),
+        (0.90, 0.90, 0.90),
+    ],
+    dtype=np.float32,
+)
 LIGHT_RGB = np.array([(1.0, 0.78, 0.45), (1.0, 0.88, 0.65), (0.75, 0.85, 1.0), (1.0, 0.65, 0.35)], dtype=np.float32)
 
 
@@ -50,12 +71,16 @@ def facade_style(seed: int, width: float) -> FacadeStyle:
     pitch = rng.uniform(1.8, 3.2)
     return FacadeStyle(
         height=float(ground + floors * floor_h + rng.uniform(0.4, 1.0)),
-        ground_floor=float(ground), floors=floors, floor_h=float(floor_h),
+        ground_floor=float(ground),
+        floors=floors,
+        floor_h=float(floor_h),
         pattern=str(rng.choice(["plain", "blocks", "brick", "siding", "glass"], p=[0.35, 0.2, 0.2, 0.13, 0.12])),
         ground_kind=str(rng.choice(["shop", "home", "garage"], p=[0.5, 0.35, 0.15])),
         wall=WALL_RGB[rng.integers(len(WALL_RGB))] * rng.uniform(0.9, 1.08, 3).astype(np.float32),
         trim=np.float32(rng.choice([0.95, 0.25, 0.6])) * np.ones(3, np.float32),
-        win_pitch=float(pitch), win_w=float(pitch * rng.uniform(0.4, 0.62)), win_h=float(floor_h * rng.uniform(0.45, 0.62)),
+        win_pitch=float(pitch),
+        win_w=float(pitch * rng.uniform(0.4, 0.62)),
+        win_h=float(floor_h * rng.uniform(0.45, 0.62)),
     )
 
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from adapt.errors import ConfigError
 from adapt.world.canvas import Canvas, Material
 from adapt.world.facades import FacadeStyle, facade_material, facade_style, ground_floor, shop_sign, upper_floors, wall_pattern
-from adapt.errors import ConfigError
 
 BRICK_RGB = np.array([(0.56, 0.26, 0.18), (0.66, 0.34, 0.22), (0.45, 0.22, 0.17), (0.78, 0.66, 0.45), (0.6, 0.45, 0.35)], np.float32)
 OFFICE_RGB = np.array([(0.7, 0.7, 0.68), (0.42, 0.44, 0.47), (0.82, 0.78, 0.7), (0.22, 0.24, 0.27), (0.55, 0.6, 0.62)], np.float32)
@@ -28,48 +28,108 @@ def _pick(rng, palette: np.ndarray) -> np.ndarray:
 
 def _style(*, ground, floors, floor_h, pattern, kind, wall, trim, pitch, win_w, win_h, top=0.6, roof_h=0.0, roof_n=1) -> FacadeStyle:
     return FacadeStyle(
-        height=float(ground + floors * floor_h + top), ground_floor=float(ground), floors=int(floors), floor_h=float(floor_h),
-        pattern=pattern, ground_kind=kind, wall=wall, trim=np.float32(trim) * np.ones(3, np.float32),
-        win_pitch=float(pitch), win_w=float(win_w), win_h=float(win_h), roof_h=float(roof_h), roof_n=int(roof_n),
+        height=float(ground + floors * floor_h + top),
+        ground_floor=float(ground),
+        floors=int(floors),
+        floor_h=float(floor_h),
+        pattern=pattern,
+        ground_kind=kind,
+        wall=wall,
+        trim=np.float32(trim) * np.ones(3, np.float32),
+        win_pitch=float(pitch),
+        win_w=float(win_w),
+        win_h=float(win_h),
+        roof_h=float(roof_h),
+        roof_n=int(roof_n),
     )
 
 
 def _brick_row(rng, width):
     pitch, fh = rng.uniform(1.6, 2.4), rng.uniform(2.8, 3.2)
-    return _style(ground=rng.uniform(3.2, 3.8), floors=rng.integers(2, 4), floor_h=fh, pattern="brick",
-                  kind=str(rng.choice(["home", "shop"], p=[0.8, 0.2])), wall=_pick(rng, BRICK_RGB), trim=rng.choice([0.95, 0.9]),
-                  pitch=pitch, win_w=pitch * rng.uniform(0.4, 0.5), win_h=fh * rng.uniform(0.55, 0.65))
+    return _style(
+        ground=rng.uniform(3.2, 3.8),
+        floors=rng.integers(2, 4),
+        floor_h=fh,
+        pattern="brick",
+        kind=str(rng.choice(["home", "shop"], p=[0.8, 0.2])),
+        wall=_pick(rng, BRICK_RGB),
+        trim=rng.choice([0.95, 0.9]),
+        pitch=pitch,
+        win_w=pitch * rng.uniform(0.4, 0.5),
+        win_h=fh * rng.uniform(0.55, 0.65),
+    )
 
 
 def _office(rng, width):
     pitch, fh = rng.uniform(1.4, 2.2), rng.uniform(3.4, 3.9)
     floors = min(int(rng.integers(5, 13)), 2 + int(width))  # no 40 m tower on a 3 m plot
-    return _style(ground=rng.uniform(4.5, 5.5), floors=floors, floor_h=fh,
-                  pattern=str(rng.choice(["glass", "plain", "blocks"], p=[0.5, 0.3, 0.2])), kind="shop",
-                  wall=_pick(rng, OFFICE_RGB), trim=rng.choice([0.3, 0.6, 0.85]), pitch=pitch,
-                  win_w=pitch * rng.uniform(0.65, 0.85), win_h=fh * rng.uniform(0.5, 0.7), top=1.0)
+    return _style(
+        ground=rng.uniform(4.5, 5.5),
+        floors=floors,
+        floor_h=fh,
+        pattern=str(rng.choice(["glass", "plain", "blocks"], p=[0.5, 0.3, 0.2])),
+        kind="shop",
+        wall=_pick(rng, OFFICE_RGB),
+        trim=rng.choice([0.3, 0.6, 0.85]),
+        pitch=pitch,
+        win_w=pitch * rng.uniform(0.65, 0.85),
+        win_h=fh * rng.uniform(0.5, 0.7),
+        top=1.0,
+    )
 
 
 def _house(rng, width):
     pitch, fh = rng.uniform(2.0, 3.2), rng.uniform(2.6, 3.0)
-    return _style(ground=rng.uniform(2.9, 3.3), floors=rng.integers(0, 2), floor_h=fh, pattern="stucco", kind="home",
-                  wall=_pick(rng, STUCCO_RGB), trim=rng.choice([0.95, 0.3, 0.55]), pitch=pitch,
-                  win_w=pitch * rng.uniform(0.35, 0.5), win_h=fh * rng.uniform(0.45, 0.6), top=0.3,
-                  roof_h=min(0.45 * width, rng.uniform(2.0, 4.0)), roof_n=1)
+    return _style(
+        ground=rng.uniform(2.9, 3.3),
+        floors=rng.integers(0, 2),
+        floor_h=fh,
+        pattern="stucco",
+        kind="home",
+        wall=_pick(rng, STUCCO_RGB),
+        trim=rng.choice([0.95, 0.3, 0.55]),
+        pitch=pitch,
+        win_w=pitch * rng.uniform(0.35, 0.5),
+        win_h=fh * rng.uniform(0.45, 0.6),
+        top=0.3,
+        roof_h=min(0.45 * width, rng.uniform(2.0, 4.0)),
+        roof_n=1,
+    )
 
 
 def _shopfront(rng, width):
     pitch, fh = rng.uniform(1.8, 2.8), rng.uniform(2.8, 3.3)
-    return _style(ground=rng.uniform(4.0, 4.8), floors=rng.integers(1, 4), floor_h=fh,
-                  pattern=str(rng.choice(["plain", "blocks", "siding"])), kind="shop", wall=_pick(rng, SHOP_RGB),
-                  trim=rng.choice([0.95, 0.25]), pitch=pitch, win_w=pitch * rng.uniform(0.45, 0.6), win_h=fh * rng.uniform(0.45, 0.6))
+    return _style(
+        ground=rng.uniform(4.0, 4.8),
+        floors=rng.integers(1, 4),
+        floor_h=fh,
+        pattern=str(rng.choice(["plain", "blocks", "siding"])),
+        kind="shop",
+        wall=_pick(rng, SHOP_RGB),
+        trim=rng.choice([0.95, 0.25]),
+        pitch=pitch,
+        win_w=pitch * rng.uniform(0.45, 0.6),
+        win_h=fh * rng.uniform(0.45, 0.6),
+    )
 
 
 def _shed(rng, width):
     height = rng.uniform(5.0, 8.5)
-    return _style(ground=height, floors=0, floor_h=3.0, pattern="ribs", kind="shed", wall=_pick(rng, SHED_RGB),
-                  trim=rng.choice([0.3, 0.6, 0.9]), pitch=3.0, win_w=1.5, win_h=1.0, top=0.3,
-                  roof_h=rng.uniform(0.8, 1.8), roof_n=max(1, int(width / rng.uniform(3.0, 5.0))))
+    return _style(
+        ground=height,
+        floors=0,
+        floor_h=3.0,
+        pattern="ribs",
+        kind="shed",
+        wall=_pick(rng, SHED_RGB),
+        trim=rng.choice([0.3, 0.6, 0.9]),
+        pitch=3.0,
+        win_w=1.5,
+        win_h=1.0,
+        top=0.3,
+        roof_h=rng.uniform(0.8, 1.8),
+        roof_n=max(1, int(width / rng.uniform(3.0, 5.0))),
+    )
 
 
 FAMILIES = {"classic": None, "brick_row": _brick_row, "office": _office, "house": _house, "shopfront": _shopfront, "shed": _shed}

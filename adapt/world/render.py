@@ -65,7 +65,7 @@ def _rig(world, size: tuple[int, int]) -> Rig:
     r2 = (xc[None, :] ** 2 + yc[:, None] ** 2) / (xc[-1] ** 2 + yc[0] ** 2)
     a, b = tg[:, None], tg[:, None] * xc[None, :]
     beam = np.zeros((h, w), np.float32)
-    beam[hz:] = np.exp(-((b - 0.3) / (0.8 + 0.3 * a)) ** 2) * np.clip((a - 2) / 2, 0, 1) * 40 / (a * a + 30)
+    beam[hz:] = np.exp(-(((b - 0.3) / (0.8 + 0.3 * a)) ** 2)) * np.clip((a - 2) / 2, 0, 1) * 40 / (a * a + 30)
     noise = np.random.default_rng([world.seed, h, w]).standard_normal((h + 32, w + 32, 3)).astype(np.float32)
     rig = Rig(float(f), xc, yc, hz, -np.arctan(xc.astype(np.float64)), sky_row, tg, g_lvl, (1 - 0.22 * r2).astype(np.float32), beam, noise)
     world.cache[key] = rig

@@ -124,5 +124,15 @@ def build_scene(world, spec: TraversalSpec) -> Scene:
     faces = dict(zip(["obj", "fa", "la", "fb", "lb", "tex"], map(np.array, zip(*b.faces))))
     sizes = np.array([t.size for t in b.tex])
     shapes = np.array(b.tex_shape)
-    return Scene(spec, cond, world.cache[key], _poses(world, spec), objects, faces,
-                 np.concatenate([[0], np.cumsum(sizes)[:-1]]), shapes[:, 1], shapes[:, 0], np.concatenate(b.tex))
+    return Scene(
+        spec,
+        cond,
+        world.cache[key],
+        _poses(world, spec),
+        objects,
+        faces,
+        np.concatenate([[0], np.cumsum(sizes)[:-1]]),
+        shapes[:, 1],
+        shapes[:, 0],
+        np.concatenate(b.tex),
+    )

@@ -32,7 +32,7 @@ def _silhouette(rgb, el, az, cond: Condition, seed: int, skyline: str) -> np.nda
         top = np.where(hash01(k, np.full(k.shape, 2), seed + 53) < 0.25, 0.02, 0.04 + 0.12 * r + 0.3 * r**6)
         tone = np.array([0.3, 0.32, 0.38], np.float32) * np.array(cond.ambient, np.float32)
         body = haze + (tone - haze) * 0.6
-        win = (hash01(np.floor(az * N_AZ * 0.75), np.floor(el * 400), seed + 59) < 0.6 * cond.lit_fraction)
+        win = hash01(np.floor(az * N_AZ * 0.75), np.floor(el * 400), seed + 59) < 0.6 * cond.lit_fraction
         body = body + win[..., None] * np.array([0.55, 0.42, 0.25], np.float32) * (el < top - 0.004)[..., None]
         rgb = np.where((el < top)[..., None], body, rgb)
     return rgb

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from adapt.errors import ConfigError
 from adapt.world.families import FAMILIES, family_style
 from adapt.world.sky import SKYLINES
-from adapt.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -163,8 +163,13 @@ def _facades(rng: np.random.Generator, p: WorldParams, v: Variety, route: Route,
     exr, eyr, _ = route.pose(end_s, -offset[side < 0][0])
     cap_tex = next_tex
     walls = {
-        "ax": np.append(ax, exl), "ay": np.append(ay, eyl), "bx": np.append(bx, exr), "by": np.append(by, eyr),
-        "side": np.append(side, 0), "s0": np.append(s0, end_s), "s1": np.append(s1, end_s),
+        "ax": np.append(ax, exl),
+        "ay": np.append(ay, eyl),
+        "bx": np.append(bx, exr),
+        "by": np.append(by, eyr),
+        "side": np.append(side, 0),
+        "s0": np.append(s0, end_s),
+        "s1": np.append(s1, end_s),
         "tex": np.append(tex, cap_tex).astype(np.int64),
         "width": np.append(width, np.hypot(exr - exl, eyr - eyl)),
     }

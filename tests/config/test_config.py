@@ -180,8 +180,21 @@ def test_every_shipped_config_resolves():
 
 # spellings float() takes; YAML 1.1 reads the ones without a dot or a signed exponent as strings
 FLOAT_SPELLINGS = [
-    ("1e-4", 1e-4), ("1E-4", 1e-4), ("1.e-4", 1e-4), ("1.0e-4", 1e-4), ("1e+4", 1e4), ("1e4", 1e4), (".5", 0.5),
-    ("5.", 5.0), ("-2e-3", -2e-3), ("+3", 3.0), ("7", 7.0), ("0", 0.0), ("-0.0", 0.0), ("1_000.5", 1000.5), (" 2e1 ", 20.0),
+    ("1e-4", 1e-4),
+    ("1E-4", 1e-4),
+    ("1.e-4", 1e-4),
+    ("1.0e-4", 1e-4),
+    ("1e+4", 1e4),
+    ("1e4", 1e4),
+    (".5", 0.5),
+    ("5.", 5.0),
+    ("-2e-3", -2e-3),
+    ("+3", 3.0),
+    ("7", 7.0),
+    ("0", 0.0),
+    ("-0.0", 0.0),
+    ("1_000.5", 1000.5),
+    (" 2e1 ", 20.0),
 ]
 
 
@@ -265,6 +278,8 @@ def test_every_new_place_is_a_key_of_the_schema():
 
 def test_the_split_sections_hold_what_the_flat_train_section_held():
     # the old 53-field train section is now train plus eight sections, none of them large
-    sections = {f.name: len(dataclasses.fields(getattr(Config(), f.name))) for f in dataclasses.fields(Config) if dataclasses.is_dataclass(getattr(Config(), f.name))}
+    sections = {
+        f.name: len(dataclasses.fields(getattr(Config(), f.name))) for f in dataclasses.fields(Config) if dataclasses.is_dataclass(getattr(Config(), f.name))
+    }
     assert {"train", "optim", "dino", "infonce", "crops", "video", "lowlight", "cache", "runtime"} <= set(sections)
     assert max(n for name, n in sections.items() if name != "head") <= 20

@@ -8,9 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from adapt.config import presets
 from adapt.cli import main
-from adapt.config import load_config
+from adapt.config import load_config, presets
 from adapt.errors import ConfigError
 from adapt.recipes.grid import load_grid
 from adapt.utils.paths import REPO_ROOT
@@ -33,24 +32,33 @@ def test_names_are_every_yaml_split_by_kind():
     assert "datasets/corridor" in configs and "demo" in configs
 
 
-@pytest.mark.parametrize("spelling, expected", [
-    ("corridor", "datasets/corridor"),
-    ("datasets/corridor", "datasets/corridor"),
-    ("datasets/corridor.yaml", "datasets/corridor"),
-    ("configs/datasets/corridor.yaml", "datasets/corridor"),
-    ("./configs/datasets/corridor.yml", "datasets/corridor"),
-    ("demo", "demo"),
-    ("configs/demo.yaml", "demo"),
-    ("generic", "pretrain/generic"),
-    ("dora_vits16", "backbones/dora_vits16"),
-])
+@pytest.mark.parametrize(
+    "spelling, expected",
+    [
+        ("corridor", "datasets/corridor"),
+        ("datasets/corridor", "datasets/corridor"),
+        ("datasets/corridor.yaml", "datasets/corridor"),
+        ("configs/datasets/corridor.yaml", "datasets/corridor"),
+        ("./configs/datasets/corridor.yml", "datasets/corridor"),
+        ("demo", "demo"),
+        ("configs/demo.yaml", "demo"),
+        ("generic", "pretrain/generic"),
+        ("dora_vits16", "backbones/dora_vits16"),
+    ],
+)
 def test_config_spellings(elsewhere, spelling, expected):
     assert presets.resolve(spelling, "config") == CONFIGS / f"{expected}.yaml"
 
 
-@pytest.mark.parametrize("spelling, expected", [
-    ("demo", "grids/demo"), ("grids/demo", "grids/demo"), ("configs/grids/table1.yaml", "grids/table1"), ("study_val", "grids/study_val"),
-])
+@pytest.mark.parametrize(
+    "spelling, expected",
+    [
+        ("demo", "grids/demo"),
+        ("grids/demo", "grids/demo"),
+        ("configs/grids/table1.yaml", "grids/table1"),
+        ("study_val", "grids/study_val"),
+    ],
+)
 def test_grid_spellings(elsewhere, spelling, expected):
     assert presets.resolve(spelling, "grid") == CONFIGS / f"{expected}.yaml"
 
@@ -62,13 +70,16 @@ def test_an_existing_file_wins_over_a_preset(elsewhere):
     assert presets.resolve(elsewhere / "absent.yaml", "config") == elsewhere / "absent.yaml"  # absolute: never a preset
 
 
-@pytest.mark.parametrize("spelling, kind, message", [
-    ("nosuch", "config", r"config file not found: nosuch, and no preset of that name \(presets: backbones/dino_vits16, .*datasets/corridor"),
-    ("grids/demo", "config", "the preset of that name is a grid, not a config"),
-    ("study_val", "config", "the preset of that name is a grid, not a config"),
-    ("corridor", "grid", "the preset of that name is a config, not a grid"),
-    ("nosuch", "grid", r"grid file not found: nosuch, and no preset of that name \(presets: grids/demo, "),
-])
+@pytest.mark.parametrize(
+    "spelling, kind, message",
+    [
+        ("nosuch", "config", r"config file not found: nosuch, and no preset of that name \(presets: backbones/dino_vits16, .*datasets/corridor"),
+        ("grids/demo", "config", "the preset of that name is a grid, not a config"),
+        ("study_val", "config", "the preset of that name is a grid, not a config"),
+        ("corridor", "grid", "the preset of that name is a config, not a grid"),
+        ("nosuch", "grid", r"grid file not found: nosuch, and no preset of that name \(presets: grids/demo, "),
+    ],
+)
 def test_unknown_names_fail_in_one_line(elsewhere, spelling, kind, message):
     with pytest.raises(ConfigError, match=message) as e:
         presets.resolve(spelling, kind)

@@ -10,14 +10,16 @@ import pytest
 from PIL import Image
 
 from adapt.data.images import load_rgb, to_tensor
-from adapt.utils.extras import MissingExtra, require
 from adapt.deploy.runtime import ExportedModel, Preprocessing, read_export
 from adapt.errors import BadImageError, ConfigError, DataError
+from adapt.utils.extras import MissingExtra, require
 from adapt.utils.paths import REPO_ROOT
 from tests.conftest import place_image, write_image
 
 META = {
-    "adapt_export": 1, "format": "onnx", "file": "model.onnx",
+    "adapt_export": 1,
+    "format": "onnx",
+    "file": "model.onnx",
     "preprocessing": {"size": [48, 64], "crop_ratio": 0.875, "mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225]},
     "descriptor": {"dim": 160},
 }
@@ -60,17 +62,20 @@ def test_read_export_accepts_a_complete_model_json(tmp_path):
     assert read_export(write_meta(tmp_path / "e"))["descriptor"]["dim"] == 160
 
 
-@pytest.mark.parametrize("changes, message", [
-    ({"adapt_export": 2}, "adapt_export 2 is not an export layout"),
-    ({"adapt_export": "1"}, "adapt_export '1'"),
-    ({"format": "tensorrt"}, "format 'tensorrt'; valid: openvino, onnx"),
-    ({"file": "../model.onnx"}, "incomplete or malformed"),
-    ({"file": "/etc/passwd"}, "incomplete or malformed"),
-    ({"descriptor": {}}, "incomplete or malformed \\(KeyError"),
-    ({"preprocessing": {**META["preprocessing"], "size": [48]}}, "incomplete or malformed"),
-    ({"preprocessing": {**META["preprocessing"], "mean": [0.5]}}, "3 channels"),
-    ({"preprocessing": {**META["preprocessing"], "crop_ratio": "x"}}, "incomplete or malformed \\(ValueError"),
-])
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"adapt_export": 2}, "adapt_export 2 is not an export layout"),
+        ({"adapt_export": "1"}, "adapt_export '1'"),
+        ({"format": "tensorrt"}, "format 'tensorrt'; valid: openvino, onnx"),
+        ({"file": "../model.onnx"}, "incomplete or malformed"),
+        ({"file": "/etc/passwd"}, "incomplete or malformed"),
+        ({"descriptor": {}}, "incomplete or malformed \\(KeyError"),
+        ({"preprocessing": {**META["preprocessing"], "size": [48]}}, "incomplete or malformed"),
+        ({"preprocessing": {**META["preprocessing"], "mean": [0.5]}}, "3 channels"),
+        ({"preprocessing": {**META["preprocessing"], "crop_ratio": "x"}}, "incomplete or malformed \\(ValueError"),
+    ],
+)
 def test_read_export_refuses_a_bad_model_json(tmp_path, changes, message):
     with pytest.raises(DataError, match=message):
         read_export(write_meta(tmp_path / "e", **changes))

@@ -69,8 +69,13 @@ def test_without_a_name_each_config_gets_its_own_run_dir_and_a_rerun_the_same(ge
 @pytest.mark.parametrize(
     "split, lines",
     [
-        ("test", ["day_offset -> day: test blocks, 3 of 30 queries, database 3 of 30 (eval.split=all evaluates every frame)",
-                  "night -> day: test blocks, 3 of 30 queries, database 3 of 30 (eval.split=all evaluates every frame)"]),
+        (
+            "test",
+            [
+                "day_offset -> day: test blocks, 3 of 30 queries, database 3 of 30 (eval.split=all evaluates every frame)",
+                "night -> day: test blocks, 3 of 30 queries, database 3 of 30 (eval.split=all evaluates every frame)",
+            ],
+        ),
         ("all", ["day_offset -> day: all frames, 30 queries, database 30", "night -> day: all frames, 30 queries, database 30"]),
     ],
 )
@@ -206,12 +211,15 @@ def test_corrupt_image_skipped_and_counted(generic_route, tmp_path):
     assert 28 not in set(rows[rows.query_traversal == "night"].query_id)
 
 
-@pytest.mark.parametrize("extra, message", [
-    (["data.root=/nonexistent/route"], "data.root: folder not found: /nonexistent/route"),
-    (["data.queries=dusk"], "no traversal 'dusk'; available: day, day_offset, night"),
-    (["data.splits=[0.9,0.1,0.0]"], "the 'test' block of traversal 'day' is empty"),
-    (["head.name=salad2"], "head.name: unknown name 'salad2'"),
-])
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["data.root=/nonexistent/route"], "data.root: folder not found: /nonexistent/route"),
+        (["data.queries=dusk"], "no traversal 'dusk'; available: day, day_offset, night"),
+        (["data.splits=[0.9,0.1,0.0]"], "the 'test' block of traversal 'day' is empty"),
+        (["head.name=salad2"], "head.name: unknown name 'salad2'"),
+    ],
+)
 def test_bad_input_one_line_error(generic_route, tmp_path, capsys, extra, message):
     assert main(eval_args(generic_route, tmp_path, "name=x", *extra)) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from adapt.cli import main
+from adapt.config import load_config
 from adapt.errors import DataError
 from adapt.evaluation.evaluate import SequenceOptions, check_temporal_order, evaluate, match_along_route
 from adapt.evaluation.extract import ExtractOptions
@@ -15,7 +16,6 @@ from adapt.evaluation.sequence import SequenceSettings, build_matcher
 from adapt.models.heads.pooling import MeanHead
 from adapt.models.vpr import VPRModel
 from adapt.recipes.build import build_route, select_traversals
-from adapt.config import load_config
 from tests.conftest import TINY_MODEL
 from tests.evaluation.test_evaluate import eval_args
 

@@ -171,20 +171,24 @@ def test_precision_target_outside_unit_interval_is_a_value_error(p):
 
 
 def test_margin_hand_counted():
-    sims = np.array([
-        [0.9, 0.85, 0.8, 0.6],  # 11 is the best's neighbour; 30 is the competitor: 0.9 - 0.8
-        [0.9, 0.7, 0.5, -np.inf],  # 12 and 8 lie exactly at the window: no competitor, last valid 0.5
-        [0.9, 0.88, 0.3, 0.2],  # 13 is 3 frames away, just outside the window: 0.9 - 0.88
-        [0.9, 0.0, 0.0, 0.0],  # the best is the only valid slot: margin 0
-        [0.5, 0.4, -0.2, -0.3],  # 10 is the best's neighbour, 2 the competitor, on the negative side
-    ])
-    ids = np.array([
-        [10, 11, 30, 12],
-        [10, 12, 8, -1],
-        [10, 13, 11, 9],
-        [5, -1, -1, -1],
-        [9, 10, 2, 40],
-    ])
+    sims = np.array(
+        [
+            [0.9, 0.85, 0.8, 0.6],  # 11 is the best's neighbour; 30 is the competitor: 0.9 - 0.8
+            [0.9, 0.7, 0.5, -np.inf],  # 12 and 8 lie exactly at the window: no competitor, last valid 0.5
+            [0.9, 0.88, 0.3, 0.2],  # 13 is 3 frames away, just outside the window: 0.9 - 0.88
+            [0.9, 0.0, 0.0, 0.0],  # the best is the only valid slot: margin 0
+            [0.5, 0.4, -0.2, -0.3],  # 10 is the best's neighbour, 2 the competitor, on the negative side
+        ]
+    )
+    ids = np.array(
+        [
+            [10, 11, 30, 12],
+            [10, 12, 8, -1],
+            [10, 13, 11, 9],
+            [5, -1, -1, -1],
+            [9, 10, 2, 40],
+        ]
+    )
     assert margin_scores(sims, ids, 2) == pytest.approx([0.1, 0.4, 0.02, 0.0, 0.7])
     # window 0: only the best's own id is the same place, so rank 2 always competes
     assert margin_scores(sims, ids, 0) == pytest.approx([0.05, 0.2, 0.02, 0.0, 0.1])

@@ -64,6 +64,7 @@ def run_cli(*argv, cwd: Path) -> subprocess.CompletedProcess:
 
 def png_header(width: int, height: int) -> bytes:
     """A PNG that declares width x height pixels (a decompression bomb's header)."""
+
     def chunk(kind: bytes, data: bytes) -> bytes:
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
@@ -102,8 +103,16 @@ def route(tmp_path) -> Path:
 @pytest.fixture
 def eval_args(route, tmp_path, tiny_weights) -> list[str]:
     """Config overrides of a tiny evaluation of ``route``, everything written under tmp_path."""
-    return [*tiny_model(tiny_weights), f"data.root={route}", "data.format=generic", "data.database=day", "data.queries=[night]",
-            "eval.split=all", f"cache.descriptors_dir={tmp_path / 'cache'}", f"out_dir={tmp_path / 'runs'}"]
+    return [
+        *tiny_model(tiny_weights),
+        f"data.root={route}",
+        "data.format=generic",
+        "data.database=day",
+        "data.queries=[night]",
+        "eval.split=all",
+        f"cache.descriptors_dir={tmp_path / 'cache'}",
+        f"out_dir={tmp_path / 'runs'}",
+    ]
 
 
 # ---- data files --------------------------------------------------------------------------
@@ -174,6 +183,7 @@ def test_bad_ground_truth(case, tmp_path, capsys):
 
 # ---- images ------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("workers", [0, 1])
 def test_decompression_bomb_in_eval(workers, route, tmp_path, capsys, eval_args):
     bomb = route / "day" / "frames" / "000003.jpg"
@@ -227,6 +237,7 @@ def test_decompression_bomb_in_localize(tmp_path, capsys, tiny_weights):
 
 # ---- checkpoints -------------------------------------------------------------------------
 
+
 class Payload:
     def __init__(self, marker: Path):
         self.marker = marker
@@ -256,8 +267,11 @@ def write_weights(path: Path, case: str, marker: Path) -> Path:
     elif case == "garbage":
         path.write_bytes(os.urandom(300))
     elif case.startswith("safetensors_"):
-        bad = {"pos1d": {"pos_embed": torch.zeros(384)}, "pos4d": {"pos_embed": torch.zeros(1, 1, 7, 384)},
-               "qkv": {"blocks.0.attn.qkv.weight": torch.zeros(10, 10)}}[case.removeprefix("safetensors_")]
+        bad = {
+            "pos1d": {"pos_embed": torch.zeros(384)},
+            "pos4d": {"pos_embed": torch.zeros(1, 1, 7, 384)},
+            "qkv": {"blocks.0.attn.qkv.weight": torch.zeros(10, 10)},
+        }[case.removeprefix("safetensors_")]
         save_file({**_vit_state(), **bad}, path)
     elif case == "empty_safetensors":
         path.write_bytes(b"")
@@ -316,6 +330,7 @@ def test_bad_last_checkpoint_fails_before_training(case, train_route, tmp_path, 
 
 
 # ---- disk full and read-only -------------------------------------------------------------
+
 
 def test_disk_full_while_writing_the_cache(route, tmp_path, capsys, monkeypatch, eval_args):
     def full(*a, **k):
@@ -437,6 +452,7 @@ def test_synth_bad_arguments(case, tmp_path, capsys):
 
 # ---- truncated video ---------------------------------------------------------------------
 
+
 def write_video(path: Path, options=None) -> Path:
     with av.open(str(path), "w", options=options or {}) as c:
         s = c.add_stream("mpeg4", rate=10)
@@ -460,6 +476,7 @@ def test_truncated_video(tmp_path, capsys):
 
 
 # ---- the real command line ---------------------------------------------------------------
+
 
 def test_subprocess_one_line_exit_2(route, tmp_path, eval_args):
     """``python -m adapt``: the whole stderr of a failing command is one line, exit 2."""

@@ -14,19 +14,31 @@ import numpy as np
 import pytest
 import torch
 
-from adapt.recipes.build import build_model
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.errors import BadImageError
 from adapt.evaluation.extract import ExtractOptions, cache_key, extract_descriptors
+from adapt.recipes.build import build_model
 from adapt.recipes.eval import run_eval
 from adapt.training.feature_cache import FeatureCache
 from tests.conftest import TINY_MODEL, write_generic_traversal
 
 
 def tiny_cfg(root: Path, tmp_path: Path, *extra: str):
-    return load_config(None, [*TINY_MODEL, f"data.root={root}", "data.format=generic", "data.database=day", "data.queries=[night]",
-                              "eval.split=all", f"cache.descriptors_dir={tmp_path / 'cache'}", f"out_dir={tmp_path / 'runs'}", *extra])
+    return load_config(
+        None,
+        [
+            *TINY_MODEL,
+            f"data.root={root}",
+            "data.format=generic",
+            "data.database=day",
+            "data.queries=[night]",
+            "eval.split=all",
+            f"cache.descriptors_dir={tmp_path / 'cache'}",
+            f"out_dir={tmp_path / 'runs'}",
+            *extra,
+        ],
+    )
 
 
 @pytest.fixture

@@ -33,8 +33,16 @@ def route(tmp_path):
 def _grid(tmp_path):
     (tmp_path / "base.yaml").write_text("{}\n")
     path = tmp_path / "g.yaml"
-    path.write_text(json.dumps({"base": "base.yaml", "out_dir": str(tmp_path / "runs"), "report_dir": str(tmp_path / "reports"),
-                                "axes": {"setting": {"gem": {"overrides": {"head.name": "gem"}}}}}))
+    path.write_text(
+        json.dumps(
+            {
+                "base": "base.yaml",
+                "out_dir": str(tmp_path / "runs"),
+                "report_dir": str(tmp_path / "reports"),
+                "axes": {"setting": {"gem": {"overrides": {"head.name": "gem"}}}},
+            }
+        )
+    )
     return str(path)
 
 

@@ -66,9 +66,18 @@ def _commands(box, name):
 
 
 COMMANDS = list(_commands({"root": "", "src": "", "out": "", "abs": ""}, "n"))
-WHAT = {"ingest --route": "route name", "adapt NAME": "route name", "map NAME": "route name", "localize NAME": "route name",
-        "eval NAME": "route name", "ingest --name": "--name", "map --traversal": "--traversal", "localize --map": "--map",
-        "eval --query": "--query", "eval --database": "--database"}
+WHAT = {
+    "ingest --route": "route name",
+    "adapt NAME": "route name",
+    "map NAME": "route name",
+    "localize NAME": "route name",
+    "eval NAME": "route name",
+    "ingest --name": "--name",
+    "map --traversal": "--traversal",
+    "localize --map": "--map",
+    "eval --query": "--query",
+    "eval --database": "--database",
+}
 
 
 LISTS = {"eval data.queries=", "train train.traversals="}  # comma-separated items are stripped: ' space' is 'space'

@@ -11,10 +11,10 @@ import adapt.recipes.eval
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.errors import DataError
-from adapt.routes.store import RouteStore
-from adapt.recipes.runs import SUPERSEDED, prepare_run_dir
-from adapt.training import loop
 from adapt.recipes.fit import fit
+from adapt.recipes.runs import SUPERSEDED, prepare_run_dir
+from adapt.routes.store import RouteStore
+from adapt.training import loop
 from adapt.utils.lock import LOCK_NAME
 from tests.conftest import TINY_MODEL, place_image, write_image
 from tests.hardening.conftest import tree_of

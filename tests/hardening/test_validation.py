@@ -13,10 +13,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from adapt.cli import main
-from adapt.training.monitor import MONITOR_HEADS
 from adapt.config import Config, default_name, load_config
-from adapt.utils.fields import validate
 from adapt.errors import ConfigError
+from adapt.training.monitor import MONITOR_HEADS
+from adapt.utils.fields import validate
 
 
 def constrained_fields(cls=Config, prefix=""):

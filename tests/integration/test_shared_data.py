@@ -11,7 +11,9 @@ pytestmark = pytest.mark.shared_data
 
 
 def run(tmp_path, config, root, *extra):
-    return main(["eval", str(REPO_ROOT / config), f"data.root={root}", "model.weights=none", f"out_dir={tmp_path}", "cache.descriptors_dir=", "name=it", *extra])
+    return main(
+        ["eval", str(REPO_ROOT / config), f"data.root={root}", "model.weights=none", f"out_dir={tmp_path}", "cache.descriptors_dir=", "name=it", *extra]
+    )
 
 
 def test_gardens_point_day_pair_random_vit(gardens_point_root, tmp_path, capsys):

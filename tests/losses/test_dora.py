@@ -104,7 +104,7 @@ def naive_dora(masked, local, teacher, center, objects, st, tt):
         for r in range(teacher[0].shape[0]):
             qs = [torch.softmax((tv[r] - center[0]) / tt, -1) for tv in teacher]
 
-            def ce(q, s):
+            def ce(q, s, r=r):
                 return float(-(q * torch.log_softmax(s[r] / st, -1)).sum())
 
             mask_term = sum(ce(q, v) for q in qs for v in views) / (len(qs) * len(views))

@@ -2,17 +2,20 @@
 
 import pytest
 
-from adapt.recipes.build import backbone_args, build_backbone
 from adapt.config import load_config
 from adapt.errors import ConfigError
 from adapt.models.aliases import BACKBONE_ALIASES, release_for, resolve_backbone
+from adapt.recipes.build import backbone_args, build_backbone
 
 
-@pytest.mark.parametrize(("alias", "timm_name", "patch"), [
-    ("dino_vits16", "vit_small_patch16_224.dino", 16),
-    ("dinov2_vits14", "vit_small_patch14_dinov2.lvd142m", 14),
-    ("dora_vits16", "vit_small_patch16_224", 16),
-])
+@pytest.mark.parametrize(
+    ("alias", "timm_name", "patch"),
+    [
+        ("dino_vits16", "vit_small_patch16_224.dino", 16),
+        ("dinov2_vits14", "vit_small_patch14_dinov2.lvd142m", 14),
+        ("dora_vits16", "vit_small_patch16_224", 16),
+    ],
+)
 def test_alias_builds_the_canonical_architecture(alias, timm_name, patch):
     m = load_config(None, [f"model.backbone={alias}", "model.depth=2", "model.weights=none"]).model
     assert resolve_backbone(alias) == timm_name and backbone_args(m)[0] == timm_name

@@ -51,11 +51,14 @@ def test_offline_never_connects(probe, monkeypatch, value):
     assert probe.calls == []
 
 
-@pytest.mark.parametrize(("endpoint", "contacted"), [
-    (None, "https://huggingface.co"),
-    ("https://hf-mirror.example.org", "https://hf-mirror.example.org"),
-    ("http://10.0.0.5:8080/", "http://10.0.0.5:8080"),
-])
+@pytest.mark.parametrize(
+    ("endpoint", "contacted"),
+    [
+        (None, "https://huggingface.co"),
+        ("https://hf-mirror.example.org", "https://hf-mirror.example.org"),
+        ("http://10.0.0.5:8080/", "http://10.0.0.5:8080"),
+    ],
+)
 def test_the_endpoint_is_what_is_contacted(probe, monkeypatch, endpoint, contacted):
     if endpoint:
         monkeypatch.setenv("HF_ENDPOINT", endpoint)
@@ -92,11 +95,14 @@ def test_the_proxy_of_the_environment_carries_the_probe(monkeypatch):
     assert len(seen) == 1 and seen[0].startswith(b"CONNECT hf-mirror.example.org:443 HTTP/")
 
 
-@pytest.mark.parametrize(("outcome", "reachable"), [
-    (urllib.error.URLError("no route"), False),
-    (TimeoutError("timed out"), False),
-    (urllib.error.HTTPError("https://huggingface.co", 403, "Forbidden", {}, None), True),
-])
+@pytest.mark.parametrize(
+    ("outcome", "reachable"),
+    [
+        (urllib.error.URLError("no route"), False),
+        (TimeoutError("timed out"), False),
+        (urllib.error.HTTPError("https://huggingface.co", 403, "Forbidden", {}, None), True),
+    ],
+)
 def test_failures_and_error_statuses(probe, outcome, reachable):
     probe.outcome = outcome
     assert weights.hub_reachable() is reachable

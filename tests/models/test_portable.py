@@ -3,18 +3,20 @@
 import pytest
 import torch
 
-from adapt.recipes.build import build_model, model_spec
 from adapt.config import load_config, to_yaml
 from adapt.errors import DataError
-from adapt.recipes.loading import load
 from adapt.models.portable import FORMAT, read_model_file, rebuild, save_model
+from adapt.recipes.build import build_model, model_spec
+from adapt.recipes.loading import load
 from tests.conftest import TINY_MODEL
 
 HEADS = ["gem", "cls", "mean", "salad", "crisalad", "netvlad", "vlad"]
 
 
 def tiny(head: str, *extra: str):
-    cfg = load_config(None, [*TINY_MODEL, f"head.name={head}", "head.salad.clusters=4", "head.crisalad.clusters=4", "head.netvlad.clusters=4", "head.vlad.clusters=4", *extra])
+    cfg = load_config(
+        None, [*TINY_MODEL, f"head.name={head}", "head.salad.clusters=4", "head.crisalad.clusters=4", "head.netvlad.clusters=4", "head.vlad.clusters=4", *extra]
+    )
     torch.manual_seed(0)
     model, source = build_model(cfg)
     if head == "vlad":
@@ -69,12 +71,18 @@ def test_an_old_bare_state_dict_loads_through_its_config(tmp_path, capsys):
     assert "RANDOMLY" not in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(("content", "message"), [
-    ({"format": "adapt.model/99", "spec": {}, "state_dict": {}}, "model format 'adapt.model/99' is not"),
-    ({"format": FORMAT, "spec": {"backbone": {"name": "vit_small_patch16_224", "kwargs": {"depth": 2}}}, "state_dict": {}}, "cannot rebuild its model"),
-    ({"format": FORMAT, "spec": {"backbone": {"name": "no_such_vit", "kwargs": {}}, "head": {"name": "gem", "kwargs": {}}}, "state_dict": {}}, "cannot rebuild its model"),
-    ({"weights": [1, 2]}, "neither an adapted model nor a state dict"),
-])
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ({"format": "adapt.model/99", "spec": {}, "state_dict": {}}, "model format 'adapt.model/99' is not"),
+        ({"format": FORMAT, "spec": {"backbone": {"name": "vit_small_patch16_224", "kwargs": {"depth": 2}}}, "state_dict": {}}, "cannot rebuild its model"),
+        (
+            {"format": FORMAT, "spec": {"backbone": {"name": "no_such_vit", "kwargs": {}}, "head": {"name": "gem", "kwargs": {}}}, "state_dict": {}},
+            "cannot rebuild its model",
+        ),
+        ({"weights": [1, 2]}, "neither an adapted model nor a state dict"),
+    ],
+)
 def test_bad_model_files_are_one_line_errors(tmp_path, content, message):
     torch.save(content, tmp_path / "model.pt")
     with pytest.raises(DataError, match=message) as e:

@@ -8,10 +8,10 @@ import timm
 import torch
 from safetensors.torch import save_file
 
-from adapt.recipes.build import build_backbone
 from adapt.config import load_config
 from adapt.errors import ConfigError, DataError
 from adapt.models.aliases import DINO_URL, DINOV2_URL, DORA_URL
+from adapt.recipes.build import build_backbone
 
 TINY = ["model.backbone=vit_small_patch16_224", "model.depth=2"]
 
@@ -81,12 +81,15 @@ def test_random_init_only_when_asked_and_loud(capsys):
 
 
 @pytest.mark.parametrize("weights", ["auto", "timm"])
-@pytest.mark.parametrize(("backbone", "url"), [
-    ("vit_small_patch16_224.dino", DINO_URL),
-    ("dino_vits16", DINO_URL),
-    ("dinov2_vits14", DINOV2_URL),
-    ("vit_small_patch16_224", None),
-])
+@pytest.mark.parametrize(
+    ("backbone", "url"),
+    [
+        ("vit_small_patch16_224.dino", DINO_URL),
+        ("dino_vits16", DINO_URL),
+        ("dinov2_vits14", DINOV2_URL),
+        ("vit_small_patch16_224", None),
+    ],
+)
 def test_missing_hub_weights_are_an_error_saying_where_to_get_them(hub_cache, capsys, backbone, url, weights):
     with pytest.raises(DataError) as e:
         build_backbone(load_config(None, [f"model.backbone={backbone}", "model.depth=2", f"model.weights={weights}"]).model)
@@ -230,8 +233,10 @@ def test_dino_head_keeps_the_loss_centre_of_its_checkpoint(tmp_path):
     # DINO's (1, K) or a flat (K,) centre; another width or a NaN is the file's fault
     path, _, _ = training_checkpoint(tmp_path, center=center[0])
     torch.testing.assert_close(dino_head(path).start_center, center.float())
-    for bad, message in ((torch.zeros(1, OUT + 1), rf"its dino_loss centre has shape \(1, {OUT + 1}\), but its DINO head has {OUT} outputs"),
-                         (torch.full((1, OUT), float("nan")), "its dino_loss centre holds non-finite values")):
+    for bad, message in (
+        (torch.zeros(1, OUT + 1), rf"its dino_loss centre has shape \(1, {OUT + 1}\), but its DINO head has {OUT} outputs"),
+        (torch.full((1, OUT), float("nan")), "its dino_loss centre holds non-finite values"),
+    ):
         path, _, _ = training_checkpoint(tmp_path, center=bad)
         with pytest.raises(DataError, match=rf"model.weights: .*checkpoint.pth: {message}"):
             dino_head(path)
@@ -258,7 +263,10 @@ def test_norm_last_layer_auto_follows_args_then_magnitudes(tmp_path):
 def test_dino_head_widths_follow_the_checkpoint_unless_set(tmp_path):
     path, _, _ = training_checkpoint(tmp_path)
     assert dino_head(path, f"dino.out_dim={OUT}", f"dino.bottleneck={BOTTLENECK}").out_dim == OUT
-    with pytest.raises(ConfigError, match=rf"dino.out_dim=4096, but the DINO head in .*checkpoint.pth has out_dim {OUT} \(out_dim {OUT}, hidden {HIDDEN}, bottleneck {BOTTLENECK}\)"):
+    with pytest.raises(
+        ConfigError,
+        match=rf"dino.out_dim=4096, but the DINO head in .*checkpoint.pth has out_dim {OUT} \(out_dim {OUT}, hidden {HIDDEN}, bottleneck {BOTTLENECK}\)",
+    ):
         dino_head(path, "dino.out_dim=4096")
     fresh = dino_head(path, "dino.out_dim=64", "dino.hidden=16", "dino.bottleneck=4", "dino.head_init=fresh")
     assert fresh.out_dim == 64 and torch.equal(fresh.last_layer.parametrizations.weight.original0.detach(), torch.ones(64, 1))

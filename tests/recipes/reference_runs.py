@@ -125,7 +125,9 @@ def main() -> int:
         regimes[regime] = {"noise": distance(plain, ulp), "sketch": plain}
     made_with = {
         "command": "python -m tests.recipes.reference_runs",
-        "cpu": next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("model name")), platform.processor()),
+        "cpu": next(
+            (ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("model name")), platform.processor()
+        ),
         "aten_cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "torch": torch.__version__,
         "python": platform.python_version(),

@@ -10,20 +10,20 @@ import numpy as np
 import pytest
 
 import adapt
-from adapt.recipes.build import build_model, build_route, model_spec, select_traversals
 from adapt.cli import main
 from adapt.config import load_config, to_yaml
-from adapt.recipes import export as export_mod
-from adapt.recipes.export import export_model
-from adapt.routes.adaptation import export_source as load_source
 from adapt.deploy.runtime import ExportedModel, read_export
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.search import build_index, search
 from adapt.models.portable import save_model
-from adapt.utils.io import sha1_file
+from adapt.recipes import export as export_mod
+from adapt.recipes.build import build_model, build_route, model_spec, select_traversals
+from adapt.recipes.export import export_model
+from adapt.routes.adaptation import export_source as load_source
 from adapt.utils.extras import MissingExtra
+from adapt.utils.io import sha1_file
 from adapt.utils.paths import REPO_ROOT, shared_data
 from tests.conftest import write_generic_traversal
 from tests.routes.test_localizer import make_route
@@ -33,8 +33,18 @@ for module in ("openvino", "onnxruntime", "onnx", "onnxscript"):
 
 # a 2-block ViT-S with a small SALAD head (the Sinkhorn graph is the hardest to convert), at a
 # non-square size with a centre crop, so height/width order and the crop are both exercised
-MODEL = ["model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none", "data.image_size=[48,64]", "data.crop_ratio=0.875",
-         "head.name=salad", "head.salad.clusters=8", "head.salad.cluster_dim=16", "head.salad.token_dim=32", "head.salad.hidden=64"]
+MODEL = [
+    "model.backbone=vit_small_patch16_224",
+    "model.depth=2",
+    "model.weights=none",
+    "data.image_size=[48,64]",
+    "data.crop_ratio=0.875",
+    "head.name=salad",
+    "head.salad.clusters=8",
+    "head.salad.cluster_dim=16",
+    "head.salad.token_dim=32",
+    "head.salad.hidden=64",
+]
 FORMATS = ("openvino", "onnx")
 KS = (1, 5, 10)
 
@@ -72,8 +82,10 @@ def pair(tmp_path_factory):
     else a synthetic route's night against its day."""
     root = shared_data("gardens_point_walking")
     if root is not None:
-        cfg = load_config(REPO_ROOT / "configs/datasets/gardens_point.yaml",
-                          [f"data.root={root}", "data.queries=day_right", "data.database=day_left", "eval.split=all", *MODEL])
+        cfg = load_config(
+            REPO_ROOT / "configs/datasets/gardens_point.yaml",
+            [f"data.root={root}", "data.queries=day_right", "data.database=day_left", "eval.split=all", *MODEL],
+        )
     else:
         root = tmp_path_factory.mktemp("route")
         for seed, name in enumerate(["day", "night"]):
@@ -190,12 +202,15 @@ def test_an_export_that_does_not_reproduce_torch_is_refused(exports, run_dir, tm
     assert sorted(p.name for p in tmp_path.iterdir()) == ["other"]
 
 
-@pytest.mark.parametrize("where, message", [
-    ("file", "a file, not a folder"),
-    ("foreign", "a folder that is not an adapt export; it is never replaced"),
-    ("source", "would replace the run it exports"),
-    ("parent", "would replace the run it exports"),
-])
+@pytest.mark.parametrize(
+    "where, message",
+    [
+        ("file", "a file, not a folder"),
+        ("foreign", "a folder that is not an adapt export; it is never replaced"),
+        ("source", "would replace the run it exports"),
+        ("parent", "would replace the run it exports"),
+    ],
+)
 def test_out_is_confined(run_dir, tmp_path, where, message):
     source = load_source(str(run_dir))
     out = {"file": tmp_path / "f", "foreign": tmp_path / "notes", "source": run_dir, "parent": run_dir.parent}[where]
@@ -218,10 +233,13 @@ def test_a_route_is_exported_from_its_adapted_model(tmp_path):
     assert export_mod.default_out(source, "onnx") == root / "lab" / "export" / "onnx"
 
 
-@pytest.mark.parametrize("spec, error, message", [
-    ("nowhere", DataError, "no route 'nowhere' under"),
-    ("no/such/run", DataError, "no/such/run: no such run directory"),
-])
+@pytest.mark.parametrize(
+    "spec, error, message",
+    [
+        ("nowhere", DataError, "no route 'nowhere' under"),
+        ("no/such/run", DataError, "no/such/run: no such run directory"),
+    ],
+)
 def test_an_unknown_source_is_one_line(tmp_path, spec, error, message):
     with pytest.raises(error, match=message):
         load_source(spec, tmp_path)

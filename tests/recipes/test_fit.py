@@ -21,7 +21,7 @@ from adapt.recipes.build import build_model
 from adapt.recipes.fit import fit
 from adapt.training import loop
 from adapt.utils.paths import REPO_ROOT
-from tests.recipes.reference_runs import TOLERANCE, REGIMES, distance, load_reference, perturbed, regime_args, sketch
+from tests.recipes.reference_runs import REGIMES, TOLERANCE, distance, load_reference, perturbed, regime_args, sketch
 from tests.training.conftest import train_args
 
 REFERENCE = load_reference()
@@ -213,7 +213,7 @@ def test_resume_refuses_a_different_config(train_route, tmp_path):
 
 
 def _part(tree: dict, prefix: str) -> dict:
-    return {k[len(prefix):]: v for k, v in tree.items() if k.startswith(prefix)}
+    return {k[len(prefix) :]: v for k, v in tree.items() if k.startswith(prefix)}
 
 
 def _fingerprint_of(cfg, backbone: dict, head: dict) -> str:
@@ -237,8 +237,9 @@ def test_backbone_regime_evaluates_the_ema_teacher(train_route, tmp_path):
     assert set(metrics["networks"]) == {"teacher", "student"} and metrics["networks"]["teacher"] == metrics["queries"]
     student_rows = (run_dir / "per_query.student.jsonl").read_text().splitlines()
     assert len(student_rows) == len((run_dir / "per_query.jsonl").read_text().splitlines()) > 0
-    assert_same_weights(weights(run_dir), {**{f"backbone.{k}": v for k, v in _part(state["teacher"], "backbone.").items()},
-                                           **{f"head.{k}": v for k, v in head.items()}})
+    assert_same_weights(
+        weights(run_dir), {**{f"backbone.{k}": v for k, v in _part(state["teacher"], "backbone.").items()}, **{f"head.{k}": v for k, v in head.items()}}
+    )
 
 
 def test_eval_network_can_be_chosen_but_needs_a_teacher(train_route, tmp_path):
@@ -250,7 +251,9 @@ def test_eval_network_can_be_chosen_but_needs_a_teacher(train_route, tmp_path):
 
 @pytest.mark.parametrize("regime, head", [("backbone", "gem"), ("two_stage", "salad")])
 def test_dora_distillation_in_the_backbone_stages(train_route, tmp_path, regime, head):
-    args = train_args(train_route, tmp_path, regime, f"train.regime={regime}", f"head.name={head}", "train.distill=dora", "train.epochs=1", "train.head_epochs=1")
+    args = train_args(
+        train_route, tmp_path, regime, f"train.regime={regime}", f"head.name={head}", "train.distill=dora", "train.epochs=1", "train.head_epochs=1"
+    )
     run_dir = fit(load_config(None, args))
     rows = [json.loads(r) for r in (run_dir / "train_log.jsonl").read_text().splitlines()]
     assert [r["stage"] for r in rows] == ["backbone"] * 3 + ["head"] * 3 * (regime == "two_stage")

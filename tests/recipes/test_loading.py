@@ -9,12 +9,12 @@ import torch
 from PIL import Image
 
 import adapt
-from adapt.recipes.build import build_model, model_spec
 from adapt.config import load_config, to_yaml
 from adapt.data.images import load_rgb, to_tensor
 from adapt.errors import DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.models.portable import save_model
+from adapt.recipes.build import build_model, model_spec
 from adapt.utils.device import native_bf16
 from adapt.utils.paths import REPO_ROOT
 from tests.conftest import TINY_MODEL, place_image, write_image

@@ -11,10 +11,10 @@ from safetensors.torch import load_file
 
 from adapt.cli import main
 from adapt.config import load_config
-from adapt.world import render_route
-from adapt.training import loop
 from adapt.recipes.pretrain import _ranges, check_pretrain, describe_corpus, pretrain
+from adapt.training import loop
 from adapt.utils.paths import REPO_ROOT
+from adapt.world import render_route
 from tests.training.conftest import TINY_TRAIN
 
 
@@ -34,10 +34,19 @@ def worlds(tmp_path_factory):
 def pretrain_args(worlds, out, name, *extra):
     corpus, val = worlds
     return [
-        *TINY_TRAIN, f"data.root={corpus}", "data.splits=[1,0,0]", f"out_dir={out}", f"name={name}",
-        "train.regime=backbone", "train.distill=dino", "train.checkpoint_every=1",
-        f"pretrain.val_root={val}", "pretrain.monitor_every=2", "pretrain.monitor_size=[32,32]",
-        f"pretrain.export={out / name / 'export' / 'tiny.safetensors'}", f"pretrain.report_dir={out / name / 'report'}",
+        *TINY_TRAIN,
+        f"data.root={corpus}",
+        "data.splits=[1,0,0]",
+        f"out_dir={out}",
+        f"name={name}",
+        "train.regime=backbone",
+        "train.distill=dino",
+        "train.checkpoint_every=1",
+        f"pretrain.val_root={val}",
+        "pretrain.monitor_every=2",
+        "pretrain.monitor_size=[32,32]",
+        f"pretrain.export={out / name / 'export' / 'tiny.safetensors'}",
+        f"pretrain.report_dir={out / name / 'report'}",
         *extra,
     ]
 
@@ -122,13 +131,16 @@ def test_monitoring_never_changes_what_trains(worlds, tmp_path):
     assert recalls(rows(often / "monitor.jsonl")[-1]) == recalls(rows(never / "monitor.jsonl")[-1])
 
 
-@pytest.mark.parametrize("extra, message", [
-    (["pretrain.val_root="], "pretrain.val_root: required"),
-    (["data.splits=[0.6,0.2,0.2]"], "data.splits: pretraining trains on every frame"),
-    (["train.regime=joint"], "train.regime: pretraining is self-distillation of the backbone alone"),
-    (["pretrain.monitor_heads=[salad]"], "pretrain.monitor_heads: unknown name 'salad'; valid: cls, gem, mean"),
-    (["pretrain.export=x.pt"], "pretrain.export: must name a .safetensors file"),
-])
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["pretrain.val_root="], "pretrain.val_root: required"),
+        (["data.splits=[0.6,0.2,0.2]"], "data.splits: pretraining trains on every frame"),
+        (["train.regime=joint"], "train.regime: pretraining is self-distillation of the backbone alone"),
+        (["pretrain.monitor_heads=[salad]"], "pretrain.monitor_heads: unknown name 'salad'; valid: cls, gem, mean"),
+        (["pretrain.export=x.pt"], "pretrain.export: must name a .safetensors file"),
+    ],
+)
 def test_bad_config_fails_with_one_line(worlds, tmp_path, capsys, extra, message):
     assert main(["pretrain", *pretrain_args(worlds, tmp_path, "bad", *extra)]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -69,7 +69,10 @@ def test_resolved_argv_names_the_start_auto_became():
 def test_a_start_only_replaces_the_generic_vits16(tmp_path):
     check_starts_generic("demo")
     check_starts_generic(REPO_ROOT / "configs" / "demo_train.yaml", ["head.name=salad"])
-    with pytest.raises(ConfigError, match=r"dora_vits16.yaml: --start replaces the generic ViT-S/16 .* but this starts from model.backbone=vit_small_patch16_224 model.weights=checkpoints/dora_vits16_wt_venice.pth"):
+    with pytest.raises(
+        ConfigError,
+        match=r"dora_vits16.yaml: --start replaces the generic ViT-S/16 .* but this starts from model.backbone=vit_small_patch16_224 model.weights=checkpoints/dora_vits16_wt_venice.pth",
+    ):
         check_starts_generic(REPO_ROOT / "configs" / "backbones" / "dora_vits16.yaml")
     with pytest.raises(ConfigError, match="model.weights=none"):
         check_starts_generic("demo", ["model.weights=none"])

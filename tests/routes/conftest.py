@@ -73,9 +73,15 @@ def write_mcap(path: Path, images: list[bytes] | None, fixes: np.ndarray | None,
                 w.write_message("/camera/image/compressed", image_schema, msg, log_time=int(t * 1e9))
             if fixes is not None:
                 tg = t + 0.25 / rate
-                fix = {"header": {"stamp": _stamp(tg), "frame_id": "gps"}, "status": {"status": 0, "service": 1},
-                       "latitude": float(fixes[i, 0]), "longitude": float(fixes[i, 1]), "altitude": 500.0,
-                       "position_covariance": [0.0] * 9, "position_covariance_type": 0}
+                fix = {
+                    "header": {"stamp": _stamp(tg), "frame_id": "gps"},
+                    "status": {"status": 0, "service": 1},
+                    "latitude": float(fixes[i, 0]),
+                    "longitude": float(fixes[i, 1]),
+                    "altitude": 500.0,
+                    "position_covariance": [0.0] * 9,
+                    "position_covariance_type": 0,
+                }
                 w.write_message("/gps", gps_schema, fix, log_time=int(tg * 1e9))
             if extra_topic:
                 w.write_message("/status", text_schema, {"data": "ok"}, log_time=int(t * 1e9))
@@ -101,22 +107,33 @@ def write_ros1_bag(path: Path, frames: list[np.ndarray] | None, fixes: np.ndarra
             header = Header(seq=i, stamp=Time(**_stamp(t)), frame_id="camera")
             if frames is not None:
                 a = frames[i]
-                msg = T["sensor_msgs/msg/Image"](header=header, height=a.shape[0], width=a.shape[1], encoding="rgb8",
-                                                 is_bigendian=0, step=a.shape[1] * 3, data=a.reshape(-1).copy())
+                msg = T["sensor_msgs/msg/Image"](
+                    header=header, height=a.shape[0], width=a.shape[1], encoding="rgb8", is_bigendian=0, step=a.shape[1] * 3, data=a.reshape(-1).copy()
+                )
                 w.write(cams, int(t * 1e9), ts.serialize_ros1(msg, "sensor_msgs/msg/Image"))
             if fixes is not None:
-                fix = T["sensor_msgs/msg/NavSatFix"](header=header, status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=1),
-                                                     latitude=float(fixes[i, 0]), longitude=float(fixes[i, 1]), altitude=500.0,
-                                                     position_covariance=np.zeros(9), position_covariance_type=0)
+                fix = T["sensor_msgs/msg/NavSatFix"](
+                    header=header,
+                    status=T["sensor_msgs/msg/NavSatStatus"](status=0, service=1),
+                    latitude=float(fixes[i, 0]),
+                    longitude=float(fixes[i, 1]),
+                    altitude=500.0,
+                    position_covariance=np.zeros(9),
+                    position_covariance_type=0,
+                )
                 w.write(fix_c, int(t * 1e9), ts.serialize_ros1(fix, "sensor_msgs/msg/NavSatFix"))
             pose = T["geometry_msgs/msg/PoseWithCovariance"](
-                pose=T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=float(i), y=0.0, z=0.0),
-                                                 orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
-                covariance=np.zeros(36))
+                pose=T["geometry_msgs/msg/Pose"](
+                    position=T["geometry_msgs/msg/Point"](x=float(i), y=0.0, z=0.0), orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+                ),
+                covariance=np.zeros(36),
+            )
             twist = T["geometry_msgs/msg/TwistWithCovariance"](
-                twist=T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
-                                                   angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)),
-                covariance=np.zeros(36))
+                twist=T["geometry_msgs/msg/Twist"](
+                    linear=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0), angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+                ),
+                covariance=np.zeros(36),
+            )
             odom_header = Header(seq=i, stamp=Time(**_stamp(t)), frame_id="odom")
             odom = T["nav_msgs/msg/Odometry"](header=odom_header, child_frame_id="base_link", pose=pose, twist=twist)
             w.write(odom_c, int(t * 1e9), ts.serialize_ros1(odom, "nav_msgs/msg/Odometry"))

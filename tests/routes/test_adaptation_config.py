@@ -70,10 +70,9 @@ def _short_route(tmp_path, frames: int = 20) -> RouteStore:
 
 
 def test_a_short_route_fits_its_batches_with_a_notice(tmp_path, capsys):
-    from adapt.recipes.build import build_plan_maker
+    from adapt.recipes.build import build_plan_maker, train_traversals
     from adapt.training.distributed import World
     from adapt.training.plan import TrainFrames
-    from adapt.recipes.build import train_traversals
 
     store = _short_route(tmp_path)
     cfg, _ = route_config(store, None, ["train.steps_per_epoch=1"])

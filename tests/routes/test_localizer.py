@@ -18,10 +18,10 @@ import torch
 from PIL import Image
 
 import adapt
-from adapt.recipes.build import build_model, model_spec
 from adapt.config import load_config, to_yaml
 from adapt.errors import BadImageError, ConfigError, DataError
 from adapt.models.portable import save_model
+from adapt.recipes.build import build_model, model_spec
 from adapt.routes.ingest import ingest
 from adapt.routes.localize import localize
 from adapt.routes.localizer import prefetch_batches
@@ -127,6 +127,7 @@ def test_the_cli_reads_model_and_map_once_for_many_queries(route, monkeypatch):
         def wrapper(*a, **k):
             counts[name] += 1
             return fn(*a, **k)
+
         return wrapper
 
     monkeypatch.setattr(adapt.models.portable, "rebuild", counted("rebuild", adapt.models.portable.rebuild))
@@ -198,8 +199,15 @@ def test_an_approximate_map_that_finds_fewer_than_k_frames(route):
     index.train(desc)
     index.add(desc)
     index.nprobe = 1
-    table = pd.DataFrame({"id": range(FRAMES), "frame": [f.name for f in frames], "t": np.arange(FRAMES) * 0.5,
-                          "x": np.arange(FRAMES, dtype=float), "y": np.full(FRAMES, np.nan)})
+    table = pd.DataFrame(
+        {
+            "id": range(FRAMES),
+            "frame": [f.name for f in frames],
+            "t": np.arange(FRAMES) * 0.5,
+            "x": np.arange(FRAMES, dtype=float),
+            "y": np.full(FRAMES, np.nan),
+        }
+    )
     with store.writer():
         save_map(store, "ivf", index, table, {"checkpoint_sha1": model.checkpoint_sha1})
     loc = adapt.Localizer(store.dir, map="ivf", model=model)
@@ -217,10 +225,23 @@ def test_a_moved_route_localises_without_its_starting_checkpoint(tmp_path, legac
     shutil.rmtree(store.dir)
     ckpt.unlink()
     query = sorted((moved / "campus" / "traversals" / "rec" / "frames").glob("*.jpg"))[6]
-    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1",
-           "HF_HOME": str(tmp_path / "empty-hf"), "ADAPT_CACHE": str(tmp_path / "empty-cache"), "TQDM_DISABLE": "1"}
-    out = subprocess.run([sys.executable, "-m", "adapt", "route", "localize", "campus", str(query), "--root", str(moved), "-k", "2"],
-                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(REPO),
+        "OMP_NUM_THREADS": "1",
+        "HF_HUB_OFFLINE": "1",
+        "HF_HOME": str(tmp_path / "empty-hf"),
+        "ADAPT_CACHE": str(tmp_path / "empty-cache"),
+        "TQDM_DISABLE": "1",
+    }
+    out = subprocess.run(
+        [sys.executable, "-m", "adapt", "route", "localize", "campus", str(query), "--root", str(moved), "-k", "2"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr
     assert "000006.jpg" in out.stdout.splitlines()[2]
     assert "RANDOMLY" not in out.stderr and "backbone.pth" not in out.stderr

@@ -138,8 +138,9 @@ def test_the_map_calibrates_its_confidence_threshold_on_held_out_frames(route):
     # accepted queries are still right 99 % of the time
     cfg, model, _ = load_adapted(route)
     r = dataset.load(route.dir, cfg.data.match, cfg.data.window, cfg.data.radius_m)
-    rows = evaluate(model, r, r.traversal("drive_ros2"), cut_blocks(r, cfg.data, cal["queries"], "test"),
-                    extract_options(cfg), search_options(cfg), sequence_options(cfg)).per_query
+    rows = evaluate(
+        model, r, r.traversal("drive_ros2"), cut_blocks(r, cfg.data, cal["queries"], "test"), extract_options(cfg), search_options(cfg), sequence_options(cfg)
+    ).per_query
     for mode, score, correct in (("single-frame", "top_scores", "top_correct"), ("windowed", "seq_top_scores", "seq_top_correct")):
         pairs = sorted(((s[0], bool(c[0])) for s, c in zip(rows[score], rows[correct])), key=lambda p: -p[0])
         best = None

@@ -30,12 +30,28 @@ def _result(n_queries: int, stamps, with_xy: bool) -> dict:
     """A localize result: a map with a clock and positions (with_xy), or one numbered by frame without either."""
     queries = []
     for q in range(n_queries):
-        matches = [{"rank": r + 1, "id": q + r, "frame": f"{q + r:06d}.jpg", "source": f"IMG_{q + r:04d}.jpg", "score": 0.9 - 0.1 * r,
-                    "t": EPOCH + 100 + q + r if with_xy else float(q + r), "x": float(q + r) if with_xy else None, "y": 0.0 if with_xy else None}
-                   for r in range(2)]
+        matches = [
+            {
+                "rank": r + 1,
+                "id": q + r,
+                "frame": f"{q + r:06d}.jpg",
+                "source": f"IMG_{q + r:04d}.jpg",
+                "score": 0.9 - 0.1 * r,
+                "t": EPOCH + 100 + q + r if with_xy else float(q + r),
+                "x": float(q + r) if with_xy else None,
+                "y": 0.0 if with_xy else None,
+            }
+            for r in range(2)
+        ]
         queries.append({"query": f"q{q}.jpg", "t": stamps[q], "position": None, "matches": matches})
-    return {"route": "campus", "map": "monday", "map_clock": "source" if with_xy else "frame index", "checkpoint_sha1": "0" * 40,
-            "queries": queries, "unreadable": []}
+    return {
+        "route": "campus",
+        "map": "monday",
+        "map_clock": "source" if with_xy else "frame index",
+        "checkpoint_sha1": "0" * 40,
+        "queries": queries,
+        "unreadable": [],
+    }
 
 
 def _files(tmp_path, n: int):
@@ -107,8 +123,13 @@ def _localizer(tmp_path, query_descriptors, calibration):
     index.add(np.eye(8, dtype=np.float32))
     frames = pd.DataFrame({"frame": [f"{j:06d}.jpg" for j in range(8)]})
     sequence = SequenceOptions("windowed", SequenceSettings(length=3, contrast=False))
-    return SimpleNamespace(model=_Model(query_descriptors), batch_size=32, sequence=sequence, store=SimpleNamespace(model_dir=tmp_path / "model"),
-                           map=SimpleNamespace(index=index, frames=frames, info={"calibration": calibration}))
+    return SimpleNamespace(
+        model=_Model(query_descriptors),
+        batch_size=32,
+        sequence=sequence,
+        store=SimpleNamespace(model_dir=tmp_path / "model"),
+        map=SimpleNamespace(index=index, frames=frames, info={"calibration": calibration}),
+    )
 
 
 def test_localize_recording_shows_matching_along_the_route_thresholds_and_verdicts(tmp_path):
@@ -156,8 +177,7 @@ def test_localize_recording_without_positions_or_calibration_says_so(tmp_path):
     localizer = _localizer(tmp_path, {"q0.jpg": eye[1], "q1.jpg": eye[2]}, None)
     result = _result(2, [None, None], False)
     result["matching"] = {"method": "single-frame"}
-    out = record_localization(tmp_path / "loc.rrd", result, queries, frames, np.full((8, 2), np.nan), (32, 32), localizer=localizer,
-                              streams=[0, 0])
+    out = record_localization(tmp_path / "loc.rrd", result, queries, frames, np.full((8, 2), np.nan), (32, 32), localizer=localizer, streams=[0, 0])
     chunks = read(out)
     # matched frame by frame: no trajectory, no threshold to draw, no verdict to give
     assert not any(p.startswith(("/similarity/trajectory", "/similarity/drive", "/scores/sequence", "/scalars/correct")) for p in chunks)

@@ -24,8 +24,7 @@ def data(generic_route):
 
 
 def make_plan(data, clips=False, seed=3):
-    p = PlanMaker(data, batch_ret=3, batch_dist=2, pos_window=1, clips=clips, clip_len=3, clip_stride=1, clip_spacing=2,
-                  steps_per_epoch=4, seed=seed)
+    p = PlanMaker(data, batch_ret=3, batch_dist=2, pos_window=1, clips=clips, clip_len=3, clip_stride=1, clip_spacing=2, steps_per_epoch=4, seed=seed)
     return p.plan(1, 2, retrieval=True, distill=True)
 
 

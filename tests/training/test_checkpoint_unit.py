@@ -27,9 +27,18 @@ def draws():
 def complete_state(**over):
     model = torch.nn.Linear(3, 2)
     state = {
-        "config": {"name": "run", "train": {"epochs": 2, "betas": [0.9, 0.999]}}, "stage": 1, "epoch": 0, "step": 7,
-        "global_step": 19, "elapsed_s": 12.5, "student": model.state_dict(), "teacher": model.state_dict(),
-        "center": torch.randn(1, 8), "optimizer": None, "scaler": {"scale": 1024.0}, "rng": rng_state(),
+        "config": {"name": "run", "train": {"epochs": 2, "betas": [0.9, 0.999]}},
+        "stage": 1,
+        "epoch": 0,
+        "step": 7,
+        "global_step": 19,
+        "elapsed_s": 12.5,
+        "student": model.state_dict(),
+        "teacher": model.state_dict(),
+        "center": torch.randn(1, 8),
+        "optimizer": None,
+        "scaler": {"scale": 1024.0},
+        "rng": rng_state(),
     }
     return {**state, **over}
 

@@ -22,13 +22,27 @@ def free_port() -> int:
 
 # joint: both branches in one forward pass; two_stage: a wrapper per stage, the second over
 # the head alone on cached tokens of the frozen backbone
-@pytest.mark.parametrize("regime, stages, extra", [
-    ("joint", ["joint"], []),
-    ("two_stage", ["backbone", "head"], ["train.distill=dino", "train.epochs=1", "train.head_epochs=1"]),
-])
+@pytest.mark.parametrize(
+    "regime, stages, extra",
+    [
+        ("joint", ["joint"], []),
+        ("two_stage", ["backbone", "head"], ["train.distill=dino", "train.epochs=1", "train.head_epochs=1"]),
+    ],
+)
 def test_two_rank_training_keeps_ranks_identical(train_route, tmp_path, regime, stages, extra):
     args = train_args(train_route, tmp_path, "ddp", f"train.regime={regime}", "head.name=salad", "train.batch_ret=2", "train.batch_dist=1", *extra)
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", f"--master_port={free_port()}", "--master_addr=127.0.0.1", "-m", "adapt", "train", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node=2",
+        f"--master_port={free_port()}",
+        "--master_addr=127.0.0.1",
+        "-m",
+        "adapt",
+        "train",
+        *args,
+    ]
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT), "OMP_NUM_THREADS": "1"}
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]

@@ -42,10 +42,13 @@ def test_exploding_weights_stop_before_they_are_checkpointed(train_route, tmp_pa
     assert not (tmp_path / "boom" / "model.pt").exists()
 
 
-@pytest.mark.parametrize("precision, advice", [
-    ("fp32", "try a lower optim.lr, optim.clip_grad below 3 under another name="),
-    ("bf16", "try a lower optim.lr, optim.clip_grad below 3, runtime.precision=fp32 under another name="),
-])
+@pytest.mark.parametrize(
+    "precision, advice",
+    [
+        ("fp32", "try a lower optim.lr, optim.clip_grad below 3 under another name="),
+        ("bf16", "try a lower optim.lr, optim.clip_grad below 3, runtime.precision=fp32 under another name="),
+    ],
+)
 def test_nan_message_names_lr_clip_precision_and_what_to_try(train_route, tmp_path, monkeypatch, capsys, precision, advice):
     real, calls = loop.retrieval_loss, {"n": 0}
 

@@ -62,8 +62,18 @@ def test_a_resumed_run_takes_its_own_checkpointed_centre(tmp_path):
     first = runner(tmp_path, f"model.weights={path}")
     first.init_center()
     own = first.center + torch.arange(OUT, dtype=torch.float32)  # what a few steps made of it
-    save_checkpoint(tmp_path / "last.pt", {"student": first.student.state_dict(), "teacher": first.teacher.state_dict(), "center": own,
-                                           "scaler": None, "global_step": 3, "elapsed_s": 1.5, "rng": rng_state()})
+    save_checkpoint(
+        tmp_path / "last.pt",
+        {
+            "student": first.student.state_dict(),
+            "teacher": first.teacher.state_dict(),
+            "center": own,
+            "scaler": None,
+            "global_step": 3,
+            "elapsed_s": 1.5,
+            "rng": rng_state(),
+        },
+    )
     resumed = runner(tmp_path, f"model.weights={path}")
     resumed.init_center()  # as run() does before it restores
     resumed._restore(load_checkpoint(tmp_path / "last.pt", ("student", "teacher", "center", "rng")))

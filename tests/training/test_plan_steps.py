@@ -4,19 +4,18 @@ pass of the retrieval pairs; the retrieval branch cycles alongside a distillatio
 import numpy as np
 import pytest
 
-from adapt.errors import ConfigError
-from adapt.recipes import build
 from adapt.config import load_config
 from adapt.data.formats import FORMATS
-from adapt.training.plan import TrainFrames
-from adapt.training.distributed import World
+from adapt.errors import ConfigError
+from adapt.recipes import build
 from adapt.recipes.build import train_traversals
+from adapt.training.distributed import World
+from adapt.training.plan import TrainFrames
 from tests.conftest import write_generic_traversal
 
 
 def planner(route_root, *extra):
-    cfg = load_config(None, [f"data.root={route_root}", "train.batch_ret=4", "train.batch_dist=2", "infonce.pos_window=1",
-                             "train.distill=dino", *extra])
+    cfg = load_config(None, [f"data.root={route_root}", "train.batch_ret=4", "train.batch_dist=2", "infonce.pos_window=1", "train.distill=dino", *extra])
     route = FORMATS["generic"](route_root, match="index", window=1, radius_m=1.0)
     return build.build_plan_maker(cfg, TrainFrames(train_traversals(route, cfg)), World())
 

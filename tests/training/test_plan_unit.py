@@ -1,9 +1,9 @@
 """TrainFrames, clip_strides, distill_pool, largest_batches and PlanMaker, checked plan by plan against naive counts."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
-
-from pathlib import Path
 
 from adapt.data.formats.generic import read_traversal
 from adapt.data.traversal import Traversal
@@ -21,8 +21,7 @@ def data(generic_route):
 
 
 def maker(data, **kw):
-    args = dict(batch_ret=3, batch_dist=4, pos_window=WINDOW, clips=False, clip_len=3, clip_stride=1, clip_spacing=2,
-                steps_per_epoch=0, seed=11)
+    args = dict(batch_ret=3, batch_dist=4, pos_window=WINDOW, clips=False, clip_len=3, clip_stride=1, clip_spacing=2, steps_per_epoch=0, seed=11)
     return PlanMaker(data, **{**args, **kw})
 
 
@@ -175,7 +174,11 @@ def test_clip_strides_in_seconds_and_metres_follow_each_traversal_s_mean_step():
 def test_clip_strides_name_the_traversal_and_key_that_cannot_give_them():
     walked = walk(np.full(9, 2.0))
     cases = [
-        (timed("gp", np.arange(10), walked, clock=False), dict(seconds=2.0), "video.clip_stride_s=2: traversal 'gp' has no timestamps (its frames are ordered by natural sort)"),
+        (
+            timed("gp", np.arange(10), walked, clock=False),
+            dict(seconds=2.0),
+            "video.clip_stride_s=2: traversal 'gp' has no timestamps (its frames are ordered by natural sort)",
+        ),
         (timed("blind", np.arange(10)), dict(metres=15.0), "video.clip_stride_m=15: traversal 'blind' has no positions"),
         (timed("parked", np.arange(10), np.zeros((10, 2))), dict(metres=15.0), "video.clip_stride_m=15: the train block of traversal 'parked' never moves"),
         (timed("frozen", np.zeros(10), walked), dict(seconds=2.0), "video.clip_stride_s=2: the train block of traversal 'frozen' spans no time"),

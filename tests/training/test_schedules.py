@@ -3,7 +3,6 @@ import pytest
 
 from adapt.training.schedules import cosine_schedule, linear_warmup, teacher_temp_schedule
 
-
 # the values of DINO's utils.cosine_scheduler (facebookresearch/dino) for base 0.5, final 0.01,
 # 5 epochs of 3 iterations, 2 warm-up epochs from 0.1: a linspace warm-up of 6 values, then
 # 9 cosine values that never reach the final one (DINO's arange stops one short)

@@ -9,8 +9,8 @@ from adapt.losses import track_objects
 from adapt.models.backbone import ViTBackbone
 from adapt.models.dino_head import DINOHead
 from adapt.models.heads.pooling import GeMHead
-from adapt.training.student import Student, StudentInputs, Teacher
 from adapt.training.step import LossParams, distill_loss, distill_targets
+from adapt.training.student import Student, StudentInputs, Teacher
 
 
 def tiny_pair():

@@ -2,14 +2,16 @@
 
 import torch
 
-from adapt.recipes.build import build_backbone, build_dino_head
 from adapt.config import load_config
 from adapt.models.heads.pooling import GeMHead
+from adapt.recipes.build import build_backbone, build_dino_head
 from adapt.training.student import Student, Teacher
 
 
 def student_and_teacher(*extra):
-    cfg = load_config(None, ["model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none", "dino.out_dim=16", "dino.hidden=32", "dino.bottleneck=8", *extra])
+    cfg = load_config(
+        None, ["model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none", "dino.out_dim=16", "dino.hidden=32", "dino.bottleneck=8", *extra]
+    )
     backbone, _ = build_backbone(cfg.model, cfg.model.drop_path)
     student = Student(backbone, GeMHead(backbone.embed_dim), build_dino_head(cfg.dino, cfg.model, backbone.embed_dim))
     return student, Teacher(student)

@@ -69,8 +69,13 @@ def naive_trainable(names, backbone, head, dino_head, last_blocks, norm_last_lay
 
 
 STAGES = [  # (backbone, head, dino_head, last_blocks)
-    (True, True, True, -1), (True, False, True, 1), (True, True, False, 2), (False, True, False, -1),
-    (False, False, True, 2), (True, True, True, 5), (False, False, False, -1),
+    (True, True, True, -1),
+    (True, False, True, 1),
+    (True, True, False, 2),
+    (False, True, False, -1),
+    (False, False, True, 2),
+    (True, True, True, 5),
+    (False, False, False, -1),
 ]
 
 

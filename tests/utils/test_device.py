@@ -52,11 +52,14 @@ def test_resolve_device_and_autocast_errors():
         autocast(torch.device("cpu"), "fp16")
 
 
-@pytest.mark.parametrize("amx, avx512_bf16, want", [
-    (True, False, "bf16"),  # Intel Sapphire Rapids and later
-    (False, True, "bf16"),  # AMD Zen 4, Intel Cooper Lake
-    (False, False, "fp32"),  # AVX2-only CPUs (AMD Zen 3) and AVX512 without BF16: bf16 is emulated
-])
+@pytest.mark.parametrize(
+    "amx, avx512_bf16, want",
+    [
+        (True, False, "bf16"),  # Intel Sapphire Rapids and later
+        (False, True, "bf16"),  # AMD Zen 4, Intel Cooper Lake
+        (False, False, "fp32"),  # AVX2-only CPUs (AMD Zen 3) and AVX512 without BF16: bf16 is emulated
+    ],
+)
 def test_auto_precision_is_bf16_only_where_the_cpu_multiplies_it(monkeypatch, amx, avx512_bf16, want):
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)

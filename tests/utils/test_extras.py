@@ -25,8 +25,12 @@ OPTIONAL = sorted({m for modules in EXTRAS.values() for m in modules})
 # the modules that import an extra at their top: each is imported only by a command that has
 # called require first (the subprocess test below keeps this list exact)
 EXTRA_BOUND = {
-    "adapt.visualization.rerun_views", "adapt.recipes.inspect.record", "adapt.routes.recording",
-    "adapt.routes.sources.video", "adapt.routes.sources.mcap", "adapt.routes.sources.rosbag1",
+    "adapt.visualization.rerun_views",
+    "adapt.recipes.inspect.record",
+    "adapt.routes.recording",
+    "adapt.routes.sources.video",
+    "adapt.routes.sources.mcap",
+    "adapt.routes.sources.rosbag1",
 }
 
 
@@ -52,7 +56,7 @@ def test_core_needs_no_extra_and_all_and_dev_hold_every_extra():
     assert not core & optional
     assert PYPROJECT["name"] == DIST
     (everything,) = PYPROJECT["optional-dependencies"]["all"]
-    assert everything.startswith(f"{DIST}[") and set(everything[len(DIST) + 1:-1].split(",")) >= set(EXTRAS)
+    assert everything.startswith(f"{DIST}[") and set(everything[len(DIST) + 1 : -1].split(",")) >= set(EXTRAS)
     assert f"{DIST}[all]" in PYPROJECT["optional-dependencies"]["dev"]
 
 
@@ -147,8 +151,9 @@ print(json.dumps({{"failed": failed, "show": main(["config", "show", "demo"])}})
 
 def test_everything_else_imports_and_runs_without_any_extra(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT), "OMP_NUM_THREADS": "1"}
-    out = subprocess.run([sys.executable, "-c", BLOCKED_RUN.format(optional=OPTIONAL)], cwd=tmp_path, env=env,
-                         capture_output=True, text=True, timeout=300, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", BLOCKED_RUN.format(optional=OPTIONAL)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300, check=True
+    ).stdout
     result = json.loads(out.strip().splitlines()[-1])
     assert result["show"] == 0
     assert set(result["failed"]) == EXTRA_BOUND, result["failed"]

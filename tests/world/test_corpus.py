@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from adapt.data.formats.generic import load
+from adapt.errors import ConfigError, DataError
 from adapt.world import CONDITIONS, Variety, WorldParams, build_world, corpus_montage, draw_route, render_corpus, render_frame
 from adapt.world.corpus import CONDITION_WEIGHTS, parse_seeds
 from adapt.world.families import FAMILIES
 from adapt.world.sky import SKYLINES
-from adapt.errors import ConfigError, DataError
 
 SEEDS, FRAMES, SIZE = (1000, 1001), 4, (32, 32)
 
@@ -168,7 +168,9 @@ def test_skyline_shows_beyond_the_street_and_only_above_it():
 def test_cli_corpus_and_classic_world_side_by_side(tmp_path, capsys):
     from adapt.cli import main
 
-    assert main(["synth", "corpus", "--out", str(tmp_path / "c"), "--seeds", "1001", "--frames", "3", "--size", "24", "--montage", str(tmp_path / "m.png")]) == 0
+    assert (
+        main(["synth", "corpus", "--out", str(tmp_path / "c"), "--seeds", "1001", "--frames", "3", "--size", "24", "--montage", str(tmp_path / "m.png")]) == 0
+    )
     info = json.loads((tmp_path / "c" / "corpus.json").read_text())
     assert info["seeds"] == [1001] and info["image_size"] == [24, 24] and info["totals"]["frames"] == 3 * info["totals"]["traversals"]
     assert (tmp_path / "m.png").is_file()

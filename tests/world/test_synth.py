@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from adapt.world import TRAVERSALS, build_world, montage, render_frame, render_route
 from adapt.errors import ConfigError
+from adapt.world import TRAVERSALS, build_world, montage, render_frame, render_route
 
 FRAMES, SIZE, SEED = 60, (64, 64), 3
 NAMES = ("day", "day_offset", "night")
@@ -139,17 +139,19 @@ def test_rerender_shorter_drops_stale_frames(tmp_path):
 # pinned by their quadrant means (a frame's 2 x 2 x RGB block means, at 32 px) within 0.15 grey
 # levels, so a world change of a few dozen pixels fails while a newer numpy or CPU whose
 # exp/sin differ in the last bit (a few pixels one level off) does not.
-PINNED_QUADRANTS = np.array([
-    [121.4, 137.7, 161.4, 94.8, 108.6, 102.5, 69.7, 69.1, 67.8, 78.1, 80.5, 76.2],
-    [118.7, 110.1, 120.7, 106.6, 112.6, 126.3, 68.9, 69.9, 72.8, 73.8, 72.8, 72.0],
-    [125.2, 145.2, 178.9, 96.5, 101.8, 91.8, 100.5, 99.8, 96.1, 109.4, 108.6, 107.1],
-    [118.5, 133.4, 152.1, 95.5, 109.0, 109.4, 74.5, 73.8, 72.2, 59.3, 59.0, 58.2],
-    [117.4, 106.9, 114.4, 109.8, 118.1, 137.1, 76.1, 75.1, 68.9, 79.2, 75.6, 56.8],
-    [126.4, 146.6, 173.5, 111.8, 116.1, 121.9, 113.3, 112.5, 107.5, 100.9, 100.1, 98.4],
-    [27.2, 24.2, 19.2, 48.8, 44.6, 40.8, 50.3, 39.4, 31.4, 53.9, 44.9, 38.7],
-    [49.7, 37.6, 30.8, 43.2, 32.4, 27.6, 66.8, 52.7, 39.2, 48.0, 36.5, 28.8],
-    [30.1, 23.9, 21.3, 22.4, 18.7, 17.3, 94.4, 72.6, 49.8, 130.7, 102.7, 71.2],
-])
+PINNED_QUADRANTS = np.array(
+    [
+        [121.4, 137.7, 161.4, 94.8, 108.6, 102.5, 69.7, 69.1, 67.8, 78.1, 80.5, 76.2],
+        [118.7, 110.1, 120.7, 106.6, 112.6, 126.3, 68.9, 69.9, 72.8, 73.8, 72.8, 72.0],
+        [125.2, 145.2, 178.9, 96.5, 101.8, 91.8, 100.5, 99.8, 96.1, 109.4, 108.6, 107.1],
+        [118.5, 133.4, 152.1, 95.5, 109.0, 109.4, 74.5, 73.8, 72.2, 59.3, 59.0, 58.2],
+        [117.4, 106.9, 114.4, 109.8, 118.1, 137.1, 76.1, 75.1, 68.9, 79.2, 75.6, 56.8],
+        [126.4, 146.6, 173.5, 111.8, 116.1, 121.9, 113.3, 112.5, 107.5, 100.9, 100.1, 98.4],
+        [27.2, 24.2, 19.2, 48.8, 44.6, 40.8, 50.3, 39.4, 31.4, 53.9, 44.9, 38.7],
+        [49.7, 37.6, 30.8, 43.2, 32.4, 27.6, 66.8, 52.7, 39.2, 48.0, 36.5, 28.8],
+        [30.1, 23.9, 21.3, 22.4, 18.7, 17.3, 94.4, 72.6, 49.8, 130.7, 102.7, 71.2],
+    ]
+)
 # sha256 of poses.csv, meta.json and world.json (the JPEG bytes depend on the encoder's version)
 PINNED_ROUTES = {0: "ab1c6cd8090ef8413cfdbaa905ac55589902da961442594a6aa38373e059ec2b", 7: "ea1125ab541c819f2735a987feeac8677c0c2039844450270ea1eda48e875dd4"}
 

@@ -56,9 +56,7 @@ class CriSALAD(SALAD):
     are described by one function of the image, whatever shares its batch).
     """
 
-    def __init__(
-        self, dim: int, cross_layers: int = 2, cross_heads: int = 4, cross_dropout: float = 0.1, eval_cross_image: bool = True, **salad
-    ):
+    def __init__(self, dim: int, cross_layers: int = 2, cross_heads: int = 4, cross_dropout: float = 0.1, eval_cross_image: bool = True, **salad):
         """``salad`` holds SALAD's own arguments (clusters, cluster_dim, token_dim, ...)."""
         super().__init__(dim, **salad)
         # a plain attribute, so the model fingerprint (head_structure) tells the two modes apart

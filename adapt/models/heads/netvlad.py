@@ -54,7 +54,7 @@ class NetVLAD(nn.Module):
         return F.normalize(x, dim=-1) if self.normalize_input else x
 
     @torch.no_grad()
-    def init_from_features(self, features: torch.Tensor, niter: int = 20, seed: int = 0) -> "NetVLAD":
+    def init_from_features(self, features: torch.Tensor, niter: int = 20, seed: int = 0) -> NetVLAD:
         """Initialise centroids and assignment from faiss k-means on sampled features (M, C)."""
         c = kmeans(self._prepare(torch.as_tensor(features)), self.clusters, niter, seed)
         self.centroids.copy_(c)

@@ -3,10 +3,9 @@ assignment is an optimal-transport plan with a dustbin, solved by a few Sinkhorn
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
-
-import math
 
 import torch
 import torch.nn.functional as F
@@ -52,9 +51,7 @@ def _mlp(dim: int, hidden: int, out: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(nn.Linear(dim, hidden), Dropout(dropout), nn.ReLU(), nn.Linear(hidden, out))
 
 
-def salad_log_marginals(
-    n: int, clusters: int, dustbin_floor: float, few_patches: str = "floor", min_share: float = 0.36
-) -> tuple[torch.Tensor, torch.Tensor]:
+def salad_log_marginals(n: int, clusters: int, dustbin_floor: float, few_patches: str = "floor", min_share: float = 0.36) -> tuple[torch.Tensor, torch.Tensor]:
     """Log-masses of the m clusters plus dustbin (m + 1,) and of the n patches (n,).
 
     Every patch carries one unit of mass and must place all of it, so the bins' masses sum to

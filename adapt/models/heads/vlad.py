@@ -73,11 +73,11 @@ class VLAD(nn.Module):
         x = x.float()
         return F.normalize(x, dim=-1) if self.normalize_input else x
 
-    def init_from_features(self, features: torch.Tensor, niter: int = 20, seed: int = 0) -> "VLAD":
+    def init_from_features(self, features: torch.Tensor, niter: int = 20, seed: int = 0) -> VLAD:
         """Fit the vocabulary with faiss k-means on sampled patch features (M, C)."""
         return self.set_vocabulary(kmeans(self._prepare(torch.as_tensor(features)), self.clusters, niter, seed))
 
-    def set_vocabulary(self, centroids: torch.Tensor) -> "VLAD":
+    def set_vocabulary(self, centroids: torch.Tensor) -> VLAD:
         if tuple(centroids.shape) != (self.clusters, self.dim):
             raise ValueError(f"vocabulary must be ({self.clusters}, {self.dim}), got {tuple(centroids.shape)}")
         self.centroids.copy_(centroids)
@@ -87,8 +87,7 @@ class VLAD(nn.Module):
     def forward(self, patches: torch.Tensor, cls: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
         if not bool(self.fitted):
             raise AdaptError(
-                "the VLAD head has no vocabulary: call init_from_features(features) on frozen patch features, "
-                "or load a state_dict saved after fitting"
+                "the VLAD head has no vocabulary: call init_from_features(features) on frozen patch features, or load a state_dict saved after fitting"
             )
         x = self._prepare(patches)
         c = self.centroids.float()

@@ -8,47 +8,47 @@ recipes layer: it imports the config and every layer below it, never ``adapt.rou
 """
 
 from adapt.recipes.build.data import (
-    lookup,
     build_route,
-    split_route,
+    build_val_world,
     cut_blocks,
     data_summary,
-    select_traversals,
-    train_traversals,
+    lookup,
     pretrain_frames,
-    build_val_world,
-)
-from adapt.recipes.build.model import (
-    head_args,
-    build_head,
-    warn_few_patches,
-    backbone_args,
-    build_backbone,
-    model_spec,
-    eval_precision,
-    train_precision,
-    build_model,
-    check_patch_multiple,
-    build_student,
-    build_dino_head,
+    select_traversals,
+    split_route,
+    train_traversals,
 )
 from adapt.recipes.build.evaluation import (
+    build_fit_monitor,
+    build_monitor,
     extract_options,
     search_options,
     sequence_options,
-    build_monitor,
-    build_fit_monitor,
+)
+from adapt.recipes.build.model import (
+    backbone_args,
+    build_backbone,
+    build_dino_head,
+    build_head,
+    build_model,
+    build_student,
+    check_patch_multiple,
+    eval_precision,
+    head_args,
+    model_spec,
+    train_precision,
+    warn_few_patches,
 )
 from adapt.recipes.build.training import (
-    build_multicrop,
     TrainingSetup,
-    training_setup,
-    stages_for,
-    eval_network,
-    check_training,
+    build_multicrop,
     build_plan_maker,
-    loop_settings,
+    check_training,
+    eval_network,
     largest_batches,
+    loop_settings,
+    stages_for,
+    training_setup,
 )
 
 __all__ = [

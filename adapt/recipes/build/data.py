@@ -23,10 +23,12 @@ def lookup(registry: Mapping, name: str, key: str):
         raise unknown_name(key, name, registry)
     return registry[name]
 
+
 def build_route(d: DataConfig) -> Route:
     """Read the dataset at ``data.root`` with the reader ``data.format``."""
     reader = lookup(FORMATS, d.format, "data.format")
     return reader(Path(d.root), match=d.match, window=d.window, radius_m=d.radius_m)
+
 
 def split_route(route: Route, d: DataConfig) -> dict[str, dict[str, np.ndarray]]:
     """Frame indices of every traversal's train/val/test blocks (and ``all``) under ``data.*``,
@@ -36,6 +38,7 @@ def split_route(route: Route, d: DataConfig) -> dict[str, dict[str, np.ndarray]]
     frames = {name: frame_of(name) for name, t in route.traversals.items() if t.positions is not None} if frame_of else None
     return route_blocks(route.traversals, d.splits, d.guard, d.guard_m, d.window, d.radius_m, frames)
 
+
 def cut_blocks(route: Route, d: DataConfig, names: Sequence[str], split: str) -> list[Traversal]:
     """The traversals ``names`` of ``route`` cut to their block ``split`` (train | val | test |
     all): the one place that cuts."""
@@ -43,11 +46,13 @@ def cut_blocks(route: Route, d: DataConfig, names: Sequence[str], split: str) ->
     blocks = split_route(route, d)
     return [t.subset(blocks[t.name][split]) for t in traversals]
 
+
 def data_summary(d: DataConfig):
     """``adapt data show``: the route of ``data.*``, its traversals' blocks and ground-truth
     coverage (``adapt.data.summary``)."""
     route = build_route(d)
     return route, *summarize(route, split_route(route, d), d.database, d.queries)
+
 
 def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversal, list[Traversal]]:
     """The database and query traversals of ``data.*``, cut to the temporal block ``split``."""
@@ -65,9 +70,11 @@ def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversa
             )
     return cut[0], cut[1:]
 
+
 def train_traversals(route, cfg: Config):
     names = cfg.train.traversals or tuple(route.traversals)
     return cut_blocks(route, cfg.data, names, "train")
+
 
 def pretrain_frames(route: Route, d: DataConfig):
     """Every frame of every traversal of the corpus at ``data.root``: pretraining holds
@@ -76,6 +83,7 @@ def pretrain_frames(route: Route, d: DataConfig):
     if tuple(d.splits) != (1.0, 0.0, 0.0):
         raise ConfigError(f"data.splits: pretraining trains on every frame of the corpus; set data.splits=[1,0,0], got {list(d.splits)}")
     return TrainFrames(cut_blocks(route, d, list(route.traversals), "train"))
+
 
 def build_val_world(cfg: Config) -> tuple[Route, Traversal, list[Traversal]]:
     """``pretrain.val_root``'s route (read as data.* reads the corpus) with its database and

@@ -7,8 +7,8 @@ from adapt.config import Config
 from adapt.data.traversal import Route, Traversal
 from adapt.errors import ConfigError
 from adapt.evaluation.evaluate import SearchOptions, SequenceOptions
-from adapt.evaluation.sequence import SequenceSettings
 from adapt.evaluation.extract import ExtractOptions
+from adapt.evaluation.sequence import SequenceSettings
 from adapt.models.backbone import ViTBackbone
 from adapt.models.heads import HEADS
 from adapt.recipes.build.data import build_val_world
@@ -40,12 +40,21 @@ def extract_options(cfg: Config, device=None, size: tuple[int, int] | None = Non
         compile=e.compile,
     )
 
+
 def sequence_options(cfg: Config) -> SequenceOptions:
     """How ``eval.sequence`` matches along the route, beside single-frame search."""
     q = cfg.eval.sequence
-    settings = SequenceSettings(length=q.length, v_min=q.v_min, v_max=q.v_max, velocities=q.velocities, reverse=q.reverse,
-                                contrast=q.contrast, contrast_window=q.contrast_window, temperature=q.temperature,
-                                relocalise=q.relocalise)
+    settings = SequenceSettings(
+        length=q.length,
+        v_min=q.v_min,
+        v_max=q.v_max,
+        velocities=q.velocities,
+        reverse=q.reverse,
+        contrast=q.contrast,
+        contrast_window=q.contrast_window,
+        temperature=q.temperature,
+        relocalise=q.relocalise,
+    )
     return SequenceOptions(q.method, settings)
 
 
@@ -58,6 +67,7 @@ def search_options(cfg: Config) -> SearchOptions:
         index=e.index,
         index_kwargs={"ivf_lists": e.ivf_lists, "ivf_probe": e.ivf_probe, "pq_m": e.pq_m},
     )
+
 
 def build_monitor(cfg: Config, backbone: ViTBackbone, device):
     """The teacher monitor of ``adapt pretrain``: R@1 and R@5 of ``backbone`` with each of
@@ -73,6 +83,7 @@ def build_monitor(cfg: Config, backbone: ViTBackbone, device):
     route, database, queries = build_val_world(cfg)
     extract = extract_options(cfg, device, p.monitor_size, monitor=True)
     return RecallMonitor(backbone, heads, route, database, queries, extract, ks=(1, 5))
+
 
 def build_fit_monitor(cfg: Config, network, modules, route: Route, database: Traversal, queries, device):
     """The ``eval.monitor_every`` monitor of a training run: R@1 and R@5 of ``network()`` on

@@ -45,6 +45,7 @@ def head_args(h: HeadConfig) -> tuple[str, dict]:
     settings = getattr(h, h.name, None)
     return h.name, dataclasses.asdict(settings) if settings is not None else {}
 
+
 def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module:
     """Aggregation head for a backbone of width ``dim`` giving ``patches`` tokens per image
     (when known, SALAD warns where they are too few for its dustbin)."""
@@ -52,6 +53,7 @@ def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module
     if "few_patches" in kwargs and patches is not None and patches <= kwargs["clusters"]:
         warn_few_patches(name, getattr(h, name), patches)
     return HEADS[name](dim, **kwargs)
+
 
 def warn_few_patches(name: str, s, n: int) -> None:
     """Say out loud that SALAD departs from the reference here, and how."""
@@ -62,10 +64,15 @@ def warn_few_patches(name: str, s, n: int) -> None:
         share = s.dustbin_min_share
         how = f"the dustbin keeps {share:.0%} of the mass ({share * n:.1f} patches), each cluster {(1 - share) * n / m:.2f} patch"
     log.warning(
-        "SALAD with n = %d patches per image <= m = %d clusters: the reference SALAD's dustbin mass n - m = %d "
-        "is no mass; head.%s.few_patches=%s: %s",
-        n, m, n - m, name, s.few_patches, how,
+        "SALAD with n = %d patches per image <= m = %d clusters: the reference SALAD's dustbin mass n - m = %d is no mass; head.%s.few_patches=%s: %s",
+        n,
+        m,
+        n - m,
+        name,
+        s.few_patches,
+        how,
     )
+
 
 def backbone_args(m: ModelConfig) -> tuple[str, dict]:
     """The timm architecture of ``model.backbone`` (aliases resolved) and the arguments that
@@ -74,6 +81,7 @@ def backbone_args(m: ModelConfig) -> tuple[str, dict]:
     if m.depth:
         kwargs["depth"] = m.depth
     return resolve_backbone(m.backbone), kwargs
+
 
 def build_backbone(m: ModelConfig, drop_path: float = 0.0) -> tuple[ViTBackbone, str]:
     """The ViT and a label saying where its weights came from (for tables and run metadata).
@@ -108,6 +116,7 @@ def build_backbone(m: ModelConfig, drop_path: float = 0.0) -> tuple[ViTBackbone,
     load_state_into(vit, read_checkpoint(m.weights), m.weights)
     return ViTBackbone(vit), Path(m.weights).name
 
+
 def model_spec(cfg: Config, weights: str = "") -> dict:
     """What an adapted ``model.pt`` holds besides its weights to rebuild and feed the network
     with nothing else at hand (``adapt.models.portable``): the timm architecture and its
@@ -124,14 +133,17 @@ def model_spec(cfg: Config, weights: str = "") -> dict:
         "started_from": weights,
     }
 
+
 def eval_precision(cfg: Config, device=None) -> str:
     """``eval.precision`` resolved for ``device`` (default ``runtime.device``): auto is bf16
     where the hardware multiplies bf16 natively, else fp32 (``adapt.utils.device.native_bf16``)."""
     return resolve_precision(cfg.eval.precision, resolve_device(cfg.runtime.device) if device is None else device)
 
+
 def train_precision(cfg: Config, device=None) -> str:
     """``runtime.precision`` resolved for ``device`` (default ``runtime.device``), as ``eval_precision``."""
     return resolve_precision(cfg.runtime.precision, resolve_device(cfg.runtime.device) if device is None else device)
+
 
 def build_model(cfg: Config) -> tuple[VPRModel, str]:
     """Backbone (with the student's drop path, inactive in eval mode) and retrieval head for
@@ -142,6 +154,7 @@ def build_model(cfg: Config) -> tuple[VPRModel, str]:
     head = build_head(cfg.head, backbone.embed_dim, patches=grid[0] * grid[1])
     return VPRModel(backbone, head), source
 
+
 def check_patch_multiple(key: str, sizes: int | tuple[int, ...], backbone: ViTBackbone, m: ModelConfig) -> None:
     """Sizes fed to the ViT must be whole patch grids: timm asserts so deep inside a forward pass."""
     p = backbone.patch_size
@@ -149,8 +162,10 @@ def check_patch_multiple(key: str, sizes: int | tuple[int, ...], backbone: ViTBa
         shown = list(sizes) if isinstance(sizes, tuple) else sizes
         raise ConfigError(f"{key}={shown}: must be a multiple of the patch size {p} of model.backbone={m.backbone}")
 
+
 def _local_checkpoint(m: ModelConfig) -> bool:
     return m.weights not in ("auto", "timm", "none")
+
 
 def build_student(cfg: Config, model: VPRModel, distill: bool):
     """The training student around ``model``: its backbone and head, plus the DINO head when
@@ -160,6 +175,7 @@ def build_student(cfg: Config, model: VPRModel, distill: bool):
         check_patch_multiple("crops.local_size", cfg.crops.local_size, model.backbone, cfg.model)
     dino = build_dino_head(cfg.dino, cfg.model, model.backbone.embed_dim) if distill else None
     return Student(model.backbone, model.head, dino)
+
 
 def build_dino_head(t: DinoConfig, m: ModelConfig, dim: int) -> nn.Module:
     """The DINO head, started from the head of the ``model.weights`` checkpoint where it has
@@ -198,7 +214,12 @@ def build_dino_head(t: DinoConfig, m: ModelConfig, dim: int) -> nn.Module:
             head.start_center.copy_(ckpt.center)
     log.info(
         "DINO head %s: out_dim %d, hidden %d, bottleneck %d, norm_last_layer %s (%s), loss centre %s",
-        f"from {m.weights}" if use else "newly initialised", widths["out_dim"], widths["hidden"], widths["bottleneck"], norm, why,
+        f"from {m.weights}" if use else "newly initialised",
+        widths["out_dim"],
+        widths["hidden"],
+        widths["bottleneck"],
+        norm,
+        why,
         "from the checkpoint" if use and ckpt.center is not None else "zero",
     )
     return head

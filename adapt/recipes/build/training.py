@@ -36,6 +36,7 @@ def build_multicrop(distill: str, c: CropsConfig, v: VideoConfig):
     crops = MultiCrop(c.n_global, c.n_local, c.global_size, c.local_size, c.global_scale, c.local_scale)
     return ClipMultiCrop(crops) if distill == "temporal_dino" else crops
 
+
 @dataclass
 class TrainingSetup:
     """Everything ``fit`` runs, built from a config in one call (``training_setup``)."""
@@ -56,6 +57,7 @@ class TrainingSetup:
     monitor: Callable[[], dict] | None  # the eval.monitor_every monitor, on the main rank
     spec: dict  # what model.pt records to rebuild the network
 
+
 def training_setup(cfg: Config, device, world) -> TrainingSetup:
     """The route and its evaluation traversals, the stages, the student (and teacher) on
     ``device``, the train frames, the loop's settings, the step planner and the monitor of
@@ -74,8 +76,24 @@ def training_setup(cfg: Config, device, world) -> TrainingSetup:
     monitor = None
     if stages and cfg.eval.monitor_every and world.main:
         monitor = build_fit_monitor(cfg, lambda: evaluated_network(network, student, teacher), student, route, database, queries, device)
-    return TrainingSetup(route, database, queries, stages, network, model, weights, student, teacher, data,
-                         train_precision(cfg), loop_settings(cfg), planner, monitor, model_spec(cfg, weights))
+    return TrainingSetup(
+        route,
+        database,
+        queries,
+        stages,
+        network,
+        model,
+        weights,
+        student,
+        teacher,
+        data,
+        train_precision(cfg),
+        loop_settings(cfg),
+        planner,
+        monitor,
+        model_spec(cfg, weights),
+    )
+
 
 def stages_for(cfg: Config) -> list[Stage]:
     t = cfg.train
@@ -91,6 +109,7 @@ def stages_for(cfg: Config) -> list[Stage]:
         "joint": [Stage("joint", t.epochs, warm, retrieval=True, distill=True, train_backbone=True)],
     }[t.regime]
 
+
 def eval_network(cfg: Config, stages: list[Stage]) -> str:
     """``eval.network`` resolved: the EMA teacher when only the backbone trains by
     self-distillation (DINO and DoRA evaluate their teacher), else the student, which holds
@@ -102,12 +121,14 @@ def eval_network(cfg: Config, stages: list[Stage]) -> str:
         raise ConfigError(f"eval.network=teacher: regime '{cfg.train.regime}' trains no EMA teacher (use student or auto)")
     return network
 
+
 def check_training(cfg: Config, stages: list[Stage], head: nn.Module) -> None:
     t = cfg.train
     if any(s.epochs < 1 for s in stages):
         raise ConfigError(f"train.epochs/train.head_epochs: every stage needs >= 1 epoch for regime '{t.regime}'")
     if any(s.retrieval for s in stages) and not getattr(head, "trainable", True):
         raise ConfigError(f"train.regime={t.regime}: head '{cfg.head.name}' has nothing to train (use salad, crisalad, netvlad or gem with head.gem.learn_p)")
+
 
 def clip_settings(cfg: Config, data) -> dict:
     """The clip arguments of the step plans: whether the distillation pool holds clips, and
@@ -120,6 +141,7 @@ def clip_settings(cfg: Config, data) -> dict:
     if clips and any(s.distill for s in stages_for(cfg)):
         stride = plan.clip_strides(data.traversals, v.clip_stride, v.clip_stride_s, v.clip_stride_m)
     return dict(clips=clips, clip_len=v.clip_len, clip_stride=stride, clip_spacing=v.clip_spacing)
+
 
 def build_plan_maker(cfg: Config, data, world):
     t = cfg.train
@@ -136,6 +158,7 @@ def build_plan_maker(cfg: Config, data, world):
         # the backbone regime never pairs frames: its routes need not fit a retrieval batch
         retrieval=t.regime != "backbone",
     )
+
 
 def loop_settings(cfg: Config) -> LoopSettings:
     """The stage loop's settings (``adapt.training.loop``) from ``cfg``: schedules, losses,
@@ -156,8 +179,15 @@ def loop_settings(cfg: Config) -> LoopSettings:
     )
     return LoopSettings(
         optim=OptimSettings(o.lr, o.lr_batch, o.min_lr, o.weight_decay, o.weight_decay_end, o.clip_grad),
-        distill=DistillSettings(d.ema_momentum, d.ema_momentum_end, d.teacher_temp, d.warmup_teacher_temp,
-                                d.warmup_teacher_temp_epochs, d.center_momentum, d.freeze_last_layer_epochs),
+        distill=DistillSettings(
+            d.ema_momentum,
+            d.ema_momentum_end,
+            d.teacher_temp,
+            d.warmup_teacher_temp,
+            d.warmup_teacher_temp_epochs,
+            d.center_momentum,
+            d.freeze_last_layer_epochs,
+        ),
         losses=losses,
         multicrop=multicrop,
         lowlight=LowLight(low.prob, low.gamma, low.gain, low.noise) if low.enabled else None,
@@ -174,6 +204,7 @@ def loop_settings(cfg: Config) -> LoopSettings:
         cache_batch_size=cfg.eval.batch_size,
         config_yaml=to_yaml(cfg),
     )
+
 
 def largest_batches(cfg: Config, data, world_size: int = 1) -> tuple[int, int]:
     """The largest train.batch_ret and train.batch_dist that ``data``'s train blocks fill."""

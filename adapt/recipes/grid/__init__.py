@@ -7,6 +7,16 @@ from adapt.recipes.grid.runner import cell_state, check_cells, describe, find_ce
 from adapt.recipes.grid.spec import Cell, Grid, Outcome, TableSpec, load_grid
 
 __all__ = [
-    "Cell", "Grid", "Outcome", "TableSpec", "cell_state", "check_cells", "describe", "find_cell", "load_grid", "run_grid",
-    "select_cells", "show_cell",
+    "Cell",
+    "Grid",
+    "Outcome",
+    "TableSpec",
+    "cell_state",
+    "check_cells",
+    "describe",
+    "find_cell",
+    "load_grid",
+    "run_grid",
+    "select_cells",
+    "show_cell",
 ]

@@ -7,8 +7,8 @@ import difflib
 import fnmatch
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import torch
 
@@ -54,8 +54,14 @@ def one_line(error: BaseException) -> str:
 
 
 def _record(cell: Cell, status: str, seconds: float, error: BaseException | None = None) -> str:
-    info = {"cell": cell.id, "status": status, "wall_s": round(seconds, 3), "config_hash": cell.config_hash,
-            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "sources": list(cell.sources)}
+    info = {
+        "cell": cell.id,
+        "status": status,
+        "wall_s": round(seconds, 3),
+        "config_hash": cell.config_hash,
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "sources": list(cell.sources),
+    }
     atomic_write_json(cell.run_dir / "cell.json", info)
     if error is None:
         return ""

@@ -51,12 +51,12 @@ import hashlib
 import itertools
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-from adapt.config import presets
-from adapt.config import Config, load_config, read_overrides, read_yaml, to_yaml
+from adapt.config import Config, load_config, presets, read_overrides, read_yaml, to_yaml
 from adapt.errors import ConfigError
 from adapt.evaluation.recall import METRIC_FORMS, METRIC_NAME, recall_k
 from adapt.recipes.start import STARTS, check_starts_generic

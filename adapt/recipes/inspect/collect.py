@@ -17,14 +17,14 @@ import pandas as pd
 import torch
 from PIL import Image
 
-from adapt.evaluation.recall import recall_k
-from adapt.recipes.build import build_route, extract_options, select_traversals
 from adapt.config import Config, load_config
 from adapt.data.images import cover_size, load_rgb, to_tensor
 from adapt.data.traversal import Traversal
 from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
+from adapt.evaluation.recall import recall_k
 from adapt.models.heads.salad import SALAD
+from adapt.recipes.build import build_route, extract_options, select_traversals
 from adapt.recipes.loading import run_network
 from adapt.utils.console import progress_bar
 from adapt.utils.device import autocast

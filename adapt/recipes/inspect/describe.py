@@ -66,11 +66,14 @@ def run_markdown(run: Run, shown: int, thresholds: dict[str, tuple[str, Operatin
     metrics = "\n".join(f"| {k} | {v:.3f} |" for k, v in q.items() if isinstance(v, float))
     limits = ""
     if thresholds:
-        rows = "\n".join(f"| {what} | " + ("none reaches it | |" if p is None else f"{p.threshold:.4g} | {p.recall:.3f} |")
-                         for what, p in thresholds.values())
-        limits = (f"## score thresholds\n\nWhere the run's own top-1 answers reach {run.cfg.eval.calibrate_precision:.0%} precision "
-                  f"(a run has no calibrated map):\n\n| score | threshold | recall there |\n|---|---|---|\n{rows}\n\n")
-    return (f"# {m.get('name', run.path.name)}\n\n`{run.traversal}` -> `{m.get('database')}` ({m.get('dataset')}, split "
-            f"{m.get('split')}): {q.get('queries')} queries, {shown} shown; head `{m.get('head')}`, regime "
-            f"`{m.get('regime', 'none (eval)')}`, weights `{m.get('weights')}`\n\n| metric | value |\n|---|---|\n{metrics}\n\n{limits}"
-            f"## config\n\n```yaml\n{yaml.safe_dump(to_dict(run.cfg), sort_keys=False)}```\n")
+        rows = "\n".join(f"| {what} | " + ("none reaches it | |" if p is None else f"{p.threshold:.4g} | {p.recall:.3f} |") for what, p in thresholds.values())
+        limits = (
+            f"## score thresholds\n\nWhere the run's own top-1 answers reach {run.cfg.eval.calibrate_precision:.0%} precision "
+            f"(a run has no calibrated map):\n\n| score | threshold | recall there |\n|---|---|---|\n{rows}\n\n"
+        )
+    return (
+        f"# {m.get('name', run.path.name)}\n\n`{run.traversal}` -> `{m.get('database')}` ({m.get('dataset')}, split "
+        f"{m.get('split')}): {q.get('queries')} queries, {shown} shown; head `{m.get('head')}`, regime "
+        f"`{m.get('regime', 'none (eval)')}`, weights `{m.get('weights')}`\n\n| metric | value |\n|---|---|\n{metrics}\n\n{limits}"
+        f"## config\n\n```yaml\n{yaml.safe_dump(to_dict(run.cfg), sort_keys=False)}```\n"
+    )

@@ -9,21 +9,41 @@ import numpy as np
 
 from adapt.errors import DataError
 from adapt.recipes.build import eval_precision
-from adapt.utils.console import progress_bar
-from adapt.visualization import rerun_views as views
 from adapt.recipes.inspect.along_route import along_route, stream_starts
 from adapt.recipes.inspect.collect import (
-    Frames, Run, disagreements, display_image, is_salad, load_model, load_run, native_image, nearest_positive, offset_label,
-    patch_maps, rebuild_frames, select, similarity,
+    Frames,
+    Run,
+    disagreements,
+    display_image,
+    is_salad,
+    load_model,
+    load_run,
+    native_image,
+    nearest_positive,
+    offset_label,
+    patch_maps,
+    rebuild_frames,
+    select,
+    similarity,
 )
 from adapt.recipes.inspect.describe import rank_label, route_layout, run_markdown, run_thresholds, threshold_legend, verdict_label
+from adapt.utils.console import progress_bar
+from adapt.visualization import rerun_views as views
 
 HEAT_PERCENTILES = (2, 98)
 
 
-def inspect(run_dirs: list[str], queries: str | None = None, failures_only: bool = False, top_k: int = 5,
-            out: str | None = None, web_port: int | None = None, traversal: str | None = None, opacity: float = 0.45,
-            views_dir: Path | None = None) -> Path:
+def inspect(
+    run_dirs: list[str],
+    queries: str | None = None,
+    failures_only: bool = False,
+    top_k: int = 5,
+    out: str | None = None,
+    web_port: int | None = None,
+    traversal: str | None = None,
+    opacity: float = 0.45,
+    views_dir: Path | None = None,
+) -> Path:
     """Record the views into an .rrd (and with ``web_port`` serve it); returns its path.
     ``opacity`` is the cluster overlay's starting opacity (the viewer can change it); with
     ``views_dir``, each view of the layout is also saved there alone as a blueprint file
@@ -47,8 +67,9 @@ def inspect(run_dirs: list[str], queries: str | None = None, failures_only: bool
         model = load_model(runs[0])
         geo = frames.database.latlon is not None and frames.query.latlon is not None
         map_kind = "dustbin" if is_salad(model.head) else "attention"
-        blueprint = views.single_blueprint(top_k, map_kind, geo, sizes[0], f"colours: p{HEAT_PERCENTILES[0]}-p{HEAT_PERCENTILES[1]} of the shown maps",
-                                           (runs[0].sequence or {}).get("method"))
+        blueprint = views.single_blueprint(
+            top_k, map_kind, geo, sizes[0], f"colours: p{HEAT_PERCENTILES[0]}-p{HEAT_PERCENTILES[1]} of the shown maps", (runs[0].sequence or {}).get("method")
+        )
     else:
         names = run_names(runs)
         blueprint = views.compare_blueprint(top_k, names, sizes)
@@ -145,8 +166,9 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
             else:
                 label = rank_label(run, row, frames, 0)
             views.log_photo(rec, entity, photo, label, None if entity == "query" else bool(correct[i]), window)
-            views.log_patch_maps(rec, entity, m.patch, window[:2], value_range, *(None if a is None else a[n] for a in (m.assign, m.dustbin, m.attention)),
-                                 opacity=opacity)
+            views.log_patch_maps(
+                rec, entity, m.patch, window[:2], value_range, *(None if a is None else a[n] for a in (m.assign, m.dustbin, m.attention)), opacity=opacity
+            )
         log_ranking(rec, "retrieved", run, row, frames, top_k, shape)
         best = sim[i, positives[i]].max() if len(positives[i]) else None
         rank = int(row.first_positive_rank) or (int((sim[i] > best).sum()) + 1 if best is not None else None)
@@ -180,10 +202,12 @@ def record_compare(rec, runs: list[Run], names: list[str], shown_ids, frames: Fr
     both = disagreements(a, b)
     differ = both[(both.kind != "agree") & both.query_id.isin(shown_ids)]
     counts = both.kind.value_counts()
-    summary = (f"# {names[0]} vs {names[1]}, `{a.traversal}`\n\n| kind | queries |\n|---|---|\n"
-               f"| {names[0]} right, {names[1]} wrong | {counts.get('a_right_b_wrong', 0)} |\n"
-               f"| {names[0]} wrong, {names[1]} right | {counts.get('a_wrong_b_right', 0)} |\n"
-               f"| agree | {counts.get('agree', 0)} |\n\nShown: the {len(differ)} disagreements among the selected queries.")
+    summary = (
+        f"# {names[0]} vs {names[1]}, `{a.traversal}`\n\n| kind | queries |\n|---|---|\n"
+        f"| {names[0]} right, {names[1]} wrong | {counts.get('a_right_b_wrong', 0)} |\n"
+        f"| {names[0]} wrong, {names[1]} right | {counts.get('a_wrong_b_right', 0)} |\n"
+        f"| agree | {counts.get('agree', 0)} |\n\nShown: the {len(differ)} disagreements among the selected queries."
+    )
     views.log_markdown(rec, "compare/summary", summary)
     # one colour per run, in its line, its bars and the legend: the chart legends cannot all name runs
     colours = views.RUN_COLOURS

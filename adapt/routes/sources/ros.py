@@ -25,9 +25,18 @@ ODOMETRY = "nav_msgs/Odometry"
 
 # encoding -> (channels, numpy dtype, channel order); 16-bit images keep their top 8 bits
 _ENCODINGS = {
-    "rgb8": (3, "u1", "rgb"), "bgr8": (3, "u1", "bgr"), "rgba8": (4, "u1", "rgb"), "bgra8": (4, "u1", "bgr"),
-    "mono8": (1, "u1", "mono"), "8uc1": (1, "u1", "mono"), "8uc3": (3, "u1", "bgr"), "8uc4": (4, "u1", "bgr"),
-    "rgb16": (3, "u2", "rgb"), "bgr16": (3, "u2", "bgr"), "mono16": (1, "u2", "mono"), "16uc1": (1, "u2", "mono"),
+    "rgb8": (3, "u1", "rgb"),
+    "bgr8": (3, "u1", "bgr"),
+    "rgba8": (4, "u1", "rgb"),
+    "bgra8": (4, "u1", "bgr"),
+    "mono8": (1, "u1", "mono"),
+    "8uc1": (1, "u1", "mono"),
+    "8uc3": (3, "u1", "bgr"),
+    "8uc4": (4, "u1", "bgr"),
+    "rgb16": (3, "u2", "rgb"),
+    "bgr16": (3, "u2", "bgr"),
+    "mono16": (1, "u2", "mono"),
+    "16uc1": (1, "u2", "mono"),
 }
 
 

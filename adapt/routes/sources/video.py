@@ -18,7 +18,6 @@ import numpy as np
 from adapt.errors import DataError
 from adapt.routes.sources.base import ImageItem, Source
 
-
 # an mp4/mov index (moov atom) written at the end is lost with the end of the file
 _INDEX_AT_END = (".mp4", ".mov", ".m4v", ".3gp")
 
@@ -26,8 +25,10 @@ _INDEX_AT_END = (".mp4", ".mov", ".m4v", ".3gp")
 def _truncation_hint(path: Path) -> str:
     if path.suffix.lower() not in _INDEX_AT_END:
         return ""
-    return ("; if the recording was cut short: an mp4 whose index (moov atom) is at the end is unreadable once "
-            "truncated (mkv and faststart mp4 keep the frames before the break)")
+    return (
+        "; if the recording was cut short: an mp4 whose index (moov atom) is at the end is unreadable once "
+        "truncated (mkv and faststart mp4 keep the frames before the break)"
+    )
 
 
 def _open(path: Path):

@@ -62,8 +62,7 @@ def _verdict_view(sequence: str | None) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(origin="/scalars/correct", name="right at 1: single-frame" + (f" | {sequence}" if sequence else ""))
 
 
-def single_blueprint(top_k: int, map_kind: str, geo: bool, size: tuple[int, int], heat_note: str,
-                     sequence: str | None = None) -> rrb.Blueprint:
+def single_blueprint(top_k: int, map_kind: str, geo: bool, size: tuple[int, int], heat_note: str, sequence: str | None = None) -> rrb.Blueprint:
     """Photos and patch maps on top, the K retrievals below, then the query table, route,
     matrix, scores and charts. ``map_kind`` is 'dustbin' (SALAD family) or 'attention';
     ``size`` is the photos' (h, w); ``heat_note`` says how the heat maps' colour range was
@@ -80,11 +79,16 @@ def single_blueprint(top_k: int, map_kind: str, geo: bool, size: tuple[int, int]
     )
     ranks = rrb.Horizontal(*[_photo_view(f"/retrieved/{r}", f"#{r + 1}", size) for r in range(top_k)])
     charts = rrb.Vertical(_verdict_view(sequence), *[rrb.TimeSeriesView(origin=f"/scalars/{s}", name=s) for s in ("first_positive_rank", "margin")])
-    info = rrb.Tabs(rrb.TextDocumentView(origin="/run", name="run"), rrb.BarChartView(origin="/recall", name="Recall@K"),
-                    charts, *([rrb.MapView(origin="/geo", name="map")] if geo else []))
+    info = rrb.Tabs(
+        rrb.TextDocumentView(origin="/run", name="run"),
+        rrb.BarChartView(origin="/recall", name="Recall@K"),
+        charts,
+        *([rrb.MapView(origin="/geo", name="map")] if geo else []),
+    )
     columns = TABLE + (SEQ_TABLE if sequence else ())
-    bottom = rrb.Horizontal(_table_view(columns), rrb.Spatial2DView(origin="/route", name="route (green: correct@1)"),
-                            *_matching_views(sequence), _score_views(sequence), info)
+    bottom = rrb.Horizontal(
+        _table_view(columns), rrb.Spatial2DView(origin="/route", name="route (green: correct@1)"), *_matching_views(sequence), _score_views(sequence), info
+    )
     return _blueprint(rrb.Vertical(photos, ranks, bottom, row_shares=[2.2, 1.3, 2.0]), "query")
 
 
@@ -93,12 +97,16 @@ def compare_blueprint(top_k: int, names: list[str], sizes: list[tuple[int, int]]
     in each run's colour, named in one legend."""
     # a bar chart's legend can only say entity paths: the runs' legend says their names instead
     recall = rrb.BarChartView(origin="/recall", name="Recall@K (colours: legend)", plot_legend=rrb.PlotLegend(visible=False))
-    top = rrb.Horizontal(_photo_view("/query", "query", sizes[0]), _photo_view("/truth", "nearest true match", sizes[0]),
-                         rrb.TextDocumentView(origin="/compare/summary", name="disagreements"),
-                         rrb.TimeSeriesView(origin="/compare/only_right", name="queries only this run gets right"), recall,
-                         rrb.Spatial2DView(origin="/legend/runs", name="runs"), column_shares=[2, 2, 2, 2, 2, 1])
-    rows = [rrb.Horizontal(*[_photo_view(f"/{entity_part(n)}/retrieved/{r}", f"{n} #{r + 1}", size) for r in range(top_k)])
-            for n, size in zip(names, sizes)]
+    top = rrb.Horizontal(
+        _photo_view("/query", "query", sizes[0]),
+        _photo_view("/truth", "nearest true match", sizes[0]),
+        rrb.TextDocumentView(origin="/compare/summary", name="disagreements"),
+        rrb.TimeSeriesView(origin="/compare/only_right", name="queries only this run gets right"),
+        recall,
+        rrb.Spatial2DView(origin="/legend/runs", name="runs"),
+        column_shares=[2, 2, 2, 2, 2, 1],
+    )
+    rows = [rrb.Horizontal(*[_photo_view(f"/{entity_part(n)}/retrieved/{r}", f"{n} #{r + 1}", size) for r in range(top_k)]) for n, size in zip(names, sizes)]
     return _blueprint(rrb.Vertical(top, *rows, row_shares=[1.6, 1.2, 1.2]), "query")
 
 
@@ -106,11 +114,15 @@ def localize_blueprint(top_k: int, positions: bool, timeline: str, sequence: str
     """``timeline`` is 'time' when the query frames have timestamps, else 'query';
     ``matching``: the similarity matrix, scores and verdicts below the photos, ``sequence``
     the method the frames were matched along the route with."""
+
     def photo(origin: str, name: str) -> rrb.Spatial2DView:
         return rrb.Spatial2DView(origin=origin, contents=f"{origin}/image/**", name=name)
 
-    top = [photo("/query", "query"), *([rrb.Spatial2DView(origin="/route", name="map route (orange: top-1)")] if positions else []),
-           rrb.TextDocumentView(origin="/matches", name="matches")]
+    top = [
+        photo("/query", "query"),
+        *([rrb.Spatial2DView(origin="/route", name="map route (orange: top-1)")] if positions else []),
+        rrb.TextDocumentView(origin="/matches", name="matches"),
+    ]
     ranks = rrb.Horizontal(*[photo(f"/retrieved/{r}", f"#{r + 1}") for r in range(top_k)])
     rows = [rrb.Horizontal(*top), ranks]
     if matching:

@@ -44,8 +44,9 @@ def log_annotations(rec, clusters: int) -> None:
     log_legend(rec, "legend/clusters", [str(k) for k in range(clusters)], math.ceil(math.sqrt(clusters)), class_ids=np.arange(clusters))
 
 
-def log_photo(rec, entity: str, image: np.ndarray, label: str | None = None, correct: bool | None = None,
-              crop: tuple[int, int, int, int] | None = None) -> None:
+def log_photo(
+    rec, entity: str, image: np.ndarray, label: str | None = None, correct: bool | None = None, crop: tuple[int, int, int, int] | None = None
+) -> None:
     """The photo at its own aspect ratio; ``crop`` = (left, top, width, height) of the
     network's input inside it, outlined when it is not the whole photo."""
     rec.log(f"{entity}/image", rr.Image(image).compress(jpeg_quality=90))
@@ -65,8 +66,9 @@ def log_placeholder(rec, entity: str, size: tuple[int, int], label: str) -> None
     log_photo(rec, entity, np.full((*size, 3), 235, dtype=np.uint8), label)
 
 
-def log_patch_maps(rec, entity: str, patch: int, offset: tuple[int, int], value_range: tuple[float, float], assign=None,
-                   dustbin=None, attention=None, opacity: float = 0.45) -> None:
+def log_patch_maps(
+    rec, entity: str, patch: int, offset: tuple[int, int], value_range: tuple[float, float], assign=None, dustbin=None, attention=None, opacity: float = 0.45
+) -> None:
     """SALAD family: arg-max cluster over the photo (scaled from patch grid to pixels and moved
     to the network's crop), its own layer so the viewer can change its opacity, and the
     dustbin mass (0..1 of a patch); other heads: CLS attention. Heat maps keep their values
@@ -76,8 +78,9 @@ def log_patch_maps(rec, entity: str, patch: int, offset: tuple[int, int], value_
         rec.log(f"{entity}/image/assignment", place, rr.SegmentationImage(assign.astype(np.uint16), opacity=opacity, draw_order=1.0))
     for kind, values in (("dustbin", dustbin), ("attention", attention)):
         if values is not None:
-            rec.log(f"{entity}/{kind}", rr.DepthImage(values.astype(np.float32), meter=1.0, colormap=HEAT, depth_range=value_range,
-                                                    magnification_filter="nearest"))
+            rec.log(
+                f"{entity}/{kind}", rr.DepthImage(values.astype(np.float32), meter=1.0, colormap=HEAT, depth_range=value_range, magnification_filter="nearest")
+            )
 
 
 def log_colour_bar(rec, entity: str, lo: float, hi: float, grid: tuple[int, int], what: str, unit: float = 1.0) -> None:
@@ -86,10 +89,13 @@ def log_colour_bar(rec, entity: str, lo: float, hi: float, grid: tuple[int, int]
     h, w = grid
     steps = 64
     bar = np.linspace(lo, hi, steps, dtype=np.float32)[None, :]
-    rec.log(f"{entity}/colorbar", rr.Transform3D(translation=[0, h + 0.2 * unit, 0], scale=[w / steps, 0.35 * unit, 1]),
-            rr.DepthImage(bar, meter=1.0, colormap=HEAT, depth_range=[lo, hi]), static=True)
-    ends = rr.Points2D([[0, h + 0.85 * unit], [w, h + 0.85 * unit]], radii=-0.1, colors=[INK],
-                       labels=[f"{lo:.3g}", f"{hi:.3g} {what}"], show_labels=True)
+    rec.log(
+        f"{entity}/colorbar",
+        rr.Transform3D(translation=[0, h + 0.2 * unit, 0], scale=[w / steps, 0.35 * unit, 1]),
+        rr.DepthImage(bar, meter=1.0, colormap=HEAT, depth_range=[lo, hi]),
+        static=True,
+    )
+    ends = rr.Points2D([[0, h + 0.85 * unit], [w, h + 0.85 * unit]], radii=-0.1, colors=[INK], labels=[f"{lo:.3g}", f"{hi:.3g} {what}"], show_labels=True)
     rec.log(f"{entity}/colorbar_labels", ends, static=True)
 
 

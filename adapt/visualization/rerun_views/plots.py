@@ -15,12 +15,20 @@ from adapt.visualization.rerun_views.style import BLUE, GREEN, GREY, INK, ORANGE
 MAX_MATRIX_SIDE = 2048  # larger similarity matrices are strided: a viewer texture stays cheap
 
 
-def log_query_row(rec, frame_id: int, correct: bool, rank: int | None, top1: float, margin: float,
-                  seq_correct: bool | None = None, seq_score: float | None = None) -> None:
+def log_query_row(
+    rec, frame_id: int, correct: bool, rank: int | None, top1: float, margin: float, seq_correct: bool | None = None, seq_score: float | None = None
+) -> None:
     """One row of the query table (and the time series beside it) at the current query; the
     sequence columns where the run matched along the route."""
-    values = {"frame": frame_id, "correct_at_1": float(correct), "first_true_rank": rank, "top1_similarity": top1, "margin": margin,
-              "seq_correct_at_1": None if seq_correct is None else float(seq_correct), "seq_top1_score": seq_score}
+    values = {
+        "frame": frame_id,
+        "correct_at_1": float(correct),
+        "first_true_rank": rank,
+        "top1_similarity": top1,
+        "margin": margin,
+        "seq_correct_at_1": None if seq_correct is None else float(seq_correct),
+        "seq_top1_score": seq_score,
+    }
     for name in TABLE + SEQ_TABLE:
         if values[name] is not None:
             rec.log(f"table/{name}", rr.Scalars(float(values[name])))
@@ -59,8 +67,7 @@ def ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:
     return np.arange(math.ceil(lo / step) * step, hi + step * 1e-6, step)
 
 
-def log_axes(rec, entity: str, x: tuple[float, float], y: tuple[float, float], x_label: str, y_label: str,
-             y_ticks: dict[float, str] | None = None) -> None:
+def log_axes(rec, entity: str, x: tuple[float, float], y: tuple[float, float], x_label: str, y_label: str, y_ticks: dict[float, str] | None = None) -> None:
     """Axes for a 2D plot drawn in data units with y pointing up (rerun's 2D views point y
     down: the plot is logged with y negated, and the tick labels say the true value)."""
     (x0, x1), (y0, y1) = x, y
@@ -71,11 +78,17 @@ def log_axes(rec, entity: str, x: tuple[float, float], y: tuple[float, float], x
     lines = [[[ax, ay], [x1 + pad, ay]], [[ax, ay], [ax, -(y1 + pad)]]]
     lines += [[[v, ay], [v, ay + pad / 3]] for v in xt] + [[[ax, -v], [ax - pad / 3, -v]] for v in yt]
     rec.log(f"{entity}/lines", rr.LineStrips2D(lines, colors=[GREY], radii=-0.7, draw_order=0.5), static=True)
-    labels = rr.Points2D([[v, ay + pad] for v in xt] + [[ax - pad, -v] for v in yt], radii=-0.1, colors=[INK],
-                         labels=[f"{v:g}" for v in xt] + list(yt.values()), show_labels=True)
+    labels = rr.Points2D(
+        [[v, ay + pad] for v in xt] + [[ax - pad, -v] for v in yt],
+        radii=-0.1,
+        colors=[INK],
+        labels=[f"{v:g}" for v in xt] + list(yt.values()),
+        show_labels=True,
+    )
     rec.log(f"{entity}/ticks", labels, static=True)
-    titles = rr.Points2D([[(x0 + x1) / 2, ay + 2.2 * pad], [ax - 2.5 * pad, -(y1 + pad)]], radii=-0.1, colors=[INK],
-                         labels=[x_label, y_label], show_labels=True)
+    titles = rr.Points2D(
+        [[(x0 + x1) / 2, ay + 2.2 * pad], [ax - 2.5 * pad, -(y1 + pad)]], radii=-0.1, colors=[INK], labels=[x_label, y_label], show_labels=True
+    )
     rec.log(f"{entity}/titles", titles, static=True)
 
 
@@ -98,8 +111,11 @@ def log_route(rec, db_xy: np.ndarray, q_xy: np.ndarray, correct: np.ndarray, top
 
 def log_route_current(rec, q_xy: np.ndarray, top1_xy: np.ndarray, correct: bool) -> None:
     colour = GREEN if correct else RED
-    rec.log("route/current", rr.Points2D(_up([q_xy]), colors=[colour], radii=-7.0, draw_order=4.0),
-            rr.LineStrips2D([_up([q_xy, top1_xy])], colors=[colour], radii=-1.5, draw_order=4.0))
+    rec.log(
+        "route/current",
+        rr.Points2D(_up([q_xy]), colors=[colour], radii=-7.0, draw_order=4.0),
+        rr.LineStrips2D([_up([q_xy, top1_xy])], colors=[colour], radii=-1.5, draw_order=4.0),
+    )
 
 
 def log_map_route(rec, map_xy: np.ndarray) -> None:
@@ -141,15 +157,22 @@ def log_similarity_current(rec, row: int, top1_col: int, shape, correct: bool | 
     y, x = (row + 0.5) / step, (top1_col + 0.5) / step
     colour = GREY if correct is None else GREEN if correct else RED
     width = shape[1] / step
-    rec.log(f"{entity}/current", rr.LineStrips2D([[[0, y], [width, y]]], colors=[(255, 255, 255)], radii=-0.8, draw_order=2.0),
-            rr.Points2D([[x, y]], colors=[colour], radii=-5.0, draw_order=3.0))
+    rec.log(
+        f"{entity}/current",
+        rr.LineStrips2D([[[0, y], [width, y]]], colors=[(255, 255, 255)], radii=-0.8, draw_order=2.0),
+        rr.Points2D([[x, y]], colors=[colour], radii=-5.0, draw_order=3.0),
+    )
 
 
 def log_recall(rec, entity: str, recalls: dict[int, float], colour=BLUE, shift: float = 0.0, width: float = 1.0) -> None:
     """Bars at K (moved by ``shift``, so two runs' bars stand side by side in one chart)."""
     ks = sorted(recalls)
-    bars = rr.BarChart(np.array([recalls[k] for k in ks], dtype=np.float64), abscissa=np.array(ks, dtype=np.float64) + shift,
-                       widths=np.full(len(ks), width, dtype=np.float32), color=colour)
+    bars = rr.BarChart(
+        np.array([recalls[k] for k in ks], dtype=np.float64),
+        abscissa=np.array(ks, dtype=np.float64) + shift,
+        widths=np.full(len(ks), width, dtype=np.float32),
+        color=colour,
+    )
     rec.log(entity, bars, static=True)
 
 

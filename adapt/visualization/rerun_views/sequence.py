@@ -8,7 +8,7 @@ import numpy as np
 import rerun as rr
 
 from adapt.visualization.rerun_views.plots import log_matrix, log_similarity_current, matrix_step
-from adapt.visualization.rerun_views.style import CYAN, GREEN, ORANGE, RED, BLUE
+from adapt.visualization.rerun_views.style import BLUE, CYAN, GREEN, ORANGE, RED
 
 # beliefs are shown as log10: a peaked posterior is 1 at one frame and ~0 elsewhere, so a linear
 # scale would hide where else it looks; below this it is nowhere
@@ -34,8 +34,11 @@ def log_drive(rec, row: int, cols: np.ndarray, shape, correct: bool | None) -> N
     query ``row`` and each of the L - 1 queries before."""
     cells = _cells(row - np.arange(len(cols)), np.asarray(cols), shape)
     colour = CYAN if correct is None else GREEN if correct else RED
-    rec.log("similarity/drive", rr.LineStrips2D([cells], colors=[colour], radii=-2.0, draw_order=3.5),
-            rr.Points2D(cells, colors=[colour], radii=-3.0, draw_order=3.6))
+    rec.log(
+        "similarity/drive",
+        rr.LineStrips2D([cells], colors=[colour], radii=-2.0, draw_order=3.5),
+        rr.Points2D(cells, colors=[colour], radii=-3.0, draw_order=3.6),
+    )
 
 
 def log_belief(rec, belief: np.ndarray, top1: np.ndarray, starts: list[int]) -> None:

@@ -42,7 +42,18 @@ def viewer_command(rrd: Path, web_port: int, grpc_port: int, blueprint: Path | N
     bind address), and the page's URL."""
     # the binary itself, not the `rerun` Python wrapper, so that killing the process stops the server
     exe = Path(rerun_cli.__file__).with_name("rerun")
-    cmd = [str(exe), "--serve-web", str(rrd), *([str(blueprint)] if blueprint else []), "--bind", "127.0.0.1", "--web-viewer-port", str(web_port), "--port", str(grpc_port)]
+    cmd = [
+        str(exe),
+        "--serve-web",
+        str(rrd),
+        *([str(blueprint)] if blueprint else []),
+        "--bind",
+        "127.0.0.1",
+        "--web-viewer-port",
+        str(web_port),
+        "--port",
+        str(grpc_port),
+    ]
     uri = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
     return cmd, f"http://127.0.0.1:{web_port}/?url={quote(uri, safe='')}"
 

@@ -140,4 +140,3 @@ def test_bad_rows_fail_in_one_line(matcher):
 def test_bad_map_size_fails(name, size):
     with pytest.raises(ValueError, match=f"map_size {size} must be an integer >= 1"):
         build_matcher(name, size)
-

@@ -43,21 +43,32 @@ def test_registering_a_name_twice_fails():
     assert HEADS["salad"] is SALAD
 
 
-@pytest.mark.parametrize("overrides, cls, dim", [
-    (["head.name=salad"], SALAD, 64 * 128 + 256),
-    (["head.name=salad", "head.salad.clusters=256"], SALAD, 256 * 128 + 256),
-    (["head.name=crisalad", "head.crisalad.cross_layers=1"], CriSALAD, 64 * 128 + 256),
-    (["head.name=netvlad", "head.netvlad.clusters=8"], NetVLAD, 8 * 384),
-    (["head.name=vlad"], VLAD, 32 * 384),
-])
+@pytest.mark.parametrize(
+    "overrides, cls, dim",
+    [
+        (["head.name=salad"], SALAD, 64 * 128 + 256),
+        (["head.name=salad", "head.salad.clusters=256"], SALAD, 256 * 128 + 256),
+        (["head.name=crisalad", "head.crisalad.cross_layers=1"], CriSALAD, 64 * 128 + 256),
+        (["head.name=netvlad", "head.netvlad.clusters=8"], NetVLAD, 8 * 384),
+        (["head.name=vlad"], VLAD, 32 * 384),
+    ],
+)
 def test_build_maps_config_fields(overrides, cls, dim):
     head = build_head(load_config(None, overrides).head, 384)
     assert type(head) is cls and head.out_dim() == dim
 
 
 def test_only_the_named_heads_section_reaches_the_constructor():
-    h = load_config(None, ["head.name=crisalad", "head.crisalad.sinkhorn_iters=5", "head.crisalad.sinkhorn_reg=0.5",
-                           "head.crisalad.cross_heads=8", "head.salad.sinkhorn_iters=9"]).head
+    h = load_config(
+        None,
+        [
+            "head.name=crisalad",
+            "head.crisalad.sinkhorn_iters=5",
+            "head.crisalad.sinkhorn_reg=0.5",
+            "head.crisalad.cross_heads=8",
+            "head.salad.sinkhorn_iters=9",
+        ],
+    ).head
     head = build_head(h, 384)
     assert head.sinkhorn_iters == 5 and head.sinkhorn_reg == 0.5
     assert head.cross.layers[0].self_attn.num_heads == 8 and len(head.cross.layers) == h.crisalad.cross_layers

@@ -1,10 +1,10 @@
 import pytest
 import torch
 
-from adapt.recipes.build import build_head
 from adapt.config import load_config
 from adapt.errors import ConfigError
 from adapt.models.heads.pooling import CLSHead, GeMHead, MeanHead
+from adapt.recipes.build import build_head
 
 
 def test_gem_matches_formula_and_is_unit_norm():
@@ -12,9 +12,7 @@ def test_gem_matches_formula_and_is_unit_norm():
     x = torch.randn(3, 10, 6)
     head = GeMHead(6, p=3.0)
     out = head(x, x[:, 0], (2, 5))
-    naive = torch.stack([
-        torch.stack([(x[b, :, c].clamp(min=1e-6) ** 3).mean() ** (1 / 3) for c in range(6)]) for b in range(3)
-    ])
+    naive = torch.stack([torch.stack([(x[b, :, c].clamp(min=1e-6) ** 3).mean() ** (1 / 3) for c in range(6)]) for b in range(3)])
     torch.testing.assert_close(out, naive / naive.norm(dim=1, keepdim=True))
     assert head.p.requires_grad
 

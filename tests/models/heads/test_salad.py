@@ -165,8 +165,8 @@ def test_plan_sums_match_the_marginals(n, m, mode):
 
 
 def test_build_warns_naming_n_and_m(caplog):
-    from adapt.recipes.build import build_head, build_model
     from adapt.config import load_config
+    from adapt.recipes.build import build_head, build_model
 
     base = ["head.name=salad", "head.salad.clusters=256", "model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none"]
     with caplog.at_level("WARNING", logger="adapt.recipes.build"):

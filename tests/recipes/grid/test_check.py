@@ -1,7 +1,6 @@
 """``adapt grid --check`` on the shared Gardens Point copy: every paper cell builds its model,
 data plan and first batches and runs one forward pass, at toy sizes and without DoRA weights."""
 
-
 import pytest
 import yaml
 
@@ -12,9 +11,19 @@ from adapt.utils.paths import REPO_ROOT
 GRID = str(REPO_ROOT / "configs" / "grids" / "gardens_point_day.yaml")
 # toy sizes for everything but what decides feasibility (batch_ret 64, the +-k windows, splits)
 CHEAP = [
-    "model.weights=none", "model.depth=2", "data.image_size=[32,32]", "eval.batch_size=16", "runtime.precision=fp32",
-    "train.batch_dist=2", "video.clip_len=2", "crops.n_local=2", "crops.global_size=32", "crops.local_size=16",
-    "dino.out_dim=64", "dino.hidden=64", "dino.bottleneck=32",
+    "model.weights=none",
+    "model.depth=2",
+    "data.image_size=[32,32]",
+    "eval.batch_size=16",
+    "runtime.precision=fp32",
+    "train.batch_dist=2",
+    "video.clip_len=2",
+    "crops.n_local=2",
+    "crops.global_size=32",
+    "crops.local_size=16",
+    "dino.out_dim=64",
+    "dino.hidden=64",
+    "dino.bottleneck=32",
     *(f"head.{h}.{k}" for h in ("salad", "crisalad") for k in ("clusters=8", "cluster_dim=8", "token_dim=16", "hidden=32")),
 ]
 
@@ -40,8 +49,11 @@ def test_every_gardens_point_day_setting_passes_the_check(gardens_point_root, mo
     stages = {(cell, stage) for cell, stage, *_ in forwards}
     # the paper's +-3 rows really ran: window3's head stage and the joint stage; their plans at
     # 64 anchors were made, their forward passes at the smallest batches that run each branch
-    assert {("gardens_day__salad_window3__seed0", "backbone"), ("gardens_day__salad_window3__seed0", "head"),
-            ("gardens_day__salad_joint__seed0", "joint")} <= stages
+    assert {
+        ("gardens_day__salad_window3__seed0", "backbone"),
+        ("gardens_day__salad_window3__seed0", "head"),
+        ("gardens_day__salad_joint__seed0", "joint"),
+    } <= stages
     joint = next(f for f in forwards if f[:2] == ("gardens_day__salad_joint__seed0", "joint"))
     assert joint[2] == 2 and joint[3] == 1
     # at toy sizes the 320 px row is the joint row's setting: checked once
@@ -64,11 +76,18 @@ def test_seeds_of_one_setting_are_checked_once(tmp_path, capsys):
     from adapt.recipes.grid import check_cells, load_grid
 
     (tmp_path / "base.yaml").write_text("data:\n  queries: [night]\n")
-    (tmp_path / "g.yaml").write_text(yaml.safe_dump({
-        "base": "base.yaml", "out_dir": str(tmp_path / "runs"),
-        "axes": {"setting": {"a": {"features": "A"}, "b": {"features": "B", "overrides": {"head.name": "salad"}}},
-                 "seed": {"key": "seed", "values": [0, 1, 2]}},
-    }))
+    (tmp_path / "g.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "base": "base.yaml",
+                "out_dir": str(tmp_path / "runs"),
+                "axes": {
+                    "setting": {"a": {"features": "A"}, "b": {"features": "B", "overrides": {"head.name": "salad"}}},
+                    "seed": {"key": "seed", "values": [0, 1, 2]},
+                },
+            }
+        )
+    )
     grid = load_grid(tmp_path / "g.yaml")
     seen = []
     outcomes = check_cells(list(grid.cells), lambda cfg: seen.append((cfg.head.name, cfg.seed)), progress=True)

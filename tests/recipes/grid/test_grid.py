@@ -88,26 +88,29 @@ def test_defaults_for_name_and_folders(tmp_path):
     assert (grid.name, grid.out_dir, grid.report_dir) == ("g", "runs/g", "reports/g")
 
 
-@pytest.mark.parametrize("change, message", [
-    ({"axis": 1}, "g.yaml: axis: unknown key; valid: base, name"),
-    ({"base": "nope.yaml"}, "g.yaml: base: config file not found"),
-    ({"axes": {}}, "g.yaml: axes: missing or empty"),
-    ({"axes": {"d": {"a": {"dataset": "A", "overides": {"seed": 1}}}}}, "g.yaml: axes.d.a.overides: a label must be a scalar"),
-    ({"axes": {"d": {"a": {"dataset": "A"}, "b": {"name": "B"}}}}, "g.yaml: axes.d.b: label 'dataset' is not on every setting"),
-    ({"axes": {"d": {"a": {"configs": ["missing.yaml"]}}}}, "g.yaml: axes.d.a.configs: config file not found"),
-    ({"axes": {"d": {"a": {"overrides": {"name": "x"}}}}}, "'name=x': name and out_dir are set by the grid"),
-    ({"axes": {"d": {"a__b": {}}}}, "g.yaml: axes.d: expected a name"),
-    ({"axes": {"s": {"key": "seed", "values": [1, 1]}}}, "g.yaml: axes.s.values: duplicate values"),
-    ({"axes": {"s": {"key": "seed", "values": [1], "label": "x"}}}, "g.yaml: axes.s.label: unknown key; valid: key, values"),
-    ({"axes": {"d": {"a": {"query": "x"}}}}, "label 'query' is reserved"),
-    ({"axes": {"d": {"a": {"weights": "x"}}}}, "label 'weights' is reserved"),
-    ({"axes": {"d": {"a": {"overrides": {"head.nam": "gem"}}}}}, "g.yaml: cell a: unknown key 'head.nam'"),
-    ({"axes": {"d": {"a": {"overrides": {"eval.split": "tset"}}}}}, "g.yaml: cell a: eval.split: expected one of"),
-    ({"tables": {"t": {"rows": ["feature"]}}}, "g.yaml: tables.t.rows: unknown label 'feature'"),
-    ({"tables": {"t": {"rows": ["features"], "colums": []}}}, "g.yaml: tables.t.colums: unknown key"),
-    ({"tables": {"t": {"rows": ["features"], "metrics": ["mAP"]}}}, "g.yaml: tables.t.metrics: invalid name 'mAP'; valid: R@K, AUC-PR"),
-    ({"tables": {"t": {"rows": ["features"], "metrics": ["seq mAP"]}}}, "g.yaml: tables.t.metrics: invalid name 'seq mAP'"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"axis": 1}, "g.yaml: axis: unknown key; valid: base, name"),
+        ({"base": "nope.yaml"}, "g.yaml: base: config file not found"),
+        ({"axes": {}}, "g.yaml: axes: missing or empty"),
+        ({"axes": {"d": {"a": {"dataset": "A", "overides": {"seed": 1}}}}}, "g.yaml: axes.d.a.overides: a label must be a scalar"),
+        ({"axes": {"d": {"a": {"dataset": "A"}, "b": {"name": "B"}}}}, "g.yaml: axes.d.b: label 'dataset' is not on every setting"),
+        ({"axes": {"d": {"a": {"configs": ["missing.yaml"]}}}}, "g.yaml: axes.d.a.configs: config file not found"),
+        ({"axes": {"d": {"a": {"overrides": {"name": "x"}}}}}, "'name=x': name and out_dir are set by the grid"),
+        ({"axes": {"d": {"a__b": {}}}}, "g.yaml: axes.d: expected a name"),
+        ({"axes": {"s": {"key": "seed", "values": [1, 1]}}}, "g.yaml: axes.s.values: duplicate values"),
+        ({"axes": {"s": {"key": "seed", "values": [1], "label": "x"}}}, "g.yaml: axes.s.label: unknown key; valid: key, values"),
+        ({"axes": {"d": {"a": {"query": "x"}}}}, "label 'query' is reserved"),
+        ({"axes": {"d": {"a": {"weights": "x"}}}}, "label 'weights' is reserved"),
+        ({"axes": {"d": {"a": {"overrides": {"head.nam": "gem"}}}}}, "g.yaml: cell a: unknown key 'head.nam'"),
+        ({"axes": {"d": {"a": {"overrides": {"eval.split": "tset"}}}}}, "g.yaml: cell a: eval.split: expected one of"),
+        ({"tables": {"t": {"rows": ["feature"]}}}, "g.yaml: tables.t.rows: unknown label 'feature'"),
+        ({"tables": {"t": {"rows": ["features"], "colums": []}}}, "g.yaml: tables.t.colums: unknown key"),
+        ({"tables": {"t": {"rows": ["features"], "metrics": ["mAP"]}}}, "g.yaml: tables.t.metrics: invalid name 'mAP'; valid: R@K, AUC-PR"),
+        ({"tables": {"t": {"rows": ["features"], "metrics": ["seq mAP"]}}}, "g.yaml: tables.t.metrics: invalid name 'seq mAP'"),
+    ],
+)
 def test_schema_errors_name_the_file_and_key(tmp_path, change, message):
     with pytest.raises(ConfigError, match="^" + str(tmp_path / "g.yaml")) as e:
         load_grid(write_grid(tmp_path, **change))
@@ -132,7 +135,7 @@ def test_dry_run_runs_nothing(tmp_path, capsys):
     assert [o.status for o in outcomes] == ["planned"] * 8 and run.calls == []
     assert main(["grid", str(path), "--dry-run", "--only", "b__*"]) == 0
     out = capsys.readouterr().out
-    assert "b__cls__seed1\n    eval.split=all\n    data.queries=[\"day_offset\", \"night\"]\n    head.name=cls\n    seed=1\n" in out and "a__gem" not in out
+    assert 'b__cls__seed1\n    eval.split=all\n    data.queries=["day_offset", "night"]\n    head.name=cls\n    seed=1\n' in out and "a__gem" not in out
     assert "4 of 8 cells" in out and not (tmp_path / "runs").exists() and not (tmp_path / "reports").exists()
 
 
@@ -200,11 +203,14 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
 def test_two_cell_grid_end_to_end(generic_route, tmp_path, capsys):
     overrides = {o.partition("=")[0]: yaml.safe_load(o.partition("=")[2]) for o in TINY_MODEL}
     overrides.update({"data.root": str(generic_route), "data.radius_m": 1.5, "cache.descriptors_dir": str(tmp_path / "cache")})
-    path = write_grid(tmp_path, overrides=overrides, axes={
-        "dataset": {"route": {"dataset": "Route"}},
-        "setting": {"gem": {"features": "GeM", "overrides": {"head.name": "gem"}},
-                    "mean": {"features": "Mean", "overrides": {"head.name": "mean"}}},
-    })
+    path = write_grid(
+        tmp_path,
+        overrides=overrides,
+        axes={
+            "dataset": {"route": {"dataset": "Route"}},
+            "setting": {"gem": {"features": "GeM", "overrides": {"head.name": "gem"}}, "mean": {"features": "Mean", "overrides": {"head.name": "mean"}}},
+        },
+    )
     assert main(["grid", str(path)]) == 0
     assert "[2/2] route__mean: done" in capsys.readouterr().out
     meta = json.loads((tmp_path / "runs" / "route__gem" / "meta.json").read_text())
@@ -224,10 +230,12 @@ def test_cli_grid_trains_cells_with_fit(train_route, tmp_path, capsys):
 
     base = dict(o.split("=", 1) for o in TINY_TRAIN)
     base["data.root"] = str(train_route)
-    axes = {"r": {
-        "joint": {"features": "joint", "overrides": {"train.regime": "joint", "head.name": "salad"}},
-        "bad": {"features": "bad", "overrides": {"train.regime": "head", "head.name": "cls"}},
-    }}
+    axes = {
+        "r": {
+            "joint": {"features": "joint", "overrides": {"train.regime": "joint", "head.name": "salad"}},
+            "bad": {"features": "bad", "overrides": {"train.regime": "head", "head.name": "cls"}},
+        }
+    }
     path = write_grid(tmp_path, overrides=base, axes=axes, tables={"table1": {"rows": ["features"]}})
     assert main(["grid", str(path)]) == 1
     metrics = json.loads((tmp_path / "runs" / "joint" / "metrics.json").read_text())
@@ -304,8 +312,17 @@ def test_show_prints_the_resolved_config_and_its_sources(tmp_path, capsys):
     assert text["name"] == "b__gem__seed1" and text["head"]["gem"]["p"] == 5.0 and text["eval"]["batch_size"] == 8
     assert text["data"]["queries"] == ["day_offset", "night"] and text["seed"] == 1
     sources = [line[4:].strip() for line in out.splitlines() if line.startswith("#   ")]
-    assert sources == ["eval.split=all", 'data.queries=["day_offset", "night"]', "@gem.yaml", "head.gem.p=2.5", "seed=1",
-                       "head.gem.p=5.0", "eval.batch_size=8", "name=b__gem__seed1", f"out_dir={tmp_path / 'runs'}"]
+    assert sources == [
+        "eval.split=all",
+        'data.queries=["day_offset", "night"]',
+        "@gem.yaml",
+        "head.gem.p=2.5",
+        "seed=1",
+        "head.gem.p=5.0",
+        "eval.batch_size=8",
+        "name=b__gem__seed1",
+        f"out_dir={tmp_path / 'runs'}",
+    ]
     assert "# base: base.yaml" in out
 
 
@@ -325,8 +342,14 @@ def test_set_applies_after_every_cell_and_refuses_name(tmp_path):
 
 
 def test_dry_run_flags_infeasible_cells(train_route, tmp_path, capsys):
-    base = {"data.root": str(train_route), "train.distill": "dino", "train.regime": "backbone", "head.name": "gem",
-            "train.batch_ret": 4, "infonce.pos_window": 1}
+    base = {
+        "data.root": str(train_route),
+        "train.distill": "dino",
+        "train.regime": "backbone",
+        "head.name": "gem",
+        "train.batch_ret": 4,
+        "infonce.pos_window": 1,
+    }
     axes = {"setting": {"ok": {"features": "fits"}, "big": {"features": "too big", "overrides": {"train.batch_dist": 1000}}}}
     path = write_grid(tmp_path, overrides=base, axes=axes, tables={"table1": {"rows": ["features"]}})
     assert main(["grid", str(path), "--dry-run"]) == 1
@@ -339,11 +362,18 @@ def start_grid(tmp_path, overrides=None) -> Path:
     """A grid whose base starts from the generic ViT-S/16, as the demo's does: an off-the-shelf
     cell and a random-init one."""
     (tmp_path / "generic.yaml").write_text(f"_base_: {REPO_ROOT / 'configs' / 'backbones' / 'generic_vits16.yaml'}\ndata:\n  queries: [night]\n")
-    return write_grid(tmp_path, base="generic.yaml", overrides=overrides or {}, axes={
-        "dataset": {"route": {"dataset": "Route"}},
-        "setting": {"gem": {"features": "GeM", "overrides": {"head.name": "gem"}},
-                    "random": {"features": "GeM (random init)", "overrides": {"head.name": "gem", "model.weights": "none"}}},
-    })
+    return write_grid(
+        tmp_path,
+        base="generic.yaml",
+        overrides=overrides or {},
+        axes={
+            "dataset": {"route": {"dataset": "Route"}},
+            "setting": {
+                "gem": {"features": "GeM", "overrides": {"head.name": "gem"}},
+                "random": {"features": "GeM (random init)", "overrides": {"head.name": "gem", "model.weights": "none"}},
+            },
+        },
+    )
 
 
 def test_start_puts_its_backbone_before_every_override(tmp_path, capsys):

@@ -44,9 +44,12 @@ def runs(tmp_path_factory):
     method = {"salad": "windowed", "gem": "filter"}
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("HF_HUB_OFFLINE", "1")
-        made = {h: fit(load_config(None, train_args(tmp / "route", tmp / "runs", h, "train.regime=none", f"head.name={h}",
-                                                    f"eval.sequence.method={method[h]}", *SIZE)))
-                for h in ("salad", "gem")}
+        made = {
+            h: fit(
+                load_config(None, train_args(tmp / "route", tmp / "runs", h, "train.regime=none", f"head.name={h}", f"eval.sequence.method={method[h]}", *SIZE))
+            )
+            for h in ("salad", "gem")
+        }
     return made
 
 
@@ -73,8 +76,9 @@ def timed(chunks, entity: str, name: str, timeline: str = "query") -> list:
 
 def blueprint_value(rrd: Path, name: str) -> list:
     """Every value the default blueprint holds for one component (e.g. 'TimePanelBlueprint:timeline')."""
-    return [v for cs in read(rrd, blueprint=True).values() for c in cs for b in [c.to_record_batch()]
-            if name in b.schema.names for v in b.column(name).to_pylist()]
+    return [
+        v for cs in read(rrd, blueprint=True).values() for c in cs for b in [c.to_record_batch()] if name in b.schema.names for v in b.column(name).to_pylist()
+    ]
 
 
 def blueprint_views(rrd: Path) -> dict[str, dict]:
@@ -128,8 +132,19 @@ def test_salad_recording_has_every_view(runs, tmp_path):
     chunks = read(out)
     queries = [r for r in query_rows(runs["salad"]) if r["query_traversal"] == "day_offset"]
     n = len(queries)
-    for entity in ("/query/image", "/top1/image", "/truth/image", "/query/dustbin", "/top1/dustbin", "/scalars/correct/single_frame",
-                   "/scalars/correct/sequence", "/scalars/margin", "/scores/single_frame/top1", "/scores/sequence/top1", "/similarity/drive"):
+    for entity in (
+        "/query/image",
+        "/top1/image",
+        "/truth/image",
+        "/query/dustbin",
+        "/top1/dustbin",
+        "/scalars/correct/single_frame",
+        "/scalars/correct/sequence",
+        "/scalars/margin",
+        "/scores/single_frame/top1",
+        "/scores/sequence/top1",
+        "/similarity/drive",
+    ):
         assert rows(chunks, entity) == n, entity
     assert [rows(chunks, f"/retrieved/{r}/image") for r in range(4)] == [n, n, n, 0]
     for entity in ("/query/image/assignment", "/top1/image/assignment"):
@@ -138,8 +153,18 @@ def test_salad_recording_has_every_view(runs, tmp_path):
         assert all(o[0] == pytest.approx(0.3) for o in column(chunks, entity, "SegmentationImage:opacity"))
     assert len(column(chunks, "/route/queries", "Points2D:positions")[0]) == n
     assert len(column(chunks, "/route/top1", "LineStrips2D:strips")[0]) == n
-    for entity in ("/route/database", "/similarity/matrix", "/similarity/truth", "/similarity/colorbar", "/similarity/trajectory", "/recall",
-                   "/run", "/", "/legend/clusters/swatches", "/legend/clusters/labels"):
+    for entity in (
+        "/route/database",
+        "/similarity/matrix",
+        "/similarity/truth",
+        "/similarity/colorbar",
+        "/similarity/trajectory",
+        "/recall",
+        "/run",
+        "/",
+        "/legend/clusters/swatches",
+        "/legend/clusters/labels",
+    ):
         assert rows(chunks, entity, static=True) == 1, entity
     labels = column(chunks, "/retrieved/0/image/border", "Boxes2D:labels")
     assert all(lab[0].startswith("#1 f") and " fr, " in lab[0] and lab[0].endswith(" m)") for lab in labels)
@@ -358,7 +383,7 @@ def test_the_similarity_matrix_has_a_colour_bar_on_its_range(runs, tmp_path):
     out = tmp_path / "salad.rrd"
     assert main(["inspect", str(runs["salad"]), "--out", str(out)]) == 0
     chunks = read(out)
-    (lo, hi), = column(chunks, "/similarity/colorbar", "DepthImage:depth_range")[0:1][0]
+    ((lo, hi),) = column(chunks, "/similarity/colorbar", "DepthImage:depth_range")[0:1][0]
     scores = [s for r in day_offset(runs["salad"]) for s in r["top_scores"] if s is not None]
     # the matrix holds every saved score: its range spans them
     assert lo <= min(scores) + 1e-5 and max(scores) - 1e-5 <= hi
