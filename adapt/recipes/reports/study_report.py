@@ -10,42 +10,63 @@ from pathlib import Path
 
 from adapt.recipes.grid import Grid
 from adapt.recipes.reports.study import (
-    ALPHA, MARGIN, Comparison, Finding, finding_rows, fmt_row, measure, monitor_curves, plot_curves, plot_losses,
+    ALPHA,
+    MARGIN,
+    Comparison,
+    Finding,
+    finding_rows,
+    fmt_row,
+    measure,
+    monitor_curves,
+    plot_curves,
+    plot_losses,
 )
 from adapt.utils.io import atomic_write_text
 
 T, GP = "target", "gardens_point"
 # in-context GeM is the paper's Table II baseline; the off-the-shelf GeM rows are extra rows
 FINDINGS = [
-    Finding("in-context adaptation of the backbone improves over the generic backbone off the shelf (Table I)", (
-        Comparison(T, ("gem_video",), ("gem_none",), "greater", "in-context GeM (DoRA) vs off-the-shelf GeM"),
-        Comparison(GP, ("gem_video",), ("gem_none",), "greater", "in-context GeM (DoRA) vs off-the-shelf GeM, GP"),
-    )),
-    Finding("frozen SALAD/CriSALAD on unadapted features underperform in-context GeM (Table II)", (
-        Comparison(T, ("salad_frozen",), ("gem_video",), "less", "frozen SALAD vs in-context GeM"),
-        Comparison(T, ("crisalad_frozen",), ("gem_video",), "less", "frozen CriSALAD vs in-context GeM"),
-        Comparison(GP, ("salad_frozen",), ("gem_video",), "less", "frozen SALAD vs in-context GeM, GP"),
-        Comparison(T, ("salad_frozen",), ("gem_none",), "less", "frozen SALAD vs off-the-shelf GeM", counted=False),
-        Comparison(T, ("crisalad_frozen",), ("gem_none",), "less", "frozen CriSALAD vs off-the-shelf GeM", counted=False),
-        Comparison(GP, ("salad_frozen",), ("gem_none",), "less", "frozen SALAD vs off-the-shelf GeM, GP", counted=False),
-    )),
-    Finding("joint backbone + SALAD training restores and surpasses the baseline (Table II)", (
-        Comparison(T, ("salad_joint",), ("salad_frozen",), "greater", "joint SALAD vs frozen SALAD"),
-        Comparison(T, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM", network="student"),
-        Comparison(T, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM", network="teacher"),
-        Comparison(GP, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM, GP", network="student"),
-        Comparison(GP, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM, GP", network="teacher"),
-        Comparison(T, ("salad_joint",), ("gem_none",), "greater", "joint SALAD vs off-the-shelf GeM", counted=False),
-        Comparison(GP, ("salad_joint",), ("gem_none",), "greater", "joint SALAD vs off-the-shelf GeM, GP", counted=False),
-    )),
-    Finding("CriSALAD brings no gain over SALAD in single-traversal batches (Table II)", (
-        Comparison(T, ("crisalad_frozen",), ("salad_frozen",), "no_gain", "frozen CriSALAD vs frozen SALAD"),
-    )),
+    Finding(
+        "in-context adaptation of the backbone improves over the generic backbone off the shelf (Table I)",
+        (
+            Comparison(T, ("gem_video",), ("gem_none",), "greater", "in-context GeM (temporal DINO) vs off-the-shelf GeM"),
+            Comparison(GP, ("gem_video",), ("gem_none",), "greater", "in-context GeM (temporal DINO) vs off-the-shelf GeM, GP"),
+        ),
+    ),
+    Finding(
+        "frozen SALAD/CriSALAD on unadapted features underperform in-context GeM (Table II)",
+        (
+            Comparison(T, ("salad_frozen",), ("gem_video",), "less", "frozen SALAD vs in-context GeM"),
+            Comparison(T, ("crisalad_frozen",), ("gem_video",), "less", "frozen CriSALAD vs in-context GeM"),
+            Comparison(GP, ("salad_frozen",), ("gem_video",), "less", "frozen SALAD vs in-context GeM, GP"),
+            Comparison(T, ("salad_frozen",), ("gem_none",), "less", "frozen SALAD vs off-the-shelf GeM", counted=False),
+            Comparison(T, ("crisalad_frozen",), ("gem_none",), "less", "frozen CriSALAD vs off-the-shelf GeM", counted=False),
+            Comparison(GP, ("salad_frozen",), ("gem_none",), "less", "frozen SALAD vs off-the-shelf GeM, GP", counted=False),
+        ),
+    ),
+    Finding(
+        "joint backbone + SALAD training restores and surpasses the baseline (Table II)",
+        (
+            Comparison(T, ("salad_joint",), ("salad_frozen",), "greater", "joint SALAD vs frozen SALAD"),
+            Comparison(T, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM", network="student"),
+            Comparison(T, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM", network="teacher"),
+            Comparison(GP, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM, GP", network="student"),
+            Comparison(GP, ("salad_joint",), ("gem_video",), "greater", "joint SALAD vs in-context GeM, GP", network="teacher"),
+            Comparison(T, ("salad_joint",), ("gem_none",), "greater", "joint SALAD vs off-the-shelf GeM", counted=False),
+            Comparison(GP, ("salad_joint",), ("gem_none",), "greater", "joint SALAD vs off-the-shelf GeM, GP", counted=False),
+        ),
+    ),
+    Finding(
+        "CriSALAD brings no gain over SALAD in single-traversal batches (Table II)",
+        (Comparison(T, ("crisalad_frozen",), ("salad_frozen",), "no_gain", "frozen CriSALAD vs frozen SALAD"),),
+    ),
     # the paper's finding compares pretraining on video (DoRA) with pretraining on images (DINO,
-    # DINOv2); no video backbone can be pretrained here, so the study measures the in-context analogue
-    Finding("in-context distillation on video clips (DoRA) brings no gain over distillation on single frames (DINO)", (
-        Comparison(T, ("gem_video",), ("gem_image",), "no_gain", "in-context GeM, DoRA vs DINO distillation"),
-    )),
+    # DINOv2); no video backbone can be pretrained here, so the study measures the in-context
+    # analogue, with temporal DINO as the video recipe (DoRA's tracking is beyond its 2 hours)
+    Finding(
+        "in-context distillation on video clips (temporal DINO) brings no gain over distillation on single frames (DINO)",
+        (Comparison(T, ("gem_video",), ("gem_image",), "no_gain", "in-context GeM, temporal DINO vs DINO distillation"),),
+    ),
 ]
 # the issue's bar for the generic checkpoint, off the shelf, against random init
 PRETRAIN_BAR = {"day_offset": 0.15, "night": 0.10}
@@ -70,8 +91,11 @@ def _checkpoint_line(grid: Grid) -> str:
 
 def pretrain_check(grids: dict[str, Grid]) -> list[str]:
     lines = ["| world | query | generic R@1 | random init R@1 | chance R@1 (band) | ΔR@1 [95% CI] | bar | met |", "|---|---|---|---|---|---|---|---|"]
-    for key, world, a, b in (("val", "validation (seed 501)", ("gem_none",), ("gem_random",)), (T, "target (seed 0)", ("gem_none",), ("gem_random",)),
-                             (GP, "Gardens Point", ("gem_none",), ("gem_random",))):
+    for key, world, a, b in (
+        ("val", "validation (seed 501)", ("gem_none",), ("gem_random",)),
+        (T, "target (seed 0)", ("gem_none",), ("gem_random",)),
+        (GP, "Gardens Point", ("gem_none",), ("gem_random",)),
+    ):
         grid = grids.get(key)
         if grid is None:
             continue
@@ -82,8 +106,10 @@ def pretrain_check(grids: dict[str, Grid]) -> list[str]:
             bar = PRETRAIN_BAR.get(q)
             met = "-" if bar is None or key != T else ("yes" if m["delta"] >= bar else "no")
             lo, hi = m["ci"]
-            lines.append(f"| {world} | {q} | {m['r1_a']:.3f} | {m['r1_b']:.3f} | {m['chance']:.3f} ({m['band']:.3f}) | "
-                         f"{m['delta']:+.3f} [{lo:+.3f}, {hi:+.3f}] | {'-' if bar is None else f'+{bar:.2f}'} | {met} |")
+            lines.append(
+                f"| {world} | {q} | {m['r1_a']:.3f} | {m['r1_b']:.3f} | {m['chance']:.3f} ({m['band']:.3f}) | "
+                f"{m['delta']:+.3f} [{lo:+.3f}, {hi:+.3f}] | {'-' if bar is None else f'+{bar:.2f}'} | {met} |"
+            )
     return lines
 
 
@@ -106,14 +132,18 @@ def write_study_report(grids: dict[str, Grid], out_dir: Path, command: str) -> P
         "",
     ]
     if T in grids:
-        lines += [f"- generic backbone: {_checkpoint_line(grids[T])}",
-                  f"- schedule of every in-context cell: {_schedule(grids[T])}, chosen on the validation world (below), never on the target or Gardens Point"]
+        lines += [
+            f"- generic backbone: {_checkpoint_line(grids[T])}",
+            f"- schedule of every in-context cell: {_schedule(grids[T])}, chosen on the validation world (below), never on the target or Gardens Point",
+        ]
     for key, grid in grids.items():
         lines.append(f"- grid `{key}`: `{grid.path}`, {len(grid.cells)} cells, tables in `{grid.report_dir}/`")
     lines += ["", "## Verdicts", "", "| # | the paper's finding | verdict here |", "|---|---|---|"]
     lines += [f"| {n} | {f.text} | {v} |" for n, (f, v) in enumerate(zip(FINDINGS, overalls), 1)]
     lines += [
-        "", "## Measurements", "",
+        "",
+        "## Measurements",
+        "",
         "Per comparison and query traversal: R@1 of A and of B (means over seeds and queries); the chance R@1 of",
         "the queries (random retrieval) and, in brackets, the upper end of its 95 % range; ΔR@1 = A - B with its 95 %",
         "interval, whose null holds the seeds' spread and the correlation of neighbouring queries",
@@ -122,26 +152,35 @@ def write_study_report(grids: dict[str, Grid], out_dir: Path, command: str) -> P
         "retrieval steps of A / B; seeds of A + B x queries (effective independent queries); the verdict.",
         "`network`: the network evaluated (student, or the EMA teacher's backbone with the student's head), shared by",
         "both sides or A / B. Extra rows are measured but count for no verdict; rows whose sides both lie in the",
-        "chance band are `at chance` and count for none either.", "",
+        "chance band are `at chance` and count for none either.",
+        "",
         "| # | grid | A vs B | network | query | R@1 A | R@1 B | chance R@1 (band) | ΔR@1 [95% CI] | p | p Holm | MDE | expect | ret. steps | runs x queries (eff.) | verdict |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *[fmt_row(r) for r in rows],
-        "", "## The generic backbone against random init, off the shelf (GeM)", "",
-        "The pretraining check: the bar is the issue's (+0.15 R@1 on day_offset, +0.10 on night, on the target world).", "",
+        "",
+        "## The generic backbone against random init, off the shelf (GeM)",
+        "",
+        "The pretraining check: the bar is the issue's (+0.15 R@1 on day_offset, +0.10 on night, on the target world).",
+        "",
         *pretrain_check(grids),
-        "", "## Curves", "",
+        "",
+        "## Curves",
+        "",
     ]
     for name, path in figures:
         if path is not None:
             lines.append(f"![{name}]({name})")
     lines += [
-        "", "`val_curves.png` and `val_losses.png`: the validation world's in-context runs on 1.5 times the target's schedule",
+        "",
+        "`val_curves.png` and `val_losses.png`: the validation world's in-context runs on 1.5 times the target's schedule",
         "(seed 0), read to choose the target's schedule. `target_curves.png`: R@1 of the evaluated network against the",
         "optimiser step on the target's test blocks, mean ± std over seeds (reported only: nothing is selected from it).",
-        "", "## How a measurement becomes a verdict", "",
+        "",
+        "## How a measurement becomes a verdict",
+        "",
         f"Fixed before the runs: two-sided α = {ALPHA}, so each one-sided test is at {ALPHA / 2} (a bound outside the 95 %",
         f"interval), and the margin δ = {MARGIN}, the smallest R@1 difference the paper calls a gain (joint DoRA + SALAD is",
-        "\"best on all three adapted datasets\" in its Table I, St Lucia included, where it leads in-context GeM by",
+        '"best on all three adapted datasets" in its Table I, St Lucia included, where it leads in-context GeM by',
         "0.301 - 0.287 = +0.014). A comparison is reproduced when its claim's Holm-adjusted p is below 0.025, not",
         "reproduced when its counter test's is, and inconclusive otherwise:",
         "",

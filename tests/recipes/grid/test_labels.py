@@ -58,3 +58,29 @@ def test_the_check_catches_a_label_that_lies():
     assert label_problems(lying, cell.cfg) == [f"names DoRA distillation ({' | '.join(str(v) for k, v in lying.items() if k not in ('dataset', 'seed'))})"]
     frozen = next(c for c in grid.cells if c.id.startswith("synth__salad_frozen__"))
     assert label_problems({**frozen.labels, "aggregation": "SALAD (joint)"}, frozen.cfg)
+
+
+def test_the_study_report_names_its_comparisons_for_what_their_cells_run():
+    # a comparison's text names its sides (e.g. "in-context GeM (temporal DINO)"): each side's
+    # cells must run what the text says, by the rules above applied to the text
+    from adapt.recipes.reports.study_report import FINDINGS
+
+    grids = {
+        "target": load_grid(REPO_ROOT / "configs" / "grids" / "study.yaml"),
+        "gardens_point": load_grid(REPO_ROOT / "configs" / "grids" / "study_gardens_point.yaml"),
+    }
+    problems = []
+    for finding in FINDINGS:
+        for c in finding.comparisons:
+            sides = c.text.split(" vs ")
+            # "A, B vs C distillation" compares two recipes of one model: each side names its recipe
+            if "," in sides[0] and len(sides) == 2:
+                model, first = sides[0].rsplit(", ", 1)
+                sides = [f"{model} ({first})", f"{model} ({sides[1].removesuffix(' distillation').removesuffix(', GP')})"]
+            for parts, side in zip((c.a, c.b), sides):
+                side = side.removesuffix(", GP")
+                for cell in grids[c.grid].cells:
+                    if all(p in cell.id.split("__") for p in parts):
+                        labels = {"adaptation": side, "training": side}
+                        problems += [f"{c.text}: {p}" for p in label_problems(labels, cell.cfg)]
+    assert not problems, problems
