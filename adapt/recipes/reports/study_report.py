@@ -21,6 +21,7 @@ from adapt.recipes.reports.study import (
     plot_curves,
     plot_losses,
 )
+from adapt.recipes.reports.study_changes import changes_section, previous_verdicts
 from adapt.utils.io import atomic_write_text
 
 T, GP = "target", "gardens_point"
@@ -117,6 +118,7 @@ def write_study_report(grids: dict[str, Grid], out_dir: Path, command: str) -> P
     """The README and its figures under ``out_dir``; ``grids`` maps val / target / gardens_point
     to the loaded grids (a missing one leaves its rows out)."""
     out_dir = Path(out_dir)
+    previous = previous_verdicts(out_dir / "README.md")
     rows, overalls = finding_rows(FINDINGS, grids)
     figures = []
     if "val" in grids:
@@ -140,8 +142,8 @@ def write_study_report(grids: dict[str, Grid], out_dir: Path, command: str) -> P
         lines.append(f"- grid `{key}`: `{grid.path}`, {len(grid.cells)} cells, tables in `{grid.report_dir}/`")
     lines += ["", "## Verdicts", "", "| # | the paper's finding | verdict here |", "|---|---|---|"]
     lines += [f"| {n} | {f.text} | {v} |" for n, (f, v) in enumerate(zip(FINDINGS, overalls), 1)]
+    lines += ["", *changes_section(previous, [f.text for f in FINDINGS], overalls, rows)]
     lines += [
-        "",
         "## Measurements",
         "",
         "Per comparison and query traversal: R@1 of A and of B (means over seeds and queries); the chance R@1 of",

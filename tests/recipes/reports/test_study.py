@@ -2,6 +2,7 @@
 verdict rules, chance, and the report."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -195,3 +196,21 @@ def test_report_states_each_finding_with_its_verdict_and_figures(tmp_path):
     line = next(line for line in text.splitlines() if line.startswith("| target (seed 0) | day_offset"))
     assert line.split("|")[-2].strip() == "yes"  # 12/40 - 4/40 = +0.20 against the +0.15 bar
     assert (out / "target_curves.png").is_file() and "](target_curves.png)" in text
+
+
+def test_a_regenerated_report_says_which_verdicts_moved_and_what_decided_them(tmp_path):
+    grid = make_grid(tmp_path)
+    out = tmp_path / "study"
+    first = write_study_report({"target": grid}, out, "python experiments/study_report.py").read_text()
+    assert "## Verdicts against the report this one replaced\n\nNo previous report: nothing to compare." in first
+    # the report it replaces said finding 4 was reproduced, under another name
+    readme = out / "README.md"
+    old = re.sub(r"^\| 4 \| (.+) \| inconclusive \|$", r"| 4 | CriSALAD gains nothing | reproduced |", readme.read_text(), flags=re.M)
+    readme.write_text(old)
+    text = write_study_report({"target": grid}, out, "python experiments/study_report.py").read_text()
+    section = text.split("## Verdicts against the report this one replaced")[1].split("## Measurements")[0]
+    assert "1 of 5 verdicts changed." in section
+    rows = {line.split(" | ")[0]: line for line in section.splitlines() if line.startswith("| ") and line[2].isdigit()}
+    assert rows["| 4"].startswith("| 4 | reproduced (was: CriSALAD gains nothing) | inconclusive | none of its 1 counted comparisons is decisive")
+    # a verdict that held names the comparisons that decided it, with their adjusted p
+    assert rows["| 1"].startswith("| 1 | reproduced | reproduced | ") and "on day_offset (ΔR@1 +" in rows["| 1"] and "p Holm" in rows["| 1"]
