@@ -24,11 +24,14 @@ seed and place):
    2 / sqrt(Q); the place variance is inflated by 1 + 2 * (the sum of the positive
    autocorrelations over 2K lags), the flat-top long-run variance of a block of 2K
    queries; Q divided by that inflation is the effective number of independent queries.
+   It is at least 1 / (effective queries): two sides that agree on every sampled query
+   still leave a difference on about one effective query in that many undetected, so
+   identical outcomes give an interval of about ±2 / (effective queries), not of zero width.
 
 The interval and p-values use Student's t with Welch-Satterthwaite degrees of freedom over
 the three components (seed counts - 1, effective queries - 1, Q - 1). On 2000 simulated null
 studies with the seed spreads (0.02-0.06) and route correlation (lag-1 autocorrelation about
-0.5) of this project's runs, its two-sided test at 0.05 rejected 3.8 % of them, where a
+0.5) of this project's runs, its two-sided test at 0.05 rejected 3.0 % of them, where a
 sign-flip test over seed-averaged queries rejected 31 % (tests/evaluation/test_stats.py).
 """
 
@@ -123,8 +126,11 @@ def paired_effect(a: np.ndarray, b: np.ndarray) -> Effect:
     white = noise[0] / len(a) + noise[1] / len(b)
     pooled_noise = (noise[0] * len(a) + noise[1] * len(b)) / (len(a) + len(b)) ** 2
     window, inflation = route_correlation(np.concatenate([a, b]).mean(0), pooled_noise)
-    place = max(0.0, float(diff.var(ddof=1)) - white)
     effective = q / inflation
+    # no discordant query in the sample does not show that none exist: the place variance is at
+    # least that of one discordant query among the effective ones (a plus-one floor in the
+    # spirit of the rule of three), so an interval never has zero width
+    place = max(1.0 / effective, float(diff.var(ddof=1)) - white)
     parts = [(white / q, q - 1.0), (place * inflation / q, max(1.0, effective - 1))]
     for m, e in zip((a, b), noise):
         if len(m) > 1:

@@ -34,7 +34,8 @@ def naive_effect(a, b):
     k = next(lag for lag, r in enumerate(rho + [-1.0], 1) if r < 2 / math.sqrt(q))
     window = min(len(rho), 2 * k)
     inflation = max(1.0, 1 + 2 * sum(max(r, 0.0) for r in rho[:window]))
-    place = max(0.0, sum((d - mean_diff) ** 2 for d in diff) / (q - 1) - white)
+    # never below one discordant query among the q / inflation effective ones
+    place = max(inflation / q, sum((d - mean_diff) ** 2 for d in diff) / (q - 1) - white)
     var = white / q + place * inflation / q
     for m, n in ((a, na), (b, nb)):
         s = m.shape[0]
@@ -93,11 +94,15 @@ def test_interval_p_values_and_detectable_effect_agree():
     assert 0.7 < sst.t.sf(sst.t.ppf(0.975, e.df) - e.mde() / e.se, e.df) < 0.9
 
 
-def test_identical_deterministic_models_have_no_uncertainty():
+def test_agreement_on_every_sampled_query_is_not_certainty():
+    # two models that agree on all 8 queries might still differ on about one query in 8
     a = np.array([[1, 0, 1, 1, 0, 0, 1, 0]], float)
     e = paired_effect(a, a.copy())
-    assert (e.delta, e.se, e.ci()) == (0.0, 0.0, (0.0, 0.0))
-    assert e.p_two_sided() == 1.0 and e.p_above(-0.01) == 0.0
+    assert e.delta == 0.0 and e.se == pytest.approx(1 / e.effective_queries) and e.se > 0
+    lo, hi = e.ci()
+    assert lo < -0.1 and hi > 0.1 and e.p_two_sided() == 1.0
+    # so no margin below that floor can be excluded, whatever the agreement
+    assert e.p_below(0.014) > 0.4
     with pytest.raises(ValueError, match="same >= 2 queries"):
         paired_effect(a, a[:, :5])
 
