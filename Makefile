@@ -55,9 +55,10 @@ pretrain: $(VENV)/.installed data/pretrain/val/world.json data/pretrain/corpus/c
 	$(BIN)/adapt pretrain configs/pretrain/generic.yaml
 	@echo "checkpoint: experiments/pretrain/generic_vits16.safetensors (+ .md card); plots: reports/pretrain/"
 
-# the study of reports/study/README.md (about 1.5 h here): the validation world that chose the
-# schedule, the target world and Gardens Point (skipped, and said, without ../shared/data),
-# 3 seeds per cell, then the verdicts
+# the study of reports/study/README.md: the validation world that chose the schedule, the
+# target world and Gardens Point (skipped, and said, without ../shared/data), 5 seeds per
+# trained cell, then the verdicts; 65 cells, 155 single-thread minutes on a 2-core AMD EPYC
+# (80 min as two 1-thread lanes)
 STUDY_TRAVERSALS := day,day_offset,night,late_afternoon
 
 data/study/val/world.json: | $(VENV)/.installed
