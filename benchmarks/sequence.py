@@ -44,7 +44,7 @@ from adapt.recipes.build import build_model, build_route, extract_options, seque
 from adapt.utils.paths import shared_data
 
 LENGTHS = (1, 3, 5, 10, 20)
-GENERIC = ["model.backbone=vit_small_patch16_224", "model.weights=experiments/pretrain/generic_vits16.safetensors"]
+GENERIC = ["model.backbone=vit_small_patch16_224", f"model.weights={ROOT / 'experiments/pretrain/generic_vits16.safetensors'}"]
 FEATURES = {"random init": ["model.backbone=vit_small_patch16_224", "model.weights=none"], "generic": GENERIC}
 
 
