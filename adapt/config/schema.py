@@ -308,8 +308,11 @@ class SequenceConfig:
     # sequence matching along the route (adapt.evaluation.sequence), beside single-frame
     # matching: none | windowed (SeqSLAM: the best straight trajectory through the last
     # `length` query frames' similarities) | filter (a Bayes filter over map frames with a
-    # motion model); evaluation reports both, named single-frame and sequence
-    method: Literal["none", "windowed", "filter"] = "windowed"
+    # motion model); evaluation reports both, named single-frame and sequence. filter by
+    # measurement on the validation world (seed 501, generic ViT-S/16 + GeM, whole traversals):
+    # R@1 0.80 / 0.88 on day_offset / late_afternoon against windowed L 10's 0.51 / 0.42 and
+    # single frames' 0.38 / 0.24 (reports/bench/sequence.md measures it on other data)
+    method: Literal["none", "windowed", "filter"] = "filter"
     # query frames a windowed trajectory spans (the filter's memory is its belief)
     length: int = rule(10, at_least(1))
     # the robot's speed in map frames per query frame; 0 <= v_min (0: it may stand still)
@@ -319,12 +322,17 @@ class SequenceConfig:
     velocities: int = rule(5, at_least(1))
     # also match the route driven backwards
     reverse: bool = False
-    # local contrast normalisation of each similarity row over contrast_window map frames
+    # contrast normalisation of each similarity row: over the whole row (0, a z-score per query
+    # frame, as the issue's SeqSLAM anchor normalises) or a local window of contrast_window map
+    # frames (OpenSeqSLAM's); on the validation world a 10-frame window, narrower than the
+    # bump of a true match on densely sampled frames, cut single-frame-equivalent R@1 (L 1)
+    # from 0.38 to 0.02
     contrast: bool = True
-    contrast_window: int = rule(10, at_least(2))
+    contrast_window: int = rule(0, either(0, at_least(2)))
     # filter: likelihood exp(similarity / temperature) (of z-scores under contrast), and the
-    # mass spread uniformly over the map each step so that it recovers after frames off the route
-    temperature: float = rule(1.0, positive())
+    # mass spread uniformly over the map each step so that it recovers after frames off the
+    # route; 3.0 on the validation world (R@1 0.60 / 0.71 / 0.80 at 0.3 / 1 / 3 on day_offset)
+    temperature: float = rule(3.0, positive())
     relocalise: float = rule(0.01, between(0, 1, hi_open=True))
 
     def cross_check(self) -> str | None:

@@ -21,7 +21,7 @@ from tests.evaluation.test_evaluate import eval_args
 
 
 def test_sequence_recall_beside_single_frame_and_l1_reproduces_it(generic_route, tmp_path, capsys):
-    plain = ["eval.sequence.length=1", "eval.sequence.contrast=false", "eval.split=all"]
+    plain = ["eval.sequence.method=windowed", "eval.sequence.length=1", "eval.sequence.contrast=false", "eval.split=all"]
     assert main(eval_args(generic_route, tmp_path, "name=l1", "head.name=gem", *plain)) == 0
     out = capsys.readouterr().out
     assert "day_offset -> day, sequence (windowed, L 1): R@1 " in out

@@ -34,7 +34,7 @@ def test_a_folder_query_and_its_matches_keep_their_source_names(named, tmp_path,
         assert (best["id"], best["frame"], best["source"], best["t"]) == (i, f"{i:06d}.jpg", f"IMG_{i:04d}.jpg", float(i))
     # along the route too: step() gives the same names
     along = localize(store, [rec], k=1)
-    assert along["matching"]["method"] == "windowed" and along["queries"][5]["matches"][0]["source"] == "IMG_0005.jpg"
+    assert along["matching"]["method"] == "filter" and along["queries"][5]["matches"][0]["source"] == "IMG_0005.jpg"
     header, _, first = format_table(result).splitlines()[:3]
     assert header.split() == ["query", "rank", "map", "id", "map", "frame", "map", "source", "score", "frame", "no.", "in", "recording", "x", "(m)", "y", "(m)"]
     assert re.search(r"IMG_0000\.jpg\s+1\s+0\s+000000\.jpg\s+IMG_0000\.jpg\s+1\.0000\s+0\s*$", first)

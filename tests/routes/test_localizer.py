@@ -293,7 +293,8 @@ def test_route_localize_streams_a_recording_along_the_route_unless_told_not_to(r
     store, _ = route
     folder = store.traversal_dir("rec") / "frames"
     along = localize(store, [folder], k=2)
-    assert along["matching"]["method"] == "windowed" and along["matching"]["length"] == 10
+    # the route's eval.sequence, the filter by default
+    assert along["matching"]["method"] == "filter" and along["matching"]["temperature"] == 3.0
     assert [q["matches"][0]["id"] for q in along["queries"]] == list(range(FRAMES))
     assert all("similarity" in m for q in along["queries"] for m in q["matches"])
     assert localize(store, [folder], k=2, single_frame=True)["matching"] == {"method": "single-frame"}

@@ -141,7 +141,7 @@ def test_the_map_calibrates_its_confidence_threshold_on_held_out_frames(route):
     rows = evaluate(
         model, r, r.traversal("drive_ros2"), cut_blocks(r, cfg.data, cal["queries"], "test"), extract_options(cfg), search_options(cfg), sequence_options(cfg)
     ).per_query
-    for mode, score, correct in (("single-frame", "top_scores", "top_correct"), ("windowed", "seq_top_scores", "seq_top_correct")):
+    for mode, score, correct in (("single-frame", "top_scores", "top_correct"), (cfg.eval.sequence.method, "seq_top_scores", "seq_top_correct")):
         pairs = sorted(((s[0], bool(c[0])) for s, c in zip(rows[score], rows[correct])), key=lambda p: -p[0])
         best = None
         for i, (s, _) in enumerate(pairs):
@@ -155,7 +155,7 @@ def test_the_map_calibrates_its_confidence_threshold_on_held_out_frames(route):
     loc = Localizer(route.dir, map="drive_ros2")
     frame = route.traversals_dir / "drive_ros1" / "frames" / "000003.jpg"
     for m in loc.localize([frame])[0] + loc.step(frame):
-        mode = "single-frame" if "similarity" not in m else "windowed"
+        mode = "single-frame" if "similarity" not in m else cfg.eval.sequence.method
         if cal[mode] is None:
             assert "confident" not in m
         else:

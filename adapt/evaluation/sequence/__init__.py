@@ -42,19 +42,20 @@ class SequenceSettings:
     v_max: float = 1.2  # fastest drive, map frames per query frame
     velocities: int = 5  # drives sampled evenly in [v_min, v_max] by the windowed method
     reverse: bool = False  # also drive the route backwards at the same speeds
-    contrast: bool = True  # normalise each similarity row by its local mean and spread (SeqSLAM's enhancement)
-    contrast_window: int = 10  # map frames of that local window (the whole row when >= N)
+    contrast: bool = True  # normalise each similarity row by its mean and spread (SeqSLAM's enhancement)
+    contrast_window: int = 0  # map frames of a local window; 0 (or >= N): the whole row, a z-score
     # filter: likelihood exp(s / temperature); contrast-normalised rows are z-scores, on which
     # 0.05 made every frame's likelihood outweigh the belief (synthetic 1000-frame maps: R@1
-    # 0.01 against single-frame 0.05; 0.77 at temperature 1)
-    temperature: float = 1.0
+    # 0.01 against single-frame 0.05; 0.77 at temperature 1), and 3 did best on the validation world
+    temperature: float = 3.0
     relocalise: float = 0.01  # filter: belief mass spread uniformly every step, to recover when lost
 
     def __post_init__(self):
         _check_int("length", self.length, 1)
         _check_int("velocities", self.velocities, 1)
-        # a window of one frame has no spread to normalise by
-        _check_int("contrast_window", self.contrast_window, 2)
+        # a window of one frame has no spread to normalise by; 0 is the whole row
+        if self.contrast_window != 0:
+            _check_int("contrast_window", self.contrast_window, 2)
         if not self.v_min >= 0:
             raise ValueError(f"v_min {self.v_min} must be >= 0")
         if not 0 < self.v_max < math.inf:
@@ -79,7 +80,8 @@ class SequenceSettings:
 
 def local_contrast(row: np.ndarray, window: int) -> np.ndarray:
     """(N,) ``row`` minus the mean of each map frame's local window, divided by that window's
-    (population) standard deviation; 0 where the window is flat (spread <= ``FLAT``).
+    (population) standard deviation; 0 where the window is flat (spread <= ``FLAT``). A
+    ``window`` of 0 is the whole row: one z-score per row, monotone, so the row's ranking stays.
 
     The window of map frame j is the ``min(window, N)`` consecutive frames centred on j
     (starting at j - window // 2), slid inward at the map ends so that it always holds as
@@ -87,7 +89,7 @@ def local_contrast(row: np.ndarray, window: int) -> np.ndarray:
     make it O(N) for any window.
     """
     n = row.size
-    w = min(window, n)
+    w = n if window == 0 else min(window, n)
     # centred, so that the running sums stay small and E[x^2] - E[x]^2 does not cancel
     x = row - row.mean()
     sums = np.concatenate(([0.0], np.cumsum(x)))

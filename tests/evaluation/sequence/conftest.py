@@ -10,7 +10,7 @@ MAP = 60  # map frames of the hand-made routes
 def naive_contrast(row, window):
     """Each value minus its window's mean over its window's spread, one map frame at a time."""
     n = len(row)
-    w = min(window, n)
+    w = n if window == 0 else min(window, n)  # 0: the whole row
     out = np.zeros(n)
     for j in range(n):
         start = min(max(j - w // 2, 0), n - w)

@@ -53,7 +53,7 @@ def test_matches_naive(settings):
 def test_start_of_the_stream_uses_the_frames_it_has():
     similarities = np.random.default_rng(1).uniform(-1, 1, (6, 30))
     long = WindowedMatcher(SequenceSettings(length=10), 30).match(similarities)
-    np.testing.assert_allclose(long[0], local_contrast(similarities[0], 10), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(long[0], local_contrast(similarities[0], 0), rtol=0, atol=1e-12)
     # before L frames are seen it is the matcher of the frames seen so far
     for t in range(6):
         short = WindowedMatcher(SequenceSettings(length=t + 1), 30).match(similarities[: t + 1])

@@ -37,7 +37,7 @@ GRID = (2, 3)
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """A SALAD and a GeM run (no training: evaluation only) on a 40-frame route, matched along
-    the route by the windowed method (the default) and the filter."""
+    the route by the windowed method and the filter (the default)."""
     tmp = tmp_path_factory.mktemp("inspect")
     for seed, name in enumerate(["day", "day_offset", "night"]):
         write_generic_traversal(tmp / "route" / name, 40, seed)
