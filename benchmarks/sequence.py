@@ -220,11 +220,12 @@ def main() -> None:
     for dname, fname, e in deltas:
         lo, hi = e.ci()
         lines.append(f"| {dname} | {fname} | {e.delta:+.3f} [{lo:+.3f}, {hi:+.3f}] | {e.effective_queries:.0f} of {e.queries} |")
+    window = f"L = {defaults.length}" if defaults.method == "windowed" else "the filter keeps a belief, no window of L frames"
     lines += [
         "",
         "Ten frames of another route (another dataset's queries against this map) inserted mid-stream: frames "
         "the default accepted at the threshold of 99 % precision on the route's own frames, and route frames after "
-        f"them until its top-1 was the uninterrupted stream's again (L = {defaults.length}):",
+        f"them until its top-1 was the uninterrupted stream's again ({window}; the issue's target: within L frames):",
         "",
         "| data | features | accepted of 10 | frames to recover |",
         "| --- | --- | --- | --- |",
