@@ -127,3 +127,35 @@ def dino_in_hub_cache(hub_cache) -> dict:
         state = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, depth=2).state_dict()
     write_hub_checkpoint(hub_cache, "timm/vit_small_patch16_224.dino", state)
     return state
+
+
+# the end-to-end modules (they train, export, render, launch processes or open a browser):
+# `pytest -m "not slow"` (make test-fast) leaves them out; make test runs them too
+SLOW_MODULES = (
+    "tests/data/test_splits.py",
+    "tests/evaluation/test_evaluate.py",
+    "tests/evaluation/test_evaluate_sequence.py",
+    "tests/hardening/",
+    "tests/integration/",
+    "tests/recipes/grid/",
+    "tests/recipes/inspect/",
+    "tests/recipes/reports/test_study.py",
+    "tests/recipes/test_export.py",
+    "tests/recipes/test_fit.py",
+    "tests/recipes/test_loading.py",
+    "tests/recipes/test_pretrain.py",
+    "tests/recipes/test_start.py",
+    "tests/routes/",
+    "tests/test_readme.py",
+    "tests/training/",
+    "tests/utils/test_extras.py",
+    "tests/world/",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    root = Path(__file__).resolve().parent.parent
+    for item in items:
+        path = Path(item.fspath).resolve().relative_to(root).as_posix()
+        if path.startswith(SLOW_MODULES):
+            item.add_marker(pytest.mark.slow)
