@@ -75,7 +75,11 @@ def main() -> None:
     t0 = time.perf_counter()
     rows = {}
     for label, measure in FIGURES.items():
-        rows[label] = {prec: measure(prec, args.runs) for prec in ("fp32", "bf16")}
+        rows[label] = {}
+        for prec in ("fp32", "bf16"):
+            rows[label][prec] = measure(prec, args.runs)
+            # emulated bf16 can take many minutes a figure: the log shows what is done so far
+            print(f"{label}, {prec}: median {rows[label][prec]['median'] * 1e3:.1f} ms", flush=True)
     section = {"machine": info, "auto": auto, "native_bf16": native_bf16(torch.device("cpu")), "rows": rows, "seconds": time.perf_counter() - t0}
     path = BENCH / "precision.json"
     kinds = json.loads(path.read_text())["kinds"] if path.is_file() else {}
