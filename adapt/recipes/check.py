@@ -23,7 +23,6 @@ from adapt.training.distributed import World
 from adapt.training.feature_cache import init_head_from_features
 from adapt.training.loop import StageRunner
 from adapt.training.plan import TrainFrames
-from adapt.training.student import Teacher
 from adapt.utils.device import resolve_device
 
 
@@ -56,36 +55,27 @@ def check_run(cfg: Config) -> None:
     configured batch sizes), then one forward pass per stage (without gradients) on the first
     batch of the smallest batches (``smallest_batches``). Retrieval images are always decoded
     here, where a frozen-backbone stage would read cached tokens."""
-    plan_check(cfg)
-    cfg = smallest_batches(cfg)
-    device = resolve_device(cfg.runtime.device)
-    route = build.build_route(cfg.data)
-    database, _ = build.select_traversals(route, cfg.data, cfg.eval.split)
+    routes = {}
+    plan_check(cfg, routes)
+    # bad evaluation settings fail here, where fit would fail only after training
     build.extract_options(cfg), build.search_options(cfg)
-    stages = build.stages_for(cfg)
-    build.eval_network(cfg, stages)
-    model, _ = build.build_model(cfg)
-    build.check_training(cfg, stages, model.head)
-    precision = build.train_precision(cfg)
-    data = TrainFrames(build.train_traversals(route, cfg))
+    cfg = smallest_batches(cfg)
+    run = build.training_run(cfg, resolve_device(cfg.runtime.device), World(), routes[cfg.data])
+    model, device = run.model, run.device
     if hasattr(model.head, "init_from_features"):
-        init_head_from_features(model.head, model.backbone, data.frames, cfg.data.image_size, cfg.data.crop_ratio, device, precision, max_frames=8)
-    if not stages:
+        init_head_from_features(model.head, model.backbone, run.data.frames, cfg.data.image_size, cfg.data.crop_ratio, device, run.precision, max_frames=8)
+    if not run.stages:
         model.to(device).eval()
-        x = normalize(to_unit(load_rgb(database.frames[0], cfg.data.image_size, cfg.data.crop_ratio)))
+        x = normalize(to_unit(load_rgb(run.evaluation.database.frames[0], cfg.data.image_size, cfg.data.crop_ratio)))
         with torch.no_grad():
             model(x[None].to(device))
         return
-    distill = any(s.distill for s in stages)
-    student = build.build_student(cfg, model, distill).to(device)
-    teacher = Teacher(student).to(device) if distill else None
-    planner = build.build_plan_maker(cfg, data, World())
     with tempfile.TemporaryDirectory() as tmp:
-        runner = StageRunner(build.loop_settings(cfg), student, teacher, data, planner, device, precision, World(), Path(tmp), Path(tmp) / "last.pt")
+        runner = StageRunner(run, Path(tmp), Path(tmp) / "last.pt")
         runner.init_center()
-        for i, stage in enumerate(stages):
-            planner.steps(stage.retrieval, stage.distill)
-            batch = runner.batches(stage, planner.plan(i, 0, stage.retrieval, stage.distill), None, None)[0]
-            student.train()
+        for i, stage in enumerate(run.stages):
+            run.planner.steps(stage.retrieval, stage.distill)
+            batch = runner.batches(stage, run.planner.plan(i, 0, stage.retrieval, stage.distill), None, None)[0]
+            run.student.train()
             with torch.no_grad():
                 runner.losses(stage, batch, cfg.dino.warmup_teacher_temp, None)

@@ -8,26 +8,16 @@ from pathlib import Path
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError
 from adapt.evaluation.evaluate import EvalResult, evaluate
+from adapt.evaluation.target import EvalTarget
 from adapt.recipes.build import build_model, build_route, extract_options, search_options, select_traversals, sequence_options
 from adapt.recipes.reports.plots import plot_pr_curves
-from adapt.recipes.runs import claim_run_dir, config_sha1, prepare_run_dir, run_dir_of, seed_everything, supersede
+from adapt.recipes.runs import claim_run_dir, config_sha1, prepare_run_dir, require_output_dirs, run_dir_of, seed_everything, supersede
 from adapt.utils.console import notice
 from adapt.utils.extras import MissingExtra
-from adapt.utils.io import atomic_path, atomic_write_json, require_writable
+from adapt.utils.io import atomic_path, atomic_write_json
 from adapt.utils.lock import exclusive
-from adapt.utils.paths import cache_dir
 
 log = logging.getLogger(__name__)
-
-
-def require_output_dirs(cfg: Config) -> None:
-    """A read-only out_dir or cache dir fails now, not after the first traversal's extraction."""
-    require_writable(cfg.out_dir, "out_dir")
-    if descriptors := cache_dir(cfg.cache.descriptors_dir, "descriptors"):
-        require_writable(descriptors, "cache.descriptors_dir")
-    features = cache_dir(cfg.cache.features_dir, "features")
-    if cfg.cache.features == "disk" and features:
-        require_writable(features, "cache.features_dir")
 
 
 def per_query_file(run_dir: Path, network: str | None = None) -> Path:
@@ -53,10 +43,8 @@ def save_result(run_dir: Path, result: EvalResult, extra: dict, others: dict[str
 
 def evaluate_and_save(
     cfg: Config,
+    target: EvalTarget,
     model,
-    route,
-    database,
-    queries,
     run_dir: Path,
     weights: str,
     network: str = "student",
@@ -65,14 +53,16 @@ def evaluate_and_save(
     others: dict | None = None,
     **extra,
 ) -> EvalResult:
-    """Evaluate ``model`` as ``cfg.eval`` says, save metrics and per-query rows, print recalls.
+    """Evaluate ``model`` on ``target`` as ``cfg.eval`` says, save metrics and per-query rows,
+    print recalls; ``weights`` names where the backbone's weights came from.
 
     ``network`` says which network ``model`` is (student or EMA teacher) and the step counts
     how many optimiser steps trained each branch: every results table shows them. ``others``
     (network name -> model) are evaluated too, into metrics.json's ``networks`` and their own
     per-query files, so that regimes can be compared network for network."""
     extract, search, sequence = extract_options(cfg), search_options(cfg), sequence_options(cfg)
-    for line in split_lines(route, database, queries, cfg.eval.split):
+    route, database, queries = target.route, target.database, target.queries
+    for line in split_lines(target, cfg.eval.split):
         notice(line)
     other_results = {}
     for name, other in (others or {}).items():
@@ -109,11 +99,12 @@ def save_pr_plot(run_dir: Path, result: EvalResult, title: str) -> None:
         notice(f"no pr_curves.png: {e}")
 
 
-def split_lines(route, database, queries, split: str) -> list[str]:
+def split_lines(target: EvalTarget, split: str) -> list[str]:
     """What is evaluated, one line per query traversal: the block's frames of the whole."""
+    database, queries = target.database, target.queries
 
     def full(t) -> int:
-        return len(route.traversal(t.name))
+        return len(target.route.traversal(t.name))
 
     if split == "all":
         return [f"{q.name} -> {database.name}: all frames, {len(q)} queries, database {len(database)}" for q in queries]
@@ -140,13 +131,13 @@ def run_eval(cfg: Config, argv: list[str] | None = None, overwrite: bool = False
         notice(f"run dir: {run_dir}")
         seed_everything(cfg.seed)
         route = build_route(cfg.data)
-        database, queries = select_traversals(route, cfg.data, cfg.eval.split)
+        target = EvalTarget(route, *select_traversals(route, cfg.data, cfg.eval.split))
         extract_options(cfg), search_options(cfg)  # bad eval settings fail before the model is built
         model, weights = build_model(cfg)
         if training_run:
             supersede(run_dir)
         prepare_run_dir(cfg, argv, overwrite, "eval")
-        return run_dir, evaluate_and_save(cfg, model, route, database, queries, run_dir, weights)
+        return run_dir, evaluate_and_save(cfg, target, model, run_dir, weights)
 
 
 def print_recalls(result: EvalResult, database: str, ks, prefix: str = "") -> None:

@@ -18,20 +18,23 @@ from __future__ import annotations
 
 import contextlib
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
 
 from adapt.config import Config, to_yaml
+from adapt.data.traversal import Route
 from adapt.errors import ConfigError, DataError
 from adapt.models.portable import save_model
 from adapt.recipes import build
-from adapt.recipes.eval import evaluate_and_save, require_output_dirs
-from adapt.recipes.runs import claim_run_dir, holds_other_config, prepare_run_dir, run_dir_of, seed_everything
+from adapt.recipes.eval import evaluate_and_save
+from adapt.recipes.runs import claim_run_dir, holds_other_config, prepare_run_dir, require_output_dirs, run_dir_of, seed_everything
 from adapt.training import distributed
 from adapt.training.checkpoint import RESUME_KEYS, load_checkpoint
 from adapt.training.feature_cache import init_head_from_features
-from adapt.training.loop import Stage, StageRunner
+from adapt.training.loop import StageRunner
+from adapt.training.run import Stage
 from adapt.training.student import evaluated_network
 from adapt.utils.console import notice
 from adapt.utils.device import resolve_device
@@ -65,17 +68,18 @@ def locked_run_dir(cfg: Config, world, overwrite: bool = False, command: str = "
         yield run_dir
 
 
-def fit(cfg: Config, argv: list[str] | None = None, overwrite: bool = False) -> Path:
+def fit(cfg: Config, argv: list[str] | None = None, overwrite: bool = False, route: Route | None = None) -> Path:
     """Train and evaluate ``cfg`` in ``<out_dir>/<name>/`` under the run dir's lock; a run of
-    another config there is refused, or with ``overwrite`` moved to ``superseded/``."""
+    another config there is refused, or with ``overwrite`` moved to ``superseded/``. ``route``
+    is ``cfg.data``'s when a caller has read it already."""
     device, world = start_process(cfg)
     with locked_run_dir(cfg, world, overwrite) as run_dir:
-        _fit(cfg, argv, device, world, run_dir, overwrite)
+        _fit(cfg, argv, device, world, run_dir, overwrite, route)
     return run_dir
 
 
-def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, overwrite: bool) -> None:
-    run = build.training_setup(cfg, device, world)
+def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, overwrite: bool, route: Route | None) -> None:
+    run = build.training_run(cfg, device, world, route)
     ckpt_path = run_dir / "checkpoints" / "last.pt"
     # before the first write: a refused rerun leaves the run as it was, still resumable
     state = resume_state(ckpt_path, cfg, overwrite=overwrite and holds_other_config(run_dir, cfg))
@@ -94,21 +98,7 @@ def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, over
     steps = {"distill_steps": 0, "retrieval_steps": 0}
     if run.stages:
         steps = step_counts(run.stages, run.planner)
-        runner = StageRunner(
-            run.settings,
-            run.student,
-            run.teacher,
-            run.data,
-            run.planner,
-            device,
-            run.precision,
-            world,
-            run_dir,
-            ckpt_path,
-            monitor=run.monitor,
-            monitor_every=cfg.eval.monitor_every,
-        )
-        runner.run(run.stages, state)
+        StageRunner(run, run_dir, ckpt_path).run(state)
 
     evaluated = evaluated_network(run.network, run.student, run.teacher)
     # with an EMA teacher both networks are evaluated: regimes that evaluate different ones by
@@ -124,10 +114,8 @@ def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, over
         save_model(run_dir / "model.pt", evaluated, run.spec)
         evaluate_and_save(
             cfg,
+            run.evaluation,
             evaluated,
-            run.route,
-            run.database,
-            run.queries,
             run_dir,
             run.weights,
             network=run.network,
@@ -141,7 +129,7 @@ def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, over
     distributed.shutdown(world)
 
 
-def step_counts(stages: list[Stage], planner) -> dict[str, int]:
+def step_counts(stages: Sequence[Stage], planner) -> dict[str, int]:
     """Optimiser steps that run each branch, summed over every stage and epoch."""
     out = {"distill_steps": 0, "retrieval_steps": 0}
     for s in stages:

@@ -30,7 +30,6 @@ from adapt.recipes.reports.pretrain import MONITOR_PNG, final_recalls, read_moni
 from adapt.recipes.runs import holds_other_config, prepare_run_dir
 from adapt.training import distributed
 from adapt.training.loop import StageRunner
-from adapt.training.student import Teacher
 from adapt.utils.io import atomic_write_json, read_json_object
 
 log = logging.getLogger(__name__)
@@ -101,46 +100,24 @@ def pretrain(cfg: Config, argv: list[str] | None = None, overwrite: bool = False
 
 
 def _pretrain(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, overwrite: bool) -> None:
-    route = build.build_route(cfg.data)
-    data = build.pretrain_frames(route, cfg.data)
-    stages = build.stages_for(cfg)
-    model, _ = build.build_model(cfg)
-    build.check_training(cfg, stages, model.head)
-    student = build.build_student(cfg, model, distill=True).to(device)
-    teacher = Teacher(student).to(device)
-    monitor = build.build_monitor(cfg, teacher.backbone, device)
-    planner = build.build_plan_maker(cfg, data, world)
+    run = build.training_run(cfg, device, world, pretraining=True)
     ckpt_path = run_dir / "checkpoints" / "last.pt"
     state = resume_state(ckpt_path, cfg, "pretrain", overwrite and holds_other_config(run_dir, cfg))
     if world.main:
         prepare_run_dir(cfg, argv, overwrite, "pretrain")
+        monitor = run.monitor
         validation = {
             "root": cfg.pretrain.val_root,
             "database": monitor.database.name,
             "queries": [q.name for q in monitor.queries],
             "frames": len(monitor.database) + sum(len(q) for q in monitor.queries),
         }
-        _record_session(run_dir, argv, describe_corpus(Path(cfg.data.root), data.traversals), validation, fresh=state is None)
+        _record_session(run_dir, argv, describe_corpus(Path(cfg.data.root), run.data.traversals), validation, fresh=state is None)
     distributed.barrier(world)
 
-    precision = build.train_precision(cfg)
-    runner = StageRunner(
-        build.loop_settings(cfg),
-        student,
-        teacher,
-        data,
-        planner,
-        device,
-        precision,
-        world,
-        run_dir,
-        ckpt_path,
-        monitor=monitor if world.main else None,
-        monitor_every=cfg.pretrain.monitor_every,
-    )
-    runner.run(stages, state)
+    StageRunner(run, run_dir, ckpt_path).run(state)
     if world.main:
-        export(cfg, run_dir, teacher.backbone.vit, shlex.join(argv or ["adapt", "pretrain"]))
+        export(cfg, run_dir, run.teacher.backbone.vit, shlex.join(argv or ["adapt", "pretrain"]))
     distributed.barrier(world)
     distributed.shutdown(world)
 

@@ -21,7 +21,8 @@ from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.utils.confine import remove_tree
 from adapt.utils.extras import version
-from adapt.utils.io import atomic_write_json, atomic_write_text, remove_orphaned_temps
+from adapt.utils.io import atomic_write_json, atomic_write_text, remove_orphaned_temps, require_writable
+from adapt.utils.paths import cache_dir
 
 log = logging.getLogger(__name__)
 
@@ -74,6 +75,16 @@ def seed_everything(seed: int) -> None:
 def config_sha1(config_yaml: str) -> str:
     """The hash metrics.json records of the config.yaml it was written under."""
     return hashlib.sha1(config_yaml.encode()).hexdigest()
+
+
+def require_output_dirs(cfg: Config) -> None:
+    """A read-only out_dir or cache dir fails now, not after the first traversal's extraction."""
+    require_writable(cfg.out_dir, "out_dir")
+    if descriptors := cache_dir(cfg.cache.descriptors_dir, "descriptors"):
+        require_writable(descriptors, "cache.descriptors_dir")
+    features = cache_dir(cfg.cache.features_dir, "features")
+    if cfg.cache.features == "disk" and features:
+        require_writable(features, "cache.features_dir")
 
 
 def run_dir_of(cfg: Config) -> Path:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from adapt.config import Config, load_config, read_overrides, to_yaml
 from adapt.data.formats import route as dataset
+from adapt.data.traversal import Route
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.adapted import AdaptedModel
 from adapt.recipes import build
@@ -66,13 +67,13 @@ def positive_window(store: RouteStore, names: list[str]) -> int | None:
     return max(1, int(POSITIVE_SECONDS * min(rates) + 0.5))
 
 
-def fit_batches(store: RouteStore, cfg, given: set[str]):
-    """``cfg`` with the per-step batches that the user left unset shrunk to what the route's
-    train blocks fill (short recordings cannot fill the defaults), said in one line. A batch
-    the user set stays, and fails as it would anywhere else."""
+def fit_batches(store: RouteStore, cfg, given: set[str], route: Route):
+    """``cfg`` with the per-step batches that the user left unset shrunk to what the train
+    blocks of ``route`` (``cfg.data``'s) fill (short recordings cannot fill the defaults), said
+    in one line. A batch the user set stays, and fails as it would anywhere else."""
     stages = build.stages_for(cfg)
     t = cfg.train
-    ret, dist = build.largest_batches(cfg, TrainFrames(build.train_traversals(build.build_route(cfg.data), cfg)))
+    ret, dist = build.largest_batches(cfg, TrainFrames(build.train_traversals(route, cfg)))
     changes = {}
     # one pair is no contrast: below two the sampler's own error says why
     if any(s.retrieval for s in stages) and "train.batch_ret" not in given and 2 <= ret < t.batch_ret:
@@ -86,8 +87,8 @@ def fit_batches(store: RouteStore, cfg, given: set[str]):
     return dataclasses.replace(cfg, train=dataclasses.replace(t, **changes))
 
 
-def route_config(store: RouteStore, config_path: str | None, overrides: list[str]):
-    """(resolved config, what route.json records) for adapting ``store``."""
+def route_config(store: RouteStore, config_path: str | None, overrides: list[str]) -> tuple[Config, dict, Route]:
+    """(resolved config, what route.json records, the route it reads) for adapting ``store``."""
     names = store.require().traversal_names()
     if not names:
         raise DataError(f"route '{store.name}' has no traversals; add one with `adapt route ingest SOURCE --route {store.name}`")
@@ -115,7 +116,9 @@ def route_config(store: RouteStore, config_path: str | None, overrides: list[str
         "name": "pending",  # becomes the run key, a hash of everything else
     }
     route_overrides = [f"{key}={v}" for key, v in defaults.items() if key not in given] + [f"{key}={v}" for key, v in forced.items()]
-    cfg = fit_batches(store, load_config(config_path, route_overrides + list(overrides)), given)
+    cfg = load_config(config_path, route_overrides + list(overrides))
+    route = build.build_route(cfg.data)
+    cfg = fit_batches(store, cfg, given, route)
     fingerprints = {n: store.meta(n).get("fingerprint", "") for n in names}
     key = hashlib.sha1((to_yaml(cfg) + json.dumps(fingerprints, sort_keys=True)).encode()).hexdigest()[:12]
     cfg = dataclasses.replace(cfg, name=key)
@@ -125,18 +128,18 @@ def route_config(store: RouteStore, config_path: str | None, overrides: list[str
         else f"{', '.join(cfg.data.queries)} against {cfg.data.database} ('{cfg.eval.split}' blocks)"
     )
     info = {"route": store.name, "key": key, "traversals": fingerprints, "pos_window": cfg.infonce.pos_window, "evaluation": evaluation}
-    return cfg, info
+    return cfg, info, route
 
 
 def adapt_route(store: RouteStore, config_path: str | None = None, overrides: list[str] = (), argv: list[str] | None = None) -> tuple[Path, bool]:
     """Adapt the route's model; returns (model dir, whether it was trained now)."""
-    cfg, info = route_config(store, config_path, list(overrides))
+    cfg, info, route = route_config(store, config_path, list(overrides))
     with store.writer():
         done = store.model_dir / "route.json"
         if done.is_file() and read_json_object(done).get("key") == info["key"]:
             return store.model_dir, False
         log.info("adapting route '%s' (%s); evaluation: %s", store.name, ", ".join(info["traversals"]), info["evaluation"])
-        run_dir = fit(cfg, argv)
+        run_dir = fit(cfg, argv, route=route)
         info["checkpoint_sha1"] = sha1_file(run_dir / "model.pt")
         atomic_write_json(run_dir / "route.json", info)
         # the resume state (optimiser, teacher, DINO head) is several times model.pt and is of

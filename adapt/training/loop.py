@@ -7,8 +7,6 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +21,8 @@ from adapt.training.checkpoint import CheckpointKeeper, rng_state, set_rng_state
 from adapt.training.ema import ema_update
 from adapt.training.feature_cache import FeatureCache
 from adapt.training.grads import cancel_last_layer_grads, clip_gradients
+from adapt.training.run import Stage, TrainingRun
 from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
-from adapt.training.settings import LoopSettings
 from adapt.training.step import distill_loss, distill_targets, retrieval_loss, student_inputs
 from adapt.training.student import make_optimizer, set_trainable
 from adapt.utils.console import StepProgress, notice
@@ -39,62 +37,41 @@ class TrainingDiverged(AdaptError):
     """A non-finite loss or exploding weights: the run stops and keeps its last good checkpoint."""
 
 
-@dataclass(frozen=True)
-class Stage:
-    name: str
-    epochs: int
-    warmup_epochs: int
-    retrieval: bool  # InfoNCE branch runs
-    distill: bool  # DINO branch runs
-    train_backbone: bool  # else the backbone is frozen (and its tokens may be cached)
-
-
 class StageRunner:
-    """Runs the stages; ``monitor() -> {name: value}``, when given, is called before
+    """Runs the stages of a ``TrainingRun``, logging to ``run_dir`` and checkpointing to
+    ``ckpt_path``. The run's ``monitor() -> {name: value}``, when it has one, is called before
     the first step, every ``monitor_every`` steps (0: never in between) and after the last, on
     the main rank, and its rows go to ``monitor.jsonl`` beside ``train_log.jsonl``."""
 
-    def __init__(
-        self,
-        settings: LoopSettings,
-        student,
-        teacher,
-        data,
-        planner,
-        device,
-        precision,
-        world,
-        run_dir: Path,
-        ckpt_path: Path,
-        monitor: Callable[[], dict] | None = None,
-        monitor_every: int = 0,
-    ):
-        self.s = settings
-        self.student, self.teacher, self.data, self.planner = student, teacher, data, planner
+    def __init__(self, run: TrainingRun, run_dir: Path, ckpt_path: Path):
+        self.s = run.settings
+        self.stages = run.stages
+        self.student, self.teacher, self.data, self.planner = run.student, run.teacher, run.data, run.planner
         # what a step calls: the student, or during a stage under torchrun its DDP wrapper
-        self.model = student
-        self.device, self.precision, self.world = device, precision, world
+        self.model = run.student
+        self.device, self.precision, self.world = run.device, run.precision, run.world
         self.run_dir, self.ckpt_path = run_dir, ckpt_path
-        self.checkpoints = CheckpointKeeper(ckpt_path, world.main)
+        self.checkpoints = CheckpointKeeper(ckpt_path, self.world.main)
         self.weight_norm0 = None  # the weights' norm at the run's start (kept by checkpoints)
         self.lr = 0.0  # of the last step, for the divergence message
         self.log_path = run_dir / "train_log.jsonl"
         self.monitor_path = run_dir / "monitor.jsonl"
-        self.monitor, self.monitor_every = monitor, monitor_every
+        self.monitor, self.monitor_every = run.monitor, run.monitor_every
         self.monitored_step = -1
         # seconds spent in this run's steps (monitoring and checkpoints included), summed over
         # every session that resumed it; steps redone after a kill count again
         self.elapsed = 0.0
         self._tick = time.perf_counter()
-        self.scaler = torch.amp.GradScaler("cuda") if precision == "fp16" else None
+        self.scaler = torch.amp.GradScaler("cuda") if self.precision == "fp16" else None
         self.center = None
         self.global_step = 0
         self.last_losses: dict[str, float] = {}  # of the last step, for the end-of-training line
-        self.multicrop, self.params = settings.multicrop, settings.losses
+        self.multicrop, self.params = self.s.multicrop, self.s.losses
 
     # ------------------------------------------------------------------ stages
 
-    def run(self, stages: list[Stage], state: dict | None) -> None:
+    def run(self, state: dict | None) -> None:
+        """Train every stage, from ``state`` (a resume checkpoint) when given."""
         self.init_center()
         self._tick = time.perf_counter()
         start = (0, 0, 0)
@@ -107,23 +84,24 @@ class StageRunner:
             self.monitor_path.unlink(missing_ok=True)
         self.weight_norm0 = (state or {}).get("weight_norm0") or self._weight_norm()
         try:
-            self._run_stages(stages, state, start)
+            self._run_stages(state, start)
         finally:
             # its weights were checked; only a diverging loss (which discarded it) disowns it
             self.checkpoints.confirm()
-        notice(self.summary(stages))
+        notice(self.summary())
 
-    def summary(self, stages: list[Stage]) -> str:
+    def summary(self) -> str:
         """One line at the end: steps, final losses and the time spent training (summed over
         every session of a resumed run)."""
-        names = " + ".join(s.name for s in stages)
+        names = " + ".join(s.name for s in self.stages)
         head = f"trained {names}: {self.global_step} steps in {self._clock():.1f} s"
         if "loss" not in self.last_losses:
             return f"{head}; no step ran in this session"
         terms = ", ".join(f"{k} {v:.4g}" for k, v in self.last_losses.items() if k != "loss")
         return f"{head}; final loss {self.last_losses['loss']:.4g} ({terms})"
 
-    def _run_stages(self, stages: list[Stage], state: dict | None, start: tuple[int, int, int]) -> None:
+    def _run_stages(self, state: dict | None, start: tuple[int, int, int]) -> None:
+        stages = self.stages
         if self.monitored_step < 0:
             self._monitor("start", 0)
         for i, stage in enumerate(stages):

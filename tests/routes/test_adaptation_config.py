@@ -19,7 +19,7 @@ def store(tmp_path, recordings) -> RouteStore:
 
 
 def test_route_defaults(store):
-    cfg, info = route_config(store, None, [])
+    cfg, info, _ = route_config(store, None, [])
     assert (cfg.train.regime, cfg.head.name, cfg.infonce.pos_window, cfg.data.window) == ("joint", "salad", 2, 2)
     assert cfg.train.traversals == ("drive_ros2", "drive_ros1") and cfg.data.database == "drive_ros2"
     assert cfg.data.queries == ("drive_ros1",) and cfg.data.format == "route" and cfg.name == info["key"]
@@ -32,7 +32,7 @@ def test_user_settings_win(store, tmp_path):
     base.write_text("infonce:\n  pos_window: 5\n")
     cfg_file = tmp_path / "mine.yaml"
     cfg_file.write_text("_base_: base.yaml\nhead:\n  name: gem\n")
-    cfg, _ = route_config(store, str(cfg_file), ["train.regime=head"])
+    cfg, _, _ = route_config(store, str(cfg_file), ["train.regime=head"])
     assert (cfg.infonce.pos_window, cfg.head.name, cfg.train.regime) == (5, "gem", "head")
     assert cfg.data.window == 2  # the frame-rate window still sets what the user left alone
     with pytest.raises(ConfigError, match="train.traversals: set by `adapt route adapt`"):
@@ -47,7 +47,7 @@ def test_clockless_route_keeps_the_configured_window(tmp_path):
     s = RouteStore(tmp_path / "routes", "r")
     ingest(s, [folder])
     assert s.meta("frames")["clock"] == "frame index" and s.meta("frames")["frame_rate_hz"] is None
-    cfg, info = route_config(s, None, [])
+    cfg, info, _ = route_config(s, None, [])
     assert cfg.infonce.pos_window == 3 and cfg.data.database == "frames.even" and "self-check" in info["evaluation"]
     with pytest.raises(DataError, match="no route 'other'"):
         route_config(RouteStore(tmp_path / "routes", "other"), None, [])
@@ -75,7 +75,7 @@ def test_a_short_route_fits_its_batches_with_a_notice(tmp_path, capsys):
     from adapt.training.plan import TrainFrames
 
     store = _short_route(tmp_path)
-    cfg, _ = route_config(store, None, ["train.steps_per_epoch=1"])
+    cfg, _, _ = route_config(store, None, ["train.steps_per_epoch=1"])
     err = capsys.readouterr().out.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("route 'short' is short: train.batch_ret 64 -> ")
     assert "train.batch_dist 16 -> " in err[0]
@@ -84,7 +84,7 @@ def test_a_short_route_fits_its_batches_with_a_notice(tmp_path, capsys):
     plan = build_plan_maker(cfg, data, World()).plan(0, 0, retrieval=True, distill=True)
     assert len(plan.retrieval[0]) == cfg.train.batch_ret
     # a batch the user set is theirs: it stays, and fails naming the key
-    cfg, _ = route_config(store, None, ["train.batch_ret=64"])
+    cfg, _, _ = route_config(store, None, ["train.batch_ret=64"])
     assert cfg.train.batch_ret == 64
     with pytest.raises(ConfigError, match="train.batch_ret"):
         build_plan_maker(cfg, TrainFrames(train_traversals(build_route_of(cfg), cfg)), World())
@@ -114,5 +114,5 @@ def test_offline_default_weights_name_the_release_and_the_checkpoint_made_here(t
     # what it names is what `adapt route adapt NAME [overrides]` takes, and it names the checkpoint made here
     overrides = err[0].split(hint)[1].split()
     assert overrides == ["model.backbone=vit_small_patch16_224", "model.weights=experiments/pretrain/generic_vits16.safetensors"]
-    cfg, _ = route_config(store, None, [*tiny, *overrides])
+    cfg, _, _ = route_config(store, None, [*tiny, *overrides])
     assert (REPO_ROOT / cfg.model.weights).is_file() and cfg.model.backbone == "vit_small_patch16_224"

@@ -38,7 +38,20 @@ def runner(tmp_path, *over):
     student = build.build_student(cfg, model, distill=True)
     teacher = Teacher(student)
     settings = SimpleNamespace(multicrop=None, losses=None)  # all that a runner reads before its stages run
-    return StageRunner(settings, student, teacher, None, None, torch.device("cpu"), "fp32", World(), tmp_path, tmp_path / "last.pt")
+    run = SimpleNamespace(
+        stages=(),
+        settings=settings,
+        student=student,
+        teacher=teacher,
+        data=None,
+        planner=None,
+        device=torch.device("cpu"),
+        precision="fp32",
+        world=World(),
+        monitor=None,
+        monitor_every=0,
+    )
+    return StageRunner(run, tmp_path, tmp_path / "last.pt")
 
 
 def test_a_fresh_run_starts_from_its_dino_checkpoint_s_centre(tmp_path):

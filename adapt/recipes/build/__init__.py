@@ -1,5 +1,6 @@
 """The one place that maps configuration to constructor arguments, by concern: ``data``,
-``model``, ``evaluation`` and ``training``; ``fit`` calls ``training_setup`` once.
+``model``, ``evaluation`` and ``training``; every training command assembles its run in one
+call (``training_run``).
 
 Modules (heads, backbones, datasets, losses) take plain arguments and never see a config
 object; everything that reads ``cfg`` fields to build something lives here. Part of the
@@ -40,7 +41,6 @@ from adapt.recipes.build.model import (
     warn_few_patches,
 )
 from adapt.recipes.build.training import (
-    TrainingSetup,
     build_multicrop,
     build_plan_maker,
     check_training,
@@ -48,11 +48,10 @@ from adapt.recipes.build.training import (
     largest_batches,
     loop_settings,
     stages_for,
-    training_setup,
+    training_run,
 )
 
 __all__ = [
-    "TrainingSetup",
     "backbone_args",
     "build_backbone",
     "build_dino_head",
@@ -85,6 +84,6 @@ __all__ = [
     "stages_for",
     "train_precision",
     "train_traversals",
-    "training_setup",
+    "training_run",
     "warn_few_patches",
 ]

@@ -4,11 +4,11 @@ while training."""
 from __future__ import annotations
 
 from adapt.config import Config
-from adapt.data.traversal import Route, Traversal
 from adapt.errors import ConfigError
 from adapt.evaluation.evaluate import SearchOptions, SequenceOptions
 from adapt.evaluation.extract import ExtractOptions
 from adapt.evaluation.sequence import SequenceSettings
+from adapt.evaluation.target import EvalTarget
 from adapt.models.backbone import ViTBackbone
 from adapt.models.heads import HEADS
 from adapt.recipes.build.data import build_val_world
@@ -85,8 +85,8 @@ def build_monitor(cfg: Config, backbone: ViTBackbone, device):
     return RecallMonitor(backbone, heads, route, database, queries, extract, ks=(1, 5))
 
 
-def build_fit_monitor(cfg: Config, network, modules, route: Route, database: Traversal, queries, device):
+def build_fit_monitor(cfg: Config, network, modules, target: EvalTarget, device):
     """The ``eval.monitor_every`` monitor of a training run: R@1 and R@5 of ``network()`` on
-    the evaluation queries, extracted as ``eval.*`` says, without a descriptor cache."""
+    ``target``'s queries, extracted as ``eval.*`` says, without a descriptor cache."""
     extract = extract_options(cfg, device, monitor=True)
-    return NetworkMonitor(network, modules, cfg.head.name, route, database, queries, extract, ks=(1, 5))
+    return NetworkMonitor(network, modules, cfg.head.name, target.route, target.database, target.queries, extract, ks=(1, 5))

@@ -1,10 +1,7 @@
 """What a training run of ``train.*`` runs: its stages, the loop's settings, the step plans,
-the crops, and everything ``fit`` needs in one call (``training_setup``)."""
+the crops, and the whole run in one call (``training_run``)."""
 
 from __future__ import annotations
-
-from collections.abc import Callable
-from dataclasses import dataclass
 
 from torch import nn
 
@@ -13,15 +10,15 @@ from adapt.augment.dora_crops import DoRAClipCrops
 from adapt.augment.lowlight import LowLight
 from adapt.augment.multicrop import MultiCrop
 from adapt.config import Config, CropsConfig, VideoConfig, to_yaml
-from adapt.data.traversal import Route, Traversal
+from adapt.data.traversal import Route
 from adapt.errors import ConfigError
-from adapt.models.vpr import VPRModel
-from adapt.recipes.build.data import build_route, select_traversals, train_traversals
-from adapt.recipes.build.evaluation import build_fit_monitor
+from adapt.evaluation.target import EvalTarget
+from adapt.recipes.build.data import build_route, pretrain_frames, select_traversals, train_traversals
+from adapt.recipes.build.evaluation import build_fit_monitor, build_monitor
 from adapt.recipes.build.model import build_model, build_student, model_spec, train_precision
 from adapt.training import plan
-from adapt.training.loop import Stage
 from adapt.training.plan import PlanMaker, TrainFrames
+from adapt.training.run import Stage, TrainingRun
 from adapt.training.settings import DistillSettings, LoopSettings, OptimSettings
 from adapt.training.step import LossParams
 from adapt.training.student import Teacher, evaluated_network
@@ -37,33 +34,16 @@ def build_multicrop(distill: str, c: CropsConfig, v: VideoConfig):
     return ClipMultiCrop(crops) if distill == "temporal_dino" else crops
 
 
-@dataclass
-class TrainingSetup:
-    """Everything ``fit`` runs, built from a config in one call (``training_setup``)."""
-
-    route: Route
-    database: Traversal  # the evaluation map, cut to eval.split
-    queries: list[Traversal]
-    stages: list[Stage]  # empty for train.regime=none
-    network: str  # what is evaluated after training: student | teacher
-    model: VPRModel  # the student's backbone and head
-    weights: str  # where the backbone's weights came from (for tables and model.pt)
-    student: nn.Module
-    teacher: nn.Module | None  # the EMA teacher, when a stage distils
-    data: TrainFrames  # the train blocks of train.traversals
-    precision: str  # training autocast
-    settings: LoopSettings
-    planner: object | None  # the step plans (PlanMaker), when something trains
-    monitor: Callable[[], dict] | None  # the eval.monitor_every monitor, on the main rank
-    spec: dict  # what model.pt records to rebuild the network
-
-
-def training_setup(cfg: Config, device, world) -> TrainingSetup:
-    """The route and its evaluation traversals, the stages, the student (and teacher) on
-    ``device``, the train frames, the loop's settings, the step planner and the monitor of
-    a training run of ``cfg``: every config field ``fit`` needs, read here."""
-    route = build_route(cfg.data)
-    database, queries = select_traversals(route, cfg.data, cfg.eval.split)
+def training_run(cfg: Config, device, world, route: Route | None = None, *, pretraining: bool = False) -> TrainingRun:
+    """Everything a training run of ``cfg`` runs, with its student (and teacher) on ``device``
+    and its step plans and monitor for this rank of ``world``: every config field that
+    ``fit``, ``pretrain`` and ``check_run`` train with is read here. ``route`` is
+    ``data.*``'s, read here unless given. A run trains on the train blocks of
+    ``train.traversals`` and is evaluated on ``eval.split``; ``pretraining`` trains on every
+    frame of the corpus and monitors the validation world ``pretrain.*`` names instead."""
+    route = build_route(cfg.data) if route is None else route
+    evaluation = None if pretraining else EvalTarget(route, *select_traversals(route, cfg.data, cfg.eval.split))
+    data = pretrain_frames(route, cfg.data) if pretraining else TrainFrames(train_traversals(route, cfg))
     stages = stages_for(cfg)
     network = eval_network(cfg, stages)
     model, weights = build_model(cfg)
@@ -71,27 +51,30 @@ def training_setup(cfg: Config, device, world) -> TrainingSetup:
     distill = any(s.distill for s in stages)
     student = build_student(cfg, model, distill).to(device)
     teacher = Teacher(student).to(device) if distill else None
-    data = TrainFrames(train_traversals(route, cfg))
     planner = build_plan_maker(cfg, data, world) if stages else None
     monitor = None
-    if stages and cfg.eval.monitor_every and world.main:
-        monitor = build_fit_monitor(cfg, lambda: evaluated_network(network, student, teacher), student, route, database, queries, device)
-    return TrainingSetup(
-        route,
-        database,
-        queries,
-        stages,
-        network,
-        model,
-        weights,
-        student,
-        teacher,
-        data,
-        train_precision(cfg),
-        loop_settings(cfg),
-        planner,
-        monitor,
-        model_spec(cfg, weights),
+    if pretraining:
+        # built on every rank: a validation world that cannot be read fails them all alike
+        monitor = build_monitor(cfg, teacher.backbone, device)
+    elif stages and cfg.eval.monitor_every and world.main:
+        monitor = build_fit_monitor(cfg, lambda: evaluated_network(network, student, teacher), student, evaluation, device)
+    return TrainingRun(
+        stages=tuple(stages),
+        model=model,
+        weights=weights,
+        spec=model_spec(cfg, weights),
+        network=network,
+        student=student,
+        teacher=teacher,
+        data=data,
+        planner=planner,
+        settings=loop_settings(cfg),
+        precision=train_precision(cfg),
+        device=device,
+        world=world,
+        monitor=monitor if world.main else None,
+        monitor_every=cfg.pretrain.monitor_every if pretraining else cfg.eval.monitor_every,
+        evaluation=evaluation,
     )
 
 
