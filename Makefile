@@ -31,11 +31,11 @@ browser:
 data/synth/world.json: | $(VENV)/.installed
 	$(BIN)/adapt synth --out data/synth --overwrite --montage reports/demo/montage.png
 
-# where demo and study start (adapt/recipes/start.py): dino is DINO ViT-S/16 from the Hugging Face
+# where demo and study start (adapt/commands/start.py): dino is DINO ViT-S/16 from the Hugging Face
 # hub, generic the ViT-S/16 made here (the committed reports'), auto dino where this machine can
 # get it, else generic; resolved once per target, so its commands never mix the two
 START ?= auto
-RESOLVE_START = $(BIN)/python -m adapt.recipes.start $(START)
+RESOLVE_START = $(BIN)/python -m adapt.commands.start $(START)
 
 demo: $(VENV)/.installed data/synth/world.json
 	start=$$($(RESOLVE_START)) && \

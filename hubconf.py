@@ -7,6 +7,6 @@ dependencies = ["torch", "timm", "PIL", "numpy"]
 def adapted_model(path, **kwargs):
     """An adapted model from a run dir, a route folder or a ``model.pt`` (see ``adapt.load``),
     in eval mode, with ``.transform`` and ``.describe(images)``."""
-    from adapt.recipes.loading import load
+    from adapt.commands.loading import load
 
     return load(path, **kwargs)

@@ -11,7 +11,7 @@ __all__ = ["Localizer", "load", "__version__"]
 
 def __getattr__(name: str):
     if name == "load":
-        from adapt.recipes.loading import load
+        from adapt.commands.loading import load
 
         return load
     if name == "Localizer":

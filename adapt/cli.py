@@ -49,8 +49,8 @@ def _block(b) -> str:
 
 
 def cmd_data_show(args) -> int:
+    from adapt.commands.build import data_summary
     from adapt.config import load_config
-    from adapt.recipes.build import data_summary
 
     path, overrides = _split_config(args)
     d = load_config(path, overrides).data
@@ -74,8 +74,8 @@ def cmd_data_show(args) -> int:
 
 
 def cmd_eval(args) -> int:
+    from adapt.commands.eval import run_eval
     from adapt.config import load_config
-    from adapt.recipes.eval import run_eval
 
     path, overrides = _split_config(args)
     run_dir, _ = run_eval(load_config(path, overrides), args.command_line, overwrite=args.overwrite)
@@ -84,8 +84,8 @@ def cmd_eval(args) -> int:
 
 
 def cmd_train(args) -> int:
+    from adapt.commands.fit import fit, resume_config
     from adapt.config import load_config
-    from adapt.recipes.fit import fit, resume_config
 
     path, overrides = _split_config(args)
     if args.resume:
@@ -98,9 +98,9 @@ def cmd_train(args) -> int:
 
 
 def cmd_pretrain(args) -> int:
+    from adapt.commands.fit import resume_config
+    from adapt.commands.pretrain import pretrain, report_only
     from adapt.config import load_config
-    from adapt.recipes.fit import resume_config
-    from adapt.recipes.pretrain import pretrain, report_only
 
     path, overrides = _split_config(args)
     if args.resume:
@@ -120,8 +120,8 @@ def cmd_pretrain(args) -> int:
 
 
 def cmd_synth(args) -> int:
-    from adapt.world import montage, render_route
-    from adapt.world.export import claim_world_dir
+    from adapt.synth import montage, render_route
+    from adapt.synth.export import claim_world_dir
 
     _check_synth_args(args)
     if args.what == "corpus":
@@ -155,7 +155,7 @@ def _check_synth_args(args) -> None:
 
 
 def _synth_corpus(args) -> int:
-    from adapt.world.corpus import corpus_montage, parse_seeds, render_corpus
+    from adapt.synth.corpus import corpus_montage, parse_seeds, render_corpus
 
     if args.seed != 0 or args.traversals != SYNTH_TRAVERSALS:
         raise ConfigError("'adapt synth corpus' draws each route's world and conditions from --seeds; drop --seed/--traversals")
@@ -172,7 +172,7 @@ def _synth_corpus(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from adapt.recipes.reports.tables import recall_rows, recall_title, write_table
+    from adapt.reports.tables import recall_rows, recall_title, write_table
 
     df = recall_rows([Path(r) for r in args.runs])
     md, csv = write_table(df, args.out, shlex.join(args.command_line), args.title or recall_title(df))
@@ -182,10 +182,10 @@ def cmd_report(args) -> int:
 
 
 def cmd_grid(args) -> int:
-    from adapt.recipes.fit import fit
-    from adapt.recipes.grid import find_cell, load_grid, run_grid, select_cells, show_cell
-    from adapt.recipes.reports.paper_tables import write_reports
-    from adapt.recipes.start import pick_start
+    from adapt.commands.fit import fit
+    from adapt.commands.grid import find_cell, load_grid, run_grid, select_cells, show_cell
+    from adapt.commands.start import pick_start
+    from adapt.reports.paper_tables import write_reports
 
     start = pick_start(args.start) if args.start else ""
     grid = load_grid(args.grid, args.set or (), start)
@@ -215,9 +215,9 @@ def _grid_checks(grid, cells, dry_run: bool) -> int:
     """--dry-run: list the cells and flag those whose step plan cannot be made (cheap: reads
     the data, builds no model); --check: build every cell's model and first batches and run
     one forward pass. Exit 1 if any cell fails."""
+    from adapt.commands.check import check_run, plan_check
+    from adapt.commands.grid import check_cells, describe
     from adapt.errors import DataError
-    from adapt.recipes.check import check_run, plan_check
-    from adapt.recipes.grid import check_cells, describe
 
     if dry_run:
         print(describe(cells), end="")
@@ -240,7 +240,7 @@ def _grid_checks(grid, cells, dry_run: bool) -> int:
 
 def cmd_inspect(args) -> int:
     require_extra("viz", "adapt inspect")
-    from adapt.recipes.inspect.record import inspect
+    from adapt.inspect.record import inspect
 
     web_port = args.web_port if args.serve else None
     inspect(args.runs, args.queries, args.failures_only, args.top_k, args.out, web_port, args.traversal, args.opacity)
@@ -248,7 +248,7 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from adapt.recipes.export import export_model
+    from adapt.commands.export import export_model
     from adapt.routes.adaptation import export_source
 
     source = export_source(args.source, args.root)

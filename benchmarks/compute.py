@@ -4,7 +4,7 @@
 
 Measures, in one process: the fp32 and bf16 (AMX on CPU) matmul peak; ViT-S/16 + SALAD
 descriptor extraction at 224 px, batch 32, through evaluation's own forward
-(``adapt.evaluation.extract.inference_forward``) in plain fp32, in bf16 and with
+(``adapt.models.inference.inference_forward``) in plain fp32, in bf16 and with
 ``eval.compile``; one joint training step (InfoNCE on 16 pairs + DINO on 8 video clips of 1
 global 224 px and 4 local 112 px crops, backward, AdamW, EMA) in plain fp32, in bf16 with the
 fused attention kernel everywhere, in bf16 as adapt trains, and torch.compiled; the
@@ -27,7 +27,7 @@ import torch
 from _common import fmt, gemm_peak, machine, salad_flops, timed, vit_flops, write
 from _step import JOINT, FusedAttentionBackbone, StepShape, build_step, make_batch, pretrain_shape, step_flops, vpr
 
-from adapt.evaluation.extract import inference_forward
+from adapt.models.inference import inference_forward
 
 
 def extraction(device, precision: str, runs: int, compile: bool = False) -> dict:

@@ -127,7 +127,7 @@ def shrink(png: Path) -> None:
 def shoot_views(run_dirs: list[Path], prefix: Path, timeout: float) -> list[Path]:
     """Record ``run_dirs`` with ``adapt inspect``, then shoot the whole layout and each view
     alone: PREFIX_layout.png, PREFIX_<view>.png."""
-    from adapt.recipes.inspect.record import inspect
+    from adapt.inspect.record import inspect
 
     shots = []
     with tempfile.TemporaryDirectory() as tmp:

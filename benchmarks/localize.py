@@ -53,12 +53,12 @@ import torch
 from _common import ROOT, busy_cores, machine, write
 
 import adapt
+from adapt.commands.build import build_model, extract_options, model_spec, search_options, sequence_options
 from adapt.config import load_config, to_yaml
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.search import build_index, search
 from adapt.evaluation.sequence import MATCHERS, build_matcher
 from adapt.models.portable import save_model
-from adapt.recipes.build import build_model, extract_options, model_spec, search_options, sequence_options
 from adapt.routes.adaptation import ROUTE_DEFAULTS
 from adapt.routes.mapping import save_map
 from adapt.routes.store import RouteStore
@@ -144,8 +144,8 @@ def models(store: RouteStore, threads: int) -> dict:
     # precision "auto": bf16 weights only where this CPU multiplies bf16 natively
     out = {f"PyTorch, {resolve_precision(model.precision, model.device)} (adapt.load)": model}
     if importlib.util.find_spec("openvino") is not None:
+        from adapt.commands.export import export_model
         from adapt.deploy.runtime import ExportedModel
-        from adapt.recipes.export import export_model
         from adapt.routes.adaptation import export_source
 
         folder, _ = export_model(export_source(store.name, store.root), "openvino")

@@ -21,7 +21,7 @@ import torch
 from _common import BENCH, fmt, machine, timed, write
 from _step import JOINT, build_step, make_batch, vpr
 
-from adapt.evaluation.extract import inference_forward
+from adapt.models.inference import inference_forward
 from adapt.utils.device import autocast, native_bf16, resolve_precision
 
 

@@ -27,11 +27,11 @@ import numpy as np
 import torch
 from _common import machine, write
 
+from adapt.commands.export import Source, export_model
+from adapt.commands.loading import off_the_shelf
 from adapt.config import load_config
 from adapt.deploy.runtime import ExportedModel
-from adapt.evaluation.extract import inference_forward
-from adapt.recipes.export import Source, export_model
-from adapt.recipes.loading import off_the_shelf
+from adapt.models.inference import inference_forward
 from adapt.utils.extras import require
 
 CPU = torch.device("cpu")

@@ -33,6 +33,7 @@ import torch
 from _common import ROOT, machine, write
 from PIL import Image
 
+from adapt.commands.build import build_model, build_route, extract_options, sequence_options
 from adapt.config import load_config
 from adapt.evaluation.evaluate import confidence
 from adapt.evaluation.extract import extract_descriptors
@@ -40,7 +41,6 @@ from adapt.evaluation.precision_recall import margin_scores, pr_curve
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.sequence import SequenceSettings, build_matcher
 from adapt.evaluation.stats import paired_effect
-from adapt.recipes.build import build_model, build_route, extract_options, sequence_options
 from adapt.utils.paths import shared_data
 
 LENGTHS = (1, 3, 5, 10, 20)

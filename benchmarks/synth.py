@@ -29,8 +29,8 @@ from PIL import Image  # noqa: E402
 from tabulate import tabulate  # noqa: E402
 
 from adapt.evaluation.recall import recall_at_k  # noqa: E402
+from adapt.synth import build_world, render_frame, render_route  # noqa: E402
 from adapt.utils.io import atomic_write_text  # noqa: E402
-from adapt.world import build_world, render_frame, render_route  # noqa: E402
 
 REPORT = Path(__file__).resolve().parents[1] / "reports" / "bench" / "synth.md"
 SIZE, RUNS, PER_RUN, WINDOW, KS = (224, 224), 7, 50, 3, (1, 5, 10)

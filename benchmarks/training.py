@@ -20,9 +20,9 @@ import time
 import torch
 from _common import ROOT, machine, salad_flops, timed, vit_flops, write
 
+from adapt.commands import build
+from adapt.commands.build import train_traversals
 from adapt.config import load_config
-from adapt.recipes import build
-from adapt.recipes.build import train_traversals
 from adapt.training.batches import StepBatches
 from adapt.training.distributed import World
 from adapt.training.feature_cache import FeatureCache

@@ -1,6 +1,6 @@
 """Off-the-shelf Recall@K: one frozen backbone, several parameter-free heads, one table, and
 the same backbone at random init as the contrast rows (``--random-init``; "none" to skip).
-``--start`` swaps the config's generic ViT-S/16 for DINO ViT-S/16 (``adapt.recipes.start``).
+``--start`` swaps the config's generic ViT-S/16 for DINO ViT-S/16 (``adapt.commands.start``).
 
     python experiments/offtheshelf.py configs/demo.yaml [--start auto|dino|generic] --heads cls,mean,gem --random-init gem --out reports/demo/offtheshelf
 """
@@ -13,10 +13,10 @@ import sys
 from pathlib import Path
 
 from adapt.cli import main as adapt_main
+from adapt.commands.start import CHOICES, STARTS, check_starts_generic, pick_start, resolved_argv, weights_note
 from adapt.config import load_config
 from adapt.errors import AdaptError
-from adapt.recipes.reports.tables import recall_rows, write_table
-from adapt.recipes.start import CHOICES, STARTS, check_starts_generic, pick_start, resolved_argv, weights_note
+from adapt.reports.tables import recall_rows, write_table
 
 
 def main() -> int:

@@ -1,5 +1,5 @@
 """The study's report, ``reports/study/README.md``, from the grids ``make study`` ran (with the
-``--start`` they ran with: ``adapt.recipes.start``).
+``--start`` they ran with: ``adapt.commands.start``).
 
     python experiments/study_report.py [--start auto|dino|generic] [--out reports/study]
 """
@@ -11,9 +11,9 @@ import shlex
 import sys
 from pathlib import Path
 
-from adapt.recipes.grid import load_grid
-from adapt.recipes.reports.study_report import write_study_report
-from adapt.recipes.start import CHOICES, pick_start, resolved_argv
+from adapt.commands.grid import load_grid
+from adapt.commands.start import CHOICES, pick_start, resolved_argv
+from adapt.reports.study_report import write_study_report
 
 GRIDS = {"val": "configs/grids/study_val.yaml", "target": "configs/grids/study.yaml", "gardens_point": "configs/grids/study_gardens_point.yaml"}
 

@@ -132,24 +132,24 @@ def dino_in_hub_cache(hub_cache) -> dict:
 # the end-to-end modules (they train, export, render, launch processes or open a browser):
 # `pytest -m "not slow"` (make test-fast) leaves them out; make test runs them too
 SLOW_MODULES = (
+    "tests/commands/grid/",
+    "tests/commands/test_export.py",
+    "tests/commands/test_fit.py",
+    "tests/commands/test_loading.py",
+    "tests/commands/test_pretrain.py",
+    "tests/commands/test_start.py",
     "tests/data/test_splits.py",
     "tests/evaluation/test_evaluate.py",
     "tests/evaluation/test_evaluate_sequence.py",
     "tests/hardening/",
+    "tests/inspect/",
     "tests/integration/",
-    "tests/recipes/grid/",
-    "tests/recipes/inspect/",
-    "tests/recipes/reports/test_study.py",
-    "tests/recipes/test_export.py",
-    "tests/recipes/test_fit.py",
-    "tests/recipes/test_loading.py",
-    "tests/recipes/test_pretrain.py",
-    "tests/recipes/test_start.py",
+    "tests/reports/test_study.py",
     "tests/routes/",
+    "tests/synth/",
     "tests/test_readme.py",
     "tests/training/",
     "tests/utils/test_extras.py",
-    "tests/world/",
 )
 
 

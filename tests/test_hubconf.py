@@ -6,9 +6,9 @@ import numpy as np
 import torch
 
 import adapt
+from adapt.commands.build import build_model, model_spec
 from adapt.config import load_config
 from adapt.models.portable import save_model
-from adapt.recipes.build import build_model, model_spec
 from tests.conftest import TINY_MODEL, place_image, write_image
 
 REPO = Path(__file__).resolve().parents[1]

@@ -71,15 +71,15 @@ def test_the_rule_catches_upward_and_config_imports(tmp_path):
     # the checker itself, on late imports inside a function
     bad = tmp_path / "bad.py"
     bad.write_text(
-        "def f():\n    from adapt.config import load_config\n    from adapt.recipes import build\n    import adapt.utils.io\n"
+        "def f():\n    from adapt.config import load_config\n    from adapt.commands import build\n    import adapt.utils.io\n"
         "    from adapt import __version__\n    from adapt.version import __version__\n"
     )
     found = violations(bad, "training")
-    assert len(found) == 3 and "imports adapt.config (layer 4)" in found[0] and "imports adapt.recipes (layer 5)" in found[1]
+    assert len(found) == 3 and "imports adapt.config (layer 4)" in found[0] and "imports adapt.commands (layer 5)" in found[1]
     # the version has its own module: reaching it through the façade is an upward arrow
     assert "imports adapt (layer 7)" in found[2]
-    # one layer up recipes may read the config, but the façade is still above them
-    assert [w.split(": ", 1)[1] for w in violations(bad, "recipes")] == ["recipes (layer 5) imports adapt (layer 7)"]
+    # one layer up the commands may read the config, but the façade is still above them
+    assert [w.split(": ", 1)[1] for w in violations(bad, "commands")] == ["commands (layer 5) imports adapt (layer 7)"]
 
 
 # what a package docstring says of the rule: its layer, the packages beside it, what it may import
@@ -127,9 +127,9 @@ def test_the_config_names_the_layers_that_see_it():
 
 
 def test_the_docstring_check_catches_a_wrong_layer():
-    text = "Layer 3, beside ``adapt.data`` and ``adapt.models``: may import those and ``adapt.recipes``; never ``adapt.cli``."
+    text = "Layer 3, beside ``adapt.data`` and ``adapt.models``: may import those and ``adapt.commands``; never ``adapt.cli``."
     assert misstatements(text, "losses") == [
         "says layer 3, LAYERS has 2",
         "says it is beside adapt.data (layer 1)",
-        "says it may import adapt.recipes (layer 5)",
+        "says it may import adapt.commands (layer 5)",
     ]

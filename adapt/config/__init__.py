@@ -2,8 +2,8 @@
 ``load`` (YAML with ``_base_`` inheritance, ``a.b=c`` overrides, validation, output), ``moved``
 (where each key of the flat layout went) and ``presets`` (the YAML files shipped in ``configs/``).
 
-Layer 4. Only ``adapt.config``, ``adapt.recipes``, ``adapt.routes`` and ``adapt.cli`` import this
-package: the layers below take plain arguments (``adapt.recipes.build`` maps a Config to
+Layer 4. Only ``adapt.config``, ``adapt.commands``, ``adapt.inspect``, ``adapt.routes`` and
+``adapt.cli`` import this package: the layers below take plain arguments (``adapt.commands.build`` maps a Config to
 them). It may import ``adapt.utils``, ``adapt.errors`` and, for the names it checks at load,
 the registries of ``adapt.models.heads``, ``adapt.data.formats`` and ``adapt.training.monitor``.
 """

@@ -5,7 +5,7 @@ relative to the file); the command line adds ``a.b=c`` overrides on top. Unknown
 types fail with the key, the expected type and the value; a key that moved names its new
 place (``MOVED``). Each field's rules (``adapt.utils.fields``) are checked once here, with the
 rules that tie fields together. Limits that only the built backbone knows (its patch size) are
-checked in ``adapt.recipes.build``, the only place that turns a Config into constructor
+checked in ``adapt.commands.build``, the only place that turns a Config into constructor
 arguments.
 """
 

@@ -3,6 +3,6 @@
 blocks and their guards (``splits``), image files, decoding and the eval transform (``images``;
 ``decode`` is PIL only, so an export runs with it), GPS to UTM (``geo``), the single-traversal
 InfoNCE pair sampler (``sampler``), what a reader read for ``adapt data show`` (``summary``) and
-the dataset readers (``formats/``). Layer 1, beside ``adapt.augment`` and ``adapt.world``: may
+the dataset readers (``formats/``). Layer 1, beside ``adapt.augment`` and ``adapt.synth``: may
 import those and ``adapt.utils``, ``adapt.errors``; never the config (it takes plain ``data.*``
-values, which ``adapt.recipes.build`` reads) nor a layer above."""
+values, which ``adapt.commands.build`` reads) nor a layer above."""

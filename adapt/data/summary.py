@@ -101,7 +101,7 @@ def summarize(
     route: Route, blocks: Mapping[str, Mapping[str, np.ndarray]], database: str, queries: Sequence[str]
 ) -> tuple[list[TraversalSummary], list[PairSummary]]:
     """Every traversal of ``route`` with its ``blocks`` (frame indices per split, as from
-    ``adapt.recipes.build.split_route``), and each query traversal against ``database``."""
+    ``adapt.commands.build.split_route``), and each query traversal against ``database``."""
     traversals = [traversal_summary(t, blocks[name]) for name, t in route.traversals.items()]
     db = route.traversal(database)
     db_test = db.subset(blocks[database]["test"])

@@ -4,7 +4,7 @@ preprocessing), so loading it needs neither the config it was trained under nor 
 checkpoint it started from.
 
 The file is ``{"format": FORMAT, "spec": {...}, "state_dict": {...}}`` of plain containers
-and tensors, read with ``torch.load(weights_only=True)``. ``adapt.recipes.build.model_spec`` writes
+and tensors, read with ``torch.load(weights_only=True)``. ``adapt.commands.build.model_spec`` writes
 the spec; this module only replays it."""
 
 from __future__ import annotations

@@ -19,14 +19,14 @@ import json
 import logging
 from pathlib import Path
 
+from adapt.commands import build
+from adapt.commands.fit import fit
+from adapt.commands.loading import load
 from adapt.config import Config, load_config, read_overrides, to_yaml
 from adapt.data.formats import route as dataset
 from adapt.data.traversal import Route
 from adapt.errors import ConfigError, DataError
-from adapt.evaluation.adapted import AdaptedModel
-from adapt.recipes import build
-from adapt.recipes.fit import fit
-from adapt.recipes.loading import load
+from adapt.models.adapted import AdaptedModel
 from adapt.routes.store import RouteStore
 from adapt.training.plan import TrainFrames
 from adapt.utils.confine import NAME
@@ -161,7 +161,7 @@ def load_adapted(store: RouteStore, device: str = "cpu") -> tuple[Config, Adapte
 def export_source(spec: str, routes_root: str | Path = "routes"):
     """What ``adapt export`` converts: a run dir, else a route's name under ``routes_root``
     (its adapted model)."""
-    from adapt.recipes.export import Source, plain, run_source
+    from adapt.commands.export import Source, plain, run_source
 
     if Path(spec).is_dir():
         return run_source(spec)

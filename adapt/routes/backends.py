@@ -31,7 +31,7 @@ def open_backend(model, store: RouteStore, *, device: str, precision: str | None
     """The descriptor backend ``model`` names (None: the route's model.pt); an export runs on
     ``threads`` of its runtime."""
     if model is None:
-        from adapt.recipes.loading import load
+        from adapt.commands.loading import load
 
         return load(store.model_file(), device=device, precision=precision, batch_size=batch_size)
     if isinstance(model, (str, os.PathLike)):

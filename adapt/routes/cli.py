@@ -70,7 +70,7 @@ def cmd_map(args) -> int:
 
 
 def cmd_localize(args) -> int:
-    from adapt.routes.localize import format_table, localize
+    from adapt.routes.localize_files import format_table, localize
 
     if args.rerun:
         require_extra("viz", "adapt route localize --rerun")

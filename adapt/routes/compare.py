@@ -12,12 +12,12 @@ from __future__ import annotations
 
 from tabulate import tabulate
 
+from adapt.commands.build import cut_blocks, extract_options, search_options, sequence_options
+from adapt.commands.loading import off_the_shelf
 from adapt.data.formats import route as dataset
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.evaluate import evaluate
 from adapt.evaluation.stats import paired_effect
-from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
-from adapt.recipes.loading import off_the_shelf
 from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name

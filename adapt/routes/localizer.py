@@ -23,12 +23,12 @@ import faiss
 import numpy as np
 import torch
 
+from adapt.commands.build import sequence_options
 from adapt.config import load_config
 from adapt.errors import BadImageError, ConfigError, DataError
 from adapt.evaluation.evaluate import SequenceOptions
 from adapt.evaluation.search import search
 from adapt.evaluation.sequence import MATCHERS, build_matcher
-from adapt.recipes.build import sequence_options
 from adapt.routes.backends import check_threads, open_backend, torch_threads
 from adapt.routes.mapping import load_map
 from adapt.routes.store import RouteStore

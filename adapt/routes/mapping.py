@@ -18,6 +18,7 @@ import faiss
 import numpy as np
 import pandas as pd
 
+from adapt.commands.build import cut_blocks, extract_options, search_options, sequence_options
 from adapt.data.formats import route as dataset
 from adapt.data.formats.common import read_csv_table
 from adapt.data.formats.route import frame_sources, read_traversal
@@ -26,7 +27,6 @@ from adapt.evaluation.evaluate import evaluate
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.precision_recall import pr_curve
 from adapt.evaluation.search import build_index
-from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
 from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from adapt.recipes.inspect.collect import native_image
+from adapt.inspect.collect import native_image
 from adapt.routes.replay import Replay, replay
 from adapt.visualization import rerun_views as views
 

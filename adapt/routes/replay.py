@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from adapt.config import load_config
-from adapt.recipes.inspect.along_route import AlongRoute, along_route
+from adapt.inspect.along_route import AlongRoute, along_route
 from adapt.routes.localizer import map_descriptors, prefetch_batches
 
 

@@ -1,6 +1,6 @@
-"""One training run as the stage loop and the training recipes read it (``TrainingRun``): its
+"""One training run as the stage loop and the training commands read it (``TrainingRun``): its
 stages, networks, frames, step plans, settings and monitor, as plain objects.
-``adapt.recipes.build.training_run`` assembles it from a config; nothing here sees one."""
+``adapt.commands.build.training_run`` assembles it from a config; nothing here sees one."""
 
 from __future__ import annotations
 

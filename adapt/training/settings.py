@@ -1,6 +1,6 @@
 """What the stage loop reads, as plain values: the optimiser's schedules, the EMA teacher and
 DINO's temperatures, the losses' parameters, the crops and augmentation, caches and workers.
-``adapt.recipes.build.loop_settings`` makes them from a config; the loop never sees one."""
+``adapt.commands.build.loop_settings`` makes them from a config; the loop never sees one."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ class DistillSettings:
 
 @dataclass(frozen=True)
 class LoopSettings:
-    """Everything the stage loop reads, as plain values (``adapt.recipes.build.loop_settings``
+    """Everything the stage loop reads, as plain values (``adapt.commands.build.loop_settings``
     makes it from a config)."""
 
     optim: OptimSettings

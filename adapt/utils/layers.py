@@ -24,7 +24,7 @@ LAYERS = {
     "version": 0,
     "data": 1,
     "augment": 1,
-    "world": 1,
+    "synth": 1,
     "models": 2,
     "losses": 2,
     "deploy": 2,
@@ -32,14 +32,16 @@ LAYERS = {
     "evaluation": 3,
     "visualization": 3,
     "config": 4,
-    "recipes": 5,
+    "commands": 5,
+    "reports": 5,
+    "inspect": 5,
     "routes": 6,
     "cli": 7,
     "__main__": 7,
     "__init__": 7,
 }
 # the layers that may import the config schema
-SEE_CONFIG = {"config", "recipes", "routes", "cli", "__main__"}
+SEE_CONFIG = {"config", "commands", "inspect", "routes", "cli", "__main__"}
 
 ARCHITECTURE = REPO_ROOT / "docs" / "architecture.md"
 BEGIN = "<!-- drawn by `make architecture` from adapt/utils/layers.py and the package docstrings: edit those, not this block -->"

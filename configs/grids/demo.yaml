@@ -1,7 +1,7 @@
 # `make demo`: the frozen-vs-joint grid on the procedural world, on CPU, in minutes. Every
 # regime of the paper runs once with GeM, SALAD and CriSALAD where they apply, from the generic
 # ViT-S/16 pretrained here (configs/backbones/generic_vits16.yaml; `--start dino` for DINO ViT-S/16,
-# which `make demo` picks where the hub answers: adapt/recipes/start.py), on the short schedule of
+# which `make demo` picks where the hub answers: adapt/commands/start.py), on the short schedule of
 # configs/cpu_small.yaml, plus the same backbone at random init as a contrast row. day_offset
 # and night are localised against the day pass; each row of table1/table2 is one cell (one
 # seed: `make study` measures the effects with 3 seeds and their uncertainty).

@@ -5,7 +5,7 @@
 # over seeds; ΔR@1 and its 95 % interval pair each row with off-the-shelf generic GeM query by
 # query. Video rows distil with temporal DINO (the teacher sees one frame of a clip, the student
 # the others): DoRA's object tracking took 32 s a step here against 4.2 s, beyond the study's
-# 2 hours, so no row of the study says DoRA (tests/recipes/grid/test_labels.py holds labels to
+# 2 hours, so no row of the study says DoRA (tests/commands/grid/test_labels.py holds labels to
 # their configs).
 #   adapt grid configs/grids/study.yaml [--start auto|dino|generic] [--only '*__seed0'] [--dry-run]
 base: ../study.yaml

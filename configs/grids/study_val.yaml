@@ -1,6 +1,6 @@
 # The validation world of `make study` (world seed 501, 300 frames: neither pretraining corpus,
 # pretraining monitor world nor target), on which the study's hard condition (late_afternoon,
-# adapt/world/conditions.py) was chosen and where its schedule is read: the in-context regimes
+# adapt/synth/conditions.py) was chosen and where its schedule is read: the in-context regimes
 # on twice the target's schedule with R@1 and loss curves, and the pretraining check (generic
 # checkpoint against random init, off the shelf). One seed: it shows a schedule, it reports no
 # effect.

@@ -70,21 +70,21 @@ def test_an_unknown_key_gets_a_suggestion_at_every_level(override, suggestion):
     ],
 )
 def test_registry_names_are_checked_at_load_before_any_model_is_built(override, message, monkeypatch):
-    import adapt.recipes.build.model
+    import adapt.commands.build.model
 
     def no_build(*a, **k):
         raise AssertionError("a backbone was built")
 
-    monkeypatch.setattr(adapt.recipes.build.model, "build_backbone", no_build)
+    monkeypatch.setattr(adapt.commands.build.model, "build_backbone", no_build)
     with pytest.raises(ConfigError) as e:
         load_config(None, [override])
     assert message in str(e.value)
 
 
 def test_train_with_an_unknown_head_fails_in_one_line_before_the_backbone(tmp_path, capsys, monkeypatch):
-    import adapt.recipes.build.model
+    import adapt.commands.build.model
 
-    monkeypatch.setattr(adapt.recipes.build.model, "build_backbone", lambda *a, **k: (_ for _ in ()).throw(AssertionError("built")))
+    monkeypatch.setattr(adapt.commands.build.model, "build_backbone", lambda *a, **k: (_ for _ in ()).throw(AssertionError("built")))
     assert main(["train", f"out_dir={tmp_path}", "head.name=saladd"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["adapt: error: head.name: unknown name 'saladd' (did you mean 'salad'?); valid: cls, crisalad, gem, mean, netvlad, salad, vlad"]
@@ -172,7 +172,7 @@ def test_config_show_cli(tmp_path, capsys):
 
 def test_every_shipped_config_resolves():
     root = REPO_ROOT / "configs"
-    configs = sorted(p for p in root.rglob("*.yaml") if "grids" not in p.parts)  # grids: tests/recipes/grid/test_grid.py
+    configs = sorted(p for p in root.rglob("*.yaml") if "grids" not in p.parts)  # grids: tests/commands/grid/test_grid.py
     assert configs
     for path in configs:
         load_config(path)

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from adapt.cli import main
+from adapt.commands.grid import load_grid
 from adapt.config import load_config, presets
 from adapt.errors import ConfigError
-from adapt.recipes.grid import load_grid
 from adapt.utils.paths import REPO_ROOT
 
 CONFIGS = REPO_ROOT / "configs"

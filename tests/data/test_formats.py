@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from adapt.recipes.build import build_route, select_traversals
+from adapt.commands.build import build_route, select_traversals
 from adapt.config import load_config
 from adapt.data.correspondence import GroundTruth, IndexWindow, Radius
 from adapt.data.formats import FORMATS

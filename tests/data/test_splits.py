@@ -3,7 +3,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from adapt.recipes.build import build_route, cut_blocks, split_route
+from adapt.commands.build import build_route, cut_blocks, split_route
 from adapt.config import load_config
 from adapt.data.formats.route import PairRule
 from adapt.data.splits import route_blocks, select_blocks, split_blocks

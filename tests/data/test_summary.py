@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from adapt.recipes.build import data_summary
+from adapt.commands.build import data_summary
 from adapt.cli import main
 from adapt.config import load_config
 from adapt.errors import DataError

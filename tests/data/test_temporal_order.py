@@ -5,7 +5,7 @@ import datetime
 import numpy as np
 import pytest
 
-from adapt.recipes.build import build_route
+from adapt.commands.build import build_route
 from adapt.config import load_config
 from adapt.errors import DataError
 from tests.conftest import place_image, write_image

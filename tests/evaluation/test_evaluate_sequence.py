@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from adapt.cli import main
+from adapt.commands.build import build_route, select_traversals
 from adapt.config import load_config
 from adapt.errors import DataError
 from adapt.evaluation.evaluate import SequenceOptions, check_temporal_order, evaluate, match_along_route
@@ -15,7 +16,6 @@ from adapt.evaluation.extract import ExtractOptions
 from adapt.evaluation.sequence import SequenceSettings, build_matcher
 from adapt.models.heads.pooling import MeanHead
 from adapt.models.vpr import VPRModel
-from adapt.recipes.build import build_route, select_traversals
 from tests.conftest import TINY_MODEL
 from tests.evaluation.test_evaluate import eval_args
 
@@ -64,7 +64,7 @@ def test_a_query_traversal_out_of_temporal_order_is_refused(generic_route):
 
 
 def _tiny_backbone_and_head():
-    from adapt.recipes.build import build_backbone
+    from adapt.commands.build import build_backbone
 
     backbone, _ = build_backbone(load_config(None, TINY_MODEL).model)
     return backbone, MeanHead(backbone.embed_dim)

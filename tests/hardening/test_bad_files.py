@@ -21,9 +21,9 @@ import torch
 from safetensors.torch import save_file
 
 from adapt.cli import main
+from adapt.commands.loading import off_the_shelf
 from adapt.config import load_config, to_yaml
 from adapt.errors import DataError
-from adapt.recipes.loading import off_the_shelf
 from adapt.training.checkpoint import RESUME_KEYS, save_checkpoint
 from adapt.utils.io import atomic_path
 from tests.conftest import TINY_MODEL, place_image, write_generic_traversal, write_image
@@ -360,7 +360,7 @@ def test_torch_enforce_fail_on_a_full_disk_names_the_file(tmp_path, monkeypatch)
 
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EDQUOT])
 def test_disk_full_outside_an_atomic_write(code, tmp_path, capsys, monkeypatch):
-    import adapt.recipes.reports.tables as tables
+    import adapt.reports.tables as tables
 
     def full(runs):
         raise OSError(code, os.strerror(code), str(tmp_path / "frames" / "000001.jpg"))

@@ -15,11 +15,11 @@ import pytest
 import torch
 
 from adapt.cli import main
+from adapt.commands.build import build_model
+from adapt.commands.eval import run_eval
 from adapt.config import load_config
 from adapt.errors import BadImageError
 from adapt.evaluation.extract import ExtractOptions, cache_key, extract_descriptors
-from adapt.recipes.build import build_model
-from adapt.recipes.eval import run_eval
 from adapt.training.feature_cache import FeatureCache
 from tests.conftest import TINY_MODEL, write_generic_traversal
 

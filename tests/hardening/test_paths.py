@@ -9,8 +9,8 @@ import os
 import pytest
 
 from adapt.cli import main
+from adapt.commands.grid import load_grid
 from adapt.errors import ConfigError, DataError
-from adapt.recipes.grid import load_grid
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name, confined, remove_tree, replace_folder
 from tests.conftest import place_image, write_image

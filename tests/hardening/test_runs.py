@@ -7,12 +7,12 @@ import json
 
 import pytest
 
-import adapt.recipes.eval
+import adapt.commands.eval
 from adapt.cli import main
+from adapt.commands.fit import fit
+from adapt.commands.runs import SUPERSEDED, prepare_run_dir
 from adapt.config import load_config
 from adapt.errors import DataError
-from adapt.recipes.fit import fit
-from adapt.recipes.runs import SUPERSEDED, prepare_run_dir
 from adapt.routes.store import RouteStore
 from adapt.training import loop
 from adapt.utils.lock import LOCK_NAME
@@ -88,7 +88,7 @@ def test_a_new_config_is_refused_without_overwrite_and_moves_the_old_results_asi
     def fails(*a, **k):
         raise DataError("the evaluation failed")
 
-    monkeypatch.setattr(adapt.recipes.eval, "evaluate", fails)
+    monkeypatch.setattr(adapt.commands.eval, "evaluate", fails)
     assert main([*_eval(generic_route, tmp_path, "head.name=cls"), "--overwrite"]) == 2
     assert "name: cls" in (run_dir / "config.yaml").read_text()
     assert not (run_dir / "metrics.json").exists() and not (run_dir / "per_query.jsonl").exists()

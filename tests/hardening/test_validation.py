@@ -242,7 +242,7 @@ def tiny(*overrides):
 
 @pytest.mark.parametrize("size", ["[63,64]", "[64,63]", "[8,8]", "[17,32]"])
 def test_image_size_must_be_whole_patches(size):
-    from adapt.recipes.build import build_model
+    from adapt.commands.build import build_model
 
     with pytest.raises(ConfigError) as e:
         build_model(tiny(f"data.image_size={size}"))
@@ -252,7 +252,7 @@ def test_image_size_must_be_whole_patches(size):
 
 @pytest.mark.parametrize("key, size", [("crops.global_size", 63), ("crops.local_size", 40), ("crops.global_size", 8)])
 def test_crop_sizes_must_be_whole_patches_when_distilling(key, size):
-    from adapt.recipes.build import build_model, build_student
+    from adapt.commands.build import build_model, build_student
 
     cfg = tiny(f"{key}={size}")
     model, _ = build_model(cfg)
@@ -263,7 +263,7 @@ def test_crop_sizes_must_be_whole_patches_when_distilling(key, size):
 
 
 def test_monitor_size_must_be_whole_patches():
-    from adapt.recipes.build import build_backbone, build_monitor
+    from adapt.commands.build import build_backbone, build_monitor
 
     cfg = tiny("pretrain.monitor_size=[100,112]")
     backbone, _ = build_backbone(cfg.model)

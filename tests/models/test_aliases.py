@@ -2,10 +2,10 @@
 
 import pytest
 
+from adapt.commands.build import backbone_args, build_backbone
 from adapt.config import load_config
 from adapt.errors import ConfigError
 from adapt.models.aliases import BACKBONE_ALIASES, release_for, resolve_backbone
-from adapt.recipes.build import backbone_args, build_backbone
 
 
 @pytest.mark.parametrize(

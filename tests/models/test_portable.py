@@ -3,11 +3,11 @@
 import pytest
 import torch
 
+from adapt.commands.build import build_model, model_spec
+from adapt.commands.loading import load
 from adapt.config import load_config, to_yaml
 from adapt.errors import DataError
 from adapt.models.portable import FORMAT, read_model_file, rebuild, save_model
-from adapt.recipes.build import build_model, model_spec
-from adapt.recipes.loading import load
 from tests.conftest import TINY_MODEL
 
 HEADS = ["gem", "cls", "mean", "salad", "crisalad", "netvlad", "vlad"]
@@ -42,7 +42,7 @@ def test_rebuilt_model_gives_the_same_descriptors(tmp_path, capsys, head):
 
 def test_loading_reads_no_backbone_checkpoint(tmp_path, monkeypatch, capsys):
     """The checkpoint the backbone started from is gone and the builder is off limits."""
-    import adapt.recipes.build.model
+    import adapt.commands.build.model
 
     ckpt = tmp_path / "start.pth"
     torch.manual_seed(3)
@@ -52,7 +52,7 @@ def test_loading_reads_no_backbone_checkpoint(tmp_path, monkeypatch, capsys):
     save_model(tmp_path / "model.pt", model, model_spec(cfg, source))
     ckpt.unlink()
     capsys.readouterr()
-    monkeypatch.setattr(adapt.recipes.build.model, "build_backbone", lambda *a, **k: pytest.fail("the backbone was built from its config"))
+    monkeypatch.setattr(adapt.commands.build.model, "build_backbone", lambda *a, **k: pytest.fail("the backbone was built from its config"))
     loaded = load(tmp_path / "model.pt")
     assert loaded.fingerprint() == model.fingerprint() and loaded.info["spec"]["started_from"] == "start.pth"
     assert capsys.readouterr().err == ""

@@ -8,10 +8,10 @@ import timm
 import torch
 from safetensors.torch import save_file
 
+from adapt.commands.build import build_backbone
 from adapt.config import load_config
 from adapt.errors import ConfigError, DataError
 from adapt.models.aliases import DINO_URL, DINOV2_URL, DORA_URL
-from adapt.recipes.build import build_backbone
 
 TINY = ["model.backbone=vit_small_patch16_224", "model.depth=2"]
 
@@ -201,7 +201,7 @@ def training_checkpoint(tmp_path, norm_last_layer=False, parametrized=False, arg
 
 
 def dino_head(path, *extra):
-    from adapt.recipes.build import build_dino_head
+    from adapt.commands.build import build_dino_head
 
     cfg = load_config(None, [*TINY, f"model.weights={path}", *extra])
     return build_dino_head(cfg.dino, cfg.model, 384)

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from adapt.world import render_route
+from adapt.synth import render_route
 from tests.training.conftest import TINY_TRAIN
 
 FRAMES = 40

@@ -70,7 +70,7 @@ def _short_route(tmp_path, frames: int = 20) -> RouteStore:
 
 
 def test_a_short_route_fits_its_batches_with_a_notice(tmp_path, capsys):
-    from adapt.recipes.build import build_plan_maker, train_traversals
+    from adapt.commands.build import build_plan_maker, train_traversals
     from adapt.training.distributed import World
     from adapt.training.plan import TrainFrames
 
@@ -91,7 +91,7 @@ def test_a_short_route_fits_its_batches_with_a_notice(tmp_path, capsys):
 
 
 def build_route_of(cfg):
-    from adapt.recipes.build import build_route
+    from adapt.commands.build import build_route
 
     return build_route(cfg.data)
 

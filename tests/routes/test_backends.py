@@ -72,8 +72,8 @@ def test_a_path_to_an_export_runs_it_and_a_wrong_one_is_named(route, tmp_path, c
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"adapt: error: model={tmp_path / 'nope'}: no such folder")
     pytest.importorskip("openvino", reason="openvino is in the [deploy] extra")
+    from adapt.commands.export import export_model
     from adapt.deploy.runtime import ExportedModel
-    from adapt.recipes.export import export_model
     from adapt.routes.adaptation import export_source
 
     folder, _ = export_model(export_source(store.name, store.root), "openvino")

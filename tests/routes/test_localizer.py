@@ -18,12 +18,13 @@ import torch
 from PIL import Image
 
 import adapt
+from adapt.commands.build import build_model, model_spec
 from adapt.config import load_config, to_yaml
+from adapt.config.schema import SequenceConfig
 from adapt.errors import BadImageError, ConfigError, DataError
 from adapt.models.portable import save_model
-from adapt.recipes.build import build_model, model_spec
 from adapt.routes.ingest import ingest
-from adapt.routes.localize import localize
+from adapt.routes.localize_files import localize
 from adapt.routes.localizer import prefetch_batches
 from adapt.routes.mapping import build_map, save_map
 from adapt.routes.store import RouteStore
@@ -293,8 +294,9 @@ def test_route_localize_streams_a_recording_along_the_route_unless_told_not_to(r
     store, _ = route
     folder = store.traversal_dir("rec") / "frames"
     along = localize(store, [folder], k=2)
-    # the route's eval.sequence, the filter by default
-    assert along["matching"]["method"] == "filter" and along["matching"]["temperature"] == 3.0
+    # the route's eval.sequence: the config's defaults, the filter
+    default = SequenceConfig()
+    assert along["matching"]["method"] == default.method == "filter" and along["matching"]["temperature"] == default.temperature
     assert [q["matches"][0]["id"] for q in along["queries"]] == list(range(FRAMES))
     assert all("similarity" in m for q in along["queries"] for m in q["matches"])
     assert localize(store, [folder], k=2, single_frame=True)["matching"] == {"method": "single-frame"}

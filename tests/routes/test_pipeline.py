@@ -12,14 +12,14 @@ import torch
 import yaml
 
 from adapt.cli import main
+from adapt.commands.build import cut_blocks, extract_options, search_options, sequence_options
 from adapt.data.formats import route as dataset
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.evaluate import evaluate
-from adapt.recipes.build import cut_blocks, extract_options, search_options, sequence_options
 from adapt.routes.adaptation import adapt_route, load_adapted
 from adapt.routes.compare import evaluate_route
 from adapt.routes.ingest import ingest
-from adapt.routes.localize import localize
+from adapt.routes.localize_files import localize
 from adapt.routes.localizer import Localizer
 from adapt.routes.mapping import build_map
 from adapt.routes.sampling import Sampling

@@ -14,7 +14,7 @@ from adapt.evaluation.evaluate import SequenceOptions
 from adapt.evaluation.sequence import SequenceSettings
 from adapt.routes.recording import record_localization, seconds_from_start
 from tests.conftest import place_image, write_image
-from tests.recipes.inspect.test_inspect import blueprint_value, blueprint_views, column, read, rows, style, timed
+from tests.inspect.test_inspect import blueprint_value, blueprint_views, column, read, rows, style, timed
 
 EPOCH = 1_700_000_000.0  # bag timestamps are seconds since 1970
 

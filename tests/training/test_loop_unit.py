@@ -6,9 +6,9 @@ from types import SimpleNamespace
 import timm
 import torch
 
+from adapt.commands import build
 from adapt.config import load_config
 from adapt.models.dino_head import DINOHead
-from adapt.recipes import build
 from adapt.training.checkpoint import load_checkpoint, rng_state, save_checkpoint
 from adapt.training.distributed import World
 from adapt.training.loop import StageRunner

@@ -4,11 +4,11 @@ pass of the retrieval pairs; the retrieval branch cycles alongside a distillatio
 import numpy as np
 import pytest
 
+from adapt.commands import build
+from adapt.commands.build import train_traversals
 from adapt.config import load_config
 from adapt.data.formats import FORMATS
 from adapt.errors import ConfigError
-from adapt.recipes import build
-from adapt.recipes.build import train_traversals
 from adapt.training.distributed import World
 from adapt.training.plan import TrainFrames
 from tests.conftest import write_generic_traversal

@@ -2,9 +2,9 @@
 
 import torch
 
+from adapt.commands.build import build_backbone, build_dino_head
 from adapt.config import load_config
 from adapt.models.heads.pooling import GeMHead
-from adapt.recipes.build import build_backbone, build_dino_head
 from adapt.training.student import Student, Teacher
 
 

@@ -77,9 +77,9 @@ def test_auto_precision_on_cuda_asks_the_gpu(monkeypatch, supported, want):
 
 
 def test_every_auto_precision_resolves_for_its_device(monkeypatch):
+    from adapt.commands.build import eval_precision, extract_options, train_precision
     from adapt.config import load_config
     from adapt.evaluation.extract import ExtractOptions
-    from adapt.recipes.build import eval_precision, extract_options, train_precision
 
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)

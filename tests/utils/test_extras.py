@@ -26,7 +26,7 @@ OPTIONAL = sorted({m for modules in EXTRAS.values() for m in modules})
 # called require first (the subprocess test below keeps this list exact)
 EXTRA_BOUND = {
     "adapt.visualization.rerun_views",
-    "adapt.recipes.inspect.record",
+    "adapt.inspect.record",
     "adapt.routes.recording",
     "adapt.routes.sources.video",
     "adapt.routes.sources.mcap",

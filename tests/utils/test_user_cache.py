@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from adapt.commands.build import extract_options
 from adapt.config import load_config
-from adapt.recipes.build import extract_options
 from adapt.utils.paths import cache_dir, user_cache
 
 

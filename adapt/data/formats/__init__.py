@@ -3,9 +3,9 @@ folders that ``adapt synth`` and route ingestion write), ``gardens_point``, ``vp
 ``robotcar`` and ``route`` (an ingested robot route, with its per-pair ground truth), with
 ``common`` holding what they share; ``FORMATS`` maps each ``data.format`` name to its reader. Every
 reader takes ``(root, match, window, radius_m)``: the dataset folder and the correspondence
-settings of ``data.*``; ``adapt.recipes.build.build_route`` is the only caller that reads the
+settings of ``data.*``; ``adapt.commands.build.build_route`` is the only caller that reads the
 config. Part of ``adapt.data`` (layer 1): may import that layer (``adapt.data``, ``adapt.augment``,
-``adapt.world``), ``adapt.utils`` and ``adapt.errors``."""
+``adapt.synth``), ``adapt.utils`` and ``adapt.errors``."""
 
 from adapt.data.formats import gardens_point, generic, robotcar, route, utm, vprbench
 

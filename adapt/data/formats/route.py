@@ -8,7 +8,7 @@ ground truth, and Recall@K over it counts no query. Odometry never matches acros
 each starts its own frame.
 
 A route with a single recording still needs a query and a database for the evaluation inside
-``adapt.recipes.fit``: it gets ``T.even`` and ``T.odd``, the even and odd frames of that
+``adapt.commands.fit``: it gets ``T.even`` and ``T.odd``, the even and odd frames of that
 recording. They keep the recording's frame ids, so (held-out) frames within +-window of each
 other are the positives: a self-check that descriptors still tell places along the route
 apart, not a cross-condition result.

@@ -1,6 +1,6 @@
 """Every rerun call of the project (``adapt inspect`` and ``adapt route localize --rerun``):
 the entity layout, the logging of each view and the default blueprints. Inputs are plain
-arrays and strings; ``adapt.recipes.inspect.record`` and ``adapt.routes.recording`` decide what
+arrays and strings; ``adapt.inspect.record`` and ``adapt.routes.recording`` decide what
 to show. ``stream`` opens and serves recordings, ``images`` draws photos, patch maps and
 legends, ``plots`` the route, matrix, table and charts, ``sequence`` matching along the route
 and the score thresholds, ``blueprints`` the layouts.

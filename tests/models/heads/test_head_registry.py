@@ -5,10 +5,10 @@ import inspect
 
 import pytest
 
+from adapt.commands.build import build_head, head_args
 from adapt.config import HeadConfig, load_config
 from adapt.errors import ConfigError
 from adapt.models.heads import HEAD_ARGS, HEADS, NoArgs, register
-from adapt.recipes.build import build_head, head_args
 
 SALAD, CriSALAD, NetVLAD, VLAD = HEADS["salad"], HEADS["crisalad"], HEADS["netvlad"], HEADS["vlad"]
 

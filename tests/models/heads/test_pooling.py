@@ -1,10 +1,10 @@
 import pytest
 import torch
 
+from adapt.commands.build import build_head
 from adapt.config import load_config
 from adapt.errors import ConfigError
 from adapt.models.heads.pooling import CLSHead, GeMHead, MeanHead
-from adapt.recipes.build import build_head
 
 
 def test_gem_matches_formula_and_is_unit_norm():

@@ -165,21 +165,21 @@ def test_plan_sums_match_the_marginals(n, m, mode):
 
 
 def test_build_warns_naming_n_and_m(caplog):
+    from adapt.commands.build import build_head, build_model
     from adapt.config import load_config
-    from adapt.recipes.build import build_head, build_model
 
     base = ["head.name=salad", "head.salad.clusters=256", "model.backbone=vit_small_patch16_224", "model.depth=2", "model.weights=none"]
-    with caplog.at_level("WARNING", logger="adapt.recipes.build"):
+    with caplog.at_level("WARNING", logger="adapt.commands.build"):
         build_model(load_config(None, base))
     assert "n = 196 patches per image <= m = 256 clusters" in caplog.text
     assert "head.salad.few_patches=floor" in caplog.text and "no dustbin" in caplog.text
     caplog.clear()
-    with caplog.at_level("WARNING", logger="adapt.recipes.build"):
+    with caplog.at_level("WARNING", logger="adapt.commands.build"):
         build_head(load_config(None, [*base, "head.salad.few_patches=proportional"]).head, 384, patches=196)
     assert "n = 196 patches per image <= m = 256 clusters" in caplog.text and "keeps 36% of the mass (70.6 patches)" in caplog.text
     caplog.clear()
     # 320 px: 400 patches, SALAD is the reference's and nothing is said
-    with caplog.at_level("WARNING", logger="adapt.recipes.build"):
+    with caplog.at_level("WARNING", logger="adapt.commands.build"):
         model, _ = build_model(load_config(None, [*base, "data.image_size=[320,320]"]))
     assert "SALAD" not in caplog.text and model.head.clusters == 256
 
