@@ -6,9 +6,16 @@ The validation world (data/study/val, seed 501: in neither the pretraining corpu
 target world) with the generic ViT-S/16 + GeM off the shelf, whole traversals, each hard
 condition against day. Rows: single frames; the windowed matcher at L in {1, 5, 10, 20} under
 three contrast normalisations (a 10-frame local window, a 50-frame one, the whole row) and
-without contrast; the filter at temperatures 0.3, 1 and 3 under the same normalisations.
-Column: R@1. The defaults are the best row here; benchmarks/sequence.py then reports them on
-other data, where nothing is chosen.
+without contrast; the filter at temperatures 0.3 to 8 under the same normalisations, and at
+more relocalisation under the whole row. Columns: R@1, and on day_offset ten frames of another
+street (the target world's, data/study/target) inserted mid-stream: how many the matcher
+accepts at the 99 %-precision threshold of the route's own frames and how many route frames
+its top-1 then takes to be the uninterrupted stream's again (as benchmarks/sequence.py counts
+them). The default is the row of the best mean R@1 over day_offset and late_afternoon (night
+is at chance for every row) among the rows under whole-row contrast: the one normalisation
+that keeps the ranking of a single row, so that windowed L = 1 stays single-frame matching
+exactly, as the issue asks. benchmarks/sequence.py then reports it on other data, where
+nothing is chosen.
 """
 
 from __future__ import annotations
@@ -17,15 +24,17 @@ import dataclasses
 
 import numpy as np
 from _common import ROOT, write
-from sequence import GENERIC, config
+from sequence import GENERIC, config, inserted_stream, scores_of
 
+from adapt.commands.build import build_model, build_route, extract_options
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.recall import recall_at_k
-from adapt.evaluation.sequence import SequenceSettings, build_matcher
-from adapt.recipes.build import build_model, build_route, extract_options
+from adapt.evaluation.sequence import SequenceSettings
 
 CONDITIONS = ("day_offset", "late_afternoon", "night")
+CHOSEN_ON = ("day_offset", "late_afternoon")
 WINDOWS = {"local 10": 10, "local 50": 50, "whole row": 0}
+TEMPERATURES = (0.3, 1.0, 3.0, 5.0, 8.0)
 
 
 def r1(scores: np.ndarray, positives) -> float:
@@ -34,39 +43,64 @@ def r1(scores: np.ndarray, positives) -> float:
 
 
 def candidates() -> dict[str, tuple[str, SequenceSettings]]:
-    out = {}
+    out = {"single frames": ("single", SequenceSettings())}
     for wname, window in WINDOWS.items():
         for length in (1, 5, 10, 20):
             out[f"windowed L {length}, contrast {wname}"] = ("windowed", SequenceSettings(length=length, contrast_window=window))
-        for t in (0.3, 1.0, 3.0):
+        for t in TEMPERATURES:
             out[f"filter T {t:g}, contrast {wname}"] = ("filter", SequenceSettings(contrast_window=window, temperature=t))
+    for t in (3.0, 5.0):
+        for relocalise in (0.05, 0.1, 0.2):
+            out[f"filter T {t:g}, relocalise {relocalise:g}, contrast whole row"] = ("filter", SequenceSettings(temperature=t, relocalise=relocalise))
     for length in (5, 10, 20):
         out[f"windowed L {length}, no contrast"] = ("windowed", SequenceSettings(length=length, contrast=False))
     return out
 
 
-def main() -> None:
-    root = ROOT / "data" / "study" / "val"
-    if not (root / "world.json").is_file():
-        raise SystemExit(f"no validation world at {root}: render it with `make data/study/val/world.json`")
-    cfg = config([f"_base_={ROOT / 'configs/datasets/synth.yaml'}", f"data.root={root}", "data.queries=[night]"], GENERIC, 224)
+def descriptors(root, queries):
+    cfg = config([f"_base_={ROOT / 'configs/datasets/synth.yaml'}", f"data.root={root}", f"data.queries=[{','.join(queries)}]"], GENERIC, 224)
     route = build_route(cfg.data)
     model, _ = build_model(cfg)
     opts = extract_options(cfg)
     db = route.traversal(cfg.data.database)
     d_db, _ = extract_descriptors(model, db.frames, opts)
-    sims = {}
-    for cond in CONDITIONS:
+    out = {}
+    for cond in queries:
         q = route.traversal(cond)
-        d_q, _ = extract_descriptors(model, q.frames, opts)
-        sims[cond] = ((d_q @ d_db.T).astype(np.float64), route.positives(q, db))
-    rows = {"single frames": {c: r1(s, p) for c, (s, p) in sims.items()}}
+        out[cond] = (extract_descriptors(model, q.frames, opts)[0], route.positives(q, db))
+    return d_db, out
+
+
+def main() -> None:
+    root, other = ROOT / "data" / "study" / "val", ROOT / "data" / "study" / "target"
+    for r in (root, other):
+        if not (r / "world.json").is_file():
+            raise SystemExit(f"no world at {r}: render it with `make {r.relative_to(ROOT)}/world.json`")
+    d_db, queries = descriptors(root, CONDITIONS)
+    sims = {c: ((d_q @ d_db.T).astype(np.float64), p) for c, (d_q, p) in queries.items()}
+    _, foreign = descriptors(other, ("day_offset",))
+    mid = len(foreign["day_offset"][0]) // 2
+    inserted = (foreign["day_offset"][0][mid : mid + 10] @ d_db.T).astype(np.float64)
+    rows = {}
     for name, (method, settings) in candidates().items():
-        rows[name] = {c: r1(build_matcher(method, s.shape[1], **dataclasses.asdict(settings)).match(s), p) for c, (s, p) in sims.items()}
-    lines = ["| matching | " + " | ".join(CONDITIONS) + " |", "| --- |" + " --- |" * len(CONDITIONS)]
-    lines += [f"| {name} | " + " | ".join(f"{r[c]:.3f}" for c in CONDITIONS) + " |" for name, r in rows.items()]
-    body = "Validation world (seed 501), generic ViT-S/16 + GeM off the shelf, whole traversals against day; R@1.\n\n" + "\n".join(lines) + "\n"
-    write("sequence_defaults", "Choosing the sequence defaults on the validation world", body, {"rows": rows})
+        row = {c: r1(scores_of(s, method, settings), p) for c, (s, p) in sims.items()}
+        s, p = sims["day_offset"]
+        row["inserted"] = inserted_stream(s, inserted, p, method, settings, len(s) // 2)
+        row["settings"] = {"method": method, **dataclasses.asdict(settings)}
+        rows[name] = row
+    monotone = [n for n, r in rows.items() if r["settings"]["method"] != "single" and r["settings"]["contrast"] and r["settings"]["contrast_window"] == 0]
+    chosen = max(monotone, key=lambda n: np.mean([rows[n][c] for c in CHOSEN_ON]))
+    lines = ["| matching | " + " | ".join(CONDITIONS) + " | inserted on day_offset: accepted of 10 | frames to recover |"]
+    lines.append("| --- |" + " --- |" * (len(CONDITIONS) + 2))
+    for name, r in rows.items():
+        mark = " **(chosen)**" if name == chosen else ""
+        cells = " | ".join(f"{r[c]:.3f}" for c in CONDITIONS)
+        lines.append(f"| {name}{mark} | {cells} | {r['inserted']['accepted']} | {r['inserted']['back_after']} |")
+    body = (
+        "Validation world (seed 501), generic ViT-S/16 + GeM off the shelf, whole traversals against day; R@1. "
+        f"Chosen: the best mean R@1 over {' and '.join(CHOSEN_ON)} among the rows under whole-row contrast.\n\n" + "\n".join(lines) + "\n"
+    )
+    write("sequence_defaults", "Choosing the sequence defaults on the validation world", body, {"rows": rows, "chosen": chosen})
 
 
 if __name__ == "__main__":

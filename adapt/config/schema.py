@@ -310,8 +310,9 @@ class SequenceConfig:
     # `length` query frames' similarities) | filter (a Bayes filter over map frames with a
     # motion model); evaluation reports both, named single-frame and sequence. filter by
     # measurement on the validation world (seed 501, generic ViT-S/16 + GeM, whole traversals):
-    # R@1 0.80 / 0.88 on day_offset / late_afternoon against windowed L 10's 0.51 / 0.42 and
-    # single frames' 0.38 / 0.24 (reports/bench/sequence.md measures it on other data)
+    # R@1 0.83 / 0.91 on day_offset / late_afternoon against windowed L 10's 0.51 / 0.42 and
+    # single frames' 0.38 / 0.24 (benchmarks/sequence_defaults.py; reports/bench/sequence.md
+    # measures it on other data)
     method: Literal["none", "windowed", "filter"] = "filter"
     # query frames a windowed trajectory spans (the filter's memory is its belief)
     length: int = rule(10, at_least(1))
@@ -331,8 +332,10 @@ class SequenceConfig:
     contrast_window: int = rule(0, either(0, at_least(2)))
     # filter: likelihood exp(similarity / temperature) (of z-scores under contrast), and the
     # mass spread uniformly over the map each step so that it recovers after frames off the
-    # route; 3.0 on the validation world (R@1 0.60 / 0.71 / 0.80 at 0.3 / 1 / 3 on day_offset)
-    temperature: float = rule(3.0, positive())
+    # route; 5.0 on the validation world (R@1 0.60 / 0.71 / 0.80 / 0.83 / 0.84 at 0.3 / 1 / 3 /
+    # 5 / 8 on day_offset, 0.91 / 0.90 on late_afternoon at 5 / 8); more relocalise recovered
+    # sooner from another street's frames (19 against 58 frames at 0.1) but lost R@1 (0.68)
+    temperature: float = rule(5.0, positive())
     relocalise: float = rule(0.01, between(0, 1, hi_open=True))
 
     def cross_check(self) -> str | None:

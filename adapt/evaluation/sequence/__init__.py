@@ -46,8 +46,8 @@ class SequenceSettings:
     contrast_window: int = 0  # map frames of a local window; 0 (or >= N): the whole row, a z-score
     # filter: likelihood exp(s / temperature); contrast-normalised rows are z-scores, on which
     # 0.05 made every frame's likelihood outweigh the belief (synthetic 1000-frame maps: R@1
-    # 0.01 against single-frame 0.05; 0.77 at temperature 1), and 3 did best on the validation world
-    temperature: float = 3.0
+    # 0.01 against single-frame 0.05; 0.77 at temperature 1), and 5 did best on the validation world
+    temperature: float = 5.0
     relocalise: float = 0.01  # filter: belief mass spread uniformly every step, to recover when lost
 
     def __post_init__(self):

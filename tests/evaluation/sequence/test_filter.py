@@ -85,7 +85,7 @@ def test_a_belief_that_drove_off_the_map_starts_over_uniform():
 
 # the default temperature is for the z-scores of contrast; raw cosine similarities need a sharper one
 # the raw-cosine drive and the z-score one these hand-made rows (a look-alike in every row) were
-# made for; the default temperature 3 was chosen on real routes, where true matches are broader
+# made for; the default temperature 5 was chosen on real routes, where true matches are broader
 TRACKING = [{"contrast": False, "temperature": 0.05}, {"contrast_window": 10, "temperature": 1.0}]
 
 
