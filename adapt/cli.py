@@ -267,9 +267,13 @@ def cmd_export(args) -> int:
 
 
 def _register_export(sub) -> None:
-    p = sub.add_parser("export", help="write a run's or a route's model as an OpenVINO or ONNX inference model (needs [deploy])")
+    from adapt.deploy.runtimes import RUNTIMES
+
+    runtimes = RUNTIMES.values()
+    extras = ", ".join(sorted({f"[{r.extra}]" for r in runtimes}))
+    p = sub.add_parser("export", help=f"write a run's or a route's model as an inference model of {' or '.join(r.title for r in runtimes)} (needs {extras})")
     p.add_argument("source", metavar="RUN_OR_ROUTE", help="a run directory, or a route name under --root")
-    p.add_argument("--format", required=True, choices=["openvino", "onnx"], help="openvino (OpenVINO IR) or onnx")
+    p.add_argument("--format", required=True, choices=list(RUNTIMES), help=", ".join(f"{r.name} ({r.title})" for r in runtimes))
     p.add_argument("--out", default=None, metavar="DIR", help="export folder (default: RUN_DIR/export/FORMAT or ROOT/NAME/export/FORMAT)")
     p.add_argument("--root", default="routes", help="folder that holds the routes (default: routes)")
     p.add_argument("--overwrite", action="store_true", help="replace an export of other weights or settings at --out")

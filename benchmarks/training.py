@@ -27,7 +27,7 @@ from adapt.training.batches import StepBatches
 from adapt.training.distributed import World
 from adapt.training.feature_cache import FeatureCache
 from adapt.training.plan import TrainFrames
-from adapt.training.step import LossParams, distill_loss, distill_targets, retrieval_loss, student_inputs
+from adapt.training.step import LossParams, retrieval_loss, student_inputs
 from adapt.training.student import Student, Teacher, make_optimizer, set_trainable
 from adapt.utils.device import autocast
 
@@ -97,22 +97,22 @@ def pipeline_vs_step(runs: int) -> dict:
     optimizer = make_optimizer(student, lr=1e-4)
     planner = build.build_plan_maker(cfg, data, World())
     plan = planner.plan(0, 0, retrieval=True, distill=True)
-    multicrop = build.build_multicrop(cfg.train.distill, cfg.crops, cfg.video)
-    batches = StepBatches(plan, data.frames, cfg.data.image_size, multicrop=multicrop, crop_source_side=2 * cfg.crops.global_size)
+    method = build.distill_method(cfg)
+    batches = StepBatches(plan, data.frames, cfg.data.image_size, multicrop=method.crops, crop_source_side=2 * cfg.crops.global_size)
     samples = 2 * cfg.train.batch_ret + cfg.train.batch_dist
     steps = min(len(batches), 4)
     prepared = [batches[i] for i in range(steps)]
     data_t = timed(lambda: [batches[i] for i in range(steps)], runs=runs, warmup=0)
-    params = LossParams(skip_same_view=multicrop.skip_same_view)
+    params = LossParams()
     center = torch.zeros(1, student.dino_head.out_dim)
     device = torch.device("cpu")
 
     def step_all():
         for b in prepared:
             with autocast(device, "bf16"):
-                targets = distill_targets(teacher, b, params, device)
+                targets = method.targets(teacher, b, device)
                 out = student(student_inputs(b, True, None, targets, device))
-                loss = retrieval_loss(out.descriptors, b, params) + distill_loss(out.distill, targets, center, 0.04, params)
+                loss = retrieval_loss(out.descriptors, b, params) + method.loss(out.distill, targets, center, 0.04)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()

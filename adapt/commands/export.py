@@ -1,5 +1,5 @@
-"""``adapt export RUN_OR_ROUTE --format openvino|onnx [--out DIR]``: a run's or a route's model
-as a self-contained inference model.
+"""``adapt export RUN_OR_ROUTE --format FORMAT [--out DIR]``: a run's or a route's model as a
+self-contained inference model of a runtime of ``adapt.deploy.runtimes``, whose converter writes it.
 
 The graph is the whole ``VPRModel`` in fp32: input ``images`` (N, 3, H, W) float32, already
 ImageNet-normalised, any N; output ``descriptors`` (N, D) float32 with the L2 normalisation
@@ -16,7 +16,6 @@ an export is never replaced.
 from __future__ import annotations
 
 import hashlib
-import logging
 import tempfile
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -28,7 +27,8 @@ import torch
 from adapt.commands.loading import load, off_the_shelf
 from adapt.config import Config, load_config, to_yaml
 from adapt.data.decode import IMAGENET_MEAN, IMAGENET_STD
-from adapt.deploy.runtime import EXPORT_VERSION, INPUT, OUTPUT, ExportedModel, read_export
+from adapt.deploy.runtime import EXPORT_VERSION, ExportedModel, read_export
+from adapt.deploy.runtimes import INPUT, OUTPUT, RUNTIMES
 from adapt.errors import ConfigError, DataError
 from adapt.models.vpr import VPRModel
 from adapt.utils.confine import remove_tree, replace_folder
@@ -37,9 +37,6 @@ from adapt.utils.io import atomic_write_json, read_json_object, temp_dir
 from adapt.version import __version__
 
 MIN_COSINE = 0.9999  # the export must reproduce the torch model's descriptors to this, in fp32
-FILES = {"openvino": "model.xml", "onnx": "model.onnx"}
-# what converting and then checking each format imports: asked for before any work is done
-REQUIRES = {"openvino": ("openvino",), "onnx": ("onnx", "onnxscript", "onnxruntime")}
 
 
 @dataclass(frozen=True)
@@ -74,33 +71,6 @@ def default_out(source: Source, fmt: str) -> Path:
     return source.folder / "export" / fmt
 
 
-def _convert_openvino(program: torch.export.ExportedProgram, size: tuple[int, int], folder: Path) -> dict:
-    ov = require("openvino", "adapt export --format openvino", "deploy")
-    graph = ov.convert_model(program)
-    # the frontend leaves height and width open too; fixed, they let the CPU plugin plan for them
-    graph.reshape({0: ov.PartialShape([-1, 3, *size])})
-    graph.inputs[0].get_tensor().set_names({INPUT})
-    graph.outputs[0].get_tensor().set_names({OUTPUT})
-    # save_model halves the weights to fp16 unless told not to: the export stays fp32
-    ov.save_model(graph, str(folder / FILES["openvino"]), compress_to_fp16=False)
-    return {"openvino": ov.__version__.split("-")[0]}
-
-
-def _convert_onnx(program: torch.export.ExportedProgram, size: tuple[int, int], folder: Path) -> dict:
-    onnx = require("onnx", "adapt export --format onnx", "deploy")
-    # its optimiser logs every pass at INFO, which the CLI shows
-    for name in ("onnx_ir", "onnxscript"):
-        logging.getLogger(name).setLevel(logging.WARNING)
-    onnx_program = torch.onnx.export(program, dynamo=True, input_names=[INPUT], output_names=[OUTPUT], verbose=False)
-    file = folder / FILES["onnx"]
-    onnx_program.save(str(file), external_data=False)
-    opset = next(o.version for o in onnx.load(str(file), load_external_data=False).opset_import if o.domain in ("", "ai.onnx"))
-    return {"onnx": onnx.__version__, "opset": opset}
-
-
-CONVERTERS = {"openvino": _convert_openvino, "onnx": _convert_onnx}
-
-
 def _config_sha1(cfg: Config) -> str:
     return hashlib.sha1(to_yaml(cfg).encode()).hexdigest()
 
@@ -111,7 +81,7 @@ def describe_export(source: Source, fmt: str, dim: int, versions: dict) -> dict:
     return {
         "adapt_export": EXPORT_VERSION,
         "format": fmt,
-        "file": FILES[fmt],
+        "file": RUNTIMES[fmt].file,
         "input": {
             "name": INPUT,
             "shape": [None, 3, *d.image_size],
@@ -173,10 +143,12 @@ def _same(old: dict, new: dict) -> bool:
 def export_model(source: Source, fmt: str, out: Path | None = None, overwrite: bool = False) -> tuple[Path, bool]:
     """(export folder, whether it was written): ``False`` when ``out`` already holds this
     export of the same weights."""
-    if fmt not in CONVERTERS:
-        raise ConfigError(f"--format {fmt!r}; valid: {', '.join(CONVERTERS)}")
-    for module in REQUIRES[fmt]:
-        require(module, f"adapt export --format {fmt}", "deploy")
+    if fmt not in RUNTIMES:
+        raise ConfigError(f"--format {fmt!r}; valid: {', '.join(RUNTIMES)}")
+    runtime = RUNTIMES[fmt]
+    # asked for before any work is done
+    for module in runtime.requires:
+        require(module, f"adapt export --format {fmt}", runtime.extra)
     out = Path(out) if out is not None else default_out(source, fmt)
     old = _check_out(out, source)
     model = source.model.float().eval()
@@ -196,7 +168,7 @@ def export_model(source: Source, fmt: str, out: Path | None = None, overwrite: b
         with torch.no_grad():
             # one graph for both formats: torch.export with the batch dimension left free
             program = torch.export.export(model, (example,), dynamic_shapes={"images": {0: torch.export.Dim("batch")}})
-            versions = CONVERTERS[fmt](program, (h, w), tmp)
+            versions = runtime.convert(program, (h, w), tmp)
         meta = describe_export(source, fmt, dim, versions)
         atomic_write_json(tmp / "model.json", meta)  # what the check's runtime reads
         meta["check"] = _check(tmp, model, fmt, (h, w))

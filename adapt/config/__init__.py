@@ -4,11 +4,12 @@
 
 Layer 4. Only ``adapt.config``, ``adapt.commands``, ``adapt.inspect``, ``adapt.routes`` and
 ``adapt.cli`` import this package: the layers below take plain arguments (``adapt.commands.build`` maps a Config to
-them). It may import ``adapt.utils``, ``adapt.errors`` and, for the names it checks at load,
-the registries of ``adapt.models.heads``, ``adapt.data.formats`` and ``adapt.training.monitor``.
+them). It may import ``adapt.utils``, ``adapt.errors`` and, for the names and rules it checks at
+load, the registries of ``adapt.models.heads``, ``adapt.data.formats``,
+``adapt.training.distill`` and ``adapt.training.monitor``.
 """
 
-from adapt.config.load import MOVED, default_name, load_config, read_overrides, read_yaml, to_dict, to_yaml, unknown_name
+from adapt.config.load import MOVED, default_name, distill_settings, load_config, read_overrides, read_yaml, to_dict, to_yaml, unknown_name
 from adapt.config.schema import (
     CacheConfig,
     Config,
@@ -45,6 +46,7 @@ __all__ = [
     "TrainConfig",
     "VideoConfig",
     "default_name",
+    "distill_settings",
     "load_config",
     "read_overrides",
     "read_yaml",

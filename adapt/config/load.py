@@ -4,9 +4,10 @@ YAML files hold overrides only and may inherit with ``_base_: other.yaml`` (a pa
 relative to the file); the command line adds ``a.b=c`` overrides on top. Unknown keys and wrong
 types fail with the key, the expected type and the value; a key that moved names its new
 place (``MOVED``). Each field's rules (``adapt.utils.fields``) are checked once here, with the
-rules that tie fields together. Limits that only the built backbone knows (its patch size) are
-checked in ``adapt.commands.build``, the only place that turns a Config into constructor
-arguments.
+rules that tie fields together, the distillation method's among them, which it states on the
+plain values ``distill_settings`` makes (the same that ``adapt.commands.build`` builds it
+with). Limits that only the built backbone knows (its patch size) are checked in
+``adapt.commands.build``, the only place that turns a Config into constructor arguments.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import re
 import types
 import typing
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import yaml
 
@@ -28,6 +29,9 @@ from adapt.config.moved import MOVED
 from adapt.config.schema import MAX_TOTAL_STEPS, Config
 from adapt.errors import ConfigError
 from adapt.utils.fields import validate
+
+if TYPE_CHECKING:
+    from adapt.training.distill import MethodSettings
 
 
 class _CliValue(str):
@@ -125,10 +129,13 @@ def _check_names(cfg: Config) -> None:
     head.name must not cost a backbone load first)."""
     from adapt.data.formats import FORMATS
     from adapt.models.heads import HEADS
+    from adapt.training.distill import METHODS
     from adapt.training.monitor import MONITOR_HEADS
 
     if cfg.head.name not in HEADS:
         raise unknown_name("head.name", cfg.head.name, HEADS)
+    if cfg.train.distill not in METHODS:
+        raise unknown_name("train.distill", cfg.train.distill, METHODS)
     if cfg.data.format not in FORMATS:
         raise unknown_name("data.format", cfg.data.format, FORMATS)
     for name in cfg.pretrain.monitor_heads:
@@ -138,18 +145,15 @@ def _check_names(cfg: Config) -> None:
 
 def _check_consistent(cfg: Config) -> None:
     """The rules that tie fields of several sections together (each field's own range is its
-    ``rule``; a section's own cross-field rule is its ``cross_check``)."""
-    t, c, v, d = cfg.train, cfg.crops, cfg.video, cfg.dino
+    ``rule``; a section's own cross-field rule is its ``cross_check``; the distillation
+    method's, its ``check``)."""
+    from adapt.training.distill import METHODS
+
+    t, d = cfg.train, cfg.dino
     if t.regime == "none":
         return
-    distills = t.regime in ("backbone", "two_stage", "joint")
-    if distills and t.distill == "temporal_dino" and v.clip_len < 2:
-        raise ConfigError(f"video.clip_len={v.clip_len}: must be >= 2 for train.distill=temporal_dino (the teacher's frame is not the student's)")
-    if distills and t.distill == "dino" and c.n_global + c.n_local < 2:
-        raise ConfigError(
-            f"crops.n_global={c.n_global}, crops.n_local={c.n_local}: must total >= 2 for train.distill=dino "
-            "(the student's copy of the teacher's own view is no pair)"
-        )
+    if t.regime in ("backbone", "two_stage", "joint") and (problem := METHODS[t.distill].check(distill_settings(cfg))):
+        raise ConfigError(problem)
     stages = {"train.epochs": t.epochs} | ({"train.head_epochs": t.head_epochs} if t.regime == "two_stage" else {})
     for key, epochs in stages.items():
         if d.warmup_teacher_temp_epochs > epochs:
@@ -159,6 +163,28 @@ def _check_consistent(cfg: Config) -> None:
             f"train.steps_per_epoch={t.steps_per_epoch}: {' + '.join(stages)} = {sum(stages.values())} epochs of it exceed "
             f"{MAX_TOTAL_STEPS} optimiser steps (every schedule holds one value per step)"
         )
+
+
+def distill_settings(cfg: Config) -> MethodSettings:
+    """The plain values that ``train.distill``'s method reads (``MethodSettings``), for its
+    check here and for ``adapt.commands.build`` to build it with."""
+    from adapt.training.distill import MethodSettings
+
+    c, v = cfg.crops, cfg.video
+    return MethodSettings(
+        n_global=c.n_global,
+        n_local=c.n_local,
+        global_size=c.global_size,
+        local_size=c.local_size,
+        global_scale=c.global_scale,
+        local_scale=c.local_scale,
+        clip_len=v.clip_len,
+        student_temp=cfg.dino.student_temp,
+        dora_objects=v.dora_objects,
+        dora_sinkhorn_iters=v.dora_sinkhorn_iters,
+        dora_sinkhorn_eps=v.dora_sinkhorn_eps,
+        dora_precrop_scale=v.dora_precrop_scale,
+    )
 
 
 # ----------------------------------------------------------------------------- typing

@@ -121,12 +121,13 @@ class TrainConfig:
     # what trains: none | backbone (self-distillation) | head (InfoNCE, frozen backbone) |
     # two_stage (backbone, then head) | joint (both, l_ret * InfoNCE + l_dist * distillation)
     regime: Literal["none", "backbone", "head", "two_stage", "joint"] = "none"
-    # self-distillation recipe: dino (multi-crop of single frames, Caron et al. 2021) |
-    # temporal_dino (multi-crop over a clip: the teacher sees one frame, the student the others) |
-    # dora (Venkataramanan et al. 2024: objects found in the teacher's last-layer attention on the
-    # clip's first frame are tracked through its frames; the student sees each frame's global crop
-    # masked to each object, plus local crops of that frame; one global crop box per clip)
-    distill: Literal["dino", "temporal_dino", "dora"] = "temporal_dino"
+    # self-distillation recipe, a name of adapt.training.distill.METHODS (one file each): dino
+    # (multi-crop of single frames, Caron et al. 2021) | temporal_dino (multi-crop over a clip: the
+    # teacher sees one frame, the student the others) | dora (Venkataramanan et al. 2024: objects
+    # found in the teacher's last-layer attention on the clip's first frame are tracked through its
+    # frames; the student sees each frame's global crop masked to each object, plus local crops of
+    # that frame; one global crop box per clip)
+    distill: str = "temporal_dino"
     # traversals trained on (their train blocks); empty means every traversal of the route
     traversals: tuple[str, ...] = rule((), each(folder_name()))
     # epochs of training (of the backbone stage in two_stage)

@@ -1,5 +1,6 @@
 """Run an ``adapt export`` folder: images -> (N, D) float32 unit descriptors, with the
-preprocessing its ``model.json`` describes, on OpenVINO or ONNX Runtime. No PyTorch here:
+preprocessing its ``model.json`` describes, on the runtime its format names
+(``adapt.deploy.runtimes``). No PyTorch here:
 decoding and resizing are PIL (``adapt.data.decode``), normalisation is numpy, so a robot
 needs only the export, the ``[deploy]`` extra and a route's map.
 
@@ -18,47 +19,13 @@ import numpy as np
 from PIL import Image
 
 from adapt.data.decode import fit_to, load_rgb
+from adapt.deploy.runtimes import RUNTIMES
 from adapt.errors import AdaptError, BadImageError, ConfigError, DataError
 from adapt.utils.confine import check_name
-from adapt.utils.extras import require
 from adapt.utils.io import first_line, read_json_object
 
 EXPORT_VERSION = 1  # model.json's layout; a reader refuses a newer one
-INPUT, OUTPUT = "images", "descriptors"  # the graph's tensor names
 PRECISIONS = ("default", "f32")  # the runtime's own choice (OpenVINO CPU: bf16 where AMX has it), or fp32
-
-
-class _OpenVINO:
-    def __init__(self, file: Path, precision: str, threads: int | None):
-        ov = require("openvino", "an OpenVINO export", "deploy")
-        config = {}
-        if precision == "f32":
-            config["INFERENCE_PRECISION_HINT"] = "f32"
-        if threads:
-            config["INFERENCE_NUM_THREADS"] = threads
-        core = ov.Core()
-        self.compiled = core.compile_model(core.read_model(file), "CPU", config)
-        self.precision = self.compiled.get_property("INFERENCE_PRECISION_HINT").get_type_name()  # "f32", "bf16"
-
-    def __call__(self, batch: np.ndarray) -> np.ndarray:
-        return self.compiled(batch)[0]
-
-
-class _ONNXRuntime:
-    def __init__(self, file: Path, precision: str, threads: int | None):
-        ort = require("onnxruntime", "an ONNX export", "deploy")
-        options = ort.SessionOptions()
-        if threads:
-            options.intra_op_num_threads = threads
-            options.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(file), options, providers=["CPUExecutionProvider"])
-        self.precision = "f32"  # the CPU provider computes in the graph's fp32
-
-    def __call__(self, batch: np.ndarray) -> np.ndarray:
-        return self.session.run(None, {INPUT: batch})[0]
-
-
-BACKENDS = {"openvino": _OpenVINO, "onnx": _ONNXRuntime}
 
 
 def read_export(folder: str | Path) -> dict:
@@ -70,8 +37,8 @@ def read_export(folder: str | Path) -> dict:
     version = meta.get("adapt_export")
     if not isinstance(version, int) or version > EXPORT_VERSION:
         raise DataError(f"{path}: adapt_export {version!r} is not an export layout this adapt reads (1..{EXPORT_VERSION})")
-    if meta.get("format") not in BACKENDS:
-        raise DataError(f"{path}: format {meta.get('format')!r}; valid: {', '.join(BACKENDS)}")
+    if meta.get("format") not in RUNTIMES:
+        raise DataError(f"{path}: format {meta.get('format')!r}; valid: {', '.join(RUNTIMES)}")
     try:
         pre = Preprocessing.of(meta)
         int(meta["descriptor"]["dim"])
@@ -127,7 +94,7 @@ class ExportedModel:
         if not file.is_file():
             raise DataError(f"{self.folder}: model.json names {self.meta['file']}, which is missing")
         try:
-            self._run = BACKENDS[fmt](file, precision, threads)
+            self._run = RUNTIMES[fmt](file, precision, threads)
         except AdaptError:
             raise
         except Exception as e:  # noqa: BLE001 - ONNX Runtime's load errors derive from Exception only

@@ -25,7 +25,6 @@ from adapt.data.traversal import Traversal
 from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.recall import recall_k
-from adapt.models.heads.salad import SALAD
 from adapt.utils.console import progress_bar
 from adapt.utils.device import autocast
 from adapt.utils.io import read_json_object
@@ -176,13 +175,9 @@ def native_image(path, size: tuple[int, int], crop_ratio: float = 1.0) -> tuple[
 class PatchMaps:
     grid: tuple[int, int]
     patch: int  # pixels per patch side
-    assign: np.ndarray | None  # (B, h, w) arg-max cluster (SALAD family)
-    dustbin: np.ndarray | None  # (B, h, w) patch mass sent to the dustbin (SALAD family)
+    assign: np.ndarray | None  # (B, h, w) arg-max cluster (heads that assign patches: SALAD family)
+    dustbin: np.ndarray | None  # (B, h, w) patch mass sent to the dustbin (likewise)
     attention: np.ndarray | None  # (B, h, w) last-block CLS attention (other heads)
-
-
-def is_salad(head) -> bool:
-    return isinstance(head, SALAD)  # CriSALAD subclasses SALAD and shares its transport plan
 
 
 @torch.no_grad()
@@ -190,15 +185,15 @@ def patch_maps(model, images: list[np.ndarray], precision: str = "fp32", batch_s
     """Per-patch maps of the given display images on the model's device; ``precision`` is
     evaluation's, so the maps come from the same arithmetic as the saved rankings."""
     device = next(model.parameters()).device
-    salad = is_salad(model.head)
+    assigns = model.head.assigns_patches
     parts: dict[str, list[np.ndarray]] = {"assign": [], "dustbin": [], "attention": []}
     grid = (0, 0)
     for start in progress_bar(range(0, len(images), batch_size), desc="patch maps", unit="batch", leave=False):
         x = torch.stack([to_tensor(im) for im in images[start : start + batch_size]]).to(device)
         grid = model.backbone.grid(x.shape[-2], x.shape[-1])
         with autocast(device, precision):
-            if salad:
-                plan = model.head.transport_plan(model.backbone(x)[1]).float()
+            if assigns:
+                plan = model.head.patch_assignment(model.backbone(x)[1]).float()
                 parts["assign"].append(plan[..., :-1].argmax(-1).reshape(-1, *grid).cpu().numpy())
                 parts["dustbin"].append(plan[..., -1].reshape(-1, *grid).cpu().numpy())
             else:

@@ -15,7 +15,6 @@ from adapt.inspect.collect import (
     Run,
     disagreements,
     display_image,
-    is_salad,
     load_model,
     load_run,
     native_image,
@@ -66,7 +65,7 @@ def inspect(
     if len(runs) == 1:
         model = load_model(runs[0])
         geo = frames.database.latlon is not None and frames.query.latlon is not None
-        map_kind = "dustbin" if is_salad(model.head) else "attention"
+        map_kind = "dustbin" if model.head.assigns_patches else "attention"
         blueprint = views.single_blueprint(
             top_k, map_kind, geo, sizes[0], f"colours: p{HEAT_PERCENTILES[0]}-p{HEAT_PERCENTILES[1]} of the shown maps", (runs[0].sequence or {}).get("method")
         )

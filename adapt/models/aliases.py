@@ -3,6 +3,7 @@ where each one's official weights are released, for the error that a missing che
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +33,14 @@ def resolve_backbone(name: str) -> str:
     """The timm architecture name of ``name``: an alias's, else ``name`` itself."""
     release = BACKBONE_ALIASES.get(name)
     return release.timm_name if release else name
+
+
+def stated_patch_size(name: str) -> int | None:
+    """The patch size that the timm name of ``name`` states, as timm's ViT names do
+    (``vit_small_patch16_224``: 16), or None: for what reads configs without building their
+    backbones (a built one says ``ViTBackbone.patch_size``)."""
+    found = re.search(r"patch(\d+)", resolve_backbone(name))
+    return int(found[1]) if found else None
 
 
 def release_for(backbone: str, weights: str = "") -> Release | None:

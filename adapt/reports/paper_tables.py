@@ -9,20 +9,22 @@ row label instead, when any row has several.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from adapt.evaluation.recall import recall_k
 from adapt.commands.grid import Cell, Grid, TableSpec, cell_state
+from adapt.commands.start import weights_note
+from adapt.evaluation.recall import recall_k
+from adapt.models.aliases import stated_patch_size
+from adapt.models.heads import HEADS
 from adapt.reports.layout import SEP, layout, unique
 from adapt.reports.paired import paired_columns, per_query_r1
 from adapt.reports.plots import plot_loss_curves, plot_recall_curves
-from adapt.commands.start import weights_note
 from adapt.utils.io import atomic_write_text, read_json_object_or_empty
+
 
 def collect_results(cells: list[Cell]) -> pd.DataFrame:
     """One row per (cell, query traversal of its config); metrics are empty unless the cell is done."""
@@ -142,39 +144,27 @@ def _md_escape(text: str) -> str:
     return str(text).replace("|", "\\|")
 
 
-_PATCH = re.compile(r"patch(\d+)")
-
-
 def few_patches_note(cells: list[Cell], rows: tuple[str, ...]) -> str:
-    """The caption line for SALAD/CriSALAD cells with fewer patches n = (H/p)(W/p) than
-    clusters m, where the reference SALAD's dustbin mass n - m is negative ('' if none)."""
-    hit: dict[tuple[int, int, int, int, int, str], list[Cell]] = {}
+    """The caption line for the cells whose head departs from its reference method at their
+    n = (H/p)(W/p) patches per image, in the head's words (``Head.few_patches``; '' if none)."""
+    hit: dict[tuple[int, int, int, str, str], list[Cell]] = {}
     for cell in cells:
         cfg = cell.cfg
-        patch = _PATCH.search(cfg.model.backbone)
-        if cfg.head.name not in ("salad", "crisalad") or patch is None:
+        p = stated_patch_size(cfg.model.backbone)
+        if p is None:
             continue
-        p, (h, w) = int(patch[1]), cfg.data.image_size
-        settings = getattr(cfg.head, cfg.head.name)
-        n, m = (h // p) * (w // p), settings.clusters
-        if n < m:
-            hit.setdefault((h, w, p, n, m, _dustbin(cfg.head.name, settings)), []).append(cell)
+        (h, w), name = cfg.data.image_size, cfg.head.name
+        note = HEADS[name].few_patches(getattr(cfg.head, name, None), (h // p) * (w // p))
+        if note:
+            hit.setdefault((h, w, p, name, note), []).append(cell)
     if not hit:
         return ""
     affected = [c for group in hit.values() for c in group]
     # name the rows by the labels that single them out (not those every cell shares, e.g. the dataset)
     keys = [k for k in rows if {c.labels.get(k) for c in affected} != {c.labels.get(k) for c in cells}]
     which = ", ".join(unique(" / ".join(str(c.labels.get(k)) for k in keys) for c in affected)) if keys else "every row"
-    sizes = "; ".join(f"{h}x{w} px with /{p} patches: n = {n} < m = {m} clusters, dustbin {mode}" for h, w, p, n, m, mode in hit)
-    return (f"SALAD/CriSALAD with fewer patches than clusters ({sizes}) in: {which}. The reference SALAD's "
-            "dustbin mass n - m is negative there, so the reference code cannot run these cells; adapt "
-            "gives the dustbin the mass that `head.<salad|crisalad>.few_patches` names.")
-
-
-def _dustbin(name: str, settings) -> str:
-    if settings.few_patches == "proportional":
-        return f"head.{name}.few_patches=proportional (a {settings.dustbin_min_share:.0%} share of the mass)"
-    return f"head.{name}.few_patches=floor (a floor mass only: nothing is discarded)"
+    departures = " ".join(f"{h}x{w} px with /{p} patches, head.name={name}: {note}." for h, w, p, name, note in hit)
+    return f"Heads that depart from their reference method at the image size of some cells, in: {which}. {departures}"
 
 
 def to_markdown(t: PaperTable, title: str, command: str, note: str = "") -> str:

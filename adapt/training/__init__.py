@@ -1,6 +1,7 @@
 """Training machinery below the commands: the stage loop (``loop``: ``StageRunner`` runs one
 ``TrainingRun`` of ``run``, whose loop settings are the plain ``LoopSettings`` of ``settings``,
-and never sees a config), one step's losses (``step``), the training frames and per-epoch step
+and never sees a config), the self-distillation methods (``distill/``, each registering itself),
+the student's inputs and the retrieval loss of a step (``step``), the training frames and per-epoch step
 plans (``plan``), what each step sees (``batches``), precomputed schedules (``schedules``), the
 EMA teacher (``ema``), DINO's gradient tweaks (``grads``), the student and which parts train
 (``student``), exact-resume checkpoints (``checkpoint``), data parallelism under torchrun

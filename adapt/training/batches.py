@@ -53,8 +53,8 @@ class StepBatches(torch.utils.data.Dataset):
 
     ``frames`` are the training frames (all traversals' train blocks, concatenated);
     ``retrieval_size``/``crop_ratio`` give the deterministic retrieval transform (resize and
-    centre crop, as at evaluation); ``multicrop`` is a MultiCrop or ClipMultiCrop for the
-    distillation branch; ``load_retrieval_images=False`` skips the retrieval images when the
+    centre crop, as at evaluation); ``multicrop`` is the distillation method's ``crops``
+    (``adapt.training.distill``); ``load_retrieval_images=False`` skips the retrieval images when the
     loop reads frozen backbone features from a cache instead.
     """
 

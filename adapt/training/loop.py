@@ -23,7 +23,7 @@ from adapt.training.feature_cache import FeatureCache
 from adapt.training.grads import cancel_last_layer_grads, clip_gradients
 from adapt.training.run import Stage, TrainingRun
 from adapt.training.schedules import cosine_schedule, teacher_temp_schedule
-from adapt.training.step import distill_loss, distill_targets, retrieval_loss, student_inputs
+from adapt.training.step import retrieval_loss, student_inputs
 from adapt.training.student import make_optimizer, set_trainable
 from adapt.utils.console import StepProgress, notice
 from adapt.utils.device import autocast
@@ -66,7 +66,7 @@ class StageRunner:
         self.center = None
         self.global_step = 0
         self.last_losses: dict[str, float] = {}  # of the last step, for the end-of-training line
-        self.multicrop, self.params = self.s.multicrop, self.s.losses
+        self.method, self.params = self.s.method, self.s.losses
 
     # ------------------------------------------------------------------ stages
 
@@ -208,7 +208,7 @@ class StageRunner:
             self.data.frames,
             self.s.image_size,
             self.s.crop_ratio,
-            multicrop=self.multicrop if stage.distill else None,
+            multicrop=self.method.crops if stage.distill else None,
             lowlight=lowlight,
             load_retrieval_images=cache is None,
             crop_source_side=self.s.crop_source_side,
@@ -222,13 +222,13 @@ class StageRunner:
         teacher's targets, one call of the student for both branches, then their losses."""
         terms, weights = {}, {}
         with autocast(self.device, self.precision):
-            targets = distill_targets(self.teacher, batch, self.params, self.device) if stage.distill else None
+            targets = self.method.targets(self.teacher, batch, self.device) if stage.distill else None
             out = self.model(student_inputs(batch, stage.retrieval, cache, targets, self.device))
             if stage.retrieval:
                 terms["loss_ret"] = retrieval_loss(out.descriptors, batch, self.params)
                 weights["loss_ret"] = self.s.l_ret if stage.distill else 1.0
             if stage.distill:
-                terms["loss_dist"] = distill_loss(out.distill, targets, self.center, teacher_temp, self.params)
+                terms["loss_dist"] = self.method.loss(out.distill, targets, self.center, teacher_temp)
                 weights["loss_dist"] = self.s.l_dist if stage.retrieval else 1.0
         return terms, weights, targets.mean if targets is not None else None
 

@@ -1,14 +1,15 @@
 """What the stage loop reads, as plain values: the optimiser's schedules, the EMA teacher and
-DINO's temperatures, the losses' parameters, the crops and augmentation, caches and workers.
+DINO's temperatures, the retrieval loss's parameters, the distillation method, the retrieval
+branch's augmentation, caches and workers.
 ``adapt.commands.build.loop_settings`` makes them from a config; the loop never sees one."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from adapt.augment.lowlight import LowLight
+from adapt.training.distill import DistillMethod
 from adapt.training.step import LossParams
 
 
@@ -44,8 +45,8 @@ class LoopSettings:
 
     optim: OptimSettings
     distill: DistillSettings
-    losses: LossParams
-    multicrop: Callable | None  # the distillation branch's crops (adapt.augment), None without one
+    losses: LossParams  # the retrieval loss's
+    method: DistillMethod  # train.distill's crops, teacher targets and loss (for stages that distil)
     lowlight: LowLight | None  # the retrieval branch's augmentation, None when off
     l_ret: float  # loss weights of l_ret * InfoNCE + l_dist * distillation where both run
     l_dist: float

@@ -8,14 +8,16 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 
 import adapt
 from adapt.cli import main
 from adapt.commands import export as export_mod
 from adapt.commands.build import build_model, build_route, model_spec, select_traversals
-from adapt.commands.export import export_model
+from adapt.commands.export import MIN_COSINE, export_model
 from adapt.config import load_config, to_yaml
 from adapt.deploy.runtime import ExportedModel, read_export
+from adapt.deploy.runtimes import RUNTIMES, Runtime, register
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.recall import recall_at_k
@@ -183,7 +185,7 @@ def test_a_failed_conversion_leaves_nothing(run_dir, tmp_path, monkeypatch):
         (folder / "model.xml").write_text("half")
         raise RuntimeError("converter crashed")
 
-    monkeypatch.setitem(export_mod.CONVERTERS, "openvino", broken)
+    monkeypatch.setattr(RUNTIMES["openvino"], "convert", staticmethod(broken))
     with pytest.raises(RuntimeError, match="converter crashed"):
         export_model(load_source(str(run_dir)), "openvino", tmp_path / "out")
     assert list(tmp_path.iterdir()) == []
@@ -196,10 +198,45 @@ def test_an_export_that_does_not_reproduce_torch_is_refused(exports, run_dir, tm
         return {}
 
     other = write_run(tmp_path / "other", seed=6)
-    monkeypatch.setitem(export_mod.CONVERTERS, "openvino", other_weights)
+    monkeypatch.setattr(RUNTIMES["openvino"], "convert", staticmethod(other_weights))
     with pytest.raises(DataError, match="does not reproduce the torch model: cosine"):
         export_model(load_source(str(other)), "openvino", tmp_path / "out")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["other"]
+
+
+@pytest.fixture
+def pt2():
+    """A toy runtime, registered for one test: all a new runtime is (torch.export's own files, run by torch)."""
+
+    @register("pt2")
+    class PT2(Runtime):
+        title = "torch.export"
+        file = "model.pt2"
+
+        def __init__(self, file, precision, threads):
+            self.module = torch.export.load(file).module()
+            self.precision = "f32"
+
+        def __call__(self, batch):
+            with torch.no_grad():
+                return self.module(torch.from_numpy(batch)).numpy()
+
+        @staticmethod
+        def convert(program, size, folder):
+            torch.export.save(program, folder / PT2.file)
+            return {"torch.export": torch.__version__}
+
+    yield PT2
+    del RUNTIMES["pt2"]
+
+
+def test_a_runtime_registered_in_one_class_is_offered_exported_checked_and_loaded(pt2, run_dir, tmp_path, capsys):
+    assert main(["export", str(run_dir), "--format", "pt2", "--out", str(tmp_path / "pt2")]) == 0
+    assert "pt2 export of run tiny in" in capsys.readouterr().out
+    meta = read_export(tmp_path / "pt2")
+    assert meta["file"] == "model.pt2" and meta["check"]["min_cosine_fp32"] >= MIN_COSINE and "torch.export" in meta["versions"]
+    desc = ExportedModel(tmp_path / "pt2").describe(np.zeros((2, 3, 48, 64), np.float32))
+    assert desc.shape == (2, meta["descriptor"]["dim"])
 
 
 @pytest.mark.parametrize(

@@ -20,6 +20,7 @@ from adapt.config import load_config
 from adapt.errors import ConfigError
 from adapt.models.portable import read_model_file
 from adapt.training import loop
+from adapt.training.distill import METHODS
 from adapt.utils.paths import REPO_ROOT
 from tests.commands.reference_runs import REGIMES, TOLERANCE, distance, load_reference, perturbed, regime_args, sketch
 from tests.training.conftest import train_args
@@ -266,7 +267,7 @@ def test_dora_distillation_trains_finite_and_resumes_exactly(train_route, tmp_pa
     rows = [json.loads(r) for r in (full / "train_log.jsonl").read_text().splitlines()]
     assert len(rows) == 6 and all(math.isfinite(r["loss_dist"]) and r["loss_dist"] > 0 for r in rows)
     calls = {"n": 0}
-    real = loop.distill_loss
+    real = METHODS["dora"].loss
 
     def interrupted(*a, **k):
         calls["n"] += 1
@@ -274,10 +275,10 @@ def test_dora_distillation_trains_finite_and_resumes_exactly(train_route, tmp_pa
             raise KeyboardInterrupt
         return real(*a, **k)
 
-    monkeypatch.setattr(loop, "distill_loss", interrupted)
+    monkeypatch.setattr(METHODS["dora"], "loss", interrupted)
     with pytest.raises(KeyboardInterrupt):
         fit(load_config(None, [*args, "name=cut"]))
-    monkeypatch.setattr(loop, "distill_loss", real)
+    monkeypatch.setattr(METHODS["dora"], "loss", real)
     assert torch.load(tmp_path / "cut" / "checkpoints" / "last.pt", weights_only=True)["global_step"] == 4
     assert_same_weights(weights(full), weights(fit(load_config(None, [*args, "name=cut"]))))
 

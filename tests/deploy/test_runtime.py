@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from adapt.cli import build_parser
 from adapt.data.images import load_rgb, to_tensor
 from adapt.deploy.runtime import ExportedModel, Preprocessing, read_export
+from adapt.deploy.runtimes import RUNTIMES, Runtime, register
 from adapt.errors import BadImageError, ConfigError, DataError
-from adapt.utils.extras import MissingExtra, require
+from adapt.utils.extras import EXTRAS, MissingExtra, require
 from adapt.utils.paths import REPO_ROOT
 from tests.conftest import place_image, write_image
 
@@ -67,7 +69,7 @@ def test_read_export_accepts_a_complete_model_json(tmp_path):
     [
         ({"adapt_export": 2}, "adapt_export 2 is not an export layout"),
         ({"adapt_export": "1"}, "adapt_export '1'"),
-        ({"format": "tensorrt"}, "format 'tensorrt'; valid: openvino, onnx"),
+        ({"format": "tensorrt"}, "format 'tensorrt'; valid: onnx, openvino"),
         ({"file": "../model.onnx"}, "incomplete or malformed"),
         ({"file": "/etc/passwd"}, "incomplete or malformed"),
         ({"descriptor": {}}, "incomplete or malformed \\(KeyError"),
@@ -110,3 +112,19 @@ def test_the_runtime_imports_no_torch():
     code = "import sys, adapt.deploy.runtime, adapt.cli; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("name", sorted(RUNTIMES))
+def test_every_runtime_names_its_file_and_its_packages_extra_and_the_cli_offers_it(name):
+    runtime = RUNTIMES[name]
+    assert runtime.name == name and runtime.title and runtime.file
+    assert set(runtime.requires) <= set(EXTRAS[runtime.extra]), f"{name}: its packages are not all in [{runtime.extra}]"
+    assert build_parser().parse_args(["export", "run", "--format", name]).format == name
+
+
+def test_registering_a_runtime_twice_or_no_runtime_fails():
+    with pytest.raises(ValueError, match="registered twice"):
+        register("onnx")(type("Other", (Runtime,), {}))
+    with pytest.raises(TypeError, match="no Runtime"):
+        register("plain")(type("Plain", (), {}))
+    assert RUNTIMES["onnx"].name == "onnx" and "plain" not in RUNTIMES

@@ -181,26 +181,27 @@ def _salad_grid(tmp_path, clusters: int, extra=()):
 
 def _note(tmp_path) -> str:
     md = (tmp_path / "reports" / "t.md").read_text()
-    return next((line for line in md.splitlines() if line.startswith("SALAD/CriSALAD with fewer patches")), "")
+    return next((line for line in md.splitlines() if line.startswith("Heads that depart from their reference")), "")
 
 
 def test_caption_names_salad_cells_with_fewer_patches_than_clusters(tmp_path):
     # 224 px /16: n = 196 < m = 256 for the SALAD row; at 320 px n = 400 >= m
     write_reports(_salad_grid(tmp_path, 256), COMMAND)
     note = _note(tmp_path)
-    assert "(224x224 px with /16 patches: n = 196 < m = 256 clusters, dustbin head.salad.few_patches=floor" in note
+    assert "224x224 px with /16 patches, head.name=salad: n = 196 patches per image <= m = 256 clusters" in note
+    assert "head.salad.few_patches=floor: the dustbin gets only a 0.001-patch floor" in note
     assert "in: SALAD." in note  # the dataset does not single the cells out, so it is not named
     assert f"% {note}" in (tmp_path / "reports" / "t.tex").read_text()
     # --set applies to the 320 px row too: now both SALAD rows fall short
     write_reports(_salad_grid(tmp_path, 256, ["data.image_size=[224,224]"]), COMMAND)
     assert "in: SALAD, SALAD 320." in _note(tmp_path)
     write_reports(_salad_grid(tmp_path, 256, ["head.salad.few_patches=proportional"]), COMMAND)
-    assert "dustbin head.salad.few_patches=proportional (a 36% share of the mass)" in _note(tmp_path)
+    assert "head.salad.few_patches=proportional: the dustbin keeps 36% of the mass" in _note(tmp_path)
 
 
 def test_no_caption_line_when_every_salad_cell_has_enough_patches(tmp_path):
     write_reports(_salad_grid(tmp_path, 64), COMMAND)  # 196 and 400 patches >= 64 clusters
-    assert _note(tmp_path) == "" and "fewer patches" not in (tmp_path / "reports" / "t.tex").read_text()
+    assert _note(tmp_path) == "" and "depart from their reference" not in (tmp_path / "reports" / "t.tex").read_text()
 
 
 def test_results_csv_and_table_headers_name_the_weights_each_run_started_from(grid, tmp_path):

@@ -37,7 +37,7 @@ def runner(tmp_path, *over):
     model, _ = build.build_model(cfg)
     student = build.build_student(cfg, model, distill=True)
     teacher = Teacher(student)
-    settings = SimpleNamespace(multicrop=None, losses=None)  # all that a runner reads before its stages run
+    settings = SimpleNamespace(method=None, losses=None)  # all that a runner reads before its stages run
     run = SimpleNamespace(
         stages=(),
         settings=settings,

@@ -9,7 +9,7 @@ from adapt.losses import track_objects
 from adapt.models.backbone import ViTBackbone
 from adapt.models.dino_head import DINOHead
 from adapt.models.heads.pooling import GeMHead
-from adapt.training.step import LossParams, distill_loss, distill_targets
+from adapt.training.distill import METHODS, MethodSettings
 from adapt.training.student import Student, StudentInputs, Teacher
 
 
@@ -38,10 +38,10 @@ def test_dora_step_pairs_every_view_with_the_teacher_view_of_its_frame(n_global)
         "student": [torch.randn(b, t, 3, 16, 16) for _ in range(n_local)],
     }
     center = torch.randn(1, 16) * 0.1
-    params = LossParams(skip_same_view=False, distill="dora", dora_objects=objects, dora_sinkhorn_iters=5, dora_sinkhorn_eps=0.1)
+    method = METHODS["dora"](MethodSettings(n_global=n_global, n_local=n_local, dora_objects=objects, dora_sinkhorn_iters=5, dora_sinkhorn_eps=0.1))
     torch.manual_seed(7)
-    targets = distill_targets(teacher, batch, params, torch.device("cpu"))
-    loss = distill_loss(student(StudentInputs(views=targets.views)).distill, targets, center, 0.05, params)
+    targets = method.targets(teacher, batch, torch.device("cpu"))
+    loss = method.loss(student(StudentInputs(views=targets.views)).distill, targets, center, 0.05)
     torch.manual_seed(7)
     heads = torch.randperm(6)[:objects]
 

@@ -38,12 +38,11 @@ from adapt.commands.build.model import (
     head_args,
     model_spec,
     train_precision,
-    warn_few_patches,
 )
 from adapt.commands.build.training import (
-    build_multicrop,
     build_plan_maker,
     check_training,
+    distill_method,
     eval_network,
     largest_batches,
     loop_settings,
@@ -59,7 +58,6 @@ __all__ = [
     "build_head",
     "build_model",
     "build_monitor",
-    "build_multicrop",
     "build_plan_maker",
     "build_route",
     "build_student",
@@ -68,6 +66,7 @@ __all__ = [
     "check_training",
     "cut_blocks",
     "data_summary",
+    "distill_method",
     "eval_network",
     "eval_precision",
     "extract_options",
@@ -85,5 +84,4 @@ __all__ = [
     "train_precision",
     "train_traversals",
     "training_run",
-    "warn_few_patches",
 ]

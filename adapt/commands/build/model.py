@@ -47,31 +47,13 @@ def head_args(h: HeadConfig) -> tuple[str, dict]:
 
 
 def build_head(h: HeadConfig, dim: int, patches: int | None = None) -> nn.Module:
-    """Aggregation head for a backbone of width ``dim`` giving ``patches`` tokens per image
-    (when known, SALAD warns where they are too few for its dustbin)."""
+    """Aggregation head for a backbone of width ``dim`` giving ``patches`` tokens per image;
+    when they are known, it is said out loud where the head departs from its reference there."""
     name, kwargs = head_args(h)
-    if "few_patches" in kwargs and patches is not None and patches <= kwargs["clusters"]:
-        warn_few_patches(name, getattr(h, name), patches)
-    return HEADS[name](dim, **kwargs)
-
-
-def warn_few_patches(name: str, s, n: int) -> None:
-    """Say out loud that SALAD departs from the reference here, and how."""
-    m = s.clusters
-    if s.few_patches == "floor":
-        how = "the dustbin gets only a 0.001-patch floor, so in effect there is no dustbin"
-    else:
-        share = s.dustbin_min_share
-        how = f"the dustbin keeps {share:.0%} of the mass ({share * n:.1f} patches), each cluster {(1 - share) * n / m:.2f} patch"
-    log.warning(
-        "SALAD with n = %d patches per image <= m = %d clusters: the reference SALAD's dustbin mass n - m = %d is no mass; head.%s.few_patches=%s: %s",
-        n,
-        m,
-        n - m,
-        name,
-        s.few_patches,
-        how,
-    )
+    head = HEADS[name]
+    if patches is not None and (note := head.few_patches(getattr(h, name, None), patches)):
+        log.warning("head.name=%s: %s", name, note)
+    return head(dim, **kwargs)
 
 
 def backbone_args(m: ModelConfig) -> tuple[str, dict]:

@@ -1,22 +1,20 @@
 """What a training run of ``train.*`` runs: its stages, the loop's settings, the step plans,
-the crops, and the whole run in one call (``training_run``)."""
+the distillation method, and the whole run in one call (``training_run``)."""
 
 from __future__ import annotations
 
 from torch import nn
 
-from adapt.augment.clips import ClipMultiCrop
-from adapt.augment.dora_crops import DoRAClipCrops
 from adapt.augment.lowlight import LowLight
-from adapt.augment.multicrop import MultiCrop
-from adapt.commands.build.data import build_route, pretrain_frames, select_traversals, train_traversals
+from adapt.commands.build.data import build_route, lookup, pretrain_frames, select_traversals, train_traversals
 from adapt.commands.build.evaluation import build_fit_monitor, build_monitor
 from adapt.commands.build.model import build_model, build_student, model_spec, train_precision
-from adapt.config import Config, CropsConfig, VideoConfig, to_yaml
+from adapt.config import Config, distill_settings, to_yaml
 from adapt.data.traversal import Route
 from adapt.errors import ConfigError
 from adapt.evaluation.target import EvalTarget
 from adapt.training import plan
+from adapt.training.distill import METHODS, DistillMethod
 from adapt.training.plan import PlanMaker, TrainFrames
 from adapt.training.run import Stage, TrainingRun
 from adapt.training.settings import DistillSettings, LoopSettings, OptimSettings
@@ -25,13 +23,9 @@ from adapt.training.student import Teacher, evaluated_network
 from adapt.utils.paths import cache_dir
 
 
-def build_multicrop(distill: str, c: CropsConfig, v: VideoConfig):
-    """The crops of ``train.distill``: DINO multi-crop of single frames (dino), of a clip's
-    frames (temporal_dino), or DoRA's clip crops with one global box per clip (dora)."""
-    if distill == "dora":
-        return DoRAClipCrops(c.n_global, c.n_local, c.global_size, c.local_size, c.global_scale, c.local_scale, v.dora_precrop_scale)
-    crops = MultiCrop(c.n_global, c.n_local, c.global_size, c.local_size, c.global_scale, c.local_scale)
-    return ClipMultiCrop(crops) if distill == "temporal_dino" else crops
+def distill_method(cfg: Config) -> DistillMethod:
+    """The method ``train.distill`` names, with its crops, on the config's plain values."""
+    return lookup(METHODS, cfg.train.distill, "train.distill")(distill_settings(cfg))
 
 
 def training_run(cfg: Config, device, world, route: Route | None = None, *, pretraining: bool = False) -> TrainingRun:
@@ -109,7 +103,7 @@ def check_training(cfg: Config, stages: list[Stage], head: nn.Module) -> None:
     t = cfg.train
     if any(s.epochs < 1 for s in stages):
         raise ConfigError(f"train.epochs/train.head_epochs: every stage needs >= 1 epoch for regime '{t.regime}'")
-    if any(s.retrieval for s in stages) and not getattr(head, "trainable", True):
+    if any(s.retrieval for s in stages) and not head.trainable:
         raise ConfigError(f"train.regime={t.regime}: head '{cfg.head.name}' has nothing to train (use salad, crisalad, netvlad or gem with head.gem.learn_p)")
 
 
@@ -119,7 +113,7 @@ def clip_settings(cfg: Config, data) -> dict:
     ``clip_stride_s`` / ``clip_stride_m`` resolved on ``data``'s traversals where a stage
     distils on clips; elsewhere no clip is drawn, and a traversal without a clock need not fail)."""
     v = cfg.video
-    clips = cfg.train.distill in ("temporal_dino", "dora")
+    clips = lookup(METHODS, cfg.train.distill, "train.distill").clips
     stride = v.clip_stride
     if clips and any(s.distill for s in stages_for(cfg)):
         stride = plan.clip_strides(data.traversals, v.clip_stride, v.clip_stride_s, v.clip_stride_m)
@@ -144,21 +138,14 @@ def build_plan_maker(cfg: Config, data, world):
 
 
 def loop_settings(cfg: Config) -> LoopSettings:
-    """The stage loop's settings (``adapt.training.loop``) from ``cfg``: schedules, losses,
-    crops, augmentation, caches and loader workers, as plain values."""
+    """The stage loop's settings (``adapt.training.loop``) from ``cfg``: schedules, losses, the
+    distillation method, augmentation, caches and loader workers, as plain values."""
     t, o, d, n, low = cfg.train, cfg.optim, cfg.dino, cfg.infonce, cfg.lowlight
-    multicrop = build_multicrop(t.distill, cfg.crops, cfg.video)
     losses = LossParams(
         infonce_temp=n.temp,
         symmetric=n.symmetric,
-        student_temp=d.student_temp,
-        skip_same_view=multicrop.skip_same_view,
         mask_window=n.pos_window,
         mask_radius_m=n.mask_radius_m if n.mask_radius_m >= 0 else cfg.data.radius_m,
-        distill=t.distill,
-        dora_objects=cfg.video.dora_objects,
-        dora_sinkhorn_iters=cfg.video.dora_sinkhorn_iters,
-        dora_sinkhorn_eps=cfg.video.dora_sinkhorn_eps,
     )
     return LoopSettings(
         optim=OptimSettings(o.lr, o.lr_batch, o.min_lr, o.weight_decay, o.weight_decay_end, o.clip_grad),
@@ -172,7 +159,7 @@ def loop_settings(cfg: Config) -> LoopSettings:
             d.freeze_last_layer_epochs,
         ),
         losses=losses,
-        multicrop=multicrop,
+        method=distill_method(cfg),
         lowlight=LowLight(low.prob, low.gamma, low.gain, low.noise) if low.enabled else None,
         l_ret=t.l_ret,
         l_dist=t.l_dist,

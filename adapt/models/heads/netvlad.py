@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from adapt.models.heads.registry import register
+from adapt.models.heads.registry import Head, register
 from adapt.models.heads.vlad import kmeans, vlad_aggregate
 from adapt.utils.fields import at_least, positive, rule
 
@@ -24,7 +24,7 @@ class NetVLADArgs:
 
 
 @register("netvlad", NetVLADArgs)
-class NetVLAD(nn.Module):
+class NetVLAD(Head):
     """Soft assignment ``softmax_k(w_k . x + b_k)`` (a 1x1 convolution, here a per-patch
     linear layer), residuals to trainable centroids, intra-normalisation, L2.
 
@@ -34,8 +34,6 @@ class NetVLAD(nn.Module):
     starts close to hard VLAD. Without it the layer starts from a random init, as in the
     paper's from-scratch baselines.
     """
-
-    trainable = True
 
     def __init__(self, dim: int, clusters: int = 64, alpha: float = 100.0, normalize_input: bool = True):
         super().__init__()

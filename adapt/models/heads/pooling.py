@@ -8,12 +8,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from adapt.models.heads.registry import register
+from adapt.models.heads.registry import Head, register
 from adapt.utils.fields import positive, rule
 
 
 @register("cls")
-class CLSHead(nn.Module):
+class CLSHead(Head):
     """The backbone's CLS token as the descriptor."""
 
     trainable = False
@@ -46,7 +46,7 @@ class GeMArgs:
 
 
 @register("gem", GeMArgs)
-class GeMHead(nn.Module):
+class GeMHead(Head):
     """Generalised mean pooling (Radenovic et al.) of the patch tokens.
 
     ViT tokens are signed, so they are clamped at ``eps`` before the power as in the usual

@@ -12,7 +12,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from adapt.models.dropout import Dropout
-from adapt.models.heads.registry import register
+from adapt.models.heads.registry import Head, register
 from adapt.models.heads.sinkhorn import sinkhorn
 from adapt.utils.fields import at_least, between, positive, rule
 
@@ -85,7 +85,7 @@ def salad_log_marginals(n: int, clusters: int, dustbin_floor: float, few_patches
 
 
 @register("salad", SALADArgs)
-class SALAD(nn.Module):
+class SALAD(Head):
     """Score MLP (C -> hidden -> m), local-feature MLP (C -> hidden -> l) and global-token MLP
     on the CLS token (C -> hidden -> g); a learnable dustbin score joins the m cluster scores.
 
@@ -95,7 +95,7 @@ class SALAD(nn.Module):
     the reference's broadcast (B, l, m, n) product.
     """
 
-    trainable = True
+    assigns_patches = True  # its transport plan, with the dustbin
 
     def __init__(
         self,
@@ -146,6 +146,24 @@ class SALAD(nn.Module):
             reg=self.sinkhorn_reg,
         )
         return log_plan.exp().transpose(1, 2)
+
+    def patch_assignment(self, patches: torch.Tensor) -> torch.Tensor:
+        return self.transport_plan(patches)
+
+    @classmethod
+    def few_patches(cls, args: SALADArgs, patches: int) -> str | None:
+        n, m = patches, args.clusters
+        if n > m:
+            return None
+        if args.few_patches == "floor":
+            how = "the dustbin gets only a 0.001-patch floor, so in effect there is no dustbin"
+        else:
+            share = args.dustbin_min_share
+            how = f"the dustbin keeps {share:.0%} of the mass ({share * n:.1f} patches), each cluster {(1 - share) * n / m:.2f} patch"
+        return (
+            f"n = {n} patches per image <= m = {m} clusters, where the reference SALAD's dustbin mass n - m = {n - m} is no mass "
+            f"and its code cannot run; head.{cls.name}.few_patches={args.few_patches}: {how}"
+        )
 
     def aggregate(self, patches: torch.Tensor, plan: torch.Tensor) -> torch.Tensor:
         """(B, m, l) intra-normalised cluster descriptors; the dustbin's share is dropped."""

@@ -12,7 +12,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from adapt.errors import AdaptError
-from adapt.models.heads.registry import register
+from adapt.models.heads.registry import Head, register
 from adapt.utils.fields import at_least, rule
 
 
@@ -46,7 +46,7 @@ class VLADArgs:
 
 
 @register("vlad", VLADArgs)
-class VLAD(nn.Module):
+class VLAD(Head):
     """Hard-assignment VLAD with a vocabulary fitted once on frozen patch features.
 
     The vocabulary is a buffer, so it travels with the model's ``state_dict``; ``fitted``

@@ -4,6 +4,7 @@ import dataclasses
 import inspect
 
 import pytest
+import torch
 
 from adapt.commands.build import build_head, head_args
 from adapt.config import HeadConfig, load_config
@@ -37,10 +38,31 @@ def test_settings_defaults_are_the_constructors(name):
         assert params[f.name].default == f.default, f"{name}.{f.name}"
 
 
-def test_registering_a_name_twice_fails():
+def test_registering_a_name_twice_or_no_head_fails():
     with pytest.raises(ValueError, match="registered twice"):
         register("salad")(type("Other", (), {}))
-    assert HEADS["salad"] is SALAD
+    with pytest.raises(TypeError, match="no Head"):
+        register("plain")(type("Plain", (), {}))
+    assert HEADS["salad"] is SALAD and "plain" not in HEADS and SALAD.name == "salad" and CriSALAD.name == "crisalad"
+
+
+@pytest.mark.parametrize("name", sorted(HEADS))
+def test_callers_ask_the_head_what_it_is(name):
+    # the SALAD family assigns patches to clusters and departs from SALAD's reference where an
+    # image has no more patches than clusters; no other head does either
+    family = issubclass(HEADS[name], SALAD)
+    h = load_config(None, [f"head.name={name}"]).head
+    assert HEADS[name].assigns_patches is family
+    assert (HEADS[name].few_patches(getattr(h, name, None), 4) is not None) is family
+    assert HEADS[name].few_patches(getattr(h, name, None), 10**4) is None
+    if family:
+        head = build_head(h, 16)
+        plan = head.patch_assignment(torch.randn(2, 5, 16))
+        assert plan.shape == (2, 5, head.clusters + 1)
+        assert f"head.{name}.few_patches=floor" in HEADS[name].few_patches(getattr(h, name), 4)
+    else:
+        with pytest.raises(TypeError, match="assigns no patches"):
+            build_head(h, 16).patch_assignment(torch.randn(2, 5, 16))
 
 
 @pytest.mark.parametrize(
