@@ -185,11 +185,12 @@ def main() -> None:
             "or one distillation clip; one of the pretraining step is an image with all its crops.\n"
         )
     )
-    # on a CUDA machine the figures land beside the CPU ones instead of replacing them
-    name = "compute" if device.type == "cpu" else "compute_cuda"
+    # on a CUDA machine the figures land beside the CPU ones instead of replacing them, and beside
+    # compute_cuda.md, the GPU acceptance run's (gpu_check.py, at the paper's batches)
+    name = "compute" if device.type == "cpu" else "compute_cuda_cpu_batches"
     write(
         name,
-        "Compute: extraction and training step vs the GEMM peak" + ("" if device.type == "cpu" else " (CUDA)"),
+        "Compute: extraction and training step vs the GEMM peak" + ("" if device.type == "cpu" else " (CUDA, the CPU benchmark's batches)"),
         body,
         script="compute",
         data={"machine": machine(), "peak": peak, "extraction": ext, "train_step": step, "pretrain_step": pre, "speedup": speed},

@@ -24,7 +24,8 @@ def main() -> int:
     p.add_argument("--only", default="", help="comma-separated script names")
     p.add_argument("--gather", action="store_true", help="run nothing; rebuild results.md/.json from the reports")
     args = p.parse_args()
-    scripts = sorted(s for s in HERE.glob("*.py") if not s.name.startswith("_") and s.name != "run_all.py")
+    # gpu_*.py are make gpu-check's and gpu-pretrain's (the latter trains and may replace the committed checkpoint)
+    scripts = sorted(s for s in HERE.glob("*.py") if not s.name.startswith(("_", "gpu_")) and s.name != "run_all.py")
     if args.only:
         scripts = [s for s in scripts if s.stem in args.only.split(",")]
     if args.gather:
