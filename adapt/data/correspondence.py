@@ -45,9 +45,7 @@ class IndexWindow:
         lengths = {name: len(t) for name, t in route.traversals.items()}
         if len(set(lengths.values())) > 1:
             listed = ", ".join(f"{n} {v}" for n, v in lengths.items())
-            raise DataError(
-                f"route '{route.name}': index correspondence needs traversals of equal length, got {listed}"
-            )
+            raise DataError(f"route '{route.name}': index correspondence needs traversals of equal length, got {listed}")
 
     def positives(self, query: Traversal, database: Traversal) -> list[np.ndarray]:
         d = np.abs(query.ids[:, None] - database.ids[None, :])
@@ -63,9 +61,7 @@ class Radius:
     def check(self, route: Route) -> None:
         missing = [n for n, t in route.traversals.items() if t.positions is None]
         if missing:
-            raise DataError(
-                f"route '{route.name}': radius correspondence needs positions; none for {', '.join(missing)}"
-            )
+            raise DataError(f"route '{route.name}': radius correspondence needs positions; none for {', '.join(missing)}")
 
     def positives(self, query: Traversal, database: Traversal) -> list[np.ndarray]:
         q, db = query.positions, database.positions
@@ -90,10 +86,7 @@ class GroundTruth:
                 if name not in route.traversals:
                     raise DataError(f"route '{route.name}': ground truth names unknown traversal '{name}'")
             if len(rows) != len(route.traversals[qn]):
-                raise DataError(
-                    f"route '{route.name}': ground truth has {len(rows)} query rows, "
-                    f"traversal '{qn}' has {len(route.traversals[qn])} frames"
-                )
+                raise DataError(f"route '{route.name}': ground truth has {len(rows)} query rows, traversal '{qn}' has {len(route.traversals[qn])} frames")
 
     def positives(self, query: Traversal, database: Traversal) -> list[np.ndarray]:
         key = (query.name, database.name)

@@ -44,8 +44,6 @@ def latlon_to_utm(lat, lon, zone: int | None = None) -> tuple[np.ndarray, np.nda
         - (35 * e6 / 3072) * np.sin(6 * phi)
     )
     easting = _K0 * n * (a + (1 - t + c) * a**3 / 6 + (5 - 18 * t + t**2 + 72 * c - 58 * _EP2) * a**5 / 120) + 500000.0
-    northing = _K0 * (
-        m + n * np.tan(phi) * (a**2 / 2 + (5 - t + 9 * c + 4 * c**2) * a**4 / 24 + (61 - 58 * t + t**2 + 600 * c - 330 * _EP2) * a**6 / 720)
-    )
+    northing = _K0 * (m + n * np.tan(phi) * (a**2 / 2 + (5 - t + 9 * c + 4 * c**2) * a**4 / 24 + (61 - 58 * t + t**2 + 600 * c - 330 * _EP2) * a**6 / 720))
     northing = np.where(lat < 0, northing + 10000000.0, northing)
     return easting, northing, zone

@@ -74,9 +74,7 @@ def _farther_than(points: np.ndarray, others: np.ndarray, metres: float) -> np.n
     return out
 
 
-def split_blocks(
-    n: int, fractions: Sequence[float], guard: int, positions: np.ndarray | None = None, guard_m: float = 0.0
-) -> dict[str, np.ndarray]:
+def split_blocks(n: int, fractions: Sequence[float], guard: int, positions: np.ndarray | None = None, guard_m: float = 0.0) -> dict[str, np.ndarray]:
     """Frame indices of each block of an n-frame traversal, plus ``all``; ``positions`` (N, 2)
     metres switch to arc-length cuts and the ``guard_m`` metric guard (module docstring)."""
     if len(fractions) != 3 or any(f < 0 for f in fractions) or abs(sum(fractions) - 1.0) > 1e-6:
@@ -132,9 +130,7 @@ def route_blocks(
     frame within the resolved ``guard_m`` of a train frame of any traversal of the same metric
     frame (module docstring). ``frames`` names the metric frame of each traversal with
     positions; None puts them all in one, as one dataset's GPS or map frame does."""
-    blocks = {
-        name: select_blocks(len(t), fractions, guard, t.positions, guard_m, window, radius_m) for name, t in traversals.items()
-    }
+    blocks = {name: select_blocks(len(t), fractions, guard, t.positions, guard_m, window, radius_m) for name, t in traversals.items()}
     metres = radius_m if guard_m == -1 else guard_m
     located = {name: t for name, t in traversals.items() if t.positions is not None}
     if metres <= 0 or not located:

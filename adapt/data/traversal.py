@@ -68,9 +68,7 @@ class Route:
 
     def traversal(self, name: str) -> Traversal:
         if name not in self.traversals:
-            raise DataError(
-                f"route '{self.name}' has no traversal '{name}'; available: {', '.join(self.traversals)}"
-            )
+            raise DataError(f"route '{self.name}' has no traversal '{name}'; available: {', '.join(self.traversals)}")
         return self.traversals[name]
 
     def positives(self, query: Traversal, database: Traversal) -> list[np.ndarray]:

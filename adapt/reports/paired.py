@@ -14,9 +14,9 @@ import json
 import numpy as np
 import pandas as pd
 
-from adapt.evaluation.stats import Effect, paired_effect
 from adapt.commands.eval import per_query_file
 from adapt.commands.grid import Cell, TableSpec, cell_state
+from adapt.evaluation.stats import Effect, paired_effect
 from adapt.reports.layout import SEP, Layout
 from adapt.utils.io import read_json_object
 
@@ -37,8 +37,9 @@ def per_query_r1(cells: list[Cell], network: str | None = None) -> pd.DataFrame:
         for line in path.read_text().splitlines():
             if line:
                 r = json.loads(line)
-                rows.append((cell.id, r["query_traversal"], int(r["query_id"]), bool(r["top_correct"][:1] == [True]),
-                             len(r.get("positive_ids", [])), r.get("database")))
+                rows.append(
+                    (cell.id, r["query_traversal"], int(r["query_id"]), bool(r["top_correct"][:1] == [True]), len(r.get("positive_ids", [])), r.get("database"))
+                )
     return pd.DataFrame(rows, columns=["cell", "query", "query_id", "correct", "positives", "database"])
 
 

@@ -26,7 +26,6 @@ if TYPE_CHECKING:
     from adapt.evaluation.precision_recall import PRCurve
 
 
-
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.-]+", "_", text).strip("_").lower() or "all"
 
@@ -137,8 +136,9 @@ def plot_pr_curves(curves: dict[str, dict[str, PRCurve]], out_path: Path, title:
             # a step plot from (0, first precision): precision holds until the next answer is accepted
             recall = [0.0, *curve.recall.tolist()]
             precision = [float(curve.precision[0]), *curve.precision.tolist()]
-            ax.step(recall, precision, where="post", color=f"C{colour % 10}", linestyle=style, linewidth=1.2,
-                    label=f"{query}, {mode} (AUC-PR {curve.auc():.3f})")
+            ax.step(
+                recall, precision, where="post", color=f"C{colour % 10}", linestyle=style, linewidth=1.2, label=f"{query}, {mode} (AUC-PR {curve.auc():.3f})"
+            )
     ax.set(xlabel="recall (top-1 answers accepted by score)", ylabel="precision", title=title, xlim=(0, 1.02), ylim=(0, 1.02))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=6, loc="lower left")

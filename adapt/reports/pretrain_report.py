@@ -81,10 +81,14 @@ def write_report(run_dir: Path, report_dir: Path, command: str, facts: dict) -> 
     """The monitor and loss figures and ``README.md`` (whose header names ``command``)."""
     report_dir = Path(report_dir)
     rows = read_monitor(run_dir)
-    paths = [p for p in (
-        plot_monitor(rows, report_dir / MONITOR_PNG, "validation world, every frame"),
-        plot_loss_curve(Path(run_dir) / "train_log.jsonl", report_dir / LOSS_PNG, "pretraining losses"),
-    ) if p is not None]
+    paths = [
+        p
+        for p in (
+            plot_monitor(rows, report_dir / MONITOR_PNG, "validation world, every frame"),
+            plot_loss_curve(Path(run_dir) / "train_log.jsonl", report_dir / LOSS_PNG, "pretraining losses"),
+        )
+        if p is not None
+    ]
     text = [
         "# Pretraining a generic ViT-S/16 from scratch",
         "",

@@ -14,8 +14,8 @@ import pandas as pd
 
 from adapt.commands.grid import Cell, Grid
 from adapt.reports.plots import _save, new_figure, read_train_log
-from adapt.reports.study_verdicts import ALPHA, MARGIN, Comparison, Finding, cells_with, finding_rows, fmt_row, measure
 from adapt.reports.study_changes import changes_section, previous_verdicts
+from adapt.reports.study_verdicts import ALPHA, MARGIN, Comparison, Finding, cells_with, finding_rows, fmt_row, measure
 from adapt.utils.io import atomic_write_text
 
 T, GP = "target", "gardens_point"

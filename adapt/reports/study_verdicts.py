@@ -33,11 +33,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import pandas as pd
 
-from adapt.evaluation.stats import chance_band, chance_recall, holm
 from adapt.commands.grid import Cell, Grid, cell_state
+from adapt.evaluation.stats import chance_band, chance_recall, holm
 from adapt.reports.paired import effect_of, per_query_r1
 from adapt.utils.io import read_json_object_or_empty
 
@@ -105,10 +104,21 @@ def measure(grid: Grid, a: tuple[str, ...], b: tuple[str, ...], query: str, netw
     chance, band = _chance(ca, per_query, query)
     budget_a, budget_b = _budget(ca), _budget(cb)
     return {
-        "effect": e, "r1_a": e.r1_a, "r1_b": e.r1_b, "delta": e.delta, "ci": e.ci(), "mde": e.mde(ALPHA / 2),
-        "chance": chance, "band": band, "at_chance": e.r1_a <= band and e.r1_b <= band,
-        "seeds": (e.seeds_a, e.seeds_b), "queries": e.queries, "effective": e.effective_queries, "block": e.block,
-        "steps": (budget_a["retrieval"], budget_b["retrieval"]), "distill_steps": (budget_a["distill"], budget_b["distill"]),
+        "effect": e,
+        "r1_a": e.r1_a,
+        "r1_b": e.r1_b,
+        "delta": e.delta,
+        "ci": e.ci(),
+        "mde": e.mde(ALPHA / 2),
+        "chance": chance,
+        "band": band,
+        "at_chance": e.r1_a <= band and e.r1_b <= band,
+        "seeds": (e.seeds_a, e.seeds_b),
+        "queries": e.queries,
+        "effective": e.effective_queries,
+        "block": e.block,
+        "steps": (budget_a["retrieval"], budget_b["retrieval"]),
+        "distill_steps": (budget_a["distill"], budget_b["distill"]),
         "networks": (network or budget_a["network"], network or budget_b["network"]),
     }
 
@@ -157,8 +167,20 @@ def finding_rows(findings: list[Finding], grids: dict[str, Grid]) -> tuple[list[
                 if m is None:
                     continue
                 claim, counter = claim_and_counter(c.expect, m["effect"])
-                rows.append({"finding": n, "grid": c.grid, "comparison": c.text, "query": q, "expect": c.expect,
-                             "counted": c.counted and not m["at_chance"], "extra": not c.counted, **m, "p": claim, "p_counter": counter})
+                rows.append(
+                    {
+                        "finding": n,
+                        "grid": c.grid,
+                        "comparison": c.text,
+                        "query": q,
+                        "expect": c.expect,
+                        "counted": c.counted and not m["at_chance"],
+                        "extra": not c.counted,
+                        **m,
+                        "p": claim,
+                        "p_counter": counter,
+                    }
+                )
     counted = [r for r in rows if r["counted"]]
     for r, claim, counter in zip(counted, holm([r["p"] for r in counted]), holm([r["p_counter"] for r in counted])):
         r["p_holm"], r["p_counter_holm"] = claim, counter
@@ -179,6 +201,8 @@ def fmt_row(r: dict) -> str:
     lo, hi = r["ci"]
     steps = "/".join(str(s) for s in r["steps"])
     nets = r["networks"][0] if r["networks"][0] == r["networks"][1] else "/".join(r["networks"])
-    return (f"| {r['finding']} | {r['grid']} | {r['comparison']} | {nets} | {r['query']} | {r['r1_a']:.3f} | {r['r1_b']:.3f} | "
-            f"{r['chance']:.3f} ({r['band']:.3f}) | {r['delta']:+.3f} [{lo:+.3f}, {hi:+.3f}] | {fmt_p(r['p'])} | {fmt_p(r['p_holm'])} | "
-            f"{r['mde']:.3f} | {r['expect']} | {steps} | {r['seeds'][0]}+{r['seeds'][1]} x {r['queries']} ({r['effective']:.0f}) | {r['verdict']} |")
+    return (
+        f"| {r['finding']} | {r['grid']} | {r['comparison']} | {nets} | {r['query']} | {r['r1_a']:.3f} | {r['r1_b']:.3f} | "
+        f"{r['chance']:.3f} ({r['band']:.3f}) | {r['delta']:+.3f} [{lo:+.3f}, {hi:+.3f}] | {fmt_p(r['p'])} | {fmt_p(r['p_holm'])} | "
+        f"{r['mde']:.3f} | {r['expect']} | {steps} | {r['seeds'][0]}+{r['seeds'][1]} x {r['queries']} ({r['effective']:.0f}) | {r['verdict']} |"
+    )

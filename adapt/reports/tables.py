@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from adapt.commands.runs import check_results_config
 from adapt.errors import DataError
 from adapt.evaluation.recall import recall_k
-from adapt.commands.runs import check_results_config
 from adapt.utils.io import atomic_write_text, read_json_object
 
 

@@ -143,9 +143,7 @@ def test_robotcar_layout_interpolates_positions(tmp_path):
         stamps = [1_418_000_000_000_000 + i * 500_000 for i in range(6)]
         for i, s in enumerate(stamps):
             write_image(folder / "stereo" / "centre" / f"{s}.png", place_image(i))
-        gps = ["timestamp,latitude,longitude"] + [
-            f"{1_418_000_000_000_000 + j * 1_000_000},{lat0 + j * 1e-4:.7f},-1.2600" for j in range(4)
-        ]
+        gps = ["timestamp,latitude,longitude"] + [f"{1_418_000_000_000_000 + j * 1_000_000},{lat0 + j * 1e-4:.7f},-1.2600" for j in range(4)]
         (folder / "gps").mkdir()
         (folder / "gps" / "ins.csv").write_text("\n".join(gps) + "\n")
     route = route_of("robotcar", tmp_path, radius_m=8)

@@ -206,7 +206,10 @@ def test_a_loop_keeps_no_test_frame_near_another_pass_s_train_start():
     # it, so its test block at the loop's end lies beside the start, which only 'full' trained on
     loop = np.array([[0.0, 0.0], [400.0, 0.0], [400.0, 200.0], [0.0, 200.0], [0.0, 15.0], [150.0, 15.0]])
     length = float(np.hypot(*np.diff(loop, axis=0).T).sum())
-    traversals = {"full": traversal("full", along(loop, np.arange(0.0, length, 2.0))), "late": traversal("late", along(loop, np.arange(200.0, length, 2.0)) + [0.0, 2.0])}
+    traversals = {
+        "full": traversal("full", along(loop, np.arange(0.0, length, 2.0))),
+        "late": traversal("late", along(loop, np.arange(200.0, length, 2.0)) + [0.0, 2.0]),
+    }
     own, got = assert_route_guard(traversals, (0.6, 0.2, 0.2), RADIUS)
     late = traversals["late"].positions
     assert naive_min_distance(late[own["late"]["test"]], late[own["late"]["train"]]) > RADIUS  # its own guard sees nothing

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from adapt.commands.build import data_summary
 from adapt.cli import main
+from adapt.commands.build import data_summary
 from adapt.config import load_config
 from adapt.errors import DataError
 from tests.data.layouts import write_gardens_point, write_generic, write_robotcar, write_utm, write_vprbench

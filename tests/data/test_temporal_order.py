@@ -61,7 +61,7 @@ def test_st_lucia_timestamps_are_seconds_and_ties_follow_the_frame_number(tmp_pa
         assert t.order == "timestamp" and t.clock
         want = [(datetime.timedelta(seconds=i // 3)).total_seconds() for i in range(30)]
         assert (t.timestamps - t.timestamps[0]).tolist() == want  # 08:44:59 -> 08:45:00 is 1 s, not 41
-        assert t.timestamps[0] == datetime.datetime(2009, 9, 9, 8, 44, 58, tzinfo=datetime.timezone.utc).timestamp()
+        assert t.timestamps[0] == datetime.datetime(2009, 9, 9, 8, 44, 58, tzinfo=datetime.UTC).timestamp()
 
 
 def test_st_lucia_ties_without_frame_numbers_fail(tmp_path):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import yaml
 
+from adapt.commands.grid import load_grid
 from adapt.errors import ConfigError
 from adapt.evaluation.stats import paired_effect
-from adapt.commands.grid import load_grid
 from adapt.reports.paper_tables import write_reports
 
 COMMAND = "adapt grid t.yaml"
@@ -34,8 +34,11 @@ def make_grid(tmp_path, table: dict, datasets=("a",)) -> object:
         "report_dir": str(tmp_path / "reports"),
         "axes": {
             "dataset": {d: {"dataset": d.upper()} for d in datasets},
-            "setting": {"x": {"features": "X", "adaptation": "none"}, "y": {"features": "Y", "adaptation": "video"},
-                        "z": {"features": "Z", "adaptation": "video"}},
+            "setting": {
+                "x": {"features": "X", "adaptation": "none"},
+                "y": {"features": "Y", "adaptation": "video"},
+                "z": {"features": "Z", "adaptation": "video"},
+            },
             "seed": {"key": "seed", "values": [0, 1]},
         },
         "tables": {"t": table},
@@ -47,8 +50,7 @@ def make_grid(tmp_path, table: dict, datasets=("a",)) -> object:
         cell.run_dir.mkdir(parents=True)
         if setting == "z":
             continue
-        rows = [{"query_traversal": q, "query_id": i, "top_correct": [i in RIGHT[setting, seed, q], False]}
-                for q in ("day", "night") for i in QUERIES]
+        rows = [{"query_traversal": q, "query_id": i, "top_correct": [i in RIGHT[setting, seed, q], False]} for q in ("day", "night") for i in QUERIES]
         (cell.run_dir / "per_query.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
         recall = {q: {"R@1": sum(r["top_correct"][0] for r in rows if r["query_traversal"] == q) / len(QUERIES)} for q in ("day", "night")}
         (cell.run_dir / "metrics.json").write_text(json.dumps({"dataset": "route", "queries": recall}))
@@ -58,6 +60,7 @@ def make_grid(tmp_path, table: dict, datasets=("a",)) -> object:
 def naive_delta_and_ci(setting, query):
     """The (seeds x queries) outcomes of the setting and of the baseline X, through the one
     paired interval (its maths is checked in tests/evaluation/test_stats.py)."""
+
     def matrix(s):
         return np.array([[float(i in RIGHT[s, seed, query]) for i in QUERIES] for seed in (0, 1)])
 
@@ -110,10 +113,13 @@ def test_each_dataset_row_pairs_with_its_own_datasets_baseline(tmp_path):
     assert len(night) == 2 and all(parse(t)[0] == pytest.approx(0.375, abs=1e-3) for t in night)
 
 
-@pytest.mark.parametrize("baseline, message", [
-    ({"dataset": "A"}, "not a row label of the table"),
-    ({"features": "W"}, "no cell has the labels"),
-])
+@pytest.mark.parametrize(
+    "baseline, message",
+    [
+        ({"dataset": "A"}, "not a row label of the table"),
+        ({"features": "W"}, "no cell has the labels"),
+    ],
+)
 def test_a_baseline_that_names_no_row_fails_at_load(tmp_path, baseline, message):
     with pytest.raises(ConfigError, match=message):
         make_grid(tmp_path, {"rows": ["features", "adaptation"], "columns": ["dataset"], "baseline": baseline})

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from adapt.evaluation.stats import Effect, holm, paired_effect
 from adapt.commands.grid import load_grid
+from adapt.evaluation.stats import Effect, holm, paired_effect
 from adapt.reports.study_report import monitor_curves, write_study_report
 from adapt.reports.study_verdicts import MARGIN, Comparison, Finding, claim_and_counter, finding_rows, measure, overall, verdict
 
@@ -19,12 +19,24 @@ SEEDS = (0, 1, 2, 3, 4)
 # shuffle of the route is below the number: scattered along it, not one block), and on night
 # how many (every setting near chance there)
 RIGHT = {
-    "gem_random": (4, 4, 4, 4, 4), "gem_none": (12, 12, 12, 12, 12), "gem_video": (30, 28, 31, 29, 30), "gem_image": (30, 28, 31, 29, 30),
-    "salad_frozen": (10, 11, 9, 10, 12), "crisalad_frozen": (10, 11, 9, 10, 12), "salad_joint": (38, 37, 39, 38, 36),
+    "gem_random": (4, 4, 4, 4, 4),
+    "gem_none": (12, 12, 12, 12, 12),
+    "gem_video": (30, 28, 31, 29, 30),
+    "gem_image": (30, 28, 31, 29, 30),
+    "salad_frozen": (10, 11, 9, 10, 12),
+    "crisalad_frozen": (10, 11, 9, 10, 12),
+    "salad_joint": (38, 37, 39, 38, 36),
 }
 NIGHT = 2
-REGIMES = {"gem_random": "none", "gem_none": "none", "gem_video": "backbone", "gem_image": "backbone",
-           "salad_frozen": "head", "crisalad_frozen": "head", "salad_joint": "joint"}
+REGIMES = {
+    "gem_random": "none",
+    "gem_none": "none",
+    "gem_video": "backbone",
+    "gem_image": "backbone",
+    "salad_frozen": "head",
+    "crisalad_frozen": "head",
+    "salad_joint": "joint",
+}
 CHANCE = {"R@1": 0.05, "R@1 band": 0.12}
 
 
@@ -42,15 +54,20 @@ def correct(i, setting, seed, query, network):
 
 
 def write_rows(path, setting, seed, network):
-    rows = [{"query_traversal": q, "query_id": i, "top_correct": [correct(i, setting, seed, q, network)], "positive_ids": [i], "database": "day"}
-            for q in ("day_offset", "night") for i in QUERIES]
+    rows = [
+        {"query_traversal": q, "query_id": i, "top_correct": [correct(i, setting, seed, q, network)], "positive_ids": [i], "database": "day"}
+        for q in ("day_offset", "night")
+        for i in QUERIES
+    ]
     path.write_text("".join(json.dumps(r) + "\n" for r in rows))
 
 
 def make_grid(tmp_path):
     (tmp_path / "base.yaml").write_text("data:\n  queries: [day_offset, night]\n")
     spec = {
-        "base": "base.yaml", "out_dir": str(tmp_path / "runs"), "report_dir": str(tmp_path / "reports"),
+        "base": "base.yaml",
+        "out_dir": str(tmp_path / "runs"),
+        "report_dir": str(tmp_path / "reports"),
         "axes": {
             "dataset": {"synth": {"dataset": "world"}},
             "setting": {s: {"features": s, "overrides": {"train.regime": r}} for s, r in REGIMES.items()},
@@ -69,8 +86,10 @@ def make_grid(tmp_path):
         if regime in ("backbone", "joint"):
             other = "student" if network == "teacher" else "teacher"
             write_rows(cell.run_dir / f"per_query.{other}.jsonl", setting, seed, other)
-        recall = {q: {"R@1": right(setting, seed, q, network) / len(QUERIES), "queries": len(QUERIES), "database_size": 40, "chance": CHANCE}
-                  for q in ("day_offset", "night")}
+        recall = {
+            q: {"R@1": right(setting, seed, q, network) / len(QUERIES), "queries": len(QUERIES), "database_size": 40, "chance": CHANCE}
+            for q in ("day_offset", "night")
+        }
         steps = {"none": 0, "backbone": 0, "head": 160, "joint": 160}[regime]
         (cell.run_dir / "metrics.json").write_text(json.dumps({"queries": recall, "network": network, "retrieval_steps": steps}))
         if regime != "none":
@@ -86,10 +105,16 @@ def matrix(setting, query="day_offset", network="student"):
     return np.array([[float(correct(i, setting, s, query, network)) for i in QUERIES] for s in SEEDS])
 
 
-@pytest.mark.parametrize("a, b, network", [
-    ("gem_video", "gem_none", None), ("salad_frozen", "gem_video", None), ("salad_joint", "gem_video", "student"),
-    ("salad_joint", "gem_video", "teacher"), ("gem_none", "gem_random", None),
-])
+@pytest.mark.parametrize(
+    "a, b, network",
+    [
+        ("gem_video", "gem_none", None),
+        ("salad_frozen", "gem_video", None),
+        ("salad_joint", "gem_video", "student"),
+        ("salad_joint", "gem_video", "teacher"),
+        ("gem_none", "gem_random", None),
+    ],
+)
 def test_measure_reads_the_runs_of_both_sides(tmp_path, a, b, network):
     grid = make_grid(tmp_path)
     m = measure(grid, (a,), (b,), "day_offset", network)
@@ -118,13 +143,22 @@ def effect(delta, se=0.01):
     return Effect(delta, se, 30.0, 0.5, 0.5, 5, 5, 100, 4, 50.0)
 
 
-@pytest.mark.parametrize("expect, delta, out", [
-    ("greater", 0.1, "reproduced"), ("greater", -0.1, "not reproduced"), ("greater", -0.01, "not reproduced"),
-    ("greater", 0.0, "inconclusive"),  # no gain seen, but a gain of the margin is not excluded either
-    ("greater", 0.012, "inconclusive"),  # above 0 and below the margin: neither test rejects at se 0.01
-    ("less", -0.1, "reproduced"), ("less", 0.1, "not reproduced"), ("less", -0.012, "inconclusive"),
-    ("no_gain", -0.1, "reproduced"), ("no_gain", 0.0, "inconclusive"), ("no_gain", 0.1, "not reproduced"),
-])
+@pytest.mark.parametrize(
+    "expect, delta, out",
+    [
+        ("greater", 0.1, "reproduced"),
+        ("greater", -0.1, "not reproduced"),
+        ("greater", -0.01, "not reproduced"),
+        ("greater", 0.0, "inconclusive"),  # no gain seen, but a gain of the margin is not excluded either
+        ("greater", 0.012, "inconclusive"),  # above 0 and below the margin: neither test rejects at se 0.01
+        ("less", -0.1, "reproduced"),
+        ("less", 0.1, "not reproduced"),
+        ("less", -0.012, "inconclusive"),
+        ("no_gain", -0.1, "reproduced"),
+        ("no_gain", 0.0, "inconclusive"),
+        ("no_gain", 0.1, "not reproduced"),
+    ],
+)
 def test_verdict_of_the_claim_and_counter_tests(expect, delta, out):
     claim, counter = claim_and_counter(expect, effect(delta))
     assert verdict(claim, counter) == out
@@ -151,10 +185,13 @@ def test_holm_runs_over_every_counted_row_and_extras_count_for_nothing(tmp_path)
     grid = make_grid(tmp_path)
     findings = [
         Finding("in-context beats off the shelf", (Comparison("target", ("gem_video",), ("gem_none",), "greater", "v vs n"),)),
-        Finding("joint beats in-context", (
-            Comparison("target", ("salad_joint",), ("gem_video",), "greater", "j vs v", network="student"),
-            Comparison("target", ("salad_joint",), ("gem_random",), "less", "j vs r, extra", counted=False),
-        )),
+        Finding(
+            "joint beats in-context",
+            (
+                Comparison("target", ("salad_joint",), ("gem_video",), "greater", "j vs v", network="student"),
+                Comparison("target", ("salad_joint",), ("gem_random",), "less", "j vs r, extra", counted=False),
+            ),
+        ),
     ]
     rows, overalls = finding_rows(findings, {"target": grid})
     counted = [r for r in rows if r["counted"]]
@@ -182,8 +219,11 @@ def test_report_states_each_finding_with_its_verdict_and_figures(tmp_path):
     assert text.startswith("<!-- Generated by `python experiments/study_report.py`")
     # the base starts from timm's DINO ViT-S/16 (the dino start), which has no model card here
     assert "- generic backbone: `vit_small_patch16_224.dino`, timm's pretrained weights through the Hugging Face hub cache (model.weights=auto)" in text
-    verdicts = {int(line.split("|")[1]): line.split("|")[3].strip() for line in text.splitlines()
-                if line.startswith("| ") and line.split("|")[1].strip().isdigit() and len(line.split("|")) == 5}
+    verdicts = {
+        int(line.split("|")[1]): line.split("|")[3].strip()
+        for line in text.splitlines()
+        if line.startswith("| ") and line.split("|")[1].strip().isdigit() and len(line.split("|")) == 5
+    }
     # 1: in-context GeM far above off the shelf; 2: frozen heads far below in-context GeM; 3: joint
     # above both; 4 and 5: identical settings, but 40 queries cannot exclude a gain of the margin
     assert verdicts == {1: "reproduced", 2: "reproduced", 3: "reproduced", 4: "inconclusive", 5: "inconclusive"}

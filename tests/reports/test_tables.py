@@ -14,8 +14,16 @@ from adapt.reports.tables import recall_rows, recall_title
 def _run(root, name: str, regime: str, split: str = "test"):
     run = root / name
     run.mkdir(parents=True)
-    metrics = {"name": name, "backbone": "vit_s", "weights": "random init", "head": "gem", "database": "day",
-               "regime": regime, "split": split, "queries": {"night": {"R@1": 0.5, "R@5": 0.75, "queries": 4}}}
+    metrics = {
+        "name": name,
+        "backbone": "vit_s",
+        "weights": "random init",
+        "head": "gem",
+        "database": "day",
+        "regime": regime,
+        "split": split,
+        "queries": {"night": {"R@1": 0.5, "R@5": 0.75, "queries": 4}},
+    }
     (run / "metrics.json").write_text(json.dumps(metrics))
     return run
 

@@ -9,7 +9,6 @@ config. Part of ``adapt.data`` (layer 1): may import that layer (``adapt.data``,
 
 from adapt.data.formats import gardens_point, generic, robotcar, route, utm, vprbench
 
-
 FORMATS = {
     "generic": generic.load,
     "gardens_point": gardens_point.load,

@@ -38,7 +38,9 @@ def numeric_column(table: pd.DataFrame, column: str, path: Path) -> np.ndarray:
     values = pd.to_numeric(table[column], errors="coerce").to_numpy(np.float64)
     bad = np.flatnonzero(~np.isfinite(values))
     if len(bad):
-        raise DataError(f"{path}: column '{column}' is not a finite number in {len(bad)} of {len(values)} rows (first: row {bad[0] + 1}, {table[column].iloc[bad[0]]!r})")
+        raise DataError(
+            f"{path}: column '{column}' is not a finite number in {len(bad)} of {len(values)} rows (first: row {bad[0] + 1}, {table[column].iloc[bad[0]]!r})"
+        )
     return values
 
 
@@ -97,10 +99,7 @@ def read_vprbench_gt(path: Path, n_query: int, n_db: int) -> list[np.ndarray]:
         past_end += int((dbs >= n_db).sum())
         rows[q] = np.unique(dbs[dbs < n_db])
     if total and past_end > total // 2:
-        raise DataError(
-            f"{path}: {past_end} of {total} database indices point past the database ({n_db} frames); "
-            "wrong ground truth for this folder?"
-        )
+        raise DataError(f"{path}: {past_end} of {total} database indices point past the database ({n_db} frames); wrong ground truth for this folder?")
     if past_end:
         log.warning("%s: dropped %d database indices past the end (%d frames)", path, past_end, n_db)
     return rows

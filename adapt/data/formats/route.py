@@ -134,4 +134,3 @@ def load(root: Path, match: str = "auto", window: int = 3, radius_m: float = 25.
             frames[name] = (meta.get("positions") or {}).get("frame", "") if t.positions is not None else ""
             recordings[name], lengths[name] = t.name, len(t)
     return Route(root.name, traversals, PairRule(window, radius_m, frames, recordings, lengths, match))
-

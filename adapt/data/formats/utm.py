@@ -133,7 +133,5 @@ def load(root: Path, match: str, window: int, radius_m: float) -> Route:
         names = [parse_name(f) for f in files]
         order, timestamps, how = temporal_order(folder, names)
         positions = np.array([(names[i].east, names[i].north) for i in order], dtype=np.float64)
-        traversals[name] = Traversal(
-            name, tuple(files[i] for i in order), timestamps, positions, order=how, clock=how == "timestamp"
-        )
+        traversals[name] = Traversal(name, tuple(files[i] for i in order), timestamps, positions, order=how, clock=how == "timestamp")
     return Route(root.name, traversals, correspondence(match, window, radius_m, default="radius"))

@@ -1,8 +1,8 @@
 """The VPR-Bench folder layout shared by Corridor, 17-Places, Living Room, Nordland, SPEDTest...:
 
-    ROOT/ref/*.jpg        database
-    ROOT/query/*.jpg      queries
-    ROOT/ground_truth_new.npy   rows of (query index, [ref indices]), a pickled object array
+ROOT/ref/*.jpg        database
+ROOT/query/*.jpg      queries
+ROOT/ground_truth_new.npy   rows of (query index, [ref indices]), a pickled object array
 """
 
 from __future__ import annotations
