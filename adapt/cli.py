@@ -192,10 +192,19 @@ def cmd_grid(args) -> int:
     if args.show:
         print(show_cell(grid, find_cell(grid, args.show)), end="")
         return 0
+    if args.status:
+        from adapt.commands.grid.launchers import status_report
+
+        print(status_report(grid, select_cells(grid, args.only)), end="")
+        return 0
     if args.dry_run or args.check:
         return _grid_checks(grid, select_cells(grid, args.only), dry_run=args.dry_run)
+    if args.launcher == "local" and (args.resources or args.wait):
+        raise ConfigError(f"{'--resources' if args.resources else '--wait'} is for the jobs of --launcher slurm|submitit; --launcher local runs the cells here")
     require_extra("plots", "adapt grid's Recall@K and loss plots")  # before hours of cells, not after
     command = shlex.join(["adapt", "grid", args.grid, *(["--start", start] if start else [])])
+    if args.launcher != "local" and not args.report_only:
+        return _grid_jobs(grid, args, command)
     outcomes = []
     if not args.report_only:
         try:
@@ -209,6 +218,21 @@ def cmd_grid(args) -> int:
     if failed:
         print(f"{len(failed)} cell(s) failed (see error.json in their run dirs): {', '.join(failed)}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _grid_jobs(grid, args, command: str) -> int:
+    """--launcher slurm|submitit: one job per pending cell; the last to finish writes the reports.
+    Without --wait (slurm) it returns once they are queued; exit 1 if a cell failed."""
+    from adapt.commands.grid.launchers import exit_status, launch
+
+    rows = launch(grid, args.launcher, command, only=args.only, resources=args.resources or (), wait=args.wait)
+    if args.launcher == "slurm" and not args.wait:
+        print(f"watch them with: adapt grid {shlex.quote(args.grid)} --status; the last cell to finish writes the reports to {grid.report_dir}/ (or --report)")
+        return 0
+    failed = [s.cell.id for s in rows if s.state == "failed"]
+    if failed:
+        print(f"{len(failed)} cell(s) failed (adapt grid {shlex.quote(args.grid)} --status says why): {', '.join(failed)}", file=sys.stderr)
+    return exit_status(rows)
 
 
 def _grid_checks(grid, cells, dry_run: bool) -> int:
@@ -379,7 +403,24 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="the backbone every cell starts from, in place of the grid's generic ViT-S/16: dino (DINO ViT-S/16 from the hub), generic (the ViT-S/16 made here) or auto (dino where this machine can get it; what make demo uses)",
     )
-    p.add_argument("--report-only", action="store_true", help="only (re)write the reports from the run dirs")
+    p.add_argument("--report", "--report-only", dest="report_only", action="store_true", help="only (re)write the reports from the cells finished so far")
+    p.add_argument(
+        "--launcher",
+        choices=("local", "submitit", "slurm"),
+        default="local",
+        help="local: run the cells here, one after another (default); slurm: submit each pending cell as a SLURM job (needs [cluster]); submitit: the same jobs as processes on this machine",
+    )
+    p.add_argument(
+        "--resources",
+        action="extend",
+        nargs="+",
+        metavar="KEY=VALUE",
+        help="job resources for every cell, over the grid file's: partition, nodes, tasks_per_node, gpus_per_task, cpus_per_task, mem, time, account, qos, sbatch.FLAG, setup",
+    )
+    p.add_argument("--wait", action="store_true", help="--launcher slurm: watch the jobs until every cell has finished (submitit always waits)")
+    p.add_argument(
+        "--status", action="store_true", help="print each cell's state: pending, queued, running, requeued, done or failed (with its log's last line)"
+    )
     p.set_defaults(func=cmd_grid)
 
     p = sub.add_parser("inspect", help="rerun recording of a run's retrievals and failures (two runs: where they disagree)")

@@ -4,6 +4,7 @@ teacher with it)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -164,7 +165,10 @@ class StageRunner:
             optimizer.load_state_dict(state["optimizer"])
         steps = self.planner.steps(stage.retrieval, stage.distill)
         sched = self._schedules(stage, steps)
-        cache = self._feature_cache(stage)
+        # building the cache draws from the torch RNG (its DataLoader's seed): a run resumed
+        # inside the stage restored the RNG of a moment after that draw, so it must not draw again
+        with torch.random.fork_rng(devices=[]) if (epoch0, step0) != (0, 0) else contextlib.nullcontext():
+            cache = self._feature_cache(stage)
         lowlight = s.lowlight
         # after set_trainable: DDP hooks the parameters that require grad when it is built
         self.model = distributed.data_parallel(self.student, self.world, self.device)

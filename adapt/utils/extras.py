@@ -21,6 +21,7 @@ EXTRAS = {
     "plots": ("matplotlib",),
     "ros": ("av", "mcap", "mcap_ros2", "rosbags"),
     "deploy": ("openvino", "onnxruntime", "onnx", "onnxscript"),
+    "cluster": ("submitit",),
 }
 
 

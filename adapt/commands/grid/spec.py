@@ -26,6 +26,9 @@ from the working directory::
         baseline: {features: DoRA, adaptation: none}   # optional: every other row gets a column
                                           # of its R@1 difference and a paired test over queries
     plots: {by: [dataset], lines: [features, adaptation]}
+    resources: {partition: gpu, gpus_per_task: 1, time: "4:00:00"}   # what a cell asks a cluster
+                                          # for (adapt grid --launcher slurm): see ``resources``;
+                                          # a setting may add its own ``resources`` mapping
 
 Names of axes, settings and tables match ``[A-Za-z0-9][A-Za-z0-9_.-]*`` without ``__``; a
 cell id joins one part per axis with ``__`` (a value axis contributes ``<axis><value>``, e.g.
@@ -37,7 +40,8 @@ and ``out_dir=<out_dir>`` (which settings may not set). Tables pool the cells th
 the seeds: mean +- sample std). ``plots`` defaults to one Recall@K figure per value of the
 first axis's labels with one line per value of the other labelled axes' labels.
 
-Running: a cell is done when its metrics.json covers every query of its config and its
+Running (``--launcher local``, the default; ``slurm`` and ``submitit`` submit the same cells
+as jobs, ``launchers``): a cell is done when its metrics.json covers every query of its config and its
 cell.json (written by the grid after each attempt) records the same config hash; done cells
 are skipped. A failing cell gets an error.json (one-line message, traceback) and the grid goes
 on; Ctrl-C records the cell in flight as interrupted and stops the grid. ``--check`` instead
@@ -52,17 +56,18 @@ import itertools
 import json
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from adapt.commands.grid import resources as cell_resources
 from adapt.commands.start import STARTS, check_starts_generic
 from adapt.config import Config, load_config, presets, read_overrides, read_yaml, to_yaml
 from adapt.errors import ConfigError
 from adapt.evaluation.recall import METRIC_FORMS, METRIC_NAME, recall_k
 from adapt.utils.confine import NAME, NAME_MAX
 
-_GRID_KEYS = ("base", "name", "out_dir", "report_dir", "overrides", "axes", "tables", "plots")
+_GRID_KEYS = ("base", "name", "out_dir", "report_dir", "overrides", "axes", "tables", "plots", "resources")
 _TABLE_KEYS = ("title", "rows", "columns", "metrics", "baseline")
 _PLOT_KEYS = ("by", "lines")
 # results.csv columns that a label of the same name would shadow
@@ -79,6 +84,9 @@ class Cell:
     overrides: tuple[str, ...]  # what load_config received
     cfg: Config
     config_hash: str
+    # what the cell asks a cluster for (adapt.commands.grid.resources.check): the grid's, then
+    # its settings'; not part of its config, nor of its hash
+    resources: dict[str, Any] = field(default_factory=dict)
 
     @property
     def run_dir(self) -> Path:
@@ -148,6 +156,12 @@ class _Where:
                 self.fail(key, f"invalid name {v!r}" + (f"; valid: {forms}" if forms else ""))
         return tuple(value)
 
+    def resources(self, value, key: str) -> dict:
+        try:
+            return cell_resources.check(value, f"{key}.")
+        except ConfigError as e:
+            raise ConfigError(f"{self.path}: {e}") from None
+
     def name(self, value, key: str) -> str:
         if not isinstance(value, str) or not NAME.fullmatch(value) or len(value) > NAME_MAX or "__" in value:
             self.fail(key, f"expected a name of letters, digits, '.', '-', '_' (no '__'), got {value!r}")
@@ -169,8 +183,8 @@ def _flatten(tree: dict, prefix: str = "") -> list[str]:
     return out
 
 
-def _setting(w: _Where, key: str, raw) -> tuple[dict, list[str], list[str]]:
-    """(labels, sources, overrides) of one labelled setting."""
+def _setting(w: _Where, key: str, raw) -> tuple[dict, list[str], list[str], dict]:
+    """(labels, sources, overrides, resources) of one labelled setting."""
     raw = w.mapping(raw, key)
     labels, sources, overrides = {}, [], []
     files = raw.get("configs", [])
@@ -187,19 +201,19 @@ def _setting(w: _Where, key: str, raw) -> tuple[dict, list[str], list[str]]:
     sources += explicit
     overrides += explicit
     for k, v in raw.items():
-        if k in ("configs", "overrides"):
+        if k in ("configs", "overrides", "resources"):
             continue
         if isinstance(v, (dict, list)) or v is None:
-            w.fail(f"{key}.{k}", f"a label must be a scalar, got {v!r} (reserved keys: configs, overrides)")
+            w.fail(f"{key}.{k}", f"a label must be a scalar, got {v!r} (reserved keys: configs, overrides, resources)")
         labels[k] = v
     for o in overrides:
         if o.partition("=")[0] in ("name", "out_dir"):
             w.fail(f"{key}.overrides", f"'{o}': name and out_dir are set by the grid")
-    return labels, sources, overrides
+    return labels, sources, overrides, w.resources(raw.get("resources", {}), f"{key}.resources")
 
 
-def _axis(w: _Where, axis: str, raw) -> list[tuple[str, dict, list[str], list[str]]]:
-    """[(id part, labels, sources, overrides)] of one axis."""
+def _axis(w: _Where, axis: str, raw) -> list[tuple[str, dict, list[str], list[str], dict]]:
+    """[(id part, labels, sources, overrides, resources)] of one axis."""
     key = f"axes.{w.name(axis, 'axes')}"
     raw = w.mapping(raw, key)
     if not raw:
@@ -217,17 +231,17 @@ def _axis(w: _Where, axis: str, raw) -> list[tuple[str, dict, list[str], list[st
         out = []
         for v in values:
             o = f"{target}={_render(v)}"
-            out.append((axis + re.sub(r"[^A-Za-z0-9.-]+", "-", str(v)), {axis: v}, [o], [o]))
+            out.append((axis + re.sub(r"[^A-Za-z0-9.-]+", "-", str(v)), {axis: v}, [o], [o], {}))
         return out
     out, label_keys = [], None
     for name, setting in raw.items():
-        labels, sources, overrides = _setting(w, f"{key}.{w.name(name, key)}", setting)
+        labels, sources, overrides, needs = _setting(w, f"{key}.{w.name(name, key)}", setting)
         if label_keys is None:
             label_keys = set(labels)
         elif set(labels) != label_keys:
             odd = sorted(set(labels) ^ label_keys)[0]
             w.fail(f"{key}.{name}", f"label '{odd}' is not on every setting of the axis ({', '.join(sorted(label_keys))})")
-        out.append((name, labels, sources, overrides))
+        out.append((name, labels, sources, overrides, needs))
     return out
 
 
@@ -280,6 +294,7 @@ def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = (), start: 
     name = w.name(raw.get("name", path.stem), "name")
     out_dir, report_dir = str(raw.get("out_dir", f"runs/{name}")), str(raw.get("report_dir", f"reports/{name}"))
     common = _flatten(w.mapping(raw.get("overrides", {}), "overrides"))
+    needs = w.resources(raw.get("resources", {}), "resources")
     if start:
         if start not in STARTS:
             raise ConfigError(f"--start {start!r}: expected one of {', '.join(STARTS)}")
@@ -301,15 +316,15 @@ def load_grid(path: str | Path, extra: tuple[str, ...] | list[str] = (), start: 
     cells = []
     for combo in itertools.product(*(s for _, s in axes)):
         cid = "__".join(part for part, *_ in combo)
-        labels = {k: v for _, lab, _, _ in combo for k, v in lab.items()}
-        sources = [*(f"--start {start}: {o}" for o in started), *common, *(s for _, _, src, _ in combo for s in src), *extra]
-        overrides = [*started, *common, *(o for *_, ov in combo for o in ov), *extra, f"name={cid}", f"out_dir={out_dir}"]
+        labels = {k: v for _, lab, *_ in combo for k, v in lab.items()}
+        sources = [*(f"--start {start}: {o}" for o in started), *common, *(s for _, _, src, *_ in combo for s in src), *extra]
+        overrides = [*started, *common, *(o for *_, ov, _ in combo for o in ov), *extra, f"name={cid}", f"out_dir={out_dir}"]
         try:
             cfg = load_config(base, overrides)
         except ConfigError as e:
             raise ConfigError(f"{path}: cell {cid}: {e}") from None
         digest = hashlib.sha1(to_yaml(cfg).encode()).hexdigest()
-        cells.append(Cell(cid, labels, tuple(sources), tuple(overrides), cfg, digest))
+        cells.append(Cell(cid, labels, tuple(sources), tuple(overrides), cfg, digest, cell_resources.merge(needs, *(r for *_, r in combo))))
     tables = tuple(_table(w, t, spec, set(owner)) for t, spec in w.mapping(raw.get("tables", {}), "tables").items())
     for t in tables:
         if t.baseline and not any(all(str(c.labels.get(k)) == v for k, v in t.baseline) for c in cells):
