@@ -43,12 +43,22 @@ class _CliValue(str):
 
 def read_yaml(path: Path, kind: str) -> Any:
     """``yaml.safe_load`` of a config or grid file, with one-line errors naming the file."""
-    if not path.is_file():
-        raise ConfigError(f"{kind} file not found: {path}")
     try:
-        return yaml.safe_load(path.read_text()) or {}
+        if path.is_dir():
+            raise ConfigError(f"{kind} file {path} is a folder, not a YAML file")
+        if not path.is_file():
+            raise ConfigError(f"{kind} file not found: {path}")
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not a YAML file (not UTF-8 text: byte {e.object[e.start]:#04x} at offset {e.start})") from None
+    except OSError as e:
+        raise ConfigError(f"{kind} file {path}: unreadable ({e.strerror or e})") from None
+    try:
+        return yaml.safe_load(text) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: invalid YAML ({str(e).splitlines()[0]})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: invalid YAML (nested too deeply)") from None
 
 
 def read_overrides(path: Path, seen: tuple[Path, ...] = ()) -> dict:
@@ -61,13 +71,25 @@ def read_overrides(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     raw = read_yaml(path, "config")
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: top level must be a mapping, got {type(raw).__name__}")
-    bases = raw.pop("_base_", [])
-    bases = [bases] if isinstance(bases, str) else bases
     merged: dict = {}
-    for b in bases:
+    for b in _base_names(path, raw.pop("_base_", [])):
         _deep_merge(merged, read_overrides(path.parent / b, seen + (path,)))
     _deep_merge(merged, raw)
     return merged
+
+
+def _base_names(path: Path, bases) -> list[str]:
+    """``_base_``'s file names: one string or a list of them, each a file name (relative to
+    ``path``'s folder); anything else is refused naming ``path`` and the value."""
+    names = [bases] if isinstance(bases, str) else bases
+    if not isinstance(names, list):
+        raise ConfigError(f"{path}: _base_ must be a file name or a list of file names, got {bases!r}")
+    for i, b in enumerate(names):
+        # a NUL byte is no path the OS takes (ValueError deep in pathlib), blank names the folder
+        if not isinstance(b, str) or not b.strip() or "\0" in b:
+            where = "_base_" if isinstance(bases, str) else f"_base_[{i}]"
+            raise ConfigError(f"{path}: {where} must be a file name, got {b!r}")
+    return names
 
 
 def _deep_merge(dst: dict, src: dict) -> None:

@@ -37,6 +37,12 @@ MAX_EPOCHS = 10**6
 MAX_STEPS = 10**6
 # every schedule is precomputed with one value per optimiser step
 MAX_TOTAL_STEPS = 10**7
+# pixels per side of a network input or crop: a ViT at 8192 px already holds 262144 patch
+# tokens, so a larger side is a typo (2**31 px overflowed PIL's and torch's 32-bit sizes)
+MAX_IMAGE_SIDE = 8192
+# retrievals per query (Recall@K's K, the saved top K): the search holds K of them per query
+# whatever the map's size (10 000 queries at K 10 000: 1.2 GB); VPR reports R@1 to R@100
+MAX_RETRIEVED = 10_000
 
 
 @dataclass(frozen=True)
@@ -73,7 +79,7 @@ class DataConfig:
     # network input size (height, width); frames are resized with their aspect ratio kept and
     # centre-cropped to it, never squashed (an image_size of the frames' own aspect ratio keeps
     # the whole view); each a multiple of the backbone's patch size (checked when it is built)
-    image_size: tuple[int, int] = rule((224, 224), each(positive()))
+    image_size: tuple[int, int] = rule((224, 224), each(between(1, MAX_IMAGE_SIDE)))
     # in (0, 1]: frames are resized to just cover image_size / crop_ratio, then centre-cropped
     # to image_size; 1.0 crops only what the aspect ratio forces, 0.875 is the paper's resize
     # 256 + centre crop 224
@@ -221,8 +227,8 @@ class CropsConfig:
     # are multiples of the backbone's patch size (checked when a distilling student is built)
     n_global: int = rule(2, at_least(1))
     n_local: int = rule(8, at_least(0))
-    global_size: int = rule(224, at_least(1))
-    local_size: int = rule(112, at_least(1))
+    global_size: int = rule(224, between(1, MAX_IMAGE_SIDE))
+    local_size: int = rule(112, between(1, MAX_IMAGE_SIDE))
     # area ranges of the global and local crops
     global_scale: tuple[float, float] = rule((0.4, 1.0), each(between(0, 1, lo_open=True)), ordered())
     local_scale: tuple[float, float] = rule((0.05, 0.4), each(between(0, 1, lo_open=True)), ordered())
@@ -350,7 +356,7 @@ class EvalConfig:
     # which temporal block of every traversal is evaluated: test | val | train | all
     split: Literal["test", "val", "train", "all"] = "test"
     # K values of Recall@K
-    recall_ks: tuple[int, ...] = rule((1, 5, 10), nonempty(), each(at_least(1)))
+    recall_ks: tuple[int, ...] = rule((1, 5, 10), nonempty(), each(between(1, MAX_RETRIEVED)))
     # images per forward pass during descriptor extraction
     batch_size: int = rule(32, at_least(1))
     # FAISS index: flat (exact inner product), ivf, hnsw or ivfpq for large maps
@@ -366,7 +372,7 @@ class EvalConfig:
     # image-decoding worker processes of the extraction data loader
     num_workers: int = rule(0, at_least(0))
     # retrievals kept per query in the saved per-query results
-    save_top_k: int = rule(10, at_least(0))
+    save_top_k: int = rule(10, between(0, MAX_RETRIEVED))
     # network evaluated after training: auto = teacher when only the backbone trains by
     # self-distillation (regime backbone, as DINO and DoRA evaluate their EMA teacher), student
     # otherwise (the student holds the trained head); teacher needs a regime with distillation
@@ -406,7 +412,7 @@ class PretrainConfig:
     # the pooling of the demo's backbone rows) and/or cls (the CLS token DINO trains)
     monitor_heads: tuple[str, ...] = rule(("gem", "cls"), nonempty())
     # network input size (height, width) of the monitor's validation frames, in whole patches
-    monitor_size: tuple[int, int] = rule((112, 112), each(positive()))
+    monitor_size: tuple[int, int] = rule((112, 112), each(between(1, MAX_IMAGE_SIDE)))
     # the teacher backbone, exported at the end as fp16 safetensors in the timm / DINO release
     # layout that model.weights loads; the model card goes beside it as <stem>.md
     export: str = "experiments/pretrain/generic_vits16.safetensors"

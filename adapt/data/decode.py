@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from adapt.errors import BadImageError
@@ -45,13 +46,24 @@ def load_rgb(path: Path, size: tuple[int, int] | None = None, crop_ratio: float 
         with Image.open(path) as im:
             if size is not None and im.format == "JPEG":
                 im.draft("RGB", cover_size(im.size, size, crop_ratio))
-            im = im.convert("RGB")
+            im = to_rgb(im)
             im.load()
     except Image.DecompressionBombError as e:
         raise BadImageError(path, f"{e} (PIL's decompression-bomb guard; the limit is set by PIL.Image.MAX_IMAGE_PIXELS = {Image.MAX_IMAGE_PIXELS})") from None
     except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
         raise BadImageError(path, str(e) or type(e).__name__) from None
     return im if size is None else fit_to(im, size, crop_ratio)
+
+
+def to_rgb(im: Image.Image) -> Image.Image:
+    """``im`` as 8-bit RGB, a frame of more than 8 bits by its high byte: PIL reads 16-bit colour
+    (PNG, PPM) that way itself, but its convert("RGB") of 16-bit grey (modes I;16*, and I, in
+    which PIL holds 16-bit PGM scaled to 0..65535) clips every value above 255 to white. So a
+    frame saved at 16 bits (8-bit v as v * 257) decodes to the v of its 8-bit twin."""
+    if im.mode.startswith("I"):
+        high = np.asarray(im.convert("I")).clip(0, 65535) >> 8
+        im = Image.fromarray(high.astype(np.uint8))
+    return im.convert("RGB")
 
 
 def fit_to(im: Image.Image, size: tuple[int, int], crop_ratio: float = 1.0) -> Image.Image:

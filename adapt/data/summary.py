@@ -12,7 +12,7 @@ import numpy as np
 
 from adapt.data.correspondence import GroundTruth, IndexWindow, Radius
 from adapt.data.splits import SPLITS
-from adapt.data.traversal import Route, Traversal
+from adapt.data.traversal import Route, Traversal, frame_text
 
 
 @dataclass(frozen=True)
@@ -70,8 +70,8 @@ def traversal_summary(t: Traversal, blocks: Mapping[str, np.ndarray]) -> Travers
     return TraversalSummary(
         name=t.name,
         frames=len(t),
-        first=t.frames[0].name,
-        last=t.frames[-1].name,
+        first=frame_text(t.frames[0].name),
+        last=frame_text(t.frames[-1].name),
         order=t.order,
         time_unit="s" if t.clock else "frames",
         time_step=_steps(np.diff(t.timestamps)),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -9,6 +10,14 @@ import numpy as np
 
 from adapt.data.correspondence import Correspondence
 from adapt.errors import DataError
+
+
+def frame_text(path: str | os.PathLike) -> str:
+    """A frame's path as text that every writer takes, for what leaves the program (per-query
+    rows, metrics, listings): a name that is not UTF-8 (a Latin-1 camera export, b'\\xff0001.png')
+    reaches Python with surrogate escapes, which parquet, pandas' JSON and a UTF-8 stdout refuse;
+    its undecodable bytes are written as \\xNN instead. The file itself is opened by its Path."""
+    return os.fsencode(path).decode("utf-8", "backslashreplace")
 
 
 @dataclass(frozen=True)

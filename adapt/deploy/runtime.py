@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from adapt.data.decode import fit_to, load_rgb
+from adapt.data.decode import fit_to, load_rgb, to_rgb
 from adapt.deploy.runtimes import RUNTIMES
 from adapt.errors import AdaptError, BadImageError, ConfigError, DataError
 from adapt.utils.confine import check_name
@@ -69,7 +69,7 @@ class Preprocessing:
 
     def __call__(self, image: str | Path | Image.Image) -> np.ndarray:
         if isinstance(image, Image.Image):
-            im = fit_to(image.convert("RGB"), self.size, self.crop_ratio)
+            im = fit_to(to_rgb(image), self.size, self.crop_ratio)
         else:
             im = load_rgb(Path(image), self.size, self.crop_ratio)
         x = np.asarray(im, dtype=np.uint8).transpose(2, 0, 1).astype(np.float32) / np.float32(255)

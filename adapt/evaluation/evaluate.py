@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 from collections.abc import Sequence
@@ -12,7 +13,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from adapt.data.traversal import Route, Traversal
+from adapt.data.traversal import Route, Traversal, frame_text
 from adapt.errors import DataError
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.precision_recall import PRCurve, pr_curve, pr_summary
@@ -54,7 +55,7 @@ class EvalResult:
 
 def _describe(model, traversal: Traversal, opts: ExtractOptions, fingerprint: str) -> tuple[np.ndarray, Traversal, list[str]]:
     desc, ok = extract_descriptors(model, traversal.frames, opts, fingerprint=fingerprint, desc=traversal.name)
-    skipped = [str(traversal.frames[i]) for i in np.flatnonzero(~ok)]
+    skipped = [frame_text(traversal.frames[i]) for i in np.flatnonzero(~ok)]
     if skipped:
         log.warning("%s: skipped %d undecodable images (first: %s)", traversal.name, len(skipped), skipped[0])
     keep = np.flatnonzero(ok)
@@ -88,6 +89,7 @@ def evaluate(
         skipped += bad
     t_extract = time.perf_counter() - t0
 
+    warn_trivial_ks(database.name, len(database), tuple(search_opts.ks))
     t0 = time.perf_counter()
     index = build_index(db_desc, search_opts.index, **search_opts.index_kwargs)
     k_max = max(max(search_opts.ks), search_opts.save_top_k)
@@ -126,6 +128,22 @@ def evaluate(
         frames.append(rows)
     t_search = time.perf_counter() - t0
     return EvalResult(metrics, pd.concat(frames, ignore_index=True), skipped, {"extract": t_extract, "search": t_search}, curves)
+
+
+@functools.cache
+def warn_trivial_ks(database: str, size: int, ks: tuple[int, ...]) -> None:
+    """One line when a K reaches the database size: every query then retrieves the whole map,
+    so its R@K is 1 wherever a true match exists and says nothing of the method. A warning, not
+    an error: the default Ks on a short test block are a common, harmless case. Said once per
+    database (a training monitor evaluates the same map again and again)."""
+    trivial = [f"R@{k}" for k in sorted(set(ks)) if k >= size]
+    if trivial:
+        log.warning(
+            "database '%s' holds %d frames: %s retrieve all of them (K >= the database size) and are 1.0 for every query with a true match",
+            database,
+            size,
+            " and ".join(trivial),
+        )
 
 
 def check_temporal_order(t: Traversal) -> None:
@@ -189,7 +207,7 @@ def _per_query(q: Traversal, db: Traversal, scores, ranked, positives, result, t
     rows = {
         "query_traversal": q.name,
         "query_id": q.ids,
-        "query_frame": [str(f) for f in q.frames],
+        "query_frame": [frame_text(f) for f in q.frames],
         "database": db.name,
         "top_ids": [r.tolist() for r in top_ids],
         "top_scores": [np.round(s, 6).tolist() for s in scores],

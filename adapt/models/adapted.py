@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 from PIL import Image
 
-from adapt.data.decode import fit_to
+from adapt.data.decode import fit_to, to_rgb
 from adapt.data.images import load_rgb, to_unit
 from adapt.errors import DataError
 from adapt.models.inference import inference_forward
@@ -42,7 +42,7 @@ class Preprocess:
             image = Image.fromarray(image[..., 0] if image.ndim == 3 and image.shape[2] == 1 else image)
         if not isinstance(image, Image.Image):
             raise DataError(f"not an image: a {type(image).__name__} (give a file path, a PIL image or a uint8 array)")
-        return fit_to(image.convert("RGB"), self.size, self.crop_ratio)
+        return fit_to(to_rgb(image), self.size, self.crop_ratio)
 
     def __call__(self, image) -> torch.Tensor:
         return (to_unit(self.image(image)) - self.mean) / self.std

@@ -89,6 +89,22 @@ def largest_batches(
     return anchors // world_size, len(distill_pool(data, clips, clip_len, clip_stride, clip_spacing)) // world_size
 
 
+def check_pos_window(traversals: Sequence[Traversal], pos_window: int) -> None:
+    """InfoNCE's negatives of an anchor are the in-batch frames of its traversal more than
+    ``pos_window`` ids away (nearer ones show its place and are masked): a window that spans a
+    train block end to end leaves no negative, and the loss is 0 whatever the network does."""
+    for t in traversals:
+        if len(t) < 2:  # no pair at all: the pair sampler says the block is too short
+            continue
+        first, last = int(t.ids[0]), int(t.ids[-1])
+        if pos_window >= last - first:
+            raise ConfigError(
+                f"infonce.pos_window={pos_window}: the train block of traversal '{t.name}' spans {last - first} frame ids "
+                f"({first}..{last}), so every frame of it is a positive of every other and InfoNCE has no negative; "
+                f"set it below {last - first} or train on longer blocks"
+            )
+
+
 class PlanMaker:
     """Builds every rank's ``StepPlan`` for an epoch from ``seed`` and the epoch number alone.
 
@@ -121,6 +137,8 @@ class PlanMaker:
         self.world_size, self.rank = world_size, rank
         self.steps_per_epoch = steps_per_epoch
         self.sampler = None
+        if retrieval:
+            check_pos_window(data.traversals, pos_window)
         try:
             if retrieval:
                 self.sampler = TemporalPairSampler(

@@ -24,11 +24,28 @@ class Check:
     ok: Callable[[Any], bool]
     # the check applies to each element of a tuple, and the error names the element
     items: bool = False
+    # the check bounds the value from above, so ``rule`` adds no ``fits_c_int``
+    bounded: bool = False
+
+
+# the largest int a field takes unless its own rule bounds it: sizes, counts and steps go to
+# torch, numpy, faiss and PIL, which take them as 32-bit C ints and raise OverflowError past it
+INT_MAX = 2**31 - 1
 
 
 def rule(default, *checks: Check):
-    """A dataclass field with ``default`` whose value must pass every check."""
+    """A dataclass field with ``default`` whose value must pass every check; without a check
+    that bounds it from above, an int (or each int of a tuple) must also be ``fits_c_int``."""
+    if not any(c.bounded for c in checks):
+        checks += (fits_c_int(items=isinstance(default, tuple)),)
     return dataclasses.field(default=default, metadata={"checks": checks})
+
+
+def fits_c_int(items: bool = False) -> Check:
+    """At most INT_MAX, for ints only (a float or a name passes): the lower bound is each
+    field's own rule."""
+    text = f"<= {INT_MAX} (2**31 - 1, the largest size or count torch, faiss and PIL take)"
+    return Check(text, lambda v: not isinstance(v, int) or v <= INT_MAX, items=items, bounded=True)
 
 
 def at_least(lo) -> Check:
@@ -41,16 +58,16 @@ def positive() -> Check:
 
 def between(lo, hi, *, lo_open: bool = False, hi_open: bool = False) -> Check:
     text = f"in {'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
-    return Check(text, lambda v: (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi))
+    return Check(text, lambda v: (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi), bounded=True)
 
 
 def either(special, check: Check) -> Check:
     """``check``, or exactly ``special`` (a sentinel such as -1 for "follow another key")."""
-    return Check(f"{special} or {check.text}", lambda v: v == special or check.ok(v))
+    return Check(f"{special} or {check.text}", lambda v: v == special or check.ok(v), bounded=check.bounded)
 
 
 def each(check: Check) -> Check:
-    return Check(check.text, check.ok, items=True)
+    return Check(check.text, check.ok, items=True, bounded=check.bounded)
 
 
 def nonempty() -> Check:

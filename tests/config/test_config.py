@@ -1,12 +1,15 @@
 import dataclasses
 import re
+import typing
 
 import pytest
 import yaml
 
 from adapt.cli import main
 from adapt.config import MOVED, Config, load_config, to_yaml
+from adapt.config.schema import MAX_IMAGE_SIDE, MAX_RETRIEVED
 from adapt.errors import ConfigError
+from adapt.utils.fields import INT_MAX
 from adapt.utils.paths import REPO_ROOT
 
 
@@ -283,3 +286,170 @@ def test_the_split_sections_hold_what_the_flat_train_section_held():
     }
     assert {"train", "optim", "dino", "infonce", "crops", "video", "lowlight", "cache", "runtime"} <= set(sections)
     assert max(n for name, n in sections.items() if name != "head") <= 20
+
+
+NOT_FILE_NAMES = [
+    ("5", "_base_ must be a file name or a list of file names, got 5"),
+    ("null", "_base_ must be a file name or a list of file names, got None"),
+    ("{a: 1}", "_base_ must be a file name or a list of file names, got {'a': 1}"),
+    ("[null]", "_base_[0] must be a file name, got None"),
+    ("[base.yaml, 3]", "_base_[1] must be a file name, got 3"),
+    ("[[base.yaml]]", "_base_[0] must be a file name, got ['base.yaml']"),
+    ("''", "_base_ must be a file name, got ''"),
+    ('"a\\0b.yaml"', "_base_ must be a file name, got 'a\\x00b.yaml'"),
+]
+
+
+@pytest.mark.parametrize("value, message", NOT_FILE_NAMES, ids=[v for v, _ in NOT_FILE_NAMES])
+def test_a_base_that_is_no_file_name_fails_naming_the_file_and_value(value, message, tmp_path, capsys):
+    (tmp_path / "base.yaml").write_text("seed: 1\n")
+    child = tmp_path / "child.yaml"
+    child.write_text(f"_base_: {value}\n")
+    with pytest.raises(ConfigError) as e:
+        load_config(child)
+    assert str(e.value) == f"{child.resolve()}: {message}"
+    assert main(["config", "show", str(child)]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"adapt: error: {child.resolve()}: {message}"]
+
+
+# the first bytes of a PNG: 0x89 starts no UTF-8 character
+BINARY = b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe"
+
+
+def test_a_binary_file_as_config_or_base_fails_naming_it(tmp_path, capsys):
+    logo = tmp_path / "logo.png"
+    logo.write_bytes(BINARY)
+    (tmp_path / "child.yaml").write_text("_base_: logo.png\n")
+    (tmp_path / "list.yaml").write_text("_base_: [ok.yaml, logo.png]\n")
+    (tmp_path / "ok.yaml").write_text("seed: 2\n")
+    message = f"{logo.resolve()}: not a YAML file (not UTF-8 text: byte 0x89 at offset 0)"
+    for path in (logo, tmp_path / "child.yaml", tmp_path / "list.yaml"):
+        with pytest.raises(ConfigError) as e:
+            load_config(path)
+        assert str(e.value) == message
+        assert main(["config", "show", str(path)]) == 2
+        assert capsys.readouterr().err.splitlines() == [f"adapt: error: {message}"]
+    # text that turns binary later names the offset of its first bad byte
+    (tmp_path / "late.yaml").write_bytes(b"seed: 1\n\xff\n")
+    with pytest.raises(ConfigError, match=r"late.yaml: not a YAML file \(not UTF-8 text: byte 0xff at offset 8\)$"):
+        load_config(tmp_path / "late.yaml")
+
+
+def test_config_files_are_read_as_utf8_with_or_without_a_bom(tmp_path):
+    (tmp_path / "bom.yaml").write_bytes(b"\xef\xbb\xbfseed: 3\n")
+    (tmp_path / "accented.yaml").write_bytes("data:\n  root: data/caf\u00e9\n".encode())
+    assert load_config(tmp_path / "bom.yaml").seed == 3
+    assert load_config(tmp_path / "accented.yaml").data.root == "data/caf\u00e9"
+
+
+def test_a_folder_as_config_or_base_fails_naming_it(tmp_path):
+    (tmp_path / "child.yaml").write_text("_base_: .\n")
+    for path in (tmp_path, tmp_path / "child.yaml"):
+        with pytest.raises(ConfigError) as e:
+            load_config(path)
+        assert str(e.value) == f"config file {tmp_path.resolve()} is a folder, not a YAML file"
+
+
+def test_grid_files_read_through_the_same_checks(tmp_path):
+    from adapt.commands.grid.spec import load_grid
+
+    (tmp_path / "logo.png").write_bytes(BINARY)
+    axes = "axes:\n  s:\n    key: seed\n    values: [1]\n"
+    (tmp_path / "binary_base.yaml").write_text("base: logo.png\n" + axes)
+    (tmp_path / "grid.yaml").write_bytes(BINARY)
+    binary = f"{(tmp_path / 'logo.png').resolve()}: not a YAML file (not UTF-8 text: byte 0x89 at offset 0)"
+    with pytest.raises(ConfigError) as e:
+        load_grid(tmp_path / "binary_base.yaml")
+    assert str(e.value) == f"{tmp_path / 'binary_base.yaml'}: cell s1: {binary}"
+    with pytest.raises(ConfigError) as e:
+        load_grid(tmp_path / "grid.yaml")
+    assert str(e.value) == f"{tmp_path / 'grid.yaml'}: not a YAML file (not UTF-8 text: byte 0x89 at offset 0)"
+    for base in ("5", "[null]"):
+        (tmp_path / "odd_base.yaml").write_text(f"base: {base}\n" + axes)
+        with pytest.raises(ConfigError, match=r"odd_base.yaml: base: config file not found"):
+            load_grid(tmp_path / "odd_base.yaml")
+
+
+def int_fields(cls=Config, prefix=""):
+    """(key, type) of every int and tuple-of-int field, through the nested sections (the heads'
+    own sections included)."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            yield from int_fields(tp, f"{prefix}{f.name}.")
+        elif tp is int or (typing.get_origin(tp) is tuple and int in typing.get_args(tp)):
+            yield f"{prefix}{f.name}", tp
+
+
+INT_FIELDS = list(int_fields())
+
+
+# fields whose rule takes more than INT_MAX on purpose, and the first value they refuse
+WIDER = {"seed": 2**32}  # numpy's and torch's seeds take 32 unsigned bits
+
+
+def too_big(key: str, tp) -> tuple[int, str]:
+    """The first value past the field's range in the first int slot of its shape (small ints
+    elsewhere), and its command-line spelling."""
+    big = WIDER.get(key, INT_MAX + 1)
+    if tp is int:
+        return big, str(big)
+    args = typing.get_args(tp)
+    rest = [] if args[-1] is Ellipsis else ["64"] * (len(args) - 1)
+    return big, f"[{','.join([str(big), *rest])}]"
+
+
+def test_every_int_field_is_found():
+    keys = {k for k, _ in INT_FIELDS}
+    assert {"data.image_size", "crops.global_size", "train.batch_ret", "train.steps_per_epoch", "eval.recall_ks", "head.salad.clusters"} <= keys
+    assert len(keys) > 40
+
+
+@pytest.mark.parametrize("key, tp", INT_FIELDS, ids=[k for k, _ in INT_FIELDS])
+def test_an_int_past_what_c_takes_is_refused_naming_the_key(key, tp, tmp_path):
+    # sizes, counts and steps go to PIL, torch and faiss as 32-bit ints: past 2**31 - 1 they
+    # raised OverflowError deep inside a run
+    big, spelled = too_big(key, tp)
+    with pytest.raises(ConfigError) as e:
+        load_config(None, [f"{key}={spelled}"])
+    slot = f"{key}[0]" if tp is not int else key
+    assert str(e.value).startswith(f"{slot}={big}: must be ") and "\n" not in str(e.value)
+    # the same number in a YAML file fails the same way
+    *sections, leaf = key.split(".")
+    text = "".join(f"{'  ' * i}{s}:\n" for i, s in enumerate(sections)) + f"{'  ' * len(sections)}{leaf}: {spelled}\n"
+    (tmp_path / "c.yaml").write_text(text)
+    with pytest.raises(ConfigError, match=rf"^{re.escape(slot)}={big}: must be "):
+        load_config(tmp_path / "c.yaml")
+
+
+def test_the_issue_image_size_is_one_line_and_image_sides_stop_at_max_image_side(capsys):
+    assert main(["config", "show", "data.image_size=[2147483648,64]"]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"adapt: error: data.image_size[0]=2147483648: must be in [1, {MAX_IMAGE_SIDE}]"]
+    for key in ("data.image_size=[8192,64]", "pretrain.monitor_size=[64,8192]", "crops.global_size=8192", "crops.local_size=8192"):
+        load_config(None, [key])
+    for key, slot in (
+        ("data.image_size=[8193,64]", "data.image_size[0]"),
+        ("pretrain.monitor_size=[64,8193]", "pretrain.monitor_size[1]"),
+        ("crops.local_size=8193", "crops.local_size"),
+    ):
+        with pytest.raises(ConfigError, match=rf"^{re.escape(slot)}=8193: must be in \[1, {MAX_IMAGE_SIDE}\]$"):
+            load_config(None, [key])
+
+
+def test_counts_take_int_max_itself():
+    cfg = load_config(None, [f"train.batch_ret={INT_MAX}", f"train.checkpoint_every={INT_MAX}", f"head.salad.clusters={INT_MAX}"])
+    assert (cfg.train.batch_ret, cfg.train.checkpoint_every, cfg.head.salad.clusters) == (INT_MAX, INT_MAX, INT_MAX)
+    with pytest.raises(ConfigError) as e:
+        load_config(None, [f"train.batch_ret={INT_MAX + 1}"])
+    assert str(e.value) == f"train.batch_ret={INT_MAX + 1}: must be <= {INT_MAX} (2**31 - 1, the largest size or count torch, faiss and PIL take)"
+
+
+def test_retrievals_per_query_stop_at_max_retrieved(capsys):
+    # the search holds K retrievals per query however small the map: K = 2**31 - 1 asked numpy
+    # for 240 GiB on a 30-frame map
+    cfg = load_config(None, [f"eval.recall_ks=[1,{MAX_RETRIEVED}]", f"eval.save_top_k={MAX_RETRIEVED}"])
+    assert (cfg.eval.recall_ks, cfg.eval.save_top_k) == ((1, MAX_RETRIEVED), MAX_RETRIEVED)
+    for override, slot in ((f"eval.recall_ks=[1,{MAX_RETRIEVED + 1}]", "eval.recall_ks[1]"), (f"eval.save_top_k={MAX_RETRIEVED + 1}", "eval.save_top_k")):
+        assert main(["config", "show", override]) == 2
+        assert capsys.readouterr().err.splitlines() == [f"adapt: error: {slot}={MAX_RETRIEVED + 1}: must be in [{1 if 'ks' in slot else 0}, {MAX_RETRIEVED}]"]

@@ -1,10 +1,14 @@
 """The eval transform: resize with the aspect ratio kept, then centre-crop; never squash."""
 
+import struct
+import zlib
+
 import numpy as np
 import pytest
+import torch
 from PIL import Image, ImageDraw, JpegImagePlugin
 
-from adapt.data.images import cover_size, load_rgb
+from adapt.data.images import FrameDataset, cover_size, load_rgb
 
 
 def frame(path, width=960, height=540):
@@ -105,3 +109,92 @@ def test_jpeg_draft_never_decodes_below_the_cover(tmp_path, monkeypatch):
 def test_bad_crop_ratio():
     with pytest.raises(ValueError, match="crop_ratio must lie in"):
         cover_size((960, 540), (224, 224), 1.2)
+
+
+def write_png16(stem, array):
+    """``stem``.png, a 16-bit PNG of (H, W) grey or (H, W, 2 | 3 | 4) grey+alpha, RGB or RGBA
+    values, written by hand: PIL writes 16-bit PNGs of grey frames only."""
+    h, w = array.shape[:2]
+    channels = 1 if array.ndim == 2 else array.shape[2]
+    colour_type = {1: 0, 2: 4, 3: 2, 4: 6}[channels]
+    # each row: filter byte 0 (none), then big-endian 16-bit samples
+    raw = b"".join(b"\0" + row.astype(">u2").tobytes() for row in array)
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    header = struct.pack(">IIBBBBB", w, h, 16, colour_type, 0, 0, 0)
+    path = stem.with_suffix(".png")
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+    return path
+
+
+def write_pgm16(stem, grey):
+    path = stem.with_suffix(".pgm")
+    h, w = grey.shape
+    path.write_bytes(f"P5 {w} {h} 65535\n".encode() + grey.astype(">u2").tobytes())
+    return path
+
+
+def pil16(suffix, dtype):
+    """A writer of 16-bit grey frames through PIL itself."""
+
+    def write(stem, grey):
+        Image.fromarray(grey.astype(dtype)).save(stem.with_suffix(suffix))
+        return stem.with_suffix(suffix)
+
+    return write
+
+
+# kind -> channels (None: grey), the writer, and the mode PIL reads the 16-bit file in
+SIXTEEN_BIT = {
+    "grey png": (None, pil16(".png", np.uint16), "I;16"),
+    "grey tiff": (None, pil16(".tif", ">u2"), "I;16B"),
+    "grey pgm": (None, write_pgm16, "I"),
+    "grey+alpha png": (2, write_png16, "RGBA"),
+    "rgb png": (3, write_png16, "RGB"),
+    "rgba png": (4, write_png16, "RGBA"),
+}
+
+
+@pytest.mark.parametrize("kind", SIXTEEN_BIT)
+def test_a_16_bit_frame_decodes_to_its_8_bit_twin(kind, tmp_path):
+    channels, write16, mode = SIXTEEN_BIT[kind]
+    shape = (24, 40) if channels is None else (24, 40, channels)
+    # every 8-bit value, bright ones included: PIL's own convert clipped grey above 255 / 257
+    v = np.random.default_rng(3).permutation(np.resize(np.arange(256), 24 * 40 * (channels or 1))).reshape(shape).astype(np.uint8)
+    eight = tmp_path / "eight.png"
+    Image.fromarray(v).save(eight)
+    sixteen = write16(tmp_path / "sixteen", v.astype(np.uint32) * 257)
+    with Image.open(sixteen) as im:
+        assert im.mode == mode
+    got, want = load_rgb(sixteen), load_rgb(eight)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    # the network sees the same tensors, at input size as well
+    same = FrameDataset([eight, sixteen], (16, 16))
+    assert torch.equal(same[0][0], same[1][0])
+    # and grey is grey: each channel the 8-bit value
+    if channels is None:
+        np.testing.assert_array_equal(np.asarray(got), np.repeat(v[..., None], 3, axis=-1))
+
+
+def test_16_bit_grey_keeps_the_high_byte_of_values_that_are_not_twins(tmp_path):
+    grey = np.array([[0, 255, 256, 32767, 32768, 65280, 65535]], dtype=np.uint16)
+    Image.fromarray(grey).save(tmp_path / "g.png")
+    got = np.asarray(load_rgb(tmp_path / "g.png"))[0, :, 0]
+    assert got.tolist() == [v // 256 for v in grey[0].tolist()] == [0, 0, 1, 127, 128, 255, 255]
+
+
+def test_a_16_bit_image_in_memory_preprocesses_like_its_8_bit_twin():
+    """adapt.load's and the deploy runtime's preprocessing of a decoded PIL image (a camera
+    frame handed over in memory, a ROS CompressedImage) decode 16-bit grey by its high byte too."""
+    from adapt.deploy.runtime import Preprocessing
+    from adapt.models.adapted import Preprocess
+
+    grey = np.random.default_rng(0).integers(0, 256, (24, 40), dtype=np.uint8)
+    eight, sixteen = Image.fromarray(grey), Image.fromarray(grey.astype(np.uint16) * 257)
+    assert sixteen.mode.startswith("I;16")
+    torch_pre = Preprocess((16, 16))
+    runtime_pre = Preprocessing((16, 16), 1.0, (0.485, 0.456, 0.406), (0.229, 0.224, 0.225))
+    assert torch.equal(torch_pre(sixteen), torch_pre(eight))
+    np.testing.assert_array_equal(runtime_pre(sixteen), runtime_pre(eight))

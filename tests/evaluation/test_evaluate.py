@@ -1,7 +1,10 @@
 """End-to-end evaluation through the CLI on small routes, the descriptor cache, and bad input."""
 
 import json
+import logging
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -9,6 +12,7 @@ import pytest
 import torch
 
 from adapt.cli import main
+from adapt.evaluation.evaluate import warn_trivial_ks
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.search import build_index, search
 from adapt.models.heads.pooling import MeanHead
@@ -254,3 +258,57 @@ def test_synthetic_places_are_retrievable(tmp_path):
     m = json.loads((tmp_path / "runs" / "s" / "metrics.json").read_text())
     assert m["queries"]["again"]["R@1"] >= 0.8
     _ = place_image
+
+
+def rename_to_latin1(frame):
+    """``frame`` renamed to b'\\xff' + its name: a name that is not UTF-8, which Python lists
+    with a surrogate escape ('\\udcff')."""
+    folder = os.fsencode(frame.parent)
+    new = os.fsdecode(folder + b"/\xff" + os.fsencode(frame.name))
+    os.rename(frame, new)
+    return Path(new)
+
+
+def test_frame_names_that_are_not_utf8_reach_every_result_file(tmp_path, capsys):
+    root = tmp_path / "route"
+    for seed, name in enumerate(["day", "night"]):
+        write_generic_traversal(root / name, 12, seed, poses=False)
+    query = rename_to_latin1(root / "night" / "frames" / "000003.jpg")
+    corrupt(rename_to_latin1(root / "day" / "frames" / "000005.jpg"))
+    shown = f"{root}/night/frames/\\xff000003.jpg"
+    assert main(eval_args(root, tmp_path, "name=latin1", "data.queries=night", "eval.split=all", "data.on_bad_image=skip")) == 0
+    run = tmp_path / "runs" / "latin1"
+    rows = pd.read_json(run / "per_query.jsonl", lines=True)
+    assert len(rows) == 12 and rows.query_frame.tolist().count(shown) == 1
+    # the name reached Python with a surrogate escape; it sorts after every digit
+    assert "\udcff" in str(query) and rows.query_frame.iloc[-1] == shown
+    metrics = json.loads((run / "metrics.json").read_text(encoding="utf-8"))
+    assert metrics["skipped_images"] == [f"{root}/day/frames/\\xff000005.jpg"]
+    assert metrics["queries"]["night"]["database_size"] == 11
+    # and the listing of the route prints it
+    assert main(["data", "show", f"data.root={root}", "data.queries=night"]) == 0
+    assert "day: 12 frames, 000000.jpg .. \\xff000005.jpg; order: natural sort" in capsys.readouterr().out
+
+
+def test_a_k_that_reaches_the_database_size_is_said_once(tmp_path, caplog):
+    root = tmp_path / "route"
+    for seed, name in enumerate(["day", "night"]):
+        write_generic_traversal(root / name, 4, seed, poses=False)
+
+    def said(ks, *names):
+        warn_trivial_ks.cache_clear()
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="adapt.evaluation.evaluate"):
+            for name in names:
+                args = eval_args(root, tmp_path, f"name={name}", "data.queries=night", "eval.split=all", "data.window=0", f"eval.recall_ks={ks}")
+                assert main(args) == 0
+        return [r.getMessage() for r in caplog.records if "K >= the database size" in r.getMessage()]
+
+    # twice on the same map, as a training monitor evaluates it: said once
+    assert said("[1,3,4,9]", "a", "b") == [
+        "database 'day' holds 4 frames: R@4 and R@9 retrieve all of them (K >= the database size) and are 1.0 for every query with a true match"
+    ]
+    metrics = json.loads((tmp_path / "runs" / "a" / "metrics.json").read_text())["queries"]["night"]
+    # naive: at K >= 4 every query has its one true match among the 4 it retrieves
+    assert metrics["R@4"] == metrics["R@9"] == 1.0 and metrics["queries"] == 4
+    assert said("[1,3]", "c") == []

@@ -51,3 +51,26 @@ def test_a_traversal_too_short_for_a_batch_is_a_config_error():
     with pytest.raises(ConfigError, match="train.batch_ret/infonce.pos_window: traversal 'night' is too short for a batch of 64"):
         planner(data, batch_ret=64, pos_window=3)
     assert planner(TrainFrames([traversal("day", range(120))]), batch_ret=64, pos_window=3).steps(True, False) == 2
+
+
+def has_a_negative(ids, k):
+    """Naive: some frame of the block lies more than k ids from another, so InfoNCE has a negative."""
+    return any(abs(a - b) > k for a in ids for b in ids)
+
+
+def test_a_pos_window_that_spans_a_train_block_is_refused_naming_the_numbers():
+    # a gap (frames a guard dropped) counts as the time it is: the block spans ids 0..12
+    short = traversal("night", [0, 1, 2, 3, 7, 8, 9, 12])
+    data = TrainFrames([traversal("day", range(120)), short])
+    for k in range(1, 16):
+        if has_a_negative(short.ids, k):
+            assert planner(data, batch_ret=2, pos_window=k).steps(True, False) > 0
+            continue
+        with pytest.raises(ConfigError) as e:
+            planner(data, batch_ret=2, pos_window=k)
+        assert str(e.value) == (
+            f"infonce.pos_window={k}: the train block of traversal 'night' spans 12 frame ids (0..12), so every frame of it is "
+            "a positive of every other and InfoNCE has no negative; set it below 12 or train on longer blocks"
+        )
+    # distillation alone pairs no frames: any window is fine
+    assert planner(data, batch_ret=2, pos_window=50, retrieval=False).steps(False, True) > 0

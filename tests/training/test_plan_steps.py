@@ -4,6 +4,7 @@ pass of the retrieval pairs; the retrieval branch cycles alongside a distillatio
 import numpy as np
 import pytest
 
+from adapt.cli import main
 from adapt.commands import build
 from adapt.commands.build import train_traversals
 from adapt.config import load_config
@@ -12,6 +13,7 @@ from adapt.errors import ConfigError
 from adapt.training.distributed import World
 from adapt.training.plan import TrainFrames
 from tests.conftest import write_generic_traversal
+from tests.training.conftest import train_args
 
 
 def planner(route_root, *extra):
@@ -58,3 +60,13 @@ def test_clip_strides_in_seconds_or_metres_resolve_on_the_train_blocks(train_rou
     with pytest.raises(ConfigError, match="video.clip_stride_s=0.3: traversal 'day' has no timestamps"):
         planner(blind, *clips, "video.clip_stride_s=0.3")
     assert np.all(np.diff(planner(blind, *clips[:1], "train.regime=head", "video.clip_stride_s=0.3").pool, axis=1) == 1)
+
+
+def test_train_refuses_a_pos_window_as_long_as_its_train_blocks_in_one_line(train_route, tmp_path, capsys):
+    # 40-frame traversals: train blocks of 24 frames, ids 0..23
+    args = train_args(train_route, tmp_path / "runs", "wide", "train.regime=head", "head.name=salad", "infonce.pos_window=23")
+    assert main(["train", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "Traceback" not in "\n".join(err)
+    assert err[-1].startswith("adapt: error: infonce.pos_window=23: the train block of traversal 'day' spans 23 frame ids (0..23)")
+    assert planner(train_route, "train.regime=head", "infonce.pos_window=22").steps(retrieval=True, distill=False) > 0

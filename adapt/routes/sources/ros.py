@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from adapt.data.decode import to_rgb
 from adapt.errors import ConfigError, DataError
 from adapt.routes.sources.base import CorruptFrame, ImageItem, PoseSamples, Source, sorted_samples
 
@@ -94,7 +95,7 @@ def decode_image(msg, type_name: str) -> np.ndarray:
     if msg_type(type_name) == COMPRESSED:
         try:
             with Image.open(io.BytesIO(_bytes(msg.data).tobytes())) as im:
-                return np.asarray(im.convert("RGB"))
+                return np.asarray(to_rgb(im))
         except (OSError, UnidentifiedImageError, SyntaxError, ValueError, Image.DecompressionBombError) as e:
             raise CorruptFrame(f"undecodable {msg.format or 'compressed'} image: {e}") from None
     enc = msg.encoding.lower()
