@@ -11,7 +11,7 @@ from pathlib import Path
 from adapt.errors import AdaptError, ConfigError
 from adapt.utils.console import is_main_process, notice
 from adapt.utils.extras import require_extra, version
-from adapt.utils.io import no_space_message, out_of_space
+from adapt.utils.io import UNWRITABLE, no_space_message, out_of_space, output_files, require_writable, require_writable_file, unwritable_message
 
 SYNTH_TRAVERSALS = "day,day_offset,night"  # the demo target world's traversals
 PRESETS_HELP = (
@@ -146,12 +146,17 @@ def cmd_synth(args) -> int:
 
 def _check_synth_args(args) -> None:
     """What both world and corpus take: a folder to write, and sizes that render something."""
+    from adapt.config.schema import MAX_IMAGE_SIDE
+
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise ConfigError(f"--out: {args.out} is a file, not a folder")
     if args.frames is not None and args.frames < 2:
         raise ConfigError(f"--frames: a traversal needs at least 2 frames, got {args.frames}")
-    if args.size is not None and args.size < 8:
-        raise ConfigError(f"--size: frames must be at least 8 pixels square, got {args.size}")
+    if args.size is not None and not 8 <= args.size <= MAX_IMAGE_SIDE:
+        raise ConfigError(f"--size: frames must be 8 to {MAX_IMAGE_SIDE} pixels square, got {args.size}")
+    require_writable(args.out, "--out")
+    if args.montage:
+        require_writable_file(args.montage, "--montage")
 
 
 def _synth_corpus(args) -> int:
@@ -174,6 +179,9 @@ def _synth_corpus(args) -> int:
 def cmd_report(args) -> int:
     from adapt.reports.tables import recall_rows, recall_title, write_table
 
+    require_writable_file(args.out, "--out")  # a folder, or no name at all
+    for path in output_files(args.out, ".md", ".csv"):
+        require_writable_file(path, "--out")
     df = recall_rows([Path(r) for r in args.runs])
     md, csv = write_table(df, args.out, shlex.join(args.command_line), args.title or recall_title(df))
     print(md.read_text())
@@ -202,6 +210,9 @@ def cmd_grid(args) -> int:
     if args.launcher == "local" and (args.resources or args.wait):
         raise ConfigError(f"{'--resources' if args.resources else '--wait'} is for the jobs of --launcher slurm|submitit; --launcher local runs the cells here")
     require_extra("plots", "adapt grid's Recall@K and loss plots")  # before hours of cells, not after
+    require_writable(grid.report_dir, f"{grid.path}: report_dir")
+    if not args.report_only:
+        require_writable(grid.out_dir, f"{grid.path}: out_dir")
     command = shlex.join(["adapt", "grid", args.grid, *(["--start", start] if start else [])])
     if args.launcher != "local" and not args.report_only:
         return _grid_jobs(grid, args, command)
@@ -214,10 +225,24 @@ def cmd_grid(args) -> int:
             raise
     paths = write_reports(grid, command)
     print(f"reports in {grid.report_dir}/ ({len(paths)} files)")
+    _warn_stale(grid, command)
     failed = [o.cell.id for o in outcomes if o.status == "failed"]
     if failed:
         print(f"{len(failed)} cell(s) failed (see error.json in their run dirs): {', '.join(failed)}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _warn_stale(grid, command: str) -> None:
+    """Cells whose results belong to another config are left out of the reports: say so, or
+    a table would silently lack them."""
+    from adapt.commands.grid import cell_state
+
+    stale = [c.id for c in grid.cells if cell_state(c) == "stale"]
+    if stale:
+        print(
+            f"{len(stale)} cell(s) left out of the reports, their results are of another config than the grid's (`{command}` reruns them): {', '.join(stale)}",
+            file=sys.stderr,
+        )
 
 
 def _grid_jobs(grid, args, command: str) -> int:
@@ -272,11 +297,14 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from adapt.commands.export import export_model
+    from adapt.commands.export import default_out, export_model
     from adapt.routes.adaptation import export_source
 
     source = export_source(args.source, args.root)
-    out, written = export_model(source, args.format, args.out and Path(args.out), overwrite=args.overwrite)
+    out = Path(args.out) if args.out else default_out(source, args.format)
+    # the export is made in a temp folder beside it, then renamed: check before converting
+    require_writable(out.parent, "--out" if args.out else "--out (default RUN_DIR/export/FORMAT)")
+    out, written = export_model(source, args.format, out, overwrite=args.overwrite)
     if not written:
         print(f"export in {out} is up to date")
         return 0
@@ -387,7 +415,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="Recall@K table (markdown + CSV) from run directories")
     p.add_argument("runs", nargs="+", help="run directories with metrics.json")
-    p.add_argument("--out", required=True, help="output path without extension")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="PATH",
+        help="writes PATH.md and PATH.csv; a .md or .csv suffix is dropped first, any other stays in the name (table.v2: table.v2.md)",
+    )
     p.add_argument("--title", default=None, help="table title (default: how many runs, their regimes and blocks)")
     p.set_defaults(func=cmd_report)
     p = sub.add_parser("grid", help="run an ablation grid (configs/grids/*.yaml), then write its reports")
@@ -479,10 +512,14 @@ def main(argv: list[str] | None = None) -> int:
         _fail(f"adapt: error: {one_line(str(e))}")
         return 2
     except OSError as e:
-        # a full disk outside an atomic write (a frame, a log line) is the user's to fix too
-        if not out_of_space(e):
+        # a full disk, or a folder it may not write, outside an atomic write (a frame, a log
+        # line, a lock file) is the user's to fix too
+        if out_of_space(e):
+            _fail(f"adapt: error: {no_space_message(e.filename or '?')}")
+        elif e.errno in UNWRITABLE and e.filename:
+            _fail(f"adapt: error: {unwritable_message(e.filename, e)}")
+        else:
             raise
-        _fail(f"adapt: error: {no_space_message(e.filename or '?')}")
         return 2
     except KeyboardInterrupt:
         _fail("adapt: interrupted")

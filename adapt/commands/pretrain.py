@@ -30,7 +30,7 @@ from adapt.models.weights import save_backbone
 from adapt.reports.pretrain_report import MONITOR_PNG, final_recalls, read_monitor, write_model_card, write_report
 from adapt.training import distributed
 from adapt.training.loop import StageRunner
-from adapt.utils.io import atomic_write_json, read_json_object
+from adapt.utils.io import atomic_write_json, read_json_object, require_writable
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +93,9 @@ def _record_session(run_dir: Path, argv: list[str] | None, corpus: dict, validat
 
 def pretrain(cfg: Config, argv: list[str] | None = None, overwrite: bool = False) -> Path:
     check_pretrain(cfg)
+    # written after the last epoch: a folder this user may not write fails now, not then
+    require_writable(Path(cfg.pretrain.export).parent, "pretrain.export")
+    require_writable(cfg.pretrain.report_dir, "pretrain.report_dir")
     device, world = start_process(cfg)
     with locked_run_dir(cfg, world, overwrite, "pretrain") as run_dir:
         _pretrain(cfg, argv, device, world, run_dir, overwrite)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from adapt.config import Config, to_yaml
+from adapt.config import Config, read_yaml, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.utils.confine import remove_tree
 from adapt.utils.extras import version
@@ -152,16 +152,51 @@ def prepare_run_dir(cfg: Config, argv: list[str] | None = None, overwrite: bool 
     return run_dir
 
 
+# what metrics.json records of its config, by where config.yaml holds it
+RECORDED_SETTINGS = {
+    "name": "name",
+    "backbone": "model.backbone",
+    "head": "head.name",
+    "database": "data.database",
+    "split": "eval.split",
+    "regime": "train.regime",
+}
+
+
 def check_results_config(run_dir: Path, metrics: dict) -> None:
-    """DataError when ``metrics`` (the run's metrics.json) was not written under the run's
-    config.yaml: the table would print results of a config the run dir no longer shows.
-    Metrics from before configs were hashed carry no hash and pass."""
-    recorded = metrics.get("config_sha1")
-    if recorded is None:
-        return
+    """DataError when ``metrics`` (the run's metrics.json) is not the result of the run dir's
+    config.yaml: a table would print one config's results under another's. The error names
+    the first recorded setting that differs, else the two hashes. A metrics.json without a
+    config sha1 (written before configs were hashed, or edited) passes only where no
+    config.yaml lies beside it to contradict."""
     path = Path(run_dir) / "config.yaml"
+    recorded = metrics.get("config_sha1")
     if not path.is_file():
-        raise DataError(f"{run_dir}: metrics.json without the config.yaml it was written under")
+        if recorded is not None:
+            raise DataError(f"{run_dir}: metrics.json without the config.yaml it was written under")
+        return
+    tree = read_yaml(path, "config")
     actual = config_sha1(path.read_text())
-    if actual != recorded:
-        raise DataError(f"{run_dir}: config.yaml (sha1 {actual[:12]}) is not the config metrics.json was written under (sha1 {str(recorded)[:12]}); rerun it")
+    if recorded == actual:
+        return
+    if differs := _recorded_difference(metrics, tree):
+        raise DataError(f"{run_dir}: metrics.json is the result of another config than its config.yaml ({differs}); rerun it")
+    if recorded is None:
+        raise DataError(
+            f"{run_dir}: metrics.json records no config_sha1 (written before adapt hashed configs, or edited), so nothing shows it is the result of its config.yaml; rerun it"
+        )
+    raise DataError(
+        f"{run_dir}: metrics.json is the result of another config than its config.yaml (config sha1 {str(recorded)[:12]} in metrics.json, {actual[:12]} of config.yaml); rerun it"
+    )
+
+
+def _recorded_difference(metrics: dict, tree) -> str:
+    """The first setting that metrics.json records otherwise than the config tree holds it,
+    as "KEY: VALUE in metrics.json, SETTING: VALUE in config.yaml"; "" if none does."""
+    for key, setting in RECORDED_SETTINGS.items():
+        value = tree
+        for part in setting.split("."):
+            value = value.get(part) if isinstance(value, dict) else None
+        if key in metrics and value is not None and metrics[key] != value:
+            return f"{key}: {metrics[key]!r} in metrics.json, {setting}: {value!r} in config.yaml"
+    return ""

@@ -19,6 +19,7 @@ from PIL import Image
 
 from adapt.commands.build import build_route, extract_options, select_traversals
 from adapt.commands.loading import run_network
+from adapt.commands.runs import check_results_config
 from adapt.config import Config, load_config
 from adapt.data.images import cover_size, load_rgb, to_tensor
 from adapt.data.traversal import Traversal
@@ -76,6 +77,7 @@ def load_run(path: str | Path, traversal: str | None = None) -> Run:
         raise DataError(f"--traversal: {path} has no query traversal '{traversal}'; it has {', '.join(names)}")
     rows = rows[rows.query_traversal == traversal].sort_values("query_id").reset_index(drop=True)
     metrics = read_json_object(path / "metrics.json")
+    check_results_config(path, metrics)
     return Run(path, load_config(path / "config.yaml"), metrics, traversal, rows)
 
 

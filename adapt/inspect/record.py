@@ -27,6 +27,7 @@ from adapt.inspect.collect import (
 )
 from adapt.inspect.describe import rank_label, route_layout, run_markdown, run_thresholds, threshold_legend, verdict_label
 from adapt.utils.console import progress_bar
+from adapt.utils.io import atomic_path, require_writable_file
 from adapt.visualization import rerun_views as views
 
 HEAT_PERCENTILES = (2, 98)
@@ -51,6 +52,10 @@ def inspect(
         raise DataError(f"adapt inspect takes one run directory, or two to compare; got {len(run_dirs)}")
     if not 0 <= opacity <= 1:
         raise DataError(f"--opacity: must lie in 0..1, got {opacity}")
+    path = Path(out) if out else Path(run_dirs[0]) / ("compare.rrd" if len(run_dirs) == 2 else "inspect.rrd")
+    # before the model is rebuilt and every view computed: a read-only run dir is common (a
+    # colleague's runs), and the recording is written last
+    require_writable_file(path, "--out" if out else f"--out (default RUN_DIR/{path.name})")
     runs = [load_run(d, traversal) for d in run_dirs]
     saved_k = min(len(r.rows.top_ids.iloc[0]) for r in runs)
     if not 1 <= top_k <= saved_k:
@@ -58,7 +63,6 @@ def inspect(
     rows = select(runs[0], queries, failures_only)
     if rows.empty:
         raise DataError("no query to show: --failures-only found no failure among the chosen queries")
-    path = Path(out) if out else runs[0].path / ("compare.rrd" if len(runs) == 2 else "inspect.rrd")
     frames = rebuild_frames(runs[0])
     first = rows.query_frame.iloc[0]
     sizes = [native_image(first, r.cfg.data.image_size, r.cfg.data.crop_ratio)[0].shape[:2] for r in runs]
@@ -74,13 +78,15 @@ def inspect(
         blueprint = views.compare_blueprint(top_k, names, sizes)
     if views_dir is not None:
         views.one_view_blueprints(blueprint, Path(views_dir))
-    if len(runs) == 1:
-        rec = views.open_recording(runs[0].path.name, blueprint, path)
-        record_single(rec, runs[0], rows, frames, model, top_k, opacity)
-    else:
-        rec = views.open_recording(f"{names[0]}_vs_{names[1]}", blueprint, path)
-        record_compare(rec, runs, names, rows.query_id, frames, top_k)
-    views.close(rec)
+    # renamed into place when complete: a viewer never opens half a recording
+    with atomic_path(path) as tmp:
+        if len(runs) == 1:
+            rec = views.open_recording(runs[0].path.name, blueprint, tmp)
+            record_single(rec, runs[0], rows, frames, model, top_k, opacity)
+        else:
+            rec = views.open_recording(f"{names[0]}_vs_{names[1]}", blueprint, tmp)
+            record_compare(rec, runs, names, rows.query_id, frames, top_k)
+        views.close(rec)
     print(f"recording in {path}", flush=True)
     if web_port is not None:
         views.serve(path, web_port)

@@ -23,7 +23,7 @@ from adapt.models.heads import HEADS
 from adapt.reports.layout import SEP, layout, unique
 from adapt.reports.paired import paired_columns, per_query_r1
 from adapt.reports.plots import plot_loss_curves, plot_recall_curves
-from adapt.utils.io import atomic_write_text, read_json_object_or_empty
+from adapt.utils.io import atomic_write_text, output_files, read_json_object_or_empty
 
 
 def collect_results(cells: list[Cell]) -> pd.DataFrame:
@@ -254,9 +254,10 @@ def write_paper_table(
     results: pd.DataFrame, spec: TableSpec, out_stem: Path, command: str, note: str = "", paired: list[list[str]] | None = None
 ) -> tuple[Path, Path]:
     """``out_stem``.md and ``out_stem``.tex in the layout ``spec`` describes, ``note`` under the
-    title, ``paired`` (``adapt.reports.paired``) as the last columns."""
+    title, ``paired`` (``adapt.reports.paired``) as the last columns. A table's name may hold a
+    dot (table1.v2): only a .md or .tex that ends it is dropped (``output_files``)."""
     table = build_table(results, spec, paired)
-    md, tex = Path(out_stem).with_suffix(".md"), Path(out_stem).with_suffix(".tex")
+    md, tex = output_files(out_stem, ".md", ".tex")
     atomic_write_text(md, to_markdown(table, spec.title, command, note))
     atomic_write_text(tex, to_latex(table, spec.title, command, note))
     return md, tex

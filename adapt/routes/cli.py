@@ -16,13 +16,21 @@ import json
 from pathlib import Path
 
 from adapt.utils.extras import require_extra
-from adapt.utils.io import atomic_write_text
+from adapt.utils.io import atomic_write_text, require_writable_file
 
 
 def _store(args):
     from adapt.routes.store import RouteStore
 
     return RouteStore(Path(args.root), args.name)
+
+
+def _require_outputs(args, *options: str) -> None:
+    """The files ``options`` (--json, --rerun) name, checked writable before the model and map
+    are read: they are written last."""
+    for option in options:
+        if path := getattr(args, option.lstrip("-")):
+            require_writable_file(path, option)
 
 
 def _write_json(path: str, obj) -> None:
@@ -74,6 +82,7 @@ def cmd_localize(args) -> int:
 
     if args.rerun:
         require_extra("viz", "adapt route localize --rerun")
+    _require_outputs(args, "--json", "--rerun")
     result = localize(
         _store(args),
         [Path(q) for q in args.queries],
@@ -104,6 +113,7 @@ def cmd_localize(args) -> int:
 def cmd_eval(args) -> int:
     from adapt.routes.compare import evaluate_route, format_table
 
+    _require_outputs(args, "--json")
     result = evaluate_route(_store(args), args.query, args.database, args.split)
     print(format_table(result))
     if args.json:

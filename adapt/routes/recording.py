@@ -17,6 +17,7 @@ import numpy as np
 
 from adapt.inspect.collect import native_image
 from adapt.routes.replay import Replay, replay
+from adapt.utils.io import atomic_path
 from adapt.visualization import rerun_views as views
 
 
@@ -58,35 +59,37 @@ def record_localization(
     rp = None if localizer is None else replay(localizer, result, query_files, streams or [None] * len(query_files), map_xy)
     method = None if rp is None or rp.along is None else rp.along.method
     blueprint = views.localize_blueprint(top_k, positions, "time" if timed else "query", method, rp is not None)
-    rec = views.open_recording(f"localize_{result['route']}_{result['map']}", blueprint, Path(path))
-    if rp is not None:
-        log_matching(rec, rp)
-    if positions:
-        views.log_map_route(rec, map_xy)
-        views.log_axes(rec, "route/axes", (map_xy[:, 0].min(), map_xy[:, 0].max()), (map_xy[:, 1].min(), map_xy[:, 1].max()), "x (m)", "y (m)")
-    for i, (q, f) in enumerate(zip(result["queries"], query_files)):
-        views.set_query(rec, i, i)
-        if timed:
-            views.set_clock(rec, clock[i])
-        label = q["query"] if clock[i] is None else f"{q['query']} (+{clock[i]:.2f} s)"
-        views.log_photo(rec, "query", native_image(f, size)[0], label=label)
-        lines = [f"| rank | map frame | source | score | {t_header} |", "| --- | --- | --- | --- | --- |"]
-        for r, m in enumerate(q["matches"]):
-            image = native_image(map_frames / m["frame"], size)[0]
-            source = m.get("source") or ""
-            views.log_photo(rec, f"retrieved/{r}", image, label=f"#{r + 1} {m['frame']}{f' ({source})' if source else ''} {m['score']:.3f}")
-            t = "" if m["t"] is None else f"{m['t']:.0f}" if numbered else f"{m['t'] - map_t0:.2f}"
-            lines.append(f"| {r + 1} | {m['frame']} | {source} | {m['score']:.4f} | {t} |")
-        for r in range(len(q["matches"]), top_k):
-            views.log_placeholder(rec, f"retrieved/{r}", size, f"#{r + 1}: the search returned fewer")
+    # renamed into place when complete: a viewer never opens half a recording
+    with atomic_path(path) as tmp:
+        rec = views.open_recording(f"localize_{result['route']}_{result['map']}", blueprint, tmp)
         if rp is not None:
-            lines += log_matching_at(rec, rp, i, q)
-        # on the query timeline, unlike the static run documents
-        views.log_markdown(rec, "matches", "\n".join(lines), static=False)
+            log_matching(rec, rp)
         if positions:
-            top1 = q["matches"][0]
-            views.log_map_top1(rec, [top1["x"], top1["y"]])
-    views.close(rec)
+            views.log_map_route(rec, map_xy)
+            views.log_axes(rec, "route/axes", (map_xy[:, 0].min(), map_xy[:, 0].max()), (map_xy[:, 1].min(), map_xy[:, 1].max()), "x (m)", "y (m)")
+        for i, (q, f) in enumerate(zip(result["queries"], query_files)):
+            views.set_query(rec, i, i)
+            if timed:
+                views.set_clock(rec, clock[i])
+            label = q["query"] if clock[i] is None else f"{q['query']} (+{clock[i]:.2f} s)"
+            views.log_photo(rec, "query", native_image(f, size)[0], label=label)
+            lines = [f"| rank | map frame | source | score | {t_header} |", "| --- | --- | --- | --- | --- |"]
+            for r, m in enumerate(q["matches"]):
+                image = native_image(map_frames / m["frame"], size)[0]
+                source = m.get("source") or ""
+                views.log_photo(rec, f"retrieved/{r}", image, label=f"#{r + 1} {m['frame']}{f' ({source})' if source else ''} {m['score']:.3f}")
+                t = "" if m["t"] is None else f"{m['t']:.0f}" if numbered else f"{m['t'] - map_t0:.2f}"
+                lines.append(f"| {r + 1} | {m['frame']} | {source} | {m['score']:.4f} | {t} |")
+            for r in range(len(q["matches"]), top_k):
+                views.log_placeholder(rec, f"retrieved/{r}", size, f"#{r + 1}: the search returned fewer")
+            if rp is not None:
+                lines += log_matching_at(rec, rp, i, q)
+            # on the query timeline, unlike the static run documents
+            views.log_markdown(rec, "matches", "\n".join(lines), static=False)
+            if positions:
+                top1 = q["matches"][0]
+                views.log_map_top1(rec, [top1["x"], top1["y"]])
+        views.close(rec)
     return Path(path)
 
 

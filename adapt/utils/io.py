@@ -38,12 +38,23 @@ def temp_dir(parent: str | os.PathLike, prefix: str = "", suffix: str = "") -> P
     return path
 
 
+# what an OSError of a write into a folder the user cannot write carries
+UNWRITABLE = (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR, errno.EISDIR, errno.ENAMETOOLONG)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; rename it over ``path`` only on success."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    if path.is_dir():
+        raise DataError(f"cannot write {path}: it is a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        if out_of_space(e):
+            raise DataError(no_space_message(path)) from None
+        raise DataError(unwritable_message(path, e)) from None
     os.close(fd)
     tmp = Path(tmp)
     # mkstemp creates 0600; give the final file the permissions open() would have given it
@@ -54,9 +65,28 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     except (OSError, RuntimeError) as e:
         if out_of_space(e, tmp):
             raise DataError(no_space_message(path)) from None
+        if isinstance(e, OSError) and e.errno in UNWRITABLE:
+            raise DataError(unwritable_message(path, e)) from None
         raise
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def unwritable_message(path: str | os.PathLike, error: OSError) -> str:
+    """ "cannot write FILE: FOLDER is read-only" and the like, for an OSError of writing FILE:
+    the folder to fix is named, not the temp file that the write first made in it."""
+    path = Path(path)
+    folder = path.parent
+    while not folder.exists() and folder.parent != folder:
+        folder = folder.parent
+    if folder.exists() and not folder.is_dir():
+        return f"cannot write {path}: {folder} is a file, not a folder"
+    reason = error.strerror or type(error).__name__
+    if error.errno == errno.EROFS:
+        return f"cannot write {path}: {folder} is on a read-only file system"
+    if error.errno in (errno.EACCES, errno.EPERM):
+        return f"cannot write {path}: {folder} is not writable ({reason})"
+    return f"cannot write {path}: {reason}"
 
 
 def remove_orphaned_temps(folder: str | os.PathLike) -> list[Path]:
@@ -117,9 +147,33 @@ def require_writable(folder: str | os.PathLike, what: str) -> None:
     try:
         fd, tmp = tempfile.mkstemp(prefix=".adapt-write-check.", dir=probe)
     except OSError as e:
-        raise DataError(f"{what}: cannot write in {probe} ({e.strerror or e})") from None
+        reason = "a read-only file system" if e.errno == errno.EROFS else e.strerror or e
+        raise DataError(f"{what}: cannot write in {probe} ({reason})") from None
     os.close(fd)
     os.unlink(tmp)
+
+
+def require_writable_file(path: str | os.PathLike, what: str) -> Path:
+    """``require_writable`` for a file the command will write at the end (a table, a JSON, a
+    recording): it must not be a folder, and the folder it goes in must be writable."""
+    path = Path(path)
+    if path.is_dir():
+        raise DataError(f"{what}: {path} is a folder; give a file name")
+    if not path.name:
+        raise DataError(f"{what}: {str(path)!r} names no file")
+    require_writable(path.parent, what)
+    return path
+
+
+def output_files(path: str | os.PathLike, *suffixes: str) -> tuple[Path, ...]:
+    """``path`` with each of ``suffixes`` appended, for the files one output PATH the user
+    typed stands for (PATH.md and PATH.csv): a trailing suffix that is one of ``suffixes`` is
+    dropped first, any other is part of the name. ``Path.with_suffix`` would turn table.v2
+    into table.md, over the report of that name."""
+    path = Path(path)
+    if path.suffix in suffixes:
+        path = path.with_suffix("")
+    return tuple(path.with_name(path.name + suffix) for suffix in suffixes)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

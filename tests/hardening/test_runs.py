@@ -4,7 +4,9 @@ its config.yaml, and what a killed command left half-written is cleared at the n
 from __future__ import annotations
 
 import json
+import re
 
+import pandas as pd
 import pytest
 
 import adapt.commands.eval
@@ -104,8 +106,45 @@ def test_report_of_a_run_whose_config_no_longer_matches_says_so(generic_route, t
     capsys.readouterr()
     assert main(["report", str(run_dir), "--out", str(tmp_path / "t2")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "is not the config metrics.json was written under" in err[0] and str(run_dir) in err[0]
+    assert err == [
+        f"adapt: error: {run_dir}: metrics.json is the result of another config than its config.yaml "
+        "(head: 'gem' in metrics.json, head.name: 'cls' in config.yaml); rerun it"
+    ]
     assert not (tmp_path / "t2.md").exists()
+    # a setting that metrics.json does not record differs: the hashes say it
+    config.write_text(config.read_text().replace("name: cls", "name: gem").replace("seed: 0", "seed: 1"))
+    assert main(["report", str(run_dir), "--out", str(tmp_path / "t2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and re.search(r"\(config sha1 [0-9a-f]{12} in metrics.json, [0-9a-f]{12} of config.yaml\); rerun it$", err[0]), err
+
+
+def test_a_result_beside_another_config_is_never_reported(generic_route, tmp_path, capsys):
+    """metrics.json of another run, copied in with its config sha1 removed (or written before
+    adapt hashed configs), is refused by report and inspect: a table would print it as the
+    result of the config beside it. A whole run copied, config.yaml with it, is reported."""
+    assert main(_eval(generic_route, tmp_path)) == 0
+    assert main([*_eval(generic_route, tmp_path, "head.name=cls")[:-1], "name=c"]) == 0
+    run_dir, other = tmp_path / "runs" / "e", tmp_path / "runs" / "c"
+    metrics = json.loads((other / "metrics.json").read_text())
+    del metrics["config_sha1"]
+    (run_dir / "metrics.json").write_text(json.dumps(metrics))
+    capsys.readouterr()
+    why = "metrics.json is the result of another config than its config.yaml (name: 'c' in metrics.json, name: 'e' in config.yaml); rerun it"
+    assert main(["report", str(other), str(run_dir), "--out", str(tmp_path / "t")]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"adapt: error: {run_dir}: {why}"]
+    assert main(["inspect", str(run_dir), "--out", str(tmp_path / "x.rrd")]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"adapt: error: {run_dir}: {why}"]
+    # its own result without the hash: nothing shows which config it is of
+    metrics.update(name="e", head="gem")
+    (run_dir / "metrics.json").write_text(json.dumps(metrics))
+    assert main(["report", str(run_dir), "--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "metrics.json records no config_sha1" in err[0] and str(run_dir) in err[0]
+    assert not any(tmp_path.glob("t.*")) and not (tmp_path / "x.rrd").exists()
+    for name in ("config.yaml", "metrics.json"):
+        (run_dir / name).write_bytes((other / name).read_bytes())
+    assert main(["report", str(run_dir), "--out", str(tmp_path / "t")]) == 0
+    assert set(pd.read_csv(tmp_path / "t.csv")["run"]) == {"c"}
 
 
 def test_eval_refuses_a_training_run_dir(tmp_path, capsys):

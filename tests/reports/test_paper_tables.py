@@ -6,7 +6,10 @@ import pandas as pd
 import pytest
 import yaml
 
+from adapt.cli import main
 from adapt.commands.grid import load_grid
+from adapt.commands.runs import config_sha1
+from adapt.config import to_yaml
 from adapt.errors import DataError
 from adapt.reports.paper_tables import collect_results, write_reports
 from adapt.reports.plots import plot_loss_curve, read_train_log
@@ -117,6 +120,21 @@ def test_latex_is_well_formed(grid, tmp_path):
     assert "0.550 $\\pm$ 0.071" in body and "\\textbf{0.700}" in body and "video $\\pm$ 3" in body
     rows = [line for line in body.splitlines() if line.endswith("\\\\")]
     assert all(line.count("&") == 2 + 9 - 1 for line in rows[1:])
+
+
+def test_a_table_name_with_a_dot_keeps_it(grid, tmp_path):
+    """table1.v2 is a table name the grid spec allows: it must not become table1.md, over
+    table1's own."""
+    spec = yaml.safe_load((tmp_path / "t.yaml").read_text())
+    spec["tables"]["table1.v2"] = {"title": "Table I, v2", "rows": ["features"], "columns": ["dataset"]}
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    grid = load_grid(tmp_path / "t.yaml")
+    write_runs(grid)
+    paths = write_reports(grid, COMMAND)
+    reports = tmp_path / "reports"
+    assert {reports / n for n in ("table1.md", "table1.tex", "table1.v2.md", "table1.v2.tex")} <= set(paths)
+    assert "# Table I\n" in (reports / "table1.md").read_text() and "# Table I, v2\n" in (reports / "table1.v2.md").read_text()
+    assert "| features | adaptation |" in (reports / "table1.md").read_text()
 
 
 def test_plots_are_written(grid, tmp_path):
@@ -279,3 +297,23 @@ def test_tables_show_sequence_recall_and_auc_pr_beside_single_frame(tmp_path):
     assert "| X | 0.200 | **0.500** | 0.100 | **0.100** |" in lines
     df = pd.read_csv(tmp_path / "reports" / "results.csv", skiprows=1)
     assert {"seq R@1", "AUC-PR", "seq R@100%P"} <= set(df.columns)
+
+
+def test_a_cell_whose_results_are_of_another_config_is_left_out_and_named(grid, tmp_path, capsys):
+    """A metrics.json of another config in a cell's run dir (copied in, or the grid file
+    changed under a run it did not record) is stale, whatever cell.json says."""
+    write_runs(grid)
+    own, other = grid.cells[0], grid.cells[1]
+    for cell in (own, other):
+        metrics = json.loads((cell.run_dir / "metrics.json").read_text())
+        (cell.run_dir / "metrics.json").write_text(json.dumps({**metrics, "config_sha1": config_sha1(to_yaml(own.cfg))}))
+    results = collect_results(list(grid.cells))
+    status = results.groupby("cell")["status"].first()
+    assert status[own.id] == "done" and status[other.id] == "stale" and status[grid.cells[2].id] == "done"
+    assert results.loc[results["cell"] == other.id, "R@1"].isna().all()
+    assert main(["grid", str(tmp_path / "t.yaml"), "--report"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"1 cell(s) left out of the reports, their results are of another config than the grid's (`adapt grid {tmp_path / 't.yaml'}` reruns them): {other.id}"
+    ]
+    assert "| X | none | 0.500 |" in (tmp_path / "reports" / "table1.md").read_text()

@@ -1,10 +1,11 @@
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from adapt.errors import DataError
-from adapt.utils.io import atomic_path, atomic_write_text, load_object_npy, read_json_object, read_json_object_or_empty
+from adapt.utils.io import atomic_path, atomic_write_text, load_object_npy, output_files, read_json_object, read_json_object_or_empty
 
 
 def test_atomic_write_leaves_nothing_on_failure(tmp_path):
@@ -95,3 +96,19 @@ def test_temp_dirs_and_staged_route_folders_follow_the_umask(tmp_path, umask, mo
         assert RouteStore(tmp_path, "campus").staging().stat().st_mode & 0o777 == mode
     finally:
         os.umask(old)
+
+
+@pytest.mark.parametrize(
+    "typed,files",
+    [
+        ("table", ("table.md", "table.csv")),
+        ("table.md", ("table.md", "table.csv")),
+        ("table.csv", ("table.md", "table.csv")),
+        ("table.v2", ("table.v2.md", "table.v2.csv")),
+        ("table.v2.md", ("table.v2.md", "table.v2.csv")),
+        ("table.tex", ("table.tex.md", "table.tex.csv")),
+        ("out/run.2024.01", ("out/run.2024.01.md", "out/run.2024.01.csv")),
+    ],
+)
+def test_output_files_keep_every_suffix_the_user_typed_but_their_own(typed, files):
+    assert output_files(typed, ".md", ".csv") == tuple(map(Path, files))

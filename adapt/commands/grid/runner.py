@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from adapt.commands.grid.spec import Cell, Grid, Outcome, RunCell
+from adapt.commands.runs import config_sha1
 from adapt.config import Config, to_yaml
 from adapt.errors import ConfigError
 from adapt.utils.confine import remove_tree
@@ -36,6 +37,15 @@ def _complete(cell: Cell) -> bool:
     return isinstance(queries, dict) and set(cell.cfg.data.queries) <= set(queries)
 
 
+def _of_its_config(cell: Cell) -> bool:
+    """Whether the cell's cell.json and metrics.json were both written under its config: a
+    metrics.json of another config (copied in, or left by a run the grid did not record) would
+    otherwise be reported as the cell's. One without a config sha1 has only cell.json's word."""
+    recorded = read_json_object_or_empty(cell.run_dir / "cell.json").get("config_hash", cell.config_hash)
+    results = read_json_object_or_empty(cell.run_dir / "metrics.json").get("config_sha1")
+    return recorded == cell.config_hash and results in (None, config_sha1(to_yaml(cell.cfg)))
+
+
 def cell_state(cell: Cell) -> str:
     """done | stale (finished under another config) | failed | interrupted | missing."""
     error = read_json_object_or_empty(cell.run_dir / "error.json")
@@ -43,8 +53,7 @@ def cell_state(cell: Cell) -> str:
         return error.get("status", "failed")
     if not _complete(cell):
         return "missing"
-    recorded = read_json_object_or_empty(cell.run_dir / "cell.json").get("config_hash", cell.config_hash)
-    return "done" if recorded == cell.config_hash else "stale"
+    return "done" if _of_its_config(cell) else "stale"
 
 
 def one_line(error: BaseException) -> str:

@@ -274,8 +274,11 @@ def test_a_multi_rank_job_exports_torchruns_variables_from_slurms(monkeypatch):
     slurm |= {"SLURM_PROCID": "5", "SLURM_LOCALID": "1", "SLURM_JOB_NODELIST": "gpu[07-08]"}
     for k, v in slurm.items():
         monkeypatch.setenv(k, v)
+    # set first, so that monkeypatch restores what submitit writes: a delenv of an absent
+    # variable records nothing, and MASTER_ADDR=gpu07 would reach the real SLURM test's jobs
     for k in ("MASTER_ADDR", "MASTER_PORT", "RANK", "WORLD_SIZE", "LOCAL_RANK", "LOCAL_WORLD_SIZE"):
-        monkeypatch.delenv(k, raising=False)
+        monkeypatch.setenv(k, "")
+        monkeypatch.delenv(k)
     assert _distributed_env() == (5, 8)
     env = {k: os.environ[k] for k in ("MASTER_ADDR", "RANK", "WORLD_SIZE", "LOCAL_RANK", "LOCAL_WORLD_SIZE")}
     assert env == {"MASTER_ADDR": "gpu07", "RANK": "5", "WORLD_SIZE": "8", "LOCAL_RANK": "1", "LOCAL_WORLD_SIZE": "4"}
