@@ -22,7 +22,7 @@ from adapt.commands.loading import run_network
 from adapt.commands.runs import check_results_config
 from adapt.config import Config, load_config
 from adapt.data.images import cover_size, load_rgb, to_tensor
-from adapt.data.traversal import Traversal
+from adapt.data.traversal import Traversal, frame_text
 from adapt.errors import DataError
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.recall import recall_k
@@ -118,6 +118,11 @@ class Frames:
     def q_pos(self, ids) -> np.ndarray:
         return _positions_of(self.query.ids, ids)
 
+    def query_file(self, query_id: int):
+        """The query frame's file: per_query's query_frame is its name as text, which for a
+        name that is not UTF-8 is no longer the file's name."""
+        return self.query.frames[int(self.q_pos([query_id])[0])]
+
 
 def _positions_of(all_ids: np.ndarray, ids) -> np.ndarray:
     where = {int(i): p for p, i in enumerate(all_ids)}
@@ -134,7 +139,7 @@ def rebuild_frames(run: Run) -> Frames:
     skipped = set(run.metrics.get("skipped_images", []))
 
     def evaluated(t: Traversal) -> Traversal:
-        return t.subset([i for i, f in enumerate(t.frames) if str(f) not in skipped])
+        return t.subset([i for i, f in enumerate(t.frames) if frame_text(f) not in skipped])
 
     return Frames(evaluated(database), evaluated(query))
 

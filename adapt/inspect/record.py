@@ -64,7 +64,7 @@ def inspect(
     if rows.empty:
         raise DataError("no query to show: --failures-only found no failure among the chosen queries")
     frames = rebuild_frames(runs[0])
-    first = rows.query_frame.iloc[0]
+    first = frames.query_file(rows.query_id.iloc[0])
     sizes = [native_image(first, r.cfg.data.image_size, r.cfg.data.crop_ratio)[0].shape[:2] for r in runs]
     if len(runs) == 1:
         model = load_model(runs[0])
@@ -149,7 +149,7 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
     row_of = {int(q): i for i, q in enumerate(run.rows.query_id)}
     shown = np.array([row_of[int(q)] for q in rows.query_id], dtype=np.int64)
     shown = shown[failures_first(correct[shown], run.rows.query_id.to_numpy()[shown])]
-    files = {"query": [run.rows.query_frame[i] for i in shown], "top1": [frames.database.frames[top1[i]] for i in shown]}
+    files = {"query": [frames.query_file(run.rows.query_id[i]) for i in shown], "top1": [frames.database.frames[top1[i]] for i in shown]}
     precision = eval_precision(run.cfg)
     maps = {k: patch_maps(model, [display_image(run.cfg, f) for f in v], precision) for k, v in files.items()}
     kind = "dustbin" if maps["query"].assign is not None else "attention"
@@ -234,7 +234,7 @@ def record_compare(rec, runs: list[Run], names: list[str], shown_ids, frames: Fr
         views.set_query(rec, q, q)
         views.log_compare_counts(rec, running)
         row_a = rows[0].loc[q]
-        photo = native_image(row_a.query_frame, size, crop)[0]
+        photo = native_image(frames.query_file(q), size, crop)[0]
         views.log_photo(rec, "query", photo, f"query f{q}", None)
         for run, name, r in zip(runs, names, rows):
             log_ranking(rec, f"{views.entity_part(name)}/retrieved", run, r.loc[q], frames, top_k, photo.shape[:2])

@@ -507,3 +507,20 @@ def test_web_viewer_draws_the_recording(runs, tmp_path):
     assert main(["inspect", str(runs["salad"]), "--out", str(rrd)]) == 0
     png = tmp_path / "inspect.png"
     assert shot.screenshot(rrd, png, timeout=60) >= 0.08 and png.stat().st_size > 10_000
+
+
+def test_a_query_whose_name_is_not_utf8_is_shown_from_its_file(tmp_path):
+    """per_query.jsonl holds such a name as \\xNN text, which names no file: the recording
+    opens the query through the rebuilt traversal instead."""
+    from tests.evaluation.test_evaluate import eval_args, rename_to_latin1
+
+    root = tmp_path / "route"
+    for seed, name in enumerate(["day", "night"]):
+        write_generic_traversal(root / name, 8, seed, poses=False)
+    for i in range(8):
+        rename_to_latin1(root / "night" / "frames" / f"{i:06d}.jpg")
+    assert main(eval_args(root, tmp_path, "name=latin1", "data.queries=night", "eval.split=all", "head.name=mean")) == 0
+    out = tmp_path / "latin1.rrd"
+    assert main(["inspect", str(tmp_path / "runs" / "latin1"), "--out", str(out)]) == 0
+    photos = [c for c in read(out)["/query/image"] if not c.is_static]
+    assert sum(len(c.to_record_batch()) for c in photos) == 8  # every query, from its file
