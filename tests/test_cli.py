@@ -23,6 +23,10 @@ INTERMIXED = {
     ("route", "map"): (["route", "map", "--traversal", "t", "x", "--root", "R"], {"name": "x", "traversal": "t", "root": "R"}),
     ("route", "localize"): (["route", "localize", "x", "q1.jpg", "-k", "2", "q2.jpg"], {"queries": ["q1.jpg", "q2.jpg"], "top_k": 2}),
     ("route", "eval"): (["route", "eval", "--query", "a", "x", "--database", "b"], {"name": "x", "query": "a", "database": "b"}),
+    ("route", "models"): (["route", "models", "--root", "R", "x"], {"name": "x", "root": "R"}),
+    ("route", "show"): (["route", "show", "--root", "R", "x"], {"name": "x", "root": "R"}),
+    ("route", "use"): (["route", "use", "x", "--root", "R", "v002"], {"name": "x", "version": "v002", "root": "R"}),
+    ("route", "prune"): (["route", "prune", "x", "--keep", "2", "--root", "R"], {"name": "x", "keep": 2, "root": "R"}),
     ("export",): (["export", "--format", "onnx", "run", "--overwrite"], {"source": "run", "format": "onnx", "overwrite": True}),
 }
 

@@ -92,7 +92,8 @@ def _fit(cfg: Config, argv: list[str] | None, device, world, run_dir: Path, over
             f"train.regime=none: nothing is trained; evaluating {cfg.model.backbone} with head {cfg.head.name} as built"
             + (" (its vocabulary fitted to the train blocks)" if fits_vocabulary else "")
         )
-    if state is None and fits_vocabulary:
+    # a continuation's head comes from its state: fitting the vocabulary again would discard it
+    if state is None and fits_vocabulary and not cfg.train.init_state:
         init_head_from_features(run.model.head, run.model.backbone, run.data.frames, run.settings.image_size, run.settings.crop_ratio, device, run.precision)
 
     steps = {"distill_steps": 0, "retrieval_steps": 0}

@@ -15,7 +15,8 @@ from adapt.config import Config, load_config
 from adapt.errors import DataError
 from adapt.models.adapted import AdaptedModel, Preprocess
 from adapt.models.vpr import VPRModel
-from adapt.utils.io import sha1_file
+from adapt.utils.confine import NAME
+from adapt.utils.io import read_json_object, sha1_file
 
 log = logging.getLogger(__name__)
 
@@ -24,11 +25,14 @@ PRECISIONS = ("auto", "bf16", "fp32", "fp16")
 
 def model_file(path: str | os.PathLike) -> Path:
     """The ``model.pt`` that ``path`` names: the file itself, a run dir's, or a route folder's
-    (``<route>/model/model.pt``)."""
+    (its active version's ``<route>/models/<version>/model.pt``, or ``<route>/model/model.pt``)."""
     path = Path(path)
     if path.is_file():
         return path
-    for candidate in (path / "model.pt", path / "model" / "model.pt"):
+    active = path / "models" / "active.json"
+    version = read_json_object(active).get("version") if active.is_file() else None
+    versioned = [path / "models" / version / "model.pt"] if isinstance(version, str) and NAME.fullmatch(version) else []
+    for candidate in (path / "model.pt", *versioned, path / "model" / "model.pt"):
         if candidate.is_file():
             return candidate
     if not path.exists():

@@ -157,6 +157,16 @@ class TrainConfig:
     trainable_blocks: int = rule(-1, at_least(-1))
     # checkpoint every N optimiser steps (and always at the end of each epoch); 0: epochs only
     checkpoint_every: int = rule(0, at_least(0))
+    # a continuation state file (student, EMA teacher, DINO centre: a route version's state.pt)
+    # that the run starts from instead of the weights it builds; "" starts from those
+    init_state: str = ""
+    # traversals of train.traversals that are replayed: only replay_fraction of each one's
+    # train block is trained on, as evenly spaced runs of frames (a continuation's earlier drives)
+    replay: tuple[str, ...] = rule((), each(folder_name()))
+    replay_fraction: float = rule(0.25, between(0, 1, lo_open=True))
+    # a continuation's epochs (`adapt route adapt` from the active version) as a share of
+    # train.epochs, at least one; the user's own train.epochs wins
+    continue_fraction: float = rule(0.34, between(0, 1, lo_open=True))
 
 
 @dataclass(frozen=True)
@@ -390,6 +400,8 @@ class EvalConfig:
     # precision that `adapt route map` calibrates the confidence threshold of its map to, on
     # the test blocks of the route's other recordings with ground truth
     calibrate_precision: float = rule(0.99, between(0, 1, lo_open=True))
+    # R@1 a condition may lose before `adapt route adapt` keeps the parent version active
+    gate_margin: float = rule(0.02, between(0, 1))
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,6 @@
-"""``adapt route adapt``: joint in-context adaptation on every traversal of a route, no labels.
+"""``adapt route adapt``: joint in-context adaptation on a route's traversals, no labels; each
+run writes a new version (``adapt.routes.versions``), which the gate (``adapt.routes.gate``)
+makes active only if it is no worse than the version it would replace.
 
 Route defaults (each applies only where the user's CONFIG and overrides leave the key unset):
 ``train.regime=joint``, ``head.name=salad``, and a positive window of the frames within
@@ -6,9 +8,18 @@ Route defaults (each applies only where the user's CONFIG and overrides leave th
 ``data.window`` so the split guard and index matching use it). The data keys
 (``data.format``, ``data.root``, ``train.traversals``) and the run location are the route's.
 
-Training runs in ``runs/<key>/`` (key: the resolved config and the traversals' fingerprints),
-so an interrupted adaptation resumes; when it finishes the run dir becomes ``model/``, with
-``route.json`` saying what it was trained on.
+Continuing (the default once the active version has a ``state.pt`` and the route has a
+traversal it has not seen): the run starts from that state (``train.init_state``: student,
+EMA teacher, DINO head and centre, retrieval head), trains on the new traversals plus a
+``train.replay_fraction`` sample of the seen ones (``train.replay``), for
+``train.continue_fraction`` of ``train.epochs`` unless the user sets them. ``--from-start``
+(and a route whose active version is v000) trains every traversal from the start weights.
+
+Training runs in ``runs/<key>/`` (key: the resolved config and the traversals' fingerprints;
+``runs/<key>.json`` says what it will become), so an interrupted adaptation resumes, and
+``--resume`` finishes it whatever was ingested since. Its run dir becomes ``models/<v>/``
+only after training and the gate, so a killed run never becomes a version, let alone the
+active one (``adapt.routes.growth``).
 """
 
 from __future__ import annotations
@@ -17,27 +28,28 @@ import dataclasses
 import hashlib
 import json
 import logging
+import math
 from pathlib import Path
 
 from adapt.commands import build
-from adapt.commands.fit import fit
 from adapt.commands.loading import load
 from adapt.config import Config, load_config, read_overrides, to_yaml
 from adapt.data.formats import route as dataset
 from adapt.data.traversal import Route
 from adapt.errors import ConfigError, DataError
 from adapt.models.adapted import AdaptedModel
+from adapt.routes import versions
 from adapt.routes.store import RouteStore
+from adapt.routes.versions import Version
 from adapt.training.plan import TrainFrames
 from adapt.utils.confine import NAME
 from adapt.utils.console import notice
-from adapt.utils.io import atomic_write_json, read_json_object, sha1_file
 
 log = logging.getLogger(__name__)
 
 POSITIVE_SECONDS = 1.0
 ROUTE_DEFAULTS = {"train.regime": "joint", "head.name": "salad"}
-ROUTE_KEYS = ("data.format", "data.root", "train.traversals", "name", "out_dir")
+ROUTE_KEYS = ("data.format", "data.root", "train.traversals", "train.init_state", "train.replay", "name", "out_dir")
 
 
 def _keys(tree: dict, prefix: str = "") -> set[str]:
@@ -87,8 +99,22 @@ def fit_batches(store: RouteStore, cfg, given: set[str], route: Route):
     return dataclasses.replace(cfg, train=dataclasses.replace(t, **changes))
 
 
-def route_config(store: RouteStore, config_path: str | None, overrides: list[str]) -> tuple[Config, dict, Route]:
-    """(resolved config, what route.json records, the route it reads) for adapting ``store``."""
+def continuation(store: RouteStore, parent: Version | None, names: list[str], fingerprints: dict) -> dict:
+    """What continuing from ``parent`` sets: {} to start afresh (no parent, or one without a
+    state to continue from); else the state, the replayed traversals and the new ones."""
+    if parent is None:
+        return {}
+    if not (parent.dir / "state.pt").is_file():
+        notice(f"{parent.name} has no continuation state (state.pt): adapting route '{store.name}' from the start weights")
+        return {}
+    seen = parent.info().get("traversals") or {}
+    new = [n for n in names if seen.get(n) != fingerprints[n]]
+    return {"parent": parent.name, "state": str((parent.dir / "state.pt").resolve()), "replay": [n for n in names if n not in new], "new": new}
+
+
+def route_config(store: RouteStore, config_path: str | None, overrides: list[str], parent: Version | None = None) -> tuple[Config, dict, Route]:
+    """(resolved config, what version.json records, the route it reads) for adapting ``store``,
+    continuing from ``parent`` where it can (``continuation``)."""
     names = store.require().traversal_names()
     if not names:
         raise DataError(f"route '{store.name}' has no traversals; add one with `adapt route ingest SOURCE --route {store.name}`")
@@ -96,6 +122,8 @@ def route_config(store: RouteStore, config_path: str | None, overrides: list[str
     fixed = sorted(k for k in given if k in ROUTE_KEYS)
     if fixed:
         raise ConfigError(f"{', '.join(fixed)}: set by `adapt route adapt` (the route's traversals and folder)")
+    fingerprints = {n: store.meta(n).get("fingerprint", "") for n in names}
+    cont = continuation(store, parent, names, fingerprints)
     defaults = dict(ROUTE_DEFAULTS)
     k = positive_window(store, names)
     if k is not None:
@@ -115,11 +143,15 @@ def route_config(store: RouteStore, config_path: str | None, overrides: list[str
         "out_dir": str(store.runs_dir.resolve()),
         "name": "pending",  # becomes the run key, a hash of everything else
     }
+    if cont.get("new"):
+        forced.update({"train.init_state": cont["state"], "train.replay": _yaml_list(cont["replay"])})
     route_overrides = [f"{key}={v}" for key, v in defaults.items() if key not in given] + [f"{key}={v}" for key, v in forced.items()]
     cfg = load_config(config_path, route_overrides + list(overrides))
+    if cont.get("new") and "train.epochs" not in given:
+        t = cfg.train
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(t, epochs=max(1, math.ceil(t.epochs * t.continue_fraction))))
     route = build.build_route(cfg.data)
     cfg = fit_batches(store, cfg, given, route)
-    fingerprints = {n: store.meta(n).get("fingerprint", "") for n in names}
     key = hashlib.sha1((to_yaml(cfg) + json.dumps(fingerprints, sort_keys=True)).encode()).hexdigest()[:12]
     cfg = dataclasses.replace(cfg, name=key)
     evaluation = (
@@ -128,32 +160,34 @@ def route_config(store: RouteStore, config_path: str | None, overrides: list[str
         else f"{', '.join(cfg.data.queries)} against {cfg.data.database} ('{cfg.eval.split}' blocks)"
     )
     info = {"route": store.name, "key": key, "traversals": fingerprints, "pos_window": cfg.infonce.pos_window, "evaluation": evaluation}
+    info["parent"] = cont["parent"] if cont.get("new") else versions.BASE
+    info["new_traversals"] = cont.get("new", names)
+    if cont and not cont["new"]:
+        info["up_to_date"] = cont["parent"]
     return cfg, info, route
 
 
-def adapt_route(store: RouteStore, config_path: str | None = None, overrides: list[str] = (), argv: list[str] | None = None) -> tuple[Path, bool]:
-    """Adapt the route's model; returns (model dir, whether it was trained now)."""
-    cfg, info, route = route_config(store, config_path, list(overrides))
-    with store.writer():
-        done = store.model_dir / "route.json"
-        if done.is_file() and read_json_object(done).get("key") == info["key"]:
-            return store.model_dir, False
-        log.info("adapting route '%s' (%s); evaluation: %s", store.name, ", ".join(info["traversals"]), info["evaluation"])
-        run_dir = fit(cfg, argv, route=route)
-        info["checkpoint_sha1"] = sha1_file(run_dir / "model.pt")
-        atomic_write_json(run_dir / "route.json", info)
-        # the resume state (optimiser, teacher, DINO head) is several times model.pt and is of
-        # no use once the run has finished
-        store.discard(run_dir / "checkpoints")
-        store.publish(run_dir, store.model_dir, replace=True)
-        return store.model_dir, True
+def adapt_route(
+    store: RouteStore,
+    config_path: str | None = None,
+    overrides: list[str] = (),
+    argv: list[str] | None = None,
+    *,
+    from_start: bool = False,
+    promote: bool = False,
+    resume: bool = False,
+):
+    """Adapt the route into a new version and gate it (``adapt.routes.growth.Adapted``)."""
+    from adapt.routes.growth import grow
+
+    return grow(store, config_path, list(overrides), argv, from_start=from_start, promote=promote, resume=resume)
 
 
-def load_adapted(store: RouteStore, device: str = "cpu") -> tuple[Config, AdaptedModel, str]:
-    """(config, adapted model, sha1 of model.pt): the model is rebuilt from model.pt alone,
-    never from the backbone checkpoint it started from."""
-    path = store.model_file()
-    cfg = load_config(store.model_dir / "config.yaml")
+def load_adapted(store: RouteStore, device: str = "cpu", version: str | None = None) -> tuple[Config, AdaptedModel, str]:
+    """(config, adapted model, sha1 of model.pt) of ``version`` (default: the active one): the
+    model is rebuilt from model.pt alone, never from the backbone checkpoint it started from."""
+    path = store.model_file(version)
+    cfg = load_config(path.parent / "config.yaml")
     model = load(path, device=device)
     return cfg, model, model.checkpoint_sha1
 

@@ -27,13 +27,15 @@ def check_threads(threads) -> int:
     return threads
 
 
-def open_backend(model, store: RouteStore, *, device: str, precision: str | None, batch_size: int, threads: int):
-    """The descriptor backend ``model`` names (None: the route's model.pt); an export runs on
-    ``threads`` of its runtime."""
+def open_backend(model, store: RouteStore, *, device: str, precision: str | None, batch_size: int, threads: int, version=None):
+    """The descriptor backend ``model`` names (None: the model.pt of ``version``, an
+    ``adapt.routes.versions.Version``, default the active one); an export runs on ``threads``
+    of its runtime."""
     if model is None:
         from adapt.commands.loading import load
 
-        return load(store.model_file(), device=device, precision=precision, batch_size=batch_size)
+        path = store.model_file() if version is None or version.legacy else store.model_file(version.name)
+        return load(path, device=device, precision=precision, batch_size=batch_size)
     if isinstance(model, (str, os.PathLike)):
         from adapt.deploy.runtime import ExportedModel
 

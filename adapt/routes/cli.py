@@ -1,10 +1,11 @@
 """``adapt route ...``: from a robot's recordings to localisation on its route.
 
     adapt route ingest SOURCE... --route NAME [--topic T] [--fps F | --every-metres D]
-    adapt route adapt NAME [CONFIG] [overrides]
-    adapt route map NAME --traversal T
-    adapt route localize NAME QUERY... [--map T] [--top-k K] [--model EXPORT_DIR] [--threads N] [--json FILE] [--rerun FILE.rrd]
+    adapt route adapt NAME [CONFIG] [overrides] [--from-start] [--promote] [--resume]
+    adapt route map NAME --traversal T [--version V]
+    adapt route localize NAME QUERY... [--map T] [--version V] [--top-k K] [--model EXPORT_DIR] [--threads N] [--json FILE] [--rerun FILE.rrd]
     adapt route eval NAME --query T1 --database T2
+    adapt route models NAME | show NAME | use NAME VERSION | prune NAME --keep N
 
 Only argparse is imported here; each command imports what it runs.
 """
@@ -64,15 +65,50 @@ def cmd_adapt(args) -> int:
     # ``adapt route adapt NAME a.b=c`` without a file: the first positional is then an override
     if config and "=" in config and not Path(config).exists():
         config, overrides = None, [config, *overrides]
-    model_dir, trained = adapt_route(_store(args), config, overrides, args.command_line)
-    print(f"adapted model in {model_dir}" if trained else f"model in {model_dir} is up to date")
+    done = adapt_route(_store(args), config, overrides, args.command_line, from_start=args.from_start, promote=args.promote, resume=args.resume)
+    if not done.trained:
+        print(f"{done.version} in {done.dir} is up to date (active: {done.active})")
+    else:
+        print(f"adapted {done.version} in {done.dir}; active: {done.active}")
+    return 0
+
+
+def cmd_models(args) -> int:
+    from adapt.routes.overview import models_table
+
+    print(models_table(_store(args)))
+    return 0
+
+
+def cmd_show(args) -> int:
+    from adapt.routes.overview import show
+
+    print(show(_store(args)))
+    return 0
+
+
+def cmd_use(args) -> int:
+    from adapt.routes.manage import use_version
+
+    use_version(_store(args), args.version)
+    print(f"active: {args.version}")
+    return 0
+
+
+def cmd_prune(args) -> int:
+    from adapt.routes.manage import prune
+
+    removed, held = prune(_store(args), args.keep)
+    print(f"removed {', '.join(removed)} with their maps" if removed else "no version to remove")
+    if held:
+        print(f"kept {', '.join(held)}: held by a running localiser")
     return 0
 
 
 def cmd_map(args) -> int:
     from adapt.routes.mapping import build_map
 
-    folder, built = build_map(_store(args), args.traversal)
+    folder, built = build_map(_store(args), args.traversal, args.version)
     print(f"map in {folder}" if built else f"map in {folder} is up to date")
     return 0
 
@@ -95,6 +131,7 @@ def cmd_localize(args) -> int:
         export=args.model and Path(args.model),
         single_frame=args.single_frame,
         threads=args.threads,
+        version=args.version,
     )
     print(format_table(result))
     m = result["matching"]
@@ -133,7 +170,7 @@ def register(sub) -> None:
     """Add the ``route`` command group to the ``adapt`` subparsers ``sub``."""
     root = argparse.ArgumentParser(add_help=False)
     root.add_argument("--root", default="routes", help="folder that holds the routes (default: routes)")
-    p = sub.add_parser("route", help="adapt to a robot's recorded route: ingest, adapt, map, localize, eval")
+    p = sub.add_parser("route", help="adapt to a robot's recorded route: ingest, adapt, map, localize, eval, models, show, use, prune")
     rsub = p.add_subparsers(dest="route_command", required=True)
 
     q = rsub.add_parser("ingest", parents=[root], help="add recordings (videos, frame folders, MCAP or ROS 1 bags) as traversals")
@@ -147,17 +184,22 @@ def register(sub) -> None:
     q.add_argument("name", metavar="NAME", help="route name")
     q.add_argument("config", nargs="?", help="YAML config (overrides of the defaults)")
     q.add_argument("overrides", nargs="*", help="dotted overrides, e.g. train.epochs=5")
+    q.add_argument("--from-start", action="store_true", help="train every traversal from the start weights (default: continue from the active version)")
+    q.add_argument("--promote", action="store_true", help="make the new version active even where the gate finds it worse")
+    q.add_argument("--resume", action="store_true", help="finish the interrupted adaptation of the route")
     q.set_defaults(func=cmd_adapt)
 
     q = rsub.add_parser("map", parents=[root], help="index a traversal's descriptors for localisation")
     q.add_argument("name", metavar="NAME", help="route name")
     q.add_argument("--traversal", required=True, help="traversal to map")
+    q.add_argument("--version", help="model version to map with (default: the active one)")
     q.set_defaults(func=cmd_map)
 
     q = rsub.add_parser("localize", parents=[root], help="top-K map frames for query images, a folder, a video or a bag")
     q.add_argument("name", metavar="NAME", help="route name")
     q.add_argument("queries", nargs="+", metavar="QUERY", help="image file, folder of frames, video or bag")
     q.add_argument("--map", help="mapped traversal to search (default: the route's only map)")
+    q.add_argument("--version", help="model version (default: the active one)")
     q.add_argument("-k", "--top-k", type=int, default=5, help="matches per query (default: 5)")
     q.add_argument("--json", metavar="FILE", help="also write the matches as JSON")
     q.add_argument("--rerun", metavar="FILE.rrd", help="also write a rerun recording: each query beside its matches")
@@ -182,3 +224,21 @@ def register(sub) -> None:
     q.add_argument("--split", choices=("test", "val", "train", "all"), help="temporal block evaluated (default: the config's eval.split)")
     q.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     q.set_defaults(func=cmd_eval)
+
+    q = rsub.add_parser("models", parents=[root], help="the route's model versions, their lineage and R@1")
+    q.add_argument("name", metavar="NAME", help="route name")
+    q.set_defaults(func=cmd_models)
+
+    q = rsub.add_parser("show", parents=[root], help="the route at a glance: traversals, versions, maps, last evaluation")
+    q.add_argument("name", metavar="NAME", help="route name")
+    q.set_defaults(func=cmd_show)
+
+    q = rsub.add_parser("use", parents=[root], help="make a model version active (building the maps it lacks)")
+    q.add_argument("name", metavar="NAME", help="route name")
+    q.add_argument("version", metavar="VERSION", help="e.g. v002 (see `adapt route models`)")
+    q.set_defaults(func=cmd_use)
+
+    q = rsub.add_parser("prune", parents=[root], help="remove old model versions with their maps")
+    q.add_argument("name", metavar="NAME", help="route name")
+    q.add_argument("--keep", type=int, required=True, metavar="N", help="adapted versions to keep, newest first (the active one always stays)")
+    q.set_defaults(func=cmd_prune)

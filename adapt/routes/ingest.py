@@ -6,7 +6,10 @@ recording has positions, else ``timestamps.csv``, and ``meta.json``), built unde
 order (``000000.jpg`` ...); the table's ``source`` column keeps each one's name in the
 recording (its file name in a folder, ``drive.mp4#12`` in a video or a bag), which maps and
 localisation show. Its meta.json records a fingerprint of the source (path, size, mtime,
-topics, sampling): ingesting the same recording the same way again changes nothing.
+topics, sampling): ingesting the same recording the same way again changes nothing, and
+``frames_sha1`` (of the frames written) catches a copy of an ingested recording under another
+path. A traversal whose image size differs from the route's first one is ingested with a
+warning naming both: another camera or field of view sees the places differently.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from adapt.routes.sampling import Sampler, Sampling, Track
 from adapt.routes.sources import BAG_KINDS, CorruptFrame, Source, open_source, source_kind
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name
-from adapt.utils.console import progress_bar
+from adapt.utils.console import notice, progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -136,6 +139,30 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
     }
 
 
+def frames_sha1(folder: Path) -> str:
+    """One sha1 over the frame files in order: equal for the same frames however they were named."""
+    h = hashlib.sha1()
+    for f in sorted(folder.iterdir()):
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def warn_other_camera(store: RouteStore, name: str, size: list[int]) -> None:
+    first = next(iter(store.traversal_names()), None)
+    theirs = store.meta(first).get("image_size") if first is not None else None
+    if theirs and list(theirs) != list(size):
+        log.warning(
+            "traversal '%s' is %dx%d, '%s' is %dx%d: another camera or field of view (both are resized and centre-cropped to data.image_size, "
+            "so the same place looks different); check that it is the route's camera",
+            name,
+            size[1],
+            size[0],
+            first,
+            theirs[1],
+            theirs[0],
+        )
+
+
 def ingest(
     store: RouteStore,
     paths: list[Path],
@@ -170,6 +197,12 @@ def _ingest_one(store: RouteStore, p: Path, topic: str | None, pose_topic: str |
     staged = store.staging()
     try:
         meta = write_traversal(source, staged, sampling, zone=store.utm_zone(), desc=f"ingest {tname}")
+        meta["frames_sha1"] = frames_sha1(staged / "frames")
+        same = next((n for n in store.traversal_names() if store.meta(n).get("frames_sha1") == meta["frames_sha1"]), None)
+        if same is not None:
+            notice(f"{p}: the same frames as traversal '{same}' (a copy of that recording): not ingested again")
+            return same, False
+        warn_other_camera(store, tname, meta["image_size"])
         meta = {"name": tname, "condition": "", **meta, "fingerprint": fp, "ingested": datetime.now(UTC).isoformat()}
         (staged / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
         store.publish(staged, store.traversals_dir / tname)

@@ -79,6 +79,7 @@ def localize(
     export: Path | None = None,
     single_frame: bool = False,
     threads: int | None = None,
+    version: str | None = None,
 ) -> dict:
     """{"route", "map", "map_clock", "checkpoint_sha1", "queries": [{"query", "t", "position",
     "matches": [{"rank", "id", "frame", "source", "score", "t", "x", "y"}]}], "unreadable"};
@@ -88,17 +89,18 @@ def localize(
     recording ("frame index"). One Localizer serves every query frame: the model and the map
     are read once, on ``threads`` (default: the route's ``runtime.localize_threads``). With
     ``export`` (an ``adapt export`` folder) the network runs on OpenVINO or ONNX Runtime and no
-    PyTorch model is built: the route needs only its map."""
+    PyTorch model is built: the route needs only its map. ``version``: the model version
+    (default: the active one)."""
     if k < 1:
         raise ConfigError(f"--top-k: must be >= 1, got {k}")
     if map_traversal is not None:
         check_name(map_traversal, "--map")  # before anything is read: a bad name is the first error
     store.require()
     if export is not None:
-        localizer = Localizer(store, map=map_traversal, model=export, threads=threads)
+        localizer = Localizer(store, map=map_traversal, version=version, model=export, threads=threads)
     else:
-        cfg = load_config(store.model_file().parent / "config.yaml")  # no model.pt: says to adapt first
-        localizer = Localizer(store, map=map_traversal, device=cfg.runtime.device, batch_size=cfg.eval.batch_size, threads=threads)
+        cfg = load_config(store.model_file(version).parent / "config.yaml")  # no model.pt: says to adapt first
+        localizer = Localizer(store, map=map_traversal, version=version, device=cfg.runtime.device, batch_size=cfg.eval.batch_size, threads=threads)
     sha, m = localizer.model.checkpoint_sha1, localizer.map
     # query frames decoded from videos and bags live in ``tmp`` until the recording is written
     with tempfile.TemporaryDirectory(prefix="adapt-localize-") as tmp:
@@ -111,7 +113,16 @@ def localize(
             raise DataError(f"no query image could be read (first: {_why_unreadable(items[0].file, bad[0])})")
         results = [{"query": q.label, "t": q.t, "position": q.xy, "matches": matches} for q, matches in zip(items, found) if matches is not None]
         how = {"method": localizer.sequence.method, **dataclasses.asdict(localizer.sequence.settings)} if streams else {"method": "single-frame"}
-        result = {"route": store.name, "map": m.traversal, "map_clock": m.clock, "checkpoint_sha1": sha, "matching": how, "queries": results, "unreadable": bad}
+        result = {
+            "route": store.name,
+            "version": localizer.version.name,
+            "map": m.traversal,
+            "map_clock": m.clock,
+            "checkpoint_sha1": sha,
+            "matching": how,
+            "queries": results,
+            "unreadable": bad,
+        }
         if rerun is not None:
             from adapt.routes.recording import record_localization
 

@@ -29,6 +29,7 @@ from adapt.errors import BadImageError, ConfigError, DataError
 from adapt.evaluation.evaluate import SequenceOptions
 from adapt.evaluation.search import search
 from adapt.evaluation.sequence import MATCHERS, build_matcher
+from adapt.routes import versions
 from adapt.routes.backends import check_threads, open_backend, torch_threads
 from adapt.routes.mapping import load_map
 from adapt.routes.store import RouteStore
@@ -38,10 +39,10 @@ from adapt.utils.confine import check_name
 PREFETCH = 2
 
 
-def _route_config(store: RouteStore):
-    """The route's adapted config; the defaults where it has none (a robot with only an export)."""
-    path = store.model_dir / "config.yaml"
-    return load_config(path if path.is_file() else None)
+def _route_config(version: versions.Version):
+    """The version's config; the defaults where it has none (a robot with only an export)."""
+    path = version.dir / "config.yaml"
+    return load_config(path if path.is_file() and path.read_text().strip() else None)
 
 
 def _sequence_options(cfg, sequence) -> SequenceOptions:
@@ -155,8 +156,10 @@ class Localizer:
     frame alone), the score of each match being its sequence score and ``similarity`` its
     single-frame one; ``reset()`` starts a new stream (after the robot was moved).
 
-    ``route`` is a route folder (``<root>/<name>``) or a RouteStore; ``map`` the mapped
-    traversal (default: the route's only map); ``model`` another descriptor backend or the path
+    ``route`` is a route folder (``<root>/<name>``) or a RouteStore; ``version`` one of its
+    model versions (default: the active one when the Localizer opens; it holds that version
+    until ``close()`` so ``route prune`` leaves it); ``map`` the mapped traversal (default: the
+    version's only map); ``model`` another descriptor backend or the path
     of an ``adapt export`` folder (see the module docstring); ``device``, ``precision`` and
     ``batch_size`` go to ``adapt.load``.
 
@@ -170,6 +173,7 @@ class Localizer:
         route: str | os.PathLike | RouteStore,
         *,
         map: str | None = None,
+        version: str | None = None,
         model=None,
         device: str = "auto",
         precision: str | None = None,
@@ -181,11 +185,21 @@ class Localizer:
         if map is not None:
             check_name(map, "--map")
         self.store = store.require()
-        cfg = _route_config(store)
+        self.version = versions.get(store, version)
+        self._hold = versions.hold(self.version) if self.version.dir.is_dir() else None
+        try:
+            self._open(model, map, device, precision, batch_size, sequence, threads)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, model, map, device, precision, batch_size, sequence, threads) -> None:
+        store, v = self.store, self.version
+        cfg = _route_config(v)
         self.threads = check_threads(cfg.runtime.localize_threads if threads is None else threads)
-        self.model = open_backend(model, store, device=device, precision=precision, batch_size=batch_size, threads=self.threads)
+        self.model = open_backend(model, store, device=device, precision=precision, batch_size=batch_size, threads=self.threads, version=v)
         self.batch_size = batch_size
-        self.map = load_map(store, map, self.model.checkpoint_sha1)
+        self.map = load_map(store, map, self.model.checkpoint_sha1, None if v.legacy else v.name)
         # each map frame's fields as plain values, read once: a pandas row lookup per match
         # costs tens of microseconds, several per query
         f = self.map.frames
@@ -199,6 +213,20 @@ class Localizer:
         # the map's calibrated thresholds by matching mode (adapt.routes.mapping.calibrate)
         calibration = self.map.info.get("calibration") or {}
         self.thresholds = {mode: point["threshold"] for mode, point in calibration.items() if isinstance(point, dict) and "threshold" in point}
+
+    def close(self) -> None:
+        """Let go of the version (``route prune`` may remove it once no Localizer holds it)."""
+        versions.release(getattr(self, "_hold", None))
+        self._hold = None
+
+    def __enter__(self) -> Localizer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        self.close()
 
     def _confidence(self, mode: str, score: float) -> dict:
         """``confident`` and the ``threshold`` it was judged at, where the map was calibrated

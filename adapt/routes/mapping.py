@@ -1,9 +1,9 @@
 """``adapt route map``: one traversal's descriptors in a saved FAISS index.
 
-``maps/<T>/`` holds ``index.faiss`` (row i = frames.csv row i), ``frames.csv`` (id, frame,
-source, t, x, y) and ``map.json``, which ties the map to the sha1 of the ``model.pt`` that made it:
-descriptors of another checkpoint live in another space, so a map whose checkpoint is not
-the route's current one is refused rather than searched.
+``maps/<version>/<T>/`` holds ``index.faiss`` (row i = frames.csv row i), ``frames.csv`` (id,
+frame, source, t, x, y) and ``map.json``, which ties the map to the sha1 of the ``model.pt``
+that made it: descriptors of another checkpoint live in another space, so maps belong to a
+version, and a map whose checkpoint is not its version's is refused rather than searched.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from adapt.evaluation.evaluate import evaluate
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.precision_recall import pr_curve
 from adapt.evaluation.search import build_index
+from adapt.routes import versions
 from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name
@@ -48,17 +49,19 @@ class Map:
     clock: str | None
 
 
-def build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
-    """Write ``maps/<traversal>/``; returns (its folder, whether it was (re)built now)."""
+def build_map(store: RouteStore, traversal: str, version: str | None = None) -> tuple[Path, bool]:
+    """Write the map of ``traversal`` for ``version`` (default: the active one); returns (its
+    folder, whether it was (re)built now)."""
     check_name(traversal, "--traversal")
     with store.require().writer():
-        return _build_map(store, traversal)
+        return _build_map(store, traversal, version)
 
 
-def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
+def _build_map(store: RouteStore, traversal: str, version: str | None = None) -> tuple[Path, bool]:
     folder = store.traversal_dir(traversal)
-    out = store.maps_dir / traversal
-    cfg, model, sha = load_adapted(store)
+    v = versions.get(store, version)
+    out = v.maps_dir / traversal
+    cfg, model, sha = load_adapted(store, version=None if version is None else v.name)
     meta = store.meta(traversal)
     fingerprint = meta.get("fingerprint")
     if (out / "map.json").is_file():
@@ -96,7 +99,7 @@ def _build_map(store: RouteStore, traversal: str) -> tuple[Path, bool]:
         "image_size": list(cfg.data.image_size),
         "calibration": calibrate(store, cfg, model, traversal),
     }
-    save_map(store, traversal, index, frames, info)
+    save_map(store, traversal, index, frames, info, version)
     return out, True
 
 
@@ -139,16 +142,18 @@ def calibrate(store: RouteStore, cfg, model, traversal: str) -> dict:
     return out
 
 
-def save_map(store: RouteStore, traversal: str, index: faiss.Index, frames: pd.DataFrame, info: dict) -> Path:
-    """Publish ``maps/<traversal>/`` (under ``store.writer()``): the index, its frames table
-    (id, frame, t, x, y and source where given; row i = index entry i) and ``map.json``, which is ``info``
-    (checkpoint_sha1 at least) with the route, traversal, frame count and build time."""
-    out = store.maps_dir / traversal
+def save_map(store: RouteStore, traversal: str, index: faiss.Index, frames: pd.DataFrame, info: dict, version: str | None = None) -> Path:
+    """Publish the map of ``traversal`` for ``version`` (default: the active one; under
+    ``store.writer()``): the index, its frames table (id, frame, t, x, y and source where given;
+    row i = index entry i) and ``map.json``, which is ``info`` (checkpoint_sha1 at least) with
+    the route, version, traversal, frame count and build time."""
+    v = versions.get(store, version)
+    out = v.maps_dir / traversal
     staged = store.staging()
     try:
         faiss.write_index(index, str(staged / "index.faiss"))
         frames[[c for c in ("id", "frame", "source", "t", "x", "y") if c in frames]].to_csv(staged / "frames.csv", index=False)
-        meta = {"route": store.name, "traversal": traversal, **info, "frames": len(frames), "built": datetime.now(UTC).isoformat()}
+        meta = {"route": store.name, "version": v.name, "traversal": traversal, **info, "frames": len(frames), "built": datetime.now(UTC).isoformat()}
         (staged / "map.json").write_text(json.dumps(meta, indent=2) + "\n")
         store.publish(staged, out, replace=True)
     finally:
@@ -156,19 +161,22 @@ def save_map(store: RouteStore, traversal: str, index: faiss.Index, frames: pd.D
     return out
 
 
-def map_names(store: RouteStore) -> list[str]:
-    return sorted(p.parent.name for p in store.maps_dir.glob("*/map.json")) if store.maps_dir.is_dir() else []
+def map_names(store: RouteStore, version: str | None = None) -> list[str]:
+    """The traversals mapped for ``version`` (default: the active one)."""
+    folder = versions.get(store, version).maps_dir
+    return sorted(p.parent.name for p in folder.glob("*/map.json")) if folder.is_dir() else []
 
 
-def load_map(store: RouteStore, traversal: str | None, checkpoint_sha1: str) -> Map:
-    """The map of ``traversal`` (or the route's only map), refused when built by another checkpoint."""
-    names = map_names(store.require())
+def load_map(store: RouteStore, traversal: str | None, checkpoint_sha1: str, version: str | None = None) -> Map:
+    """The map of ``traversal`` (or the version's only map) for ``version`` (default: the
+    active one), refused when built by another checkpoint."""
+    names = map_names(store.require(), version)
     if traversal is None:
         if len(names) != 1:
             listed = ", ".join(names) if names else "none yet; build one with `adapt route map " + store.name + " --traversal T`"
             raise DataError(f"route '{store.name}' has {len(names)} maps; choose one with --map (maps: {listed})")
         traversal = names[0]
-    folder = store.maps_dir / traversal
+    folder = versions.get(store, version).maps_dir / traversal
     if traversal not in names:
         raise DataError(f"route '{store.name}' has no map of '{traversal}'; build it with `adapt route map {store.name} --traversal {traversal}`")
     info = read_json_object(folder / "map.json")

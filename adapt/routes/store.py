@@ -3,8 +3,8 @@
     traversals/<T>/frames/000000.jpg ...   one ingested recording each, generic traversal format
     traversals/<T>/poses.csv | timestamps.csv
     traversals/<T>/meta.json               source, topic, time range, sampling, fingerprint
-    model/model.pt, config.yaml, ...       the adapted model (fit's run dir) + route.json
-    maps/<T>/index.faiss, frames.csv, map.json
+    models/v000/ v001/ ... active.json     model versions (``adapt.routes.versions``)
+    maps/<version>/<T>/index.faiss, frames.csv, map.json
     runs/<key>/                            fit's run dir while adapting (resumable)
     .staging/                              traversals and maps being written
 
@@ -55,11 +55,17 @@ class RouteStore:
 
     @property
     def model_dir(self) -> Path:
-        return self.dir / "model"
+        """The active version's folder (``model/`` on a route of the layout before versions)."""
+        from adapt.routes import versions
+
+        return versions.get(self).dir
 
     @property
     def maps_dir(self) -> Path:
-        return self.dir / "maps"
+        """The active version's maps, one folder per traversal."""
+        from adapt.routes import versions
+
+        return versions.get(self).maps_dir
 
     @property
     def runs_dir(self) -> Path:
@@ -135,8 +141,11 @@ class RouteStore:
             raise DataError(f"{target} already exists")
         replace_folder(staged, target, self.dir, self.staging())
 
-    def model_file(self) -> Path:
-        path = self.model_dir / "model.pt"
-        if not path.is_file():
-            raise DataError(f"route '{self.name}' has no adapted model yet; run `adapt route adapt {self.name}`")
-        return path
+    def model_file(self, version: str | None = None) -> Path:
+        """``model.pt`` of ``version`` (default: the active one)."""
+        from adapt.routes import versions
+
+        v = versions.get(self, version)
+        if not v.model_file.is_file():
+            raise DataError(f"route '{self.name}' has no adapted model yet ({v.name} holds none); run `adapt route adapt {self.name}`")
+        return v.model_file

@@ -112,3 +112,50 @@ def truncate_log(path: Path, global_step: int) -> list[dict]:
             kept.append(row)
     path.write_text("".join(json.dumps(r) + "\n" for r in kept))
     return kept
+
+
+# past this many bytes of weights a continuation state is kept in half precision: it starts a
+# new schedule, whose first steps move the weights far more than fp16's rounding
+HALF_ABOVE = 64 * 2**20
+CONTINUATION = "adapt-continuation-1"
+
+
+def _floats(state: dict, dtype) -> dict:
+    return {k: v.to(dtype) if v.is_floating_point() else v for k, v in state.items()}
+
+
+def save_continuation(path: Path, checkpoint: dict) -> None:
+    """What a later run starts from (``train.init_state``) out of a finished run's last
+    checkpoint: student, EMA teacher and DINO centre; no optimiser (a continuation starts its
+    own schedule) and no RNG."""
+    parts = {k: checkpoint[k] or {} for k in ("student", "teacher")}
+    size = sum(v.numel() * v.element_size() for p in parts.values() for v in p.values() if v.is_floating_point())
+    dtype = torch.float16 if size > HALF_ABOVE else torch.float32
+    center = checkpoint.get("center")
+    state = {"format": CONTINUATION, **{k: _floats(p, dtype) for k, p in parts.items()}, "center": None if center is None else center.detach().float().cpu()}
+    save_checkpoint(path, state)
+
+
+def load_continuation(path: Path) -> dict:
+    state = load_torch_file(path, "train.init_state")
+    if not isinstance(state, dict) or state.get("format") != CONTINUATION:
+        raise DataError(f"train.init_state: {path} is not a continuation state (a route version's state.pt)")
+    return state
+
+
+def start_from(state: dict, path: Path, student, teacher_of) -> object:
+    """Load ``state`` (``load_continuation``) into ``student`` (its DINO centre too), then
+    build its teacher with ``teacher_of(student)`` (None: no teacher) and load the saved
+    teacher where there is one; returns the teacher."""
+    try:
+        student.load_state_dict(state["student"])
+        teacher = teacher_of(student)
+        if teacher is not None and state["teacher"]:
+            teacher.load_state_dict(state["teacher"])
+    except RuntimeError as e:
+        reason = next((line.strip() for line in str(e).splitlines()[1:] if line.strip()), str(e).splitlines()[0])
+        raise DataError(f"train.init_state: {path} does not fit this config's network ({reason}); start afresh (route adapt --from-start)") from None
+    head = getattr(student, "dino_head", None)
+    if head is not None and state.get("center") is not None and state["center"].shape == head.start_center.shape:
+        head.start_center.copy_(state["center"])
+    return teacher

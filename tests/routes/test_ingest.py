@@ -142,3 +142,43 @@ def test_each_frame_keeps_its_name_in_the_recording(tmp_path, recordings):
     old.mkdir()
     (old / "timestamps.csv").write_text("frame,t\n000000.jpg,0.0\n")
     assert frame_sources(old) == {}
+
+
+def _folder(path, n: int = 6, size=(16, 16), shift: int = 0):
+    path.mkdir(parents=True)
+    for i in range(n):
+        Image.new("RGB", size, ((i + shift) * 40 % 256, 0, 0)).save(path / f"frame_{i:04d}.png")
+    return path
+
+
+def test_a_copy_of_an_ingested_recording_is_not_ingested_again(tmp_path, capsys):
+    store = RouteStore(tmp_path / "routes", "r")
+    original = _folder(tmp_path / "monday")
+    copy = tmp_path / "copied" / "monday_again"
+    copy.parent.mkdir()
+    import shutil
+
+    shutil.copytree(original, copy)
+    assert ingest(store, [original]) == [("monday", True)]
+    assert ingest(store, [copy]) == [("monday", False)]  # another path and mtime: the same frames
+    assert "monday_again: the same frames as traversal 'monday' (a copy of that recording): not ingested again" in capsys.readouterr().out
+    assert store.traversal_names() == ["monday"] and _staging_empty(store)
+    assert ingest(store, [_folder(tmp_path / "tuesday", shift=1)]) == [("tuesday", True)]
+
+
+def test_an_empty_recording_is_refused_in_one_line(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "notes.txt").write_text("no frames")
+    assert main(["route", "ingest", str(tmp_path / "empty"), "--route", "r", "--root", str(tmp_path / "routes")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("adapt: error: ") and "empty" in err[0]
+    assert RouteStore(tmp_path / "routes", "r").traversal_names() == []
+
+
+def test_another_image_size_is_ingested_with_a_warning_naming_both(tmp_path, caplog):
+    store = RouteStore(tmp_path / "routes", "r")
+    ingest(store, [_folder(tmp_path / "narrow")])
+    with caplog.at_level("WARNING"):
+        assert ingest(store, [_folder(tmp_path / "wide", size=(24, 16))]) == [("wide", True)]
+    lines = [r.getMessage() for r in caplog.records if "another camera or field of view" in r.getMessage()]
+    assert len(lines) == 1 and lines[0].startswith("traversal 'wide' is 24x16, 'narrow' is 16x16: another camera or field of view")

@@ -34,12 +34,14 @@ pytestmark = pytest.mark.slow
 def route(recordings, tmp_path_factory) -> RouteStore:
     store = RouteStore(tmp_path_factory.mktemp("routes"), "drive")
     ingest(store, [recordings["video"], recordings["mcap"], recordings["ros1"]])
-    assert adapt_route(store, None, TINY_ROUTE) == (store.model_dir, True)
+    # the gate judges a tiny model on a few queries: promoted so the rest reads one version
+    done = adapt_route(store, None, TINY_ROUTE, promote=True)
+    assert done.trained and done.version == done.active == "v001" and store.model_dir == store.dir / "models" / "v001"
     return store
 
 
 def test_adapt_saves_model_config_and_route_record(route):
-    info = json.loads((route.model_dir / "route.json").read_text())
+    info = json.loads((route.model_dir / "version.json").read_text())
     assert list(info["traversals"]) == ["drive", "drive_ros2", "drive_ros1"]
     assert info["checkpoint_sha1"] == sha1_file(route.model_dir / "model.pt")
     cfg = yaml.safe_load((route.model_dir / "config.yaml").read_text())
@@ -49,7 +51,8 @@ def test_adapt_saves_model_config_and_route_record(route):
     metrics = json.loads((route.model_dir / "metrics.json").read_text())["queries"]
     assert set(metrics) == {"drive_ros2", "drive_ros1"} and all(m["queries"] > 0 for m in metrics.values())
     assert not (route.model_dir / "checkpoints").exists() and not any(route.runs_dir.iterdir())
-    assert adapt_route(route, None, TINY_ROUTE) == (route.model_dir, False)  # nothing changed: nothing to train
+    again = adapt_route(route, None, TINY_ROUTE)  # nothing changed: nothing to train
+    assert not again.trained and again.version == "v001"
     with pytest.raises(ConfigError, match="data.root: set by `adapt route adapt`"):
         adapt_route(route, None, [*TINY_ROUTE, "data.root=elsewhere"])
 
@@ -120,9 +123,9 @@ def test_single_traversal_route_self_check(recordings, tmp_path):
     store = RouteStore(tmp_path, "solo")
     ingest(store, [recordings["mcap"]])
     adapt_route(store, None, [*TINY_ROUTE, "train.epochs=1", "optim.warmup_epochs=0"])
-    info = json.loads((store.model_dir / "route.json").read_text())
+    info = json.loads((store.dir / "models" / "v001" / "version.json").read_text())
     assert info["evaluation"].startswith("self-check: odd vs even frames")
-    metrics = json.loads((store.model_dir / "metrics.json").read_text())
+    metrics = json.loads((store.dir / "models" / "v001" / "metrics.json").read_text())
     assert metrics["database"] == "drive_ros2.even" and set(metrics["queries"]) == {"drive_ros2.odd"}
     assert metrics["train_frames"] == round(0.6 * FRAMES)  # trained on the recording, not on its halves
 
@@ -165,7 +168,7 @@ def test_the_map_calibrates_its_confidence_threshold_on_held_out_frames(route):
 def test_without_ground_truth_no_threshold_is_calibrated(recordings, tmp_path):
     store = RouteStore(tmp_path / "routes", "alone")
     ingest(store, [recordings["video"]])
-    assert adapt_route(store, None, TINY_ROUTE)[1]
+    assert adapt_route(store, None, TINY_ROUTE, promote=True).trained
     folder, _ = build_map(store, "drive")
     cal = json.loads((folder / "map.json").read_text())["calibration"]
     assert not cal["calibrated"] and "no other recording of route 'alone' has ground truth against 'drive'" in cal["why"]

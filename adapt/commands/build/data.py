@@ -72,8 +72,27 @@ def select_traversals(route: Route, d: DataConfig, split: str) -> tuple[Traversa
 
 
 def train_traversals(route, cfg: Config):
+    """The train blocks of ``train.traversals`` (default: all), those in ``train.replay`` cut
+    to a ``train.replay_fraction`` sample (``replay_sample``)."""
     names = cfg.train.traversals or tuple(route.traversals)
-    return cut_blocks(route, cfg.data, names, "train")
+    unknown = [n for n in cfg.train.replay if n not in names]
+    if unknown:
+        raise ConfigError(f"train.replay: {', '.join(unknown)} not among the traversals trained on ({', '.join(names)})")
+    t = cfg.train
+    run = max(8, 4 * cfg.infonce.pos_window, cfg.video.clip_len * cfg.video.clip_stride)
+    blocks = cut_blocks(route, cfg.data, names, "train")
+    return [b.subset(replay_sample(len(b), t.replay_fraction, run)) if b.name in t.replay else b for b in blocks]
+
+
+def replay_sample(n: int, fraction: float, run: int) -> np.ndarray:
+    """Positions of ``fraction`` of ``n`` frames as evenly spaced runs of about ``run``
+    consecutive frames: runs keep each frame's temporal positives (ids within the positive
+    window) and clips, and their spread covers the whole route."""
+    keep = min(n, max(run, int(np.ceil(fraction * n))))
+    runs = max(1, keep // run)
+    starts = np.linspace(0, n - keep // runs, runs).astype(int)
+    index = np.unique(np.concatenate([np.arange(s, s + keep // runs) for s in starts]))
+    return index[index < n]
 
 
 def pretrain_frames(route: Route, d: DataConfig):

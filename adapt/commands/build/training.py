@@ -3,6 +3,8 @@ the distillation method, and the whole run in one call (``training_run``)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from torch import nn
 
 from adapt.augment.lowlight import LowLight
@@ -14,6 +16,7 @@ from adapt.data.traversal import Route
 from adapt.errors import ConfigError
 from adapt.evaluation.target import EvalTarget
 from adapt.training import plan
+from adapt.training.checkpoint import load_continuation, start_from
 from adapt.training.distill import METHODS, DistillMethod
 from adapt.training.plan import PlanMaker, TrainFrames
 from adapt.training.run import Stage, TrainingRun
@@ -44,7 +47,7 @@ def training_run(cfg: Config, device, world, route: Route | None = None, *, pret
     check_training(cfg, stages, model.head)
     distill = any(s.distill for s in stages)
     student = build_student(cfg, model, distill).to(device)
-    teacher = Teacher(student).to(device) if distill else None
+    teacher = start_networks(cfg, student, distill, device)
     planner = build_plan_maker(cfg, data, world) if stages else None
     monitor = None
     if pretraining:
@@ -70,6 +73,19 @@ def training_run(cfg: Config, device, world, route: Route | None = None, *, pret
         monitor_every=cfg.pretrain.monitor_every if pretraining else cfg.eval.monitor_every,
         evaluation=evaluation,
     )
+
+
+def start_networks(cfg: Config, student, distill: bool, device):
+    """The EMA teacher of ``student`` (None without distillation), both started from
+    ``train.init_state`` where it names a continuation state."""
+
+    def teacher_of(s):
+        return Teacher(s).to(device) if distill else None
+
+    if not cfg.train.init_state:
+        return teacher_of(student)
+    path = Path(cfg.train.init_state)
+    return start_from(load_continuation(path), path, student, teacher_of)
 
 
 def stages_for(cfg: Config) -> list[Stage]:
