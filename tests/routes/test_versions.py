@@ -46,15 +46,25 @@ def hits(values):
     return lambda *a, **k: {name: np.asarray(v, float) for name, v in values.items()}
 
 
-@pytest.fixture
-def grown(tmp_path, monkeypatch):
-    """A route of two drives adapted once (v001, promoted), then a third drive ingested."""
-    store = RouteStore(tmp_path / "routes", "r")
-    ingest(store, [recording(tmp_path, 0), recording(tmp_path, 1)])
+@pytest.fixture(scope="module")
+def grown_once(tmp_path_factory):
+    """A route of two drives adapted once (v001, promoted), then a third drive ingested; built
+    once, since every adaptation costs seconds, and never written to (``grown`` copies it)."""
+    root = tmp_path_factory.mktemp("grown")
+    store = RouteStore(root / "routes", "r")
+    ingest(store, [recording(root, 0), recording(root, 1)])
     first = adapt_route(store, None, FIRST, promote=True)
     assert first.trained and first.version == "v001" and first.active == "v001"
-    ingest(store, [recording(tmp_path, 2)])
+    ingest(store, [recording(root, 2)])
     return store
+
+
+@pytest.fixture
+def grown(grown_once, tmp_path):
+    """A copy of ``grown_once``'s route of this test's own: the route is all in its folder (the
+    configs of its versions name the template's folder, which nothing here writes)."""
+    shutil.copytree(grown_once.root, tmp_path / "routes", symlinks=True)
+    return RouteStore(tmp_path / "routes", "r")
 
 
 def test_each_adaptation_is_a_new_version_and_continues_from_the_active_one(grown):
