@@ -4,7 +4,7 @@
     adapt route adapt NAME [CONFIG] [overrides] [--from-start] [--promote] [--resume]
     adapt route map NAME --traversal T [--version V]
     adapt route localize NAME QUERY... [--map T] [--version V] [--top-k K] [--model EXPORT_DIR] [--threads N] [--json FILE] [--rerun FILE.rrd]
-    adapt route eval NAME --query T1 --database T2
+    adapt route eval NAME --query T1 --database T2 [--version V]
     adapt route models NAME | show NAME | use NAME VERSION | prune NAME --keep N
 
 Only argparse is imported here; each command imports what it runs.
@@ -151,7 +151,7 @@ def cmd_eval(args) -> int:
     from adapt.routes.compare import evaluate_route, format_table
 
     _require_outputs(args, "--json")
-    result = evaluate_route(_store(args), args.query, args.database, args.split)
+    result = evaluate_route(_store(args), args.query, args.database, args.split, args.version)
     print(format_table(result))
     if args.json:
         _write_json(args.json, result)
@@ -222,6 +222,7 @@ def register(sub) -> None:
     q.add_argument("--query", required=True, help="query traversal")
     q.add_argument("--database", required=True, help="database traversal")
     q.add_argument("--split", choices=("test", "val", "train", "all"), help="temporal block evaluated (default: the config's eval.split)")
+    q.add_argument("--version", help="model version evaluated against the off-the-shelf start (default: the active one)")
     q.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     q.set_defaults(func=cmd_eval)
 

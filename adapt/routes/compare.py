@@ -18,12 +18,13 @@ from adapt.data.formats import route as dataset
 from adapt.errors import ConfigError, DataError
 from adapt.evaluation.evaluate import evaluate
 from adapt.evaluation.stats import paired_effect
+from adapt.routes import versions
 from adapt.routes.adaptation import load_adapted
 from adapt.routes.store import RouteStore
 from adapt.utils.confine import check_name
 
 
-def evaluate_route(store: RouteStore, query: str, database: str, split: str | None = None) -> dict:
+def evaluate_route(store: RouteStore, query: str, database: str, split: str | None = None, version: str | None = None) -> dict:
     check_name(query, "--query")
     check_name(database, "--database")
     if query == database:
@@ -31,7 +32,7 @@ def evaluate_route(store: RouteStore, query: str, database: str, split: str | No
     store.require()
     for name in (query, database):
         store.traversal_dir(name)
-    cfg, adapted, sha = load_adapted(store)
+    cfg, adapted, sha = load_adapted(store, version=version)
     route = dataset.load(store.dir, cfg.data.match, cfg.data.window, cfg.data.radius_m)
     rule = route.correspondence.rule(query, database)
     if rule is None:
@@ -57,6 +58,7 @@ def evaluate_route(store: RouteStore, query: str, database: str, split: str | No
         "rule": rule,
         "radius_m": cfg.data.radius_m if rule == "radius" else None,
         "window": cfg.data.window if rule == "index" else None,
+        "version": versions.get(store, version).name,
         "checkpoint_sha1": sha,
         "queries": after["queries"],
         "database_size": after["database_size"],

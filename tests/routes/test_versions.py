@@ -271,3 +271,13 @@ def test_a_replay_sample_is_evenly_spaced_runs_of_frames():
     assert 20 <= len(index) <= 25 and len(runs) == 3 and all(len(r) == 8 for r in runs)
     assert runs[0][0] == 0 and runs[-1][-1] == 99  # from the route's start to its end
     assert list(replay_sample(5, 0.25, 8)) == [0, 1, 2, 3, 4]  # a short block is replayed whole
+
+
+def test_route_eval_takes_a_version(grown, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    argv = ["route", "eval", "r", "--query", "drive1", "--database", "drive0", "--split", "all", "--root", str(grown.root)]
+    assert main([*argv, "--version", "v001", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["version"] == "v001" and result["checkpoint_sha1"] == versions.get(grown, "v001").info()["checkpoint_sha1"]
+    assert main([*argv, "--version", "v9"]) == 2
+    assert "has no version 'v9'; versions: v000, v001" in capsys.readouterr().err
