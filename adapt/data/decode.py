@@ -3,6 +3,7 @@ exported model runs with this transform alone (adapt.deploy.runtime)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -59,10 +60,23 @@ def to_rgb(im: Image.Image) -> Image.Image:
     """``im`` as 8-bit RGB, a frame of more than 8 bits by its high byte: PIL reads 16-bit colour
     (PNG, PPM) that way itself, but its convert("RGB") of 16-bit grey (modes I;16*, and I, in
     which PIL holds 16-bit PGM scaled to 0..65535) clips every value above 255 to white. So a
-    frame saved at 16 bits (8-bit v as v * 257) decodes to the v of its 8-bit twin."""
+    frame saved at 16 bits (8-bit v as v * 257) decodes to the v of its 8-bit twin.
+
+    Float frames (mode F: 32-bit float TIFF) hold 0..1, as scikit-image, OpenCV and imageio
+    write them; PIL's own convert would read them on the 0..255 scale and give black. 8-bit v
+    saved as v / 255 decodes to v; anything outside 0..1 is refused (ValueError), not guessed
+    at, since another scale would give other recall without a word."""
     if im.mode.startswith("I"):
         high = np.asarray(im.convert("I")).clip(0, 65535) >> 8
         im = Image.fromarray(high.astype(np.uint8))
+    elif im.mode == "F":
+        values = np.asarray(im, dtype=np.float64)
+        finite = values[np.isfinite(values)]
+        low, high = (float(finite.min()), float(finite.max())) if finite.size else (math.nan, math.nan)
+        if finite.size < values.size or low < 0.0 or high > 1.0:
+            odd = f", and {values.size - finite.size} NaN or inf" if finite.size < values.size else ""
+            raise ValueError(f"a float frame must hold values in 0..1 (found {low:g}..{high:g}{odd})")
+        im = Image.fromarray(np.rint(values * 255).astype(np.uint8))
     return im.convert("RGB")
 
 

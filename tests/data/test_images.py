@@ -9,6 +9,7 @@ import torch
 from PIL import Image, ImageDraw, JpegImagePlugin
 
 from adapt.data.images import FrameDataset, cover_size, load_rgb
+from adapt.errors import BadImageError
 
 
 def frame(path, width=960, height=540):
@@ -183,6 +184,29 @@ def test_16_bit_grey_keeps_the_high_byte_of_values_that_are_not_twins(tmp_path):
     Image.fromarray(grey).save(tmp_path / "g.png")
     got = np.asarray(load_rgb(tmp_path / "g.png"))[0, :, 0]
     assert got.tolist() == [v // 256 for v in grey[0].tolist()] == [0, 0, 1, 127, 128, 255, 255]
+
+
+def test_a_float_frame_of_0_to_1_decodes_to_its_8_bit_twin(tmp_path):
+    v = np.random.default_rng(4).permutation(np.resize(np.arange(256), 24 * 40)).reshape(24, 40).astype(np.uint8)
+    Image.fromarray(v).save(tmp_path / "eight.png")
+    Image.fromarray(v.astype(np.float32) / 255).save(tmp_path / "float.tif")
+    with Image.open(tmp_path / "float.tif") as im:
+        assert im.mode == "F"
+    np.testing.assert_array_equal(np.asarray(load_rgb(tmp_path / "float.tif")), np.asarray(load_rgb(tmp_path / "eight.png")))
+
+
+@pytest.mark.parametrize(
+    "values, found",
+    [(np.full((4, 4), 200.0), "found 200..200"), (np.full((4, 4), -0.5), "found -0.5..-0.5"), (np.array([[0.5, np.nan]]), "found 0.5..0.5, and 1 NaN or inf")],
+)
+def test_a_float_frame_outside_0_to_1_is_refused_in_one_line(tmp_path, values, found):
+    """Another scale (0..255, 0..65535, signed) would give other recall without a word."""
+    path = tmp_path / "f.tif"
+    Image.fromarray(values.astype(np.float32)).save(path)
+    with pytest.raises(BadImageError) as e:
+        load_rgb(path)
+    message = str(e.value)
+    assert len(message.splitlines()) == 1 and str(path) in message and "a float frame must hold values in 0..1" in message and found in message, message
 
 
 def test_a_16_bit_image_in_memory_preprocesses_like_its_8_bit_twin():
