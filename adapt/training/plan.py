@@ -105,6 +105,33 @@ def check_pos_window(traversals: Sequence[Traversal], pos_window: int) -> None:
             )
 
 
+def check_mask_radius(traversals: Sequence[Traversal], pos_window: int, radius_m: float, chunk: int = 512) -> None:
+    """The metric twin of ``check_pos_window``: in-batch frames within ``radius_m`` metres of an
+    anchor are masked too, so a radius that covers a positioned train block leaves no negative
+    either. A negative needs a pair more than ``pos_window`` ids apart that is not within the
+    radius (or lacks a position); the pairs are scanned in row chunks that stop at the first
+    one, which a route of any length finds in its first chunk."""
+    if radius_m <= 0:
+        return
+    for t in traversals:
+        if t.positions is None or len(t) < 2:
+            continue
+        ids, pos = t.ids.astype(np.int64), np.asarray(t.positions, dtype=np.float64)
+        for start in range(0, len(t), chunk):
+            far = np.abs(ids[start : start + chunk, None] - ids[None, :]) > pos_window
+            dist = np.sqrt(((pos[start : start + chunk, None] - pos[None, :]) ** 2).sum(-1))
+            if (far & ~(dist <= radius_m)).any():  # NaN distances (no position) are not masked
+                break
+        else:
+            finite = pos[np.isfinite(pos).all(1)]
+            span = float(np.sqrt(((finite[:, None] - finite[None, :]) ** 2).sum(-1)).max()) if len(finite) > 1 else 0.0
+            raise ConfigError(
+                f"infonce.mask_radius_m: {radius_m:g} m (-1 takes data.radius_m) covers the train block of traversal '{t.name}', "
+                f"whose positions span {span:.3g} m, so every frame of it is masked from every other and InfoNCE has no negative; "
+                f"set infonce.mask_radius_m below {span:.3g} (0 masks by frame ids only) or train on longer blocks"
+            )
+
+
 class PlanMaker:
     """Builds every rank's ``StepPlan`` for an epoch from ``seed`` and the epoch number alone.
 
@@ -131,6 +158,7 @@ class PlanMaker:
         world_size: int = 1,
         rank: int = 0,
         retrieval: bool = True,
+        mask_radius_m: float = 0.0,
     ):
         self.data, self.seed = data, seed
         self.batch_ret, self.batch_dist = batch_ret, batch_dist
@@ -139,6 +167,7 @@ class PlanMaker:
         self.sampler = None
         if retrieval:
             check_pos_window(data.traversals, pos_window)
+            check_mask_radius(data.traversals, pos_window, mask_radius_m)
         try:
             if retrieval:
                 self.sampler = TemporalPairSampler(

@@ -74,3 +74,42 @@ def test_a_pos_window_that_spans_a_train_block_is_refused_naming_the_numbers():
         )
     # distillation alone pairs no frames: any window is fine
     assert planner(data, batch_ret=2, pos_window=50, retrieval=False).steps(False, True) > 0
+
+
+def has_a_metric_negative(t, k, radius):
+    """Naive: a pair of the block more than k ids apart and not within ``radius`` metres."""
+    for a in range(len(t)):
+        for b in range(len(t)):
+            if abs(int(t.ids[a]) - int(t.ids[b])) > k and not np.hypot(*(t.positions[a] - t.positions[b])) <= radius:
+                return True
+    return False
+
+
+def test_a_mask_radius_that_covers_a_train_block_is_refused_naming_the_numbers():
+    # 9 frames 1.5 m apart: the block spans 12 m; a NaN position is never masked by the radius
+    gps = np.stack([np.arange(9) * 1.5, np.zeros(9)], 1)
+    short = traversal("night", range(9), gps)
+    long = traversal("day", range(120), np.stack([np.arange(120.0), np.zeros(120)], 1))
+    for radius in (0.0, 5.0, 11.9, 12.0, 30.0):
+        for k in (1, 3):
+            data = TrainFrames([long, short])
+            if radius == 0 or has_a_metric_negative(short, k, radius):
+                assert planner(data, batch_ret=2, pos_window=k, mask_radius_m=radius).steps(True, False) > 0
+                continue
+            with pytest.raises(ConfigError) as e:
+                planner(data, batch_ret=2, pos_window=k, mask_radius_m=radius)
+            assert str(e.value) == (
+                f"infonce.mask_radius_m: {radius:g} m (-1 takes data.radius_m) covers the train block of traversal 'night', whose "
+                "positions span 12 m, so every frame of it is masked from every other and InfoNCE has no negative; "
+                "set infonce.mask_radius_m below 12 (0 masks by frame ids only) or train on longer blocks"
+            )
+    holes = gps.copy()
+    holes[4] = np.nan
+    assert has_a_metric_negative(traversal("night", range(9), holes), 1, 30.0)
+    assert planner(TrainFrames([long, traversal("night", range(9), holes)]), batch_ret=2, pos_window=1, mask_radius_m=30.0).steps(True, False) > 0
+    # scanned in chunks, the answer is the same
+    from adapt.training.plan import check_mask_radius
+
+    with pytest.raises(ConfigError):
+        check_mask_radius([short], 1, 12.0, chunk=2)
+    check_mask_radius([short], 1, 11.9, chunk=2)

@@ -150,7 +150,13 @@ def build_plan_maker(cfg: Config, data, world):
         rank=world.rank,
         # the backbone regime never pairs frames: its routes need not fit a retrieval batch
         retrieval=t.regime != "backbone",
+        mask_radius_m=mask_radius_m(cfg),
     )
+
+
+def mask_radius_m(cfg: Config) -> float:
+    """InfoNCE's masking radius in metres: -1 takes the ground truth's ``data.radius_m``."""
+    return cfg.infonce.mask_radius_m if cfg.infonce.mask_radius_m >= 0 else cfg.data.radius_m
 
 
 def loop_settings(cfg: Config) -> LoopSettings:
@@ -161,7 +167,7 @@ def loop_settings(cfg: Config) -> LoopSettings:
         infonce_temp=n.temp,
         symmetric=n.symmetric,
         mask_window=n.pos_window,
-        mask_radius_m=n.mask_radius_m if n.mask_radius_m >= 0 else cfg.data.radius_m,
+        mask_radius_m=mask_radius_m(cfg),
     )
     return LoopSettings(
         optim=OptimSettings(o.lr, o.lr_batch, o.min_lr, o.weight_decay, o.weight_decay_end, o.clip_grad),
