@@ -97,6 +97,7 @@ def evaluate(
     for q, q_desc in described:
         scores, ranked = search(index, q_desc, k_max)
         positives = route.positives(q, database)
+        warn_wide_ground_truth(q.name, database.name, len(database), chance_recall_at_1(positives, len(database)))
         result = recall_at_k(ranked, positives, search_opts.ks)
         curves[q.name] = {}
         metrics[q.name] = {
@@ -143,6 +144,32 @@ def warn_trivial_ks(database: str, size: int, ks: tuple[int, ...]) -> None:
             database,
             size,
             " and ".join(trivial),
+        )
+
+
+WIDE_CHANCE = 0.5  # above it, a random guess is right more often than not: R@1 measures the ground truth
+
+
+def chance_recall_at_1(positives, database: int) -> float:
+    """The mean share of the database that is a true match, over queries with one: R@1 at random."""
+    shares = [len(p) / database for p in positives if len(p)]
+    return float(np.mean(shares)) if shares else 0.0
+
+
+@functools.cache
+def warn_wide_ground_truth(query: str, database: str, size: int, chance: float) -> None:
+    """One line when the ground truth (``data.match`` with its window or radius) makes most of
+    the map a true match of a query: R@1 is then near 1 by chance and says nothing of the
+    method. A warning, as for trivial Ks; said once per pair and width."""
+    if chance >= WIDE_CHANCE:
+        log.warning(
+            "ground truth of '%s' against '%s': a query's true matches are %.0f%% of the %d database frames on average "
+            "(R@1 by chance %.2f), so R@1 says little of the method; narrow data.window or data.radius_m, or use a longer database",
+            query,
+            database,
+            100 * chance,
+            size,
+            chance,
         )
 
 

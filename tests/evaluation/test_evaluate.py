@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from adapt.cli import main
-from adapt.evaluation.evaluate import warn_trivial_ks
+from adapt.evaluation.evaluate import warn_trivial_ks, warn_wide_ground_truth
 from adapt.evaluation.extract import ExtractOptions, extract_descriptors
 from adapt.evaluation.search import build_index, search
 from adapt.models.heads.pooling import MeanHead
@@ -312,3 +312,27 @@ def test_a_k_that_reaches_the_database_size_is_said_once(tmp_path, caplog):
     # naive: at K >= 4 every query has its one true match among the 4 it retrieves
     assert metrics["R@4"] == metrics["R@9"] == 1.0 and metrics["queries"] == 4
     assert said("[1,3]", "c") == []
+
+
+def test_a_ground_truth_that_makes_most_of_the_map_a_match_is_said(tmp_path, caplog):
+    root = tmp_path / "route"
+    for seed, name in enumerate(["day", "night"]):
+        write_generic_traversal(root / name, 8, seed, poses=False)
+
+    def said(window):
+        warn_wide_ground_truth.cache_clear()
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="adapt.evaluation.evaluate"):
+            assert main(eval_args(root, tmp_path, f"name=w{window}", "data.queries=night", "eval.split=all", f"data.window={window}")) == 0
+        return [r.getMessage() for r in caplog.records if "R@1 by chance" in r.getMessage()]
+
+    # naive: index correspondence +-w on 8 frames; query i matches the frames within w of i
+    def chance(w):
+        return sum(len([j for j in range(8) if abs(i - j) <= w]) / 8 for i in range(8)) / 8
+
+    assert chance(1) < 0.5 <= chance(3)
+    assert said(1) == []
+    assert said(3) == [
+        f"ground truth of 'night' against 'day': a query's true matches are {100 * chance(3):.0f}% of the 8 database frames on average "
+        f"(R@1 by chance {chance(3):.2f}), so R@1 says little of the method; narrow data.window or data.radius_m, or use a longer database"
+    ]
