@@ -8,8 +8,12 @@ recording (its file name in a folder, ``drive.mp4#12`` in a video or a bag), whi
 localisation show. Its meta.json records a fingerprint of the source (path, size, mtime,
 topics, sampling): ingesting the same recording the same way again changes nothing, and
 ``frames_sha1`` (of the frames written) catches a copy of an ingested recording under another
-path. A traversal whose image size differs from the route's first one is ingested with a
-warning naming both: another camera or field of view sees the places differently.
+path. meta.json also records the image size and, where the recording says it (a bag's
+CameraInfo, the first frame's EXIF), the horizontal field of view (``hfov_deg``, else null).
+A traversal whose image size differs from the route's first one, or whose field of view
+differs from it by more than ``FOV_TOLERANCE_DEG`` where both are known, is ingested with a
+warning naming both sizes and both fields of view: another camera or field of view sees the
+places differently.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from adapt.utils.console import notice, progress_bar
 log = logging.getLogger(__name__)
 
 JPEG_QUALITY = 95
+FOV_TOLERANCE_DEG = 1.0  # fields of view further apart than this are another camera or zoom
 
 
 def fingerprint(source: Source, sampling: Sampling) -> str:
@@ -124,6 +129,7 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
     table.to_csv(folder / ("poses.csv" if track is not None else "timestamps.csv"), index=False)
     steps = np.diff(t)
     rate = 1.0 / float(np.median(steps)) if source.clock and len(t) > 1 and np.median(steps) > 0 else None
+    hfov = source.field_of_view()
     return {
         "source": str(source.path.resolve()),
         "kind": source.kind,
@@ -134,6 +140,7 @@ def write_traversal(source: Source, folder: Path, sampling: Sampling, zone: int 
         "sampling": sampling.describe(),
         "frames": len(t),
         "image_size": [int(size[0]), int(size[1])],
+        "hfov_deg": round(hfov, 1) if hfov is not None else None,
         "frame_rate_hz": rate,
         "skipped": skipped,
     }
@@ -147,20 +154,36 @@ def frames_sha1(folder: Path) -> str:
     return h.hexdigest()
 
 
-def warn_other_camera(store: RouteStore, name: str, size: list[int]) -> None:
+def _fov(hfov) -> str:
+    return f"a {hfov:.1f}° field of view" if hfov is not None else "an unknown field of view"
+
+
+def warn_other_camera(store: RouteStore, name: str, size: list[int], hfov: float | None = None) -> None:
+    """One warning when traversal ``name`` (``size`` (height, width), ``hfov`` degrees) has
+    another image size than the route's first traversal, or a field of view more than
+    FOV_TOLERANCE_DEG away where both are known (a meta.json from before hfov_deg: unknown)."""
     first = next(iter(store.traversal_names()), None)
-    theirs = store.meta(first).get("image_size") if first is not None else None
-    if theirs and list(theirs) != list(size):
-        log.warning(
-            "traversal '%s' is %dx%d, '%s' is %dx%d: another camera or field of view (both are resized and centre-cropped to data.image_size, "
-            "so the same place looks different); check that it is the route's camera",
-            name,
-            size[1],
-            size[0],
-            first,
-            theirs[1],
-            theirs[0],
-        )
+    if first is None:
+        return
+    meta = store.meta(first)
+    theirs, their_fov = meta.get("image_size"), meta.get("hfov_deg")
+    their_fov = float(their_fov) if isinstance(their_fov, (int, float)) else None
+    other_size = bool(theirs) and list(theirs) != list(size)
+    other_fov = hfov is not None and their_fov is not None and abs(hfov - their_fov) > FOV_TOLERANCE_DEG
+    if not (other_size or other_fov):
+        return
+    their_size = f"{theirs[1]}x{theirs[0]}" if theirs else "of unknown size"
+    log.warning(
+        "traversal '%s' is %dx%d with %s, '%s' is %s with %s: another camera or field of view (both are resized and centre-cropped to "
+        "data.image_size, so the same place looks different); check that it is the route's camera",
+        name,
+        size[1],
+        size[0],
+        _fov(hfov),
+        first,
+        their_size,
+        _fov(their_fov),
+    )
 
 
 def ingest(
@@ -202,7 +225,7 @@ def _ingest_one(store: RouteStore, p: Path, topic: str | None, pose_topic: str |
         if same is not None:
             notice(f"{p}: the same frames as traversal '{same}' (a copy of that recording): not ingested again")
             return same, False
-        warn_other_camera(store, tname, meta["image_size"])
+        warn_other_camera(store, tname, meta["image_size"], meta["hfov_deg"])
         meta = {"name": tname, "condition": "", **meta, "fingerprint": fp, "ingested": datetime.now(UTC).isoformat()}
         (staged / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
         store.publish(staged, store.traversals_dir / tname)

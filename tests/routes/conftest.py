@@ -53,9 +53,17 @@ def _stamp(t: float) -> dict:
     return {"sec": int(t), "nanosec": int(round((t - int(t)) * 1e9))}
 
 
-def write_mcap(path: Path, images: list[bytes] | None, fixes: np.ndarray | None, rate: float = RATE, extra_topic: bool = True) -> Path:
+def write_mcap(
+    path: Path,
+    images: list[bytes] | None,
+    fixes: np.ndarray | None,
+    rate: float = RATE,
+    extra_topic: bool = True,
+    camera_info: tuple[str, int, float] | None = None,
+) -> Path:
     """CompressedImage on /camera/image/compressed, NavSatFix on /gps (a quarter period after
-    each image, so positions are interpolated), a std_msgs/String on /status."""
+    each image, so positions are interpolated), a std_msgs/String on /status; ``camera_info``
+    (topic, width, fx) adds one CameraInfo at the start."""
     from mcap_ros2.writer import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -65,6 +73,23 @@ def write_mcap(path: Path, images: list[bytes] | None, fixes: np.ndarray | None,
         image_schema = w.register_msgdef("sensor_msgs/msg/CompressedImage", ts.generate_msgdef("sensor_msgs/msg/CompressedImage", ros_version=2)[0])
         gps_schema = w.register_msgdef("sensor_msgs/msg/NavSatFix", ts.generate_msgdef("sensor_msgs/msg/NavSatFix", ros_version=2)[0])
         text_schema = w.register_msgdef("std_msgs/msg/String", "string data")
+        if camera_info is not None:
+            info_topic, width, fx = camera_info
+            info_schema = w.register_msgdef("sensor_msgs/msg/CameraInfo", ts.generate_msgdef("sensor_msgs/msg/CameraInfo", ros_version=2)[0])
+            info = {
+                "header": {"stamp": _stamp(T0), "frame_id": "camera"},
+                "height": width,
+                "width": width,
+                "distortion_model": "plumb_bob",
+                "d": [0.0] * 5,
+                "k": [fx, 0.0, width / 2, 0.0, fx, width / 2, 0.0, 0.0, 1.0],
+                "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                "p": [fx, 0.0, width / 2, 0.0, 0.0, fx, width / 2, 0.0, 0.0, 0.0, 1.0, 0.0],
+                "binning_x": 0,
+                "binning_y": 0,
+                "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False},
+            }
+            w.write_message(info_topic, info_schema, info, log_time=int(T0 * 1e9))
         n = len(images) if images is not None else len(fixes)
         for i in range(n):
             t = T0 + i / rate
@@ -89,8 +114,11 @@ def write_mcap(path: Path, images: list[bytes] | None, fixes: np.ndarray | None,
     return path
 
 
-def write_ros1_bag(path: Path, frames: list[np.ndarray] | None, fixes: np.ndarray | None, rate: float = RATE) -> Path:
-    """Raw rgb8 Image on /camera/image_raw, NavSatFix on /fix and Odometry on /odom."""
+def write_ros1_bag(
+    path: Path, frames: list[np.ndarray] | None, fixes: np.ndarray | None, rate: float = RATE, camera_info: tuple[str, int, float] | None = None
+) -> Path:
+    """Raw rgb8 Image on /camera/image_raw, NavSatFix on /fix and Odometry on /odom;
+    ``camera_info`` (topic, width, fx) adds one CameraInfo at the start."""
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -101,6 +129,23 @@ def write_ros1_bag(path: Path, frames: list[np.ndarray] | None, fixes: np.ndarra
         cams = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=ts) if frames is not None else None
         fix_c = w.add_connection("/fix", "sensor_msgs/msg/NavSatFix", typestore=ts) if fixes is not None else None
         odom_c = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ts)
+        if camera_info is not None:
+            info_topic, width, fx = camera_info
+            info_c = w.add_connection(info_topic, "sensor_msgs/msg/CameraInfo", typestore=ts)
+            info = T["sensor_msgs/msg/CameraInfo"](
+                header=Header(seq=0, stamp=Time(**_stamp(T0)), frame_id="camera"),
+                height=width,
+                width=width,
+                distortion_model="plumb_bob",
+                D=np.zeros(5),
+                K=np.array([fx, 0.0, width / 2, 0.0, fx, width / 2, 0.0, 0.0, 1.0]),
+                R=np.eye(3).reshape(-1),
+                P=np.array([fx, 0.0, width / 2, 0.0, 0.0, fx, width / 2, 0.0, 0.0, 0.0, 1.0, 0.0]),
+                binning_x=0,
+                binning_y=0,
+                roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+            )
+            w.write(info_c, int(T0 * 1e9), ts.serialize_ros1(info, "sensor_msgs/msg/CameraInfo"))
         n = len(frames) if frames is not None else len(fixes)
         for i in range(n):
             t = T0 + i / rate

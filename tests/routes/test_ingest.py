@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -181,4 +182,70 @@ def test_another_image_size_is_ingested_with_a_warning_naming_both(tmp_path, cap
     with caplog.at_level("WARNING"):
         assert ingest(store, [_folder(tmp_path / "wide", size=(24, 16))]) == [("wide", True)]
     lines = [r.getMessage() for r in caplog.records if "another camera or field of view" in r.getMessage()]
-    assert len(lines) == 1 and lines[0].startswith("traversal 'wide' is 24x16, 'narrow' is 16x16: another camera or field of view")
+    assert len(lines) == 1 and lines[0].startswith(
+        "traversal 'wide' is 24x16 with an unknown field of view, 'narrow' is 16x16 with an unknown field of view: another camera or field of view"
+    )
+
+
+def _jpeg_folder(path, f35: int | None, n: int = 4, size=(16, 16), shift: int = 0):
+    """JPEG frames, the first carrying EXIF FocalLengthIn35mmFilm = ``f35`` (None: no EXIF)."""
+    path.mkdir(parents=True)
+    for i in range(n):
+        exif = Image.Exif()
+        if f35 is not None and i == 0:
+            exif.get_ifd(0x8769)[0xA405] = f35
+        Image.new("RGB", size, ((i + shift) * 40 % 256, 0, 0)).save(path / f"frame_{i:04d}.jpg", exif=exif)
+    return path
+
+
+def _camera_lines(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if "another camera or field of view" in r.getMessage()]
+
+
+def test_field_of_view_from_exif_is_recorded_and_compared(tmp_path, caplog):
+    wide = round(math.degrees(2 * math.atan(36 / (2 * 28))), 1)  # 28 mm equivalent
+    tele = round(math.degrees(2 * math.atan(36 / (2 * 50))), 1)
+    store = RouteStore(tmp_path / "routes", "r")
+    with caplog.at_level("WARNING"):
+        assert ingest(store, [_jpeg_folder(tmp_path / "first", 28)]) == [("first", True)]
+        assert ingest(store, [_jpeg_folder(tmp_path / "again", 28, shift=1)]) == [("again", True)]
+    assert store.meta("first")["hfov_deg"] == wide == 65.5 and store.meta("again")["hfov_deg"] == wide
+    assert _camera_lines(caplog) == []  # the same camera
+    with caplog.at_level("WARNING"):
+        assert ingest(store, [_jpeg_folder(tmp_path / "zoomed", 50, shift=2)]) == [("zoomed", True)]
+    assert store.meta("zoomed")["hfov_deg"] == tele and store.meta("zoomed")["image_size"] == [16, 16]
+    lines = _camera_lines(caplog)
+    assert len(lines) == 1 and lines[0].startswith(
+        f"traversal 'zoomed' is 16x16 with a {tele:.1f}° field of view, 'first' is 16x16 with a {wide:.1f}° field of view: another camera or field of view"
+    )
+
+
+def test_unknown_field_of_view_does_not_warn_and_an_old_meta_reads_as_unknown(tmp_path, caplog):
+    store = RouteStore(tmp_path / "routes", "r")
+    ingest(store, [_jpeg_folder(tmp_path / "plain", None)])
+    assert store.meta("plain")["hfov_deg"] is None
+    with caplog.at_level("WARNING"):
+        ingest(store, [_jpeg_folder(tmp_path / "zoomed", 50, shift=1)])  # one known, one not: no comparison
+    assert store.meta("zoomed")["hfov_deg"] == round(math.degrees(2 * math.atan(36 / 100)), 1) and _camera_lines(caplog) == []
+    old = RouteStore(tmp_path / "routes", "old")
+    ingest(old, [_jpeg_folder(tmp_path / "old_first", 28, shift=2)])
+    meta_path = old.traversals_dir / "old_first" / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    del meta["hfov_deg"]  # ingested before fields of view were recorded
+    meta_path.write_text(json.dumps(meta))
+    with caplog.at_level("WARNING"):
+        ingest(old, [_jpeg_folder(tmp_path / "old_second", 50, shift=3)])
+        ingest(old, [_jpeg_folder(tmp_path / "old_wide", 50, size=(24, 16), shift=4)])
+    tele = round(math.degrees(2 * math.atan(36 / 100)), 1)
+    assert _camera_lines(caplog) == [
+        f"traversal 'old_wide' is 24x16 with a {tele:.1f}° field of view, 'old_first' is 16x16 with an unknown field of view: another camera or field of view "
+        "(both are resized and centre-cropped to data.image_size, so the same place looks different); check that it is the route's camera"
+    ]
+
+
+def test_bag_field_of_view_is_recorded(tmp_path, world):
+    jpegs = [f.read_bytes() for f in sorted((world / "day" / "frames").glob("*.jpg"))[:3]]
+    bag = write_mcap(tmp_path / "cal.mcap", jpegs, None, camera_info=("/camera/camera_info", 32, 20.0))
+    store = RouteStore(tmp_path / "routes", "r")
+    ingest(store, [bag])
+    assert store.meta("cal")["hfov_deg"] == round(math.degrees(2 * math.atan(32 / 40)), 1)

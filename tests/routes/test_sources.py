@@ -114,3 +114,48 @@ def test_sampling_by_time_and_distance():
         Sampling(fps=1.0, every_metres=1.0)
     with pytest.raises(ConfigError, match="must be > 0"):
         Sampling(fps=0.0)
+
+
+def _deg(x: float) -> float:
+    return x * 180.0 / np.pi
+
+
+def test_folder_field_of_view_from_the_first_frames_exif(tmp_path):
+    folder = tmp_path / "zoom"
+    folder.mkdir()
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[0xA405] = 50  # FocalLengthIn35mmFilm
+    Image.new("RGB", (8, 8)).save(folder / "f0.jpg", exif=exif)
+    Image.new("RGB", (8, 8)).save(folder / "f1.jpg")
+    assert open_source(folder).field_of_view() == pytest.approx(_deg(2 * np.arctan(36 / 100)))
+    for name, exif_bytes in {"none": None, "zero": 0, "garbled": b"Exif\x00\x00MM\x00*\xff\xff"}.items():
+        other = tmp_path / name
+        other.mkdir()
+        if isinstance(exif_bytes, int):
+            e = Image.Exif()
+            e.get_ifd(0x8769)[0xA405] = exif_bytes
+            Image.new("RGB", (8, 8)).save(other / "f0.jpg", exif=e)
+        elif exif_bytes is not None:
+            Image.new("RGB", (8, 8)).save(other / "f0.jpg", exif=exif_bytes)
+        else:
+            Image.new("RGB", (8, 8)).save(other / "f0.png")
+        assert open_source(other).field_of_view() is None, name
+
+
+def test_bag_field_of_view_from_camera_info(tmp_path, world, recordings):
+    from tests.routes.conftest import frames_of, write_mcap, write_ros1_bag
+
+    assert open_source(recordings["mcap"]).field_of_view() is None  # no camera_info topic
+    assert open_source(recordings["ros1"]).field_of_view() is None
+    jpegs = [f.read_bytes() for f in sorted((world / "day" / "frames").glob("*.jpg"))[:3]]
+    # /camera/image/compressed: its CameraInfo is on the parent namespace's /camera/camera_info
+    bag = write_mcap(tmp_path / "cal.mcap", jpegs, None, camera_info=("/camera/camera_info", 640, 400.0))
+    assert open_source(bag).field_of_view() == pytest.approx(_deg(2 * np.arctan(640 / 800)))
+    beside = write_mcap(tmp_path / "beside.mcap", jpegs, None, camera_info=("/camera/image/camera_info", 32, 16.0))
+    assert open_source(beside).field_of_view() == pytest.approx(90.0)
+    elsewhere = write_mcap(tmp_path / "elsewhere.mcap", jpegs, None, camera_info=("/other/camera_info", 32, 16.0))
+    assert open_source(elsewhere).field_of_view() is None
+    uncalibrated = write_mcap(tmp_path / "zero.mcap", jpegs, None, camera_info=("/camera/camera_info", 32, 0.0))
+    assert open_source(uncalibrated).field_of_view() is None
+    ros1 = write_ros1_bag(tmp_path / "cal.bag", frames_of(world / "day")[:3], None, camera_info=("/camera/camera_info", 1280, 500.0))
+    assert open_source(ros1).field_of_view() == pytest.approx(_deg(2 * np.arctan(1280 / 1000)))

@@ -2,11 +2,13 @@
 
 Decoding is deferred (``ImageItem.decode``) so a source sampled at 1 fps out of 30 decodes only
 the frames it keeps. A frame whose bytes are damaged raises ``CorruptFrame``: ingestion skips
-and counts it instead of losing the whole recording.
+and counts it instead of losing the whole recording. ``Source.field_of_view`` is the camera's
+horizontal field of view where the recording says it, so ingest can tell a zoomed camera.
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -59,6 +61,11 @@ class Source(ABC):
     def poses(self) -> PoseSamples | None:
         return None
 
+    def field_of_view(self) -> float | None:
+        """The horizontal field of view in degrees, where the recording says it (a bag's
+        CameraInfo, a photo's EXIF); None where it does not."""
+        return None
+
     def count(self, what: str, n: int = 1) -> None:
         self.stats[what] = self.stats.get(what, 0) + n
 
@@ -72,3 +79,15 @@ def sorted_samples(kind: str, topic: str, t: list[float], values: list[tuple[flo
     t_arr, v = t_arr[order], np.asarray(values, dtype=np.float64)[order]
     keep = np.concatenate([[True], np.diff(t_arr) > 0])
     return PoseSamples(kind, topic, t_arr[keep], v[keep], frame)
+
+
+def horizontal_fov(width, focal) -> float | None:
+    """2·atan(width / (2·focal)) in degrees, ``width`` and ``focal`` in one unit (pixels, or
+    mm); None unless both are positive finite numbers (a missing or garbled calibration)."""
+    try:
+        w, f = float(width), float(focal)
+    except (TypeError, ValueError, ZeroDivisionError):  # None, a string, a tuple of values
+        return None
+    if not (math.isfinite(w) and math.isfinite(f) and w > 0 and f > 0):
+        return None
+    return math.degrees(2.0 * math.atan(w / (2.0 * f)))

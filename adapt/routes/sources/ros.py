@@ -1,5 +1,6 @@
 """ROS message handling shared by the MCAP (ROS 2) and ROS 1 bag readers: topic choice,
-sensor_msgs/Image and CompressedImage decoding, NavSatFix and Odometry samples.
+sensor_msgs/Image and CompressedImage decoding, NavSatFix and Odometry samples, and the field
+of view of the image topic's CameraInfo.
 
 Both readers hand over decoded message objects with the same field names (rosbags and
 mcap_ros2 follow the message definitions), so one decoder serves both.
@@ -17,12 +18,13 @@ from PIL import Image, UnidentifiedImageError
 
 from adapt.data.decode import to_rgb
 from adapt.errors import ConfigError, DataError
-from adapt.routes.sources.base import CorruptFrame, ImageItem, PoseSamples, Source, sorted_samples
+from adapt.routes.sources.base import CorruptFrame, ImageItem, PoseSamples, Source, horizontal_fov, sorted_samples
 
 IMAGE = "sensor_msgs/Image"
 COMPRESSED = "sensor_msgs/CompressedImage"
 GPS = "sensor_msgs/NavSatFix"
 ODOMETRY = "nav_msgs/Odometry"
+CAMERA_INFO = "sensor_msgs/CameraInfo"
 
 # encoding -> (channels, numpy dtype, channel order); 16-bit images keep their top 8 bits
 _ENCODINGS = {
@@ -127,6 +129,29 @@ def pose_value(msg, type_name: str) -> tuple[float, float] | None:
     return float(p.x), float(p.y)
 
 
+def camera_info_topics(topic: str, type_name: str) -> list[str]:
+    """Where an image topic's CameraInfo is published: ``camera_info`` beside it
+    (/cam/image_raw -> /cam/camera_info); for a compressed one (/cam/image_raw/compressed) also
+    beside its parent (/cam/camera_info)."""
+    ns = topic.rstrip("/").rpartition("/")[0]
+    found = [f"{ns}/camera_info"]
+    if msg_type(type_name) == COMPRESSED and ns:
+        found.append(f"{ns.rpartition('/')[0]}/camera_info")
+    return found
+
+
+def camera_info_fov(msg) -> float | None:
+    """2·atan(width / 2·fx) in degrees of a CameraInfo (ROS 2 spells the matrix ``k``, ROS 1
+    ``K``); None for an uncalibrated one (K all zero)."""
+    k = getattr(msg, "k", None)
+    k = getattr(msg, "K", None) if k is None else k
+    try:
+        fx = k[0]
+    except (TypeError, IndexError):
+        return None
+    return horizontal_fov(getattr(msg, "width", 0), fx)
+
+
 def pose_kind(type_name: str) -> str:
     return "gps" if msg_type(type_name) == GPS else "odometry"
 
@@ -156,3 +181,20 @@ class BagSource(Source):
                 values.append(v)
                 frame = frame or msg.header.frame_id
         return sorted_samples(pose_kind(kind), self.pose_topic, t, values, frame)
+
+    def field_of_view(self) -> float | None:
+        """From the first CameraInfo on the image topic's ``camera_info`` topic, if it has one;
+        a damaged one reads as unknown (the images themselves are what ingest must read)."""
+        for info in camera_info_topics(self.topic, self.types[self.topic]):
+            if msg_type(self.types.get(info, "")) != CAMERA_INFO:
+                continue
+            messages = self._messages(info)
+            try:
+                first = next(messages, None)
+            except DataError:
+                first = None
+            finally:
+                messages.close()
+            if first is not None:
+                return camera_info_fov(first[1])
+        return None
