@@ -6,6 +6,12 @@ the trained model against the active version, keep the run's continuation state,
 the run dir to ``models/<v>/`` with its ``version.json``. Only then is ``active.json``
 switched, and only when the gate passed (or ``promote``). A kill at any step leaves the
 active version as it was; ``resume`` finishes the run that ``runs/<key>.json`` records.
+
+Before the rename, ``runs/<key>.json`` becomes a journal entry (``publishing``: the version,
+``against``: the active one, ``activate``: the decision), removed only once that decision is
+carried out. So a kill between the rename and the switch is finished by the next ``route
+adapt`` of the route, ``--resume`` or not: the version is made active if that was decided and
+the active version is still the one it was gated against (a ``route use`` since is kept).
 """
 
 from __future__ import annotations
@@ -43,11 +49,18 @@ class Adapted:
 def grow(store: RouteStore, config_path, overrides: list[str], argv, *, from_start: bool, promote: bool, resume: bool) -> Adapted:
     with store.require().writer():
         versions.migrate(store)
+        finished = complete_interrupted(store)
         current = versions.active_name(store)
+        if resume and finished and not _pending_records(store):
+            return Adapted(finished[-1], versions.get(store, finished[-1]).dir, False, current, None)
         parent = None if from_start or current in (None, versions.BASE) else versions.get(store, current)
         cfg, info, route = pending(store) if resume else route_config(store, config_path, overrides, parent)
         same = _version_of_key(store, info["key"]) or info.get("up_to_date")
         if same is not None:
+            if same != current and same not in finished:
+                notice(
+                    f"{same} was adapted from this config and these traversals already, but {current} is active; `adapt route use {store.name} {same}` makes {same} active"
+                )
             return Adapted(same, versions.get(store, same).dir, False, current, None)
         base_cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, init_state="", replay=()))
         versions.write_base(store, to_yaml(base_cfg), cfg.model.weights)
@@ -59,25 +72,80 @@ def grow(store: RouteStore, config_path, overrides: list[str], argv, *, from_sta
         verdict = gate.run_gate(cfg, route, load(run_dir / "model.pt"), version_model(store, against, cfg))
         name = versions.next_name(store)
         _finish_run(store, run_dir, name, info, verdict, against.name)
+        activate = bool(verdict["passed"] or promote)
+        # the decision, before the rename: a kill from here on is finished by the next `route adapt`
+        atomic_write_json(record, {**info, "config": to_yaml(cfg), "publishing": name, "against": against.name, "activate": activate})
         store.publish(run_dir, versions.models_dir(store) / name)
-        store.discard(record)
         _record_parent_metrics(store, against.name, verdict)
         notice(gate.describe(verdict, name, against.name))
-        if verdict["passed"] or promote:
+        if activate:
             versions.set_active(store, name)
             if not verdict["passed"]:
                 notice(f"{name} made active all the same (--promote)")
         else:
             notice(f"{against.name} stays active; `adapt route use {store.name} {name}` or --promote makes {name} active")
             ensure_model(store, against.name)
+        store.discard(record)
         return Adapted(name, versions.get(store, name).dir, True, versions.active_name(store), verdict)
+
+
+def complete_interrupted(store: RouteStore) -> list[str]:
+    """Finish what a kill after the gate left undone (under the writer lock): each journal
+    entry ``runs/<key>.json`` with ``publishing`` gets its run dir renamed into place if it
+    still lies in ``runs/``, then the recorded decision carried out, in one line each, and
+    goes. The version is made active only while the active version is still the one it was
+    gated against. The versions so finished, oldest first."""
+    runs = store.runs_dir
+    entries = [(p, read_json_object(p)) for p in sorted(runs.glob("*.json"), key=lambda p: p.stat().st_mtime)] if runs.is_dir() else []
+    finished = []
+    for record, entry in entries:
+        name = entry.get("publishing")
+        if not isinstance(name, str):
+            continue
+        target, run_dir = versions.models_dir(store) / name, runs / record.stem
+        if not target.exists() and (run_dir / versions.INFO).is_file():
+            store.publish(run_dir, target)
+        if name not in versions.names(store) or versions.get(store, name).info().get("key") != entry.get("key"):
+            log.warning("route '%s': %s names version %s, which is not there; dropping it", store.name, record, name)
+            store.discard(record)
+            continue
+        against, active = entry.get("against"), versions.active_name(store)
+        verdict = versions.get(store, name).info().get("gate") or {}
+        if against in versions.names(store) and verdict.get("conditions"):
+            _record_parent_metrics(store, against, verdict)
+        why = "the gate passed" if verdict.get("passed") else "--promote"
+        if entry.get("activate") and active == against:
+            versions.set_active(store, name)
+            notice(f"route '{store.name}': finished the interrupted adaptation: {name} made active ({why}; {against} was active)")
+        elif entry.get("activate"):
+            notice(
+                f"route '{store.name}': finished the interrupted adaptation: {name} was to become active, but {active} was made active since and stays; `adapt route use {store.name} {name}` makes {name} active"
+            )
+        else:
+            if active == against:
+                ensure_model(store, against)
+            notice(
+                f"route '{store.name}': finished the interrupted adaptation: {name} kept, {active} stays active (the gate failed); `adapt route use {store.name} {name}` makes {name} active"
+            )
+        store.discard(record)
+        finished.append(name)
+    return finished
+
+
+def _pending_records(store: RouteStore) -> list[Path]:
+    """``runs/<key>.json`` of interrupted trainings (their run dir still there, no journal entry), oldest first."""
+    runs = store.runs_dir
+    if not runs.is_dir():
+        return []
+    records = [p for p in runs.glob("*.json") if (runs / p.stem).is_dir() and "publishing" not in read_json_object(p)]
+    return sorted(records, key=lambda p: p.stat().st_mtime)
 
 
 def pending(store: RouteStore) -> tuple[Config, dict, object]:
     """The interrupted adaptation ``--resume`` finishes: the newest ``runs/<key>.json`` whose
     run dir is still there, with the config it was started with."""
     runs = store.runs_dir
-    records = sorted((p for p in runs.glob("*.json") if (runs / p.stem).is_dir()), key=lambda p: p.stat().st_mtime) if runs.is_dir() else []
+    records = _pending_records(store)
     if not records:
         raise DataError(f"route '{store.name}' has no interrupted adaptation to resume; run `adapt route adapt {store.name}`")
     info = read_json_object(records[-1])

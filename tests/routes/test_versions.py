@@ -216,6 +216,98 @@ def test_a_killed_continuation_never_becomes_active_and_resume_finishes_it(grown
         adapt_route(store, None, [], resume=True)
 
 
+def killed_in(monkeypatch, module, name: str, version: str = "v002"):
+    """``module.name`` raising KeyboardInterrupt once ``version`` is published, as a kill there
+    would stop the command (``publish`` first renames, then raises)."""
+    real = getattr(module, name)
+
+    def killed(*a, **k):
+        if name == "publish":
+            real(*a, **k)
+            if a[-1].name != version:
+                return None
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(module, name, killed)
+
+
+def journal(store: RouteStore) -> list[dict]:
+    return [json.loads(p.read_text()) for p in store.runs_dir.glob("*.json")]
+
+
+@pytest.mark.parametrize("again", [["--resume"], TINY], ids=["resume", "plain"])
+def test_a_kill_between_publish_and_the_switch_is_finished_by_the_next_adapt(grown, monkeypatch, capsys, again):
+    store = grown
+    monkeypatch.setattr(adapt.routes.gate, "first_hits", hits({"drive1": [1, 0] * 5, "drive2": [1, 0] * 5}))  # no change: passes
+    killed_in(monkeypatch, versions, "set_active")
+    with pytest.raises(KeyboardInterrupt):
+        adapt_route(store, None, TINY)
+    monkeypatch.undo()
+    assert versions.active_name(store) == "v001" and versions.names(store) == ["v000", "v001", "v002"]
+    assert (versions.models_dir(store) / "v002" / "model.pt").is_file() and versions.get(store, "v002").info()["gate"]["passed"]
+    assert [(e["publishing"], e["against"], e["activate"]) for e in journal(store)] == [("v002", "v001", True)]
+    capsys.readouterr()
+    assert main(["route", "adapt", "r", *again, "--root", str(store.root)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    said = [line for line in out if "interrupted adaptation" in line]
+    assert said == ["route 'r': finished the interrupted adaptation: v002 made active (the gate passed; v001 was active)"], out
+    assert out[-1].startswith("v002 in ") and out[-1].endswith("is up to date (active: v002)")
+    assert versions.active_name(store) == "v002" and versions.names(store) == ["v000", "v001", "v002"]
+    assert journal(store) == [] and not any(store.runs_dir.iterdir())
+    with pytest.raises(DataError, match="no interrupted adaptation to resume"):
+        adapt_route(store, None, [], resume=True)
+
+
+def test_a_kill_after_a_failed_gate_keeps_the_parent_and_a_rerun_names_the_version(grown, monkeypatch, capsys):
+    store = grown
+    calls = iter([hits({"drive1": [1] * 10, "drive2": [1] * 10}), hits({"drive1": [0] * 10, "drive2": [1] * 10})])
+    monkeypatch.setattr(adapt.routes.gate, "first_hits", lambda *a, **k: next(calls)(*a))
+    killed_in(monkeypatch, RouteStore, "publish")
+    with pytest.raises(KeyboardInterrupt):
+        adapt_route(store, None, TINY)
+    monkeypatch.undo()
+    assert versions.active_name(store) == "v001" and (versions.models_dir(store) / "v002" / "version.json").is_file()
+    assert not versions.get(store, "v002").info()["gate"]["passed"]
+    assert [(e["publishing"], e["activate"]) for e in journal(store)] == [("v002", False)]
+    assert set(versions.get(store, "v001").info()["metrics"]) == {"drive1"}  # the gate's parent R@1 not recorded yet
+    capsys.readouterr()
+    assert main(["route", "adapt", "r", "--resume", "--root", str(store.root)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line for line in out if "interrupted" in line] == [
+        "route 'r': finished the interrupted adaptation: v002 kept, v001 stays active (the gate failed); `adapt route use r v002` makes v002 active"
+    ]
+    assert versions.active_name(store) == "v001" and journal(store) == []
+    assert set(versions.get(store, "v001").info()["metrics"]) == {"drive1", "drive2"}
+    # the same adaptation again: v002 is there, not active, and nothing says it should be
+    assert main(["route", "adapt", "r", *TINY, "--root", str(store.root)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "v002 was adapted from this config and these traversals already, but v001 is active; `adapt route use r v002` makes v002 active"
+    assert len(out) == 2 and out[1].endswith("is up to date (active: v001)")
+    assert versions.active_name(store) == "v001" and versions.names(store) == ["v000", "v001", "v002"]
+
+
+def test_a_version_chosen_by_hand_after_the_kill_stays_active(grown, monkeypatch, capsys):
+    store = grown
+    monkeypatch.setattr(adapt.routes.gate, "first_hits", hits({"drive1": [1, 0] * 5, "drive2": [1, 0] * 5}))
+    killed_in(monkeypatch, versions, "set_active")
+    with pytest.raises(KeyboardInterrupt):
+        adapt_route(store, None, TINY, promote=True)
+    monkeypatch.undo()
+    # as if killed a step earlier, after the decision was written and before the rename
+    (key,) = [e["key"] for e in journal(store)]
+    shutil.move(versions.models_dir(store) / "v002", store.runs_dir / key)
+    assert versions.names(store) == ["v000", "v001"]
+    assert main(["route", "use", "r", "v000", "--root", str(store.root)]) == 0
+    capsys.readouterr()
+    assert main(["route", "adapt", "r", "--resume", "--root", str(store.root)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line for line in out if "interrupted" in line] == [
+        "route 'r': finished the interrupted adaptation: v002 was to become active, but v000 was made active since and stays; `adapt route use r v002` makes v002 active"
+    ]
+    assert versions.active_name(store) == "v000" and journal(store) == [] and not any(store.runs_dir.iterdir())
+    assert versions.names(store) == ["v000", "v001", "v002"] and versions.get(store, "v002").info()["key"] == key
+
+
 def test_from_start_trains_every_traversal_from_the_start_weights(grown):
     done = adapt_route(grown, None, FIRST, from_start=True, promote=True)
     info = versions.get(grown, done.version).info()
