@@ -20,7 +20,7 @@ uninterrupted stream's is again.
 Last, the confidence signal, chosen on the validation world (data/study/val, never reported
 as a result): AUC-PR and R@99%P of the top-1 answers ranked by their raw score, or by their
 margin over the best competitor outside the positive window, single-frame and along the
-route, with the filter's posterior beside them.
+route, with the filter's posterior alone (agreement 0) beside them.
 """
 
 from __future__ import annotations
@@ -128,8 +128,8 @@ def signals(sims: np.ndarray, db_ids: np.ndarray, positives, window: int, defaul
     """AUC-PR and R@99%P of each confidence signal on one query traversal."""
     out = {}
     seq = scores_of(sims, default_opts.method, default_opts.settings)
-    posterior = scores_of(sims, "filter", default_opts.settings)
-    for name, scores in (("single-frame", sims), (f"sequence ({default_opts.method})", seq), ("filter", posterior)):
+    posterior = scores_of(sims, "filter", dataclasses.replace(default_opts.settings, agreement=0.0))
+    for name, scores in (("single-frame", sims), (f"sequence ({default_opts.method})", seq), ("filter posterior alone (agreement 0)", posterior)):
         ranked = np.argsort(-scores, axis=1, kind="stable")[:, :10]
         r = recall_at_k(ranked, positives, (1,))
         top = np.take_along_axis(scores, ranked, axis=1)

@@ -16,6 +16,14 @@ is at chance for every row) among the rows under whole-row contrast: the one nor
 that keeps the ranking of a single row, so that windowed L = 1 stays single-frame matching
 exactly, as the issue asks. benchmarks/sequence.py then reports it on other data, where
 nothing is chosen.
+
+Then the filter's agreement (``eval.sequence.agreement``), which scales each step's scores by
+how well the frame just taken shows the belief's top map frame and never changes a ranking:
+at each candidate temperature (0: the plain posterior), AUC-PR and recall at 99 % precision
+of the top-1 answers on day_offset and late_afternoon, and on day_offset the inserted frames
+as above. Chosen: the fewest inserted frames accepted among the agreements whose mean AUC-PR
+over day_offset and late_afternoon is within AUC_MARGIN of the plain posterior's; ties go to
+the largest agreement (the gentlest factor).
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from _common import ROOT, write
 from sequence import GENERIC, config, inserted_stream, scores_of
 
 from adapt.commands.build import build_model, build_route, extract_options
+from adapt.evaluation.evaluate import confidence
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.sequence import SequenceSettings
@@ -35,11 +44,33 @@ CONDITIONS = ("day_offset", "late_afternoon", "night")
 CHOSEN_ON = ("day_offset", "late_afternoon")
 WINDOWS = {"local 10": 10, "local 50": 50, "whole row": 0}
 TEMPERATURES = (0.3, 1.0, 3.0, 5.0, 8.0)
+AGREEMENTS = (0.0, 3.0, 1.0, 0.3, 0.1)
+AUC_MARGIN = 0.02  # AUC-PR an agreement may cost the plain posterior's ranking of right answers
 
 
 def r1(scores: np.ndarray, positives) -> float:
     ranked = np.argsort(-scores, axis=1, kind="stable")[:, :1]
     return recall_at_k(ranked, positives, (1,)).recalls[1]
+
+
+def top1_confidence(scores: np.ndarray, positives) -> dict:
+    ranked = np.argsort(-scores, axis=1, kind="stable")[:, :1]
+    return confidence(np.take_along_axis(scores, ranked, axis=1)[:, 0], recall_at_k(ranked, positives, (1,)), {}, "top-1")
+
+
+def agreement_rows(sims: dict, inserted: np.ndarray, settings: SequenceSettings) -> tuple[dict, str]:
+    """Per agreement: AUC-PR and R@99%P on CHOSEN_ON, the inserted frames on day_offset; and the chosen one."""
+    rows = {}
+    for a in AGREEMENTS:
+        candidate = dataclasses.replace(settings, agreement=a)
+        row = {c: top1_confidence(scores_of(sims[c][0], "filter", candidate), sims[c][1]) for c in CHOSEN_ON}
+        s, p = sims["day_offset"]
+        row["inserted"] = inserted_stream(s, inserted, p, "filter", candidate, len(s) // 2)
+        rows[f"{a:g}"] = row
+    plain = np.mean([rows["0"][c]["AUC-PR"] for c in CHOSEN_ON])
+    within = [n for n, r in rows.items() if np.mean([r[c]["AUC-PR"] for c in CHOSEN_ON]) >= plain - AUC_MARGIN]
+    chosen = min(within, key=lambda n: (rows[n]["inserted"]["accepted"], -float(n) if float(n) > 0 else -np.inf))
+    return rows, chosen
 
 
 def candidates() -> dict[str, tuple[str, SequenceSettings]]:
@@ -96,11 +127,27 @@ def main() -> None:
         mark = " **(chosen)**" if name == chosen else ""
         cells = " | ".join(f"{r[c]:.3f}" for c in CONDITIONS)
         lines.append(f"| {name}{mark} | {cells} | {r['inserted']['accepted']} | {r['inserted']['back_after']} |")
+    agreements, agreement = agreement_rows(sims, inserted, SequenceSettings(**{k: v for k, v in rows[chosen]["settings"].items() if k != "method"}))
+    a_lines = ["| agreement | " + " | ".join(f"{c} AUC-PR | {c} R@99%P" for c in CHOSEN_ON) + " | inserted on day_offset: accepted of 10 | frames to recover |"]
+    a_lines.append("| --- |" + " --- |" * (2 * len(CHOSEN_ON) + 2))
+    for name, r in agreements.items():
+        mark = " **(chosen)**" if name == agreement else ""
+        label = "0 (plain posterior)" if name == "0" else name
+        cells = " | ".join(f"{r[c]['AUC-PR']:.3f} | {r[c]['R@99%P']:.3f}" for c in CHOSEN_ON)
+        a_lines.append(f"| {label}{mark} | {cells} | {r['inserted']['accepted']} | {r['inserted']['back_after']} |")
     body = (
         "Validation world (seed 501), generic ViT-S/16 + GeM off the shelf, whole traversals against day; R@1. "
-        f"Chosen: the best mean R@1 over {' and '.join(CHOSEN_ON)} among the rows under whole-row contrast.\n\n" + "\n".join(lines) + "\n"
+        f"Chosen: the best mean R@1 over {' and '.join(CHOSEN_ON)} among the rows under whole-row contrast.\n\n" + "\n".join(lines) + "\n\n"
+        f"The chosen filter's agreement (`eval.sequence.agreement`; one factor per step, so R@1 is the row above at every value): "
+        f"chosen, the fewest inserted frames accepted at the 99 % threshold among the values whose mean AUC-PR over {' and '.join(CHOSEN_ON)} "
+        f"is within {AUC_MARGIN} of the plain posterior's.\n\n" + "\n".join(a_lines) + "\n"
     )
-    write("sequence_defaults", "Choosing the sequence defaults on the validation world", body, {"rows": rows, "chosen": chosen})
+    write(
+        "sequence_defaults",
+        "Choosing the sequence defaults on the validation world",
+        body,
+        {"rows": rows, "chosen": chosen, "agreements": agreements, "agreement": agreement},
+    )
 
 
 if __name__ == "__main__":

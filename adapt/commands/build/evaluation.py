@@ -54,6 +54,7 @@ def sequence_options(cfg: Config) -> SequenceOptions:
         contrast_window=q.contrast_window,
         temperature=q.temperature,
         relocalise=q.relocalise,
+        agreement=q.agreement,
     )
     return SequenceOptions(q.method, settings)
 

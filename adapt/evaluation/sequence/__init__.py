@@ -49,6 +49,10 @@ class SequenceSettings:
     # 0.01 against single-frame 0.05; 0.77 at temperature 1), and 5 did best on the validation world
     temperature: float = 5.0
     relocalise: float = 0.01  # filter: belief mass spread uniformly every step, to recover when lost
+    # filter: the temperature of the frame just taken's agreement with the belief, which scales
+    # each step's scores (not the belief) by exp(-(max s' - s'_top) / agreement); 0: the plain
+    # posterior. The posterior says how sure the belief is, not whether this frame shows its place
+    agreement: float = 0.0
 
     def __post_init__(self):
         _check_int("length", self.length, 1)
@@ -66,6 +70,8 @@ class SequenceSettings:
             raise ValueError(f"temperature {self.temperature} must be > 0 and finite")
         if not 0 <= self.relocalise < 1:
             raise ValueError(f"relocalise {self.relocalise} must lie in [0, 1)")
+        if not 0 <= self.agreement < math.inf:
+            raise ValueError(f"agreement {self.agreement} must be >= 0 and finite")
 
     def sampled_velocities(self) -> np.ndarray:
         """(V,) the distinct signed velocities of the windowed method: ``velocities`` evenly

@@ -26,7 +26,13 @@ class FilterMatcher(Matcher):
     3. update: multiply by the likelihood exp((s'_j - max s') / temperature) of the
        (contrast-normalised) row s' and renormalise.
 
-    The scores are that (N,) posterior, summing to 1. Cost per step O(N (2 ceil(v_max) + 1)), one short convolution.
+    The scores are that (N,) posterior, summing to 1, times one factor per step where
+    ``agreement`` > 0: exp(-(max s' - s'_top) / agreement), with top the posterior's argmax. A
+    belief carried over a few frames from another route stays as sure as before, since those
+    frames favour no map frame; but the frame just taken does not show the place it is sure
+    of, and the factor says so. One factor per row leaves the ranking, and every R@K, the
+    posterior's; only the score a confidence threshold reads falls. Cost per step
+    O(N (2 ceil(v_max) + 1)), one short convolution.
     """
 
     def __init__(self, settings: SequenceSettings, map_size: int):
@@ -60,4 +66,6 @@ class FilterMatcher(Matcher):
             log_posterior = np.log(prior) + row / s.temperature
         posterior = np.exp(log_posterior - log_posterior.max())
         self._belief = posterior / posterior.sum()
-        return self._belief.copy()
+        if s.agreement == 0:
+            return self._belief.copy()
+        return self._belief * math.exp((row[self._belief.argmax()] - row.max()) / s.agreement)

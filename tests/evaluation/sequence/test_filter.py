@@ -32,7 +32,11 @@ def naive_filter(similarities, s: SequenceSettings):
         top = max(row)
         posterior = [prior[j] * math.exp((row[j] - top) / s.temperature) for j in range(n)]
         belief = [p / sum(posterior) for p in posterior]
-        out.append(belief)
+        if s.agreement > 0:
+            best = max(range(n), key=lambda j: belief[j])
+            out.append([b * math.exp((row[best] - top) / s.agreement) for b in belief])
+        else:
+            out.append(belief)
     return np.array(out)
 
 
@@ -44,6 +48,8 @@ def naive_filter(similarities, s: SequenceSettings):
         {"temperature": 1.0, "v_min": 0, "v_max": 1.5, "reverse": True},
         {"contrast": False, "relocalise": 0.0, "temperature": 0.2},
         {"v_min": 1.5, "v_max": 3, "relocalise": 0.3, "contrast_window": 5},
+        {"agreement": 0.3},
+        {"agreement": 2.0, "contrast": False, "reverse": True},
     ],
 )
 def test_matches_naive(settings):
@@ -138,3 +144,26 @@ def test_recovering_far_from_the_belief_needs_relocalise():
     raw = {"contrast": False, "temperature": 0.05}
     assert set(wrong_frames(tracked(path, **raw), path)) <= {0, 21, 22, 23}
     assert set(range(21, 27)) <= set(wrong_frames(tracked(path, **raw, relocalise=0.0), path))
+
+
+def test_agreement_scales_each_row_and_keeps_the_posteriors_ranking():
+    similarities = np.random.default_rng(7).uniform(-1, 1, (12, 40))
+    plain = FilterMatcher(SequenceSettings(), 40).match(similarities)
+    scaled = FilterMatcher(SequenceSettings(agreement=0.5), 40).match(similarities)
+    factor = scaled / plain
+    # one factor per row, at most 1 (1 where the frame's own best is the belief's top)
+    np.testing.assert_allclose(factor, factor[:, :1].repeat(40, axis=1), rtol=1e-9)
+    assert (factor <= 1 + 1e-12).all() and (factor > 0).all()
+    np.testing.assert_array_equal(np.argsort(-scaled, axis=1, kind="stable"), np.argsort(-plain, axis=1, kind="stable"))
+
+
+def test_a_frame_off_the_route_lowers_the_score_but_not_the_belief():
+    """A frame of another route favours no map frame: the belief stays where it was, about as
+    sure, and only the agreement factor says that this frame does not show that place."""
+    path = list(range(5, 25))
+    stream = drive([*path, None], MAP)
+    plain = FilterMatcher(SequenceSettings(), MAP).match(stream)
+    scaled = FilterMatcher(SequenceSettings(agreement=0.3), MAP).match(stream)
+    factor = scaled.max(axis=1) / plain.max(axis=1)
+    assert abs(int(plain[-1].argmax()) - path[-1]) <= 2 and plain[-1].max() > 0.5 * plain[-2].max()
+    assert factor[-1] < 0.01 * factor[-2]

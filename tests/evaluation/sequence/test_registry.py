@@ -18,7 +18,7 @@ def test_unknown_name_lists_the_valid_ones():
 
 
 def test_unknown_setting_lists_the_valid_ones():
-    with pytest.raises(ValueError, match="'lenght' is no setting; valid: contrast, contrast_window, length"):
+    with pytest.raises(ValueError, match="'lenght' is no setting; valid: agreement, contrast, contrast_window, length"):
         build_matcher("windowed", 10, lenght=3)
 
 
@@ -49,6 +49,8 @@ def test_registering_a_name_twice_fails():
         ({"temperature": -1.0}, "temperature -1.0 must be > 0"),
         ({"relocalise": 1.0}, r"relocalise 1.0 must lie in \[0, 1\)"),
         ({"relocalise": -0.01}, r"relocalise -0.01 must lie in \[0, 1\)"),
+        ({"agreement": -1.0}, r"agreement -1.0 must be >= 0 and finite"),
+        ({"agreement": float("inf")}, r"agreement inf must be >= 0 and finite"),
     ],
 )
 def test_bad_settings_fail_naming_the_field(settings, message):
