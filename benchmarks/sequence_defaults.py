@@ -20,10 +20,12 @@ nothing is chosen.
 Then the filter's agreement (``eval.sequence.agreement``), which scales each step's scores by
 how well the frame just taken shows the belief's top map frame and never changes a ranking:
 at each candidate temperature (0: the plain posterior), AUC-PR and recall at 99 % precision
-of the top-1 answers on day_offset and late_afternoon, and on day_offset the inserted frames
-as above. Chosen: the fewest inserted frames accepted among the agreements whose mean AUC-PR
-over day_offset and late_afternoon is within AUC_MARGIN of the plain posterior's; ties go to
-the largest agreement (the gentlest factor).
+of the top-1 answers on day_offset and late_afternoon, and the inserted frames counted as
+above over six insertions (ten frames from each of three stretches of the other street, at a
+quarter, half and three quarters of each of the two streams: 60 frames, since one insertion
+of ten is too few to choose by). Chosen: the fewest of the 60 accepted among the agreements
+whose mean AUC-PR over day_offset and late_afternoon is within AUC_MARGIN of the plain
+posterior's; ties go to the largest agreement (the gentlest factor).
 """
 
 from __future__ import annotations
@@ -58,14 +60,24 @@ def top1_confidence(scores: np.ndarray, positives) -> dict:
     return confidence(np.take_along_axis(scores, ranked, axis=1)[:, 0], recall_at_k(ranked, positives, (1,)), {}, "top-1")
 
 
-def agreement_rows(sims: dict, inserted: np.ndarray, settings: SequenceSettings) -> tuple[dict, str]:
-    """Per agreement: AUC-PR and R@99%P on CHOSEN_ON, the inserted frames on day_offset; and the chosen one."""
+def agreement_rows(sims: dict, foreign: np.ndarray, d_db: np.ndarray, settings: SequenceSettings) -> tuple[dict, str]:
+    """Per agreement: AUC-PR and R@99%P on CHOSEN_ON, the frames accepted and the frames to
+    recover over the six insertions of ``foreign``'s stretches; and the chosen agreement."""
+    stretches = [(foreign[k : k + 10] @ d_db.T).astype(np.float64) for k in np.linspace(0, len(foreign) - 10, 3).astype(int)]
     rows = {}
     for a in AGREEMENTS:
         candidate = dataclasses.replace(settings, agreement=a)
         row = {c: top1_confidence(scores_of(sims[c][0], "filter", candidate), sims[c][1]) for c in CHOSEN_ON}
-        s, p = sims["day_offset"]
-        row["inserted"] = inserted_stream(s, inserted, p, "filter", candidate, len(s) // 2)
+        runs = []
+        for c in CHOSEN_ON:
+            s, p = sims[c]
+            for stretch, at in zip(stretches, (len(s) // 4, len(s) // 2, 3 * len(s) // 4)):
+                runs.append(inserted_stream(s, stretch, p, "filter", candidate, at))
+        row["inserted"] = {
+            "accepted": sum(r["accepted"] for r in runs),
+            "inserted": sum(r["inserted"] for r in runs),
+            "back_after": [r["back_after"] for r in runs],
+        }
         rows[f"{a:g}"] = row
     plain = np.mean([rows["0"][c]["AUC-PR"] for c in CHOSEN_ON])
     within = [n for n, r in rows.items() if np.mean([r[c]["AUC-PR"] for c in CHOSEN_ON]) >= plain - AUC_MARGIN]
@@ -127,19 +139,20 @@ def main() -> None:
         mark = " **(chosen)**" if name == chosen else ""
         cells = " | ".join(f"{r[c]:.3f}" for c in CONDITIONS)
         lines.append(f"| {name}{mark} | {cells} | {r['inserted']['accepted']} | {r['inserted']['back_after']} |")
-    agreements, agreement = agreement_rows(sims, inserted, SequenceSettings(**{k: v for k, v in rows[chosen]["settings"].items() if k != "method"}))
-    a_lines = ["| agreement | " + " | ".join(f"{c} AUC-PR | {c} R@99%P" for c in CHOSEN_ON) + " | inserted on day_offset: accepted of 10 | frames to recover |"]
+    chosen_settings = SequenceSettings(**{k: v for k, v in rows[chosen]["settings"].items() if k != "method"})
+    agreements, agreement = agreement_rows(sims, foreign["day_offset"][0], d_db, chosen_settings)
+    a_lines = ["| agreement | " + " | ".join(f"{c} AUC-PR | {c} R@99%P" for c in CHOSEN_ON) + " | six insertions: accepted of 60 | frames to recover, each |"]
     a_lines.append("| --- |" + " --- |" * (2 * len(CHOSEN_ON) + 2))
     for name, r in agreements.items():
         mark = " **(chosen)**" if name == agreement else ""
         label = "0 (plain posterior)" if name == "0" else name
         cells = " | ".join(f"{r[c]['AUC-PR']:.3f} | {r[c]['R@99%P']:.3f}" for c in CHOSEN_ON)
-        a_lines.append(f"| {label}{mark} | {cells} | {r['inserted']['accepted']} | {r['inserted']['back_after']} |")
+        a_lines.append(f"| {label}{mark} | {cells} | {r['inserted']['accepted']} | {', '.join(map(str, r['inserted']['back_after']))} |")
     body = (
         "Validation world (seed 501), generic ViT-S/16 + GeM off the shelf, whole traversals against day; R@1. "
         f"Chosen: the best mean R@1 over {' and '.join(CHOSEN_ON)} among the rows under whole-row contrast.\n\n" + "\n".join(lines) + "\n\n"
         f"The chosen filter's agreement (`eval.sequence.agreement`; one factor per step, so R@1 is the row above at every value): "
-        f"chosen, the fewest inserted frames accepted at the 99 % threshold among the values whose mean AUC-PR over {' and '.join(CHOSEN_ON)} "
+        f"chosen, the fewest of the 60 inserted frames accepted at the 99 % threshold among the values whose mean AUC-PR over {' and '.join(CHOSEN_ON)} "
         f"is within {AUC_MARGIN} of the plain posterior's.\n\n" + "\n".join(a_lines) + "\n"
     )
     write(

@@ -356,12 +356,12 @@ class SequenceConfig:
     relocalise: float = rule(0.01, between(0, 1, hi_open=True))
     # filter: the temperature of the agreement of the frame just taken with the belief's top
     # map frame, which scales the scores a confidence threshold reads (never the ranking);
-    # 0 leaves the plain posterior, which accepted 4 of 10 frames of another street inserted
-    # into the validation world's day_offset stream at the 99 %-precision threshold; 3 (the
-    # gentlest value that accepted none: 3 / 1 / 0.3 / 0.1 all did) kept AUC-PR 0.788 / 0.913
-    # on day_offset / late_afternoon against 0.789 / 0.913 and R@99%P 0.293 / 0.893 against
-    # 0.300 / 0.910 (benchmarks/sequence_defaults.py)
-    agreement: float = rule(3.0, at_least(0))
+    # 0 leaves the plain posterior, which accepted 18 of 60 frames of another street inserted
+    # into the validation world's streams at the 99 %-precision threshold (3: 6, 1: 1); 0.3
+    # accepted none within 0.02 of the posterior's AUC-PR (0.780 / 0.899 on day_offset /
+    # late_afternoon against 0.789 / 0.913), at a price: R@99%P 0.160 / 0.560 against 0.300 /
+    # 0.910, fewer frames confident (benchmarks/sequence_defaults.py)
+    agreement: float = rule(0.3, at_least(0))
 
     def cross_check(self) -> str | None:
         if self.v_min > self.v_max:
