@@ -20,6 +20,7 @@ import torch
 from adapt.config import Config, read_yaml, to_yaml
 from adapt.errors import ConfigError, DataError
 from adapt.utils.confine import remove_tree
+from adapt.utils.device import cpu_name, native_bf16
 from adapt.utils.extras import version
 from adapt.utils.io import atomic_write_json, atomic_write_text, remove_orphaned_temps, require_writable
 from adapt.utils.paths import cache_dir
@@ -146,6 +147,9 @@ def prepare_run_dir(cfg: Config, argv: list[str] | None = None, overwrite: bool 
             "git_sha": git_sha(),
             "versions": package_versions(),
             "host": platform.node(),
+            # the digits of a result hold per machine: oneDNN and the BLAS pick kernels by CPU
+            "cpu": cpu_name(),
+            "cpu_native_bf16": native_bf16(torch.device("cpu")),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         },
     )

@@ -36,6 +36,13 @@ def test_eval_writes_run_directory(generic_route, tmp_path, capsys):
         assert 0.0 <= metrics["queries"][q]["R@1"] <= metrics["queries"][q]["R@5"] <= metrics["queries"][q]["R@10"] <= 1.0
     meta = json.loads((run / "meta.json").read_text())
     assert meta["versions"]["torch"].startswith("2.") and "git_sha" in meta and "eval" in meta["command"]
+    # the machine the digits came from: the CPU's model name as /proc/cpuinfo says it, and the bf16 answer
+    from adapt.utils.device import native_bf16
+
+    cpuinfo = Path("/proc/cpuinfo")
+    names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if line.startswith("model name")] if cpuinfo.is_file() else []
+    assert meta["cpu"] and (not names or meta["cpu"] == names[0])
+    assert meta["cpu_native_bf16"] is native_bf16(torch.device("cpu"))
     assert "radius_m: 1.5" in (run / "config.yaml").read_text()
     rows = pd.read_json(run / "per_query.jsonl", lines=True)
     assert len(rows) == 60 and set(rows.query_traversal) == {"day_offset", "night"}
