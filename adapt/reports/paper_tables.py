@@ -154,6 +154,23 @@ def _md_escape(text: str) -> str:
     return str(text).replace("|", "\\|")
 
 
+def machines_note(cells: list[Cell]) -> str:
+    """Which CPU the finished cells ran on, from their meta.json: the digits of a table hold
+    per machine (docs/guarantees.md), so a table names its machine. "" where no cell says."""
+    seen: dict[str, int] = {}
+    for c in cells:
+        meta = read_json_object_or_empty(c.run_dir / "meta.json")
+        if cell_state(c) == "done" and isinstance(meta.get("cpu"), str):
+            bf16 = "bf16 native" if meta.get("cpu_native_bf16") else "no native bf16"
+            versions = meta.get("versions") if isinstance(meta.get("versions"), dict) else {}
+            key = f"{meta['cpu']} ({bf16}), torch {versions.get('torch', '?')}"
+            seen[key] = seen.get(key, 0) + 1
+    if not seen:
+        return ""
+    where = "; ".join(f"{k}: {n} cell{'s' if n > 1 else ''}" for k, n in seen.items())
+    return f"Run on {where}. The digits hold per machine: another CPU picks other kernels, and precision auto is bf16 only where bf16 is native."
+
+
 def few_patches_note(cells: list[Cell], rows: tuple[str, ...]) -> str:
     """The caption line for the cells whose head departs from its reference method at their
     n = (H/p)(W/p) patches per image, in the head's words (``Head.few_patches``; '' if none)."""
@@ -270,9 +287,10 @@ def write_reports(grid: Grid, command: str) -> list[Path]:
     paths = [write_results_csv(results, out / "results.csv", command)]
     per_query = per_query_r1(list(grid.cells)) if any(spec.baseline for spec in grid.tables) else None
     started = weights_note(grid.start, results.loc[results["status"] == "done", "weights"])
+    machines = machines_note(list(grid.cells))
     for spec in grid.tables:
         paired = paired_columns(layout(results, spec), spec, per_query) if spec.baseline else None
-        note = "\n\n".join(n for n in (started, few_patches_note(list(grid.cells), spec.rows)) if n)
+        note = "\n\n".join(n for n in (started, machines, few_patches_note(list(grid.cells), spec.rows)) if n)
         paths += write_paper_table(results, spec, out / spec.name, command, note, paired)
     paths += plot_recall_curves(results, out / "plots", grid.plot_by, grid.plot_lines)
     paths += plot_loss_curves({c.id: c.run_dir for c in grid.cells}, out / "plots")

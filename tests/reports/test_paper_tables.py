@@ -317,3 +317,27 @@ def test_a_cell_whose_results_are_of_another_config_is_left_out_and_named(grid, 
         f"1 cell(s) left out of the reports, their results are of another config than the grid's (`adapt grid {tmp_path / 't.yaml'}` reruns them): {other.id}"
     ]
     assert "| X | none | 0.500 |" in (tmp_path / "reports" / "table1.md").read_text()
+
+
+def test_the_tables_name_the_machines_their_cells_ran_on(grid, tmp_path):
+    write_runs(grid)
+    done = [c for c in grid.cells if (c.run_dir / "meta.json").is_file() and not (c.run_dir / "error.json").is_file()]
+    machines = [("AMD EPYC", True), ("AMD EPYC", True), ("Intel Xeon", False)]
+    for cell, (cpu, bf16) in zip(done, machines):
+        (cell.run_dir / "meta.json").write_text(json.dumps({"git_sha": "abc123", "cpu": cpu, "cpu_native_bf16": bf16, "versions": {"torch": "2.14.1"}}))
+    write_reports(grid, COMMAND)
+    text = (tmp_path / "reports" / "table1.md").read_text()
+    named = [line for line in text.splitlines() if line.startswith("Run on ")]
+    # naive: count the done cells per (cpu, bf16) as written above; the failed cell has no meta.json
+    counts = {}
+    for cpu, bf16 in machines[: len(done)]:
+        counts[cpu, bf16] = counts.get((cpu, bf16), 0) + 1
+    want = "; ".join(
+        f"{cpu} ({'bf16 native' if bf16 else 'no native bf16'}), torch 2.14.1: {n} cell{'s' if n > 1 else ''}" for (cpu, bf16), n in counts.items()
+    )
+    assert named == [f"Run on {want}. The digits hold per machine: another CPU picks other kernels, and precision auto is bf16 only where bf16 is native."]
+    # runs from before meta.json named the CPU: no line, rather than a guess
+    for cell in done:
+        (cell.run_dir / "meta.json").write_text(json.dumps({"git_sha": "abc123"}))
+    write_reports(grid, COMMAND)
+    assert not any(line.startswith("Run on ") for line in (tmp_path / "reports" / "table1.md").read_text().splitlines())
