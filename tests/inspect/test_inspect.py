@@ -356,6 +356,8 @@ def test_the_cluster_legend_numbers_each_swatch_without_overlap(runs, tmp_path):
     clusters = load_config(runs["salad"] / "config.yaml").head.salad.clusters
     swatches = chunks["/legend/clusters/swatches"][0].to_record_batch()
     assert "Boxes2D:labels" not in swatches.schema.names  # a box's label wraps to its width and runs into the next row
+    # nor the class name its class id brings, drawn over the swatch in the swatch's own colour
+    assert np.array(swatches.column("Boxes2D:show_labels").to_pylist()[0]).ravel().tolist() == [False]
     centres = np.array(swatches.column("Boxes2D:centers").to_pylist()[0])
     labels = chunks["/legend/clusters/labels"][0].to_record_batch()
     assert labels.column("Points2D:labels").to_pylist()[0] == [str(k) for k in range(clusters)]

@@ -30,8 +30,10 @@ def log_legend(rec, entity: str, labels: list[str], cols: int, colours=None, cla
     ids = np.arange(n)
     dx, dy = LEGEND_PITCH
     centres = np.stack([ids % cols * dx + 0.5, ids // cols * dy + 0.5], 1)
-    # an outline as wide as the box is a filled square (boxes have no fill)
-    swatches = rr.Boxes2D(centers=centres, half_sizes=np.full((n, 2), 0.25), radii=0.25, colors=colours, class_ids=class_ids)
+    # an outline as wide as the box is a filled square (boxes have no fill); a class id would
+    # also draw its class name over the swatch, in the swatch's own colour (unreadable on the
+    # light ones, and into the neighbours): the label under each swatch names it instead
+    swatches = rr.Boxes2D(centers=centres, half_sizes=np.full((n, 2), 0.25), radii=0.25, colors=colours, class_ids=class_ids, show_labels=False)
     rec.log(f"{entity}/swatches", swatches, static=True)
     names = rr.Points2D(centres + [0.0, 0.5], radii=-0.1, colors=[INK], labels=labels, show_labels=True)
     rec.log(f"{entity}/labels", names, static=True)
