@@ -101,7 +101,7 @@ def describe_export(source: Source, fmt: str, dim: int, versions: dict) -> dict:
             "std": list(IMAGENET_STD),
         },
         "descriptor": {"dim": dim, "normalisation": "L2, inside the graph", "similarity": "inner product (= cosine)"},
-        "precision": "fp32 weights and graph",
+        "precision": RUNTIMES[fmt].stored,
         "source": {
             "kind": source.kind,
             "name": source.name,

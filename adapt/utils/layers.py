@@ -75,7 +75,12 @@ def entry(path: Path, depth: int) -> list[str]:
     name = path.relative_to(PACKAGE).as_posix()
     if not path.is_dir():
         return [f"{'  ' * depth}- `{'adapt/' if name == '__init__.py' else ''}{name}`: {summary(path)}"]
-    modules = ", ".join(p.stem for p in sorted(path.glob("*.py")) if p.name != "__init__.py")
+    if "pkgutil.iter_modules" in (path / "__init__.py").read_text(encoding="utf-8"):
+        # a registry folder imports every module it holds: naming them here would make adding
+        # one (a head, a method, a runtime) an edit of this picture too, not just its own file
+        modules = "every module imported at start, each registering its entries by name"
+    else:
+        modules = ", ".join(p.stem for p in sorted(path.glob("*.py")) if p.name != "__init__.py")
     line = f"{'  ' * depth}- `{name}/` ({modules}): {summary(path)}"
     return [line, *(sub for p in subpackages(path) for sub in entry(p, depth + 1))]
 

@@ -47,7 +47,8 @@ MODEL = [
     "head.salad.token_dim=32",
     "head.salad.hidden=64",
 ]
-FORMATS = ("openvino", "onnx")
+# every registered runtime: an export runtime added as one file is exported and checked here too
+FORMATS = tuple(sorted(RUNTIMES))
 KS = (1, 5, 10)
 
 

@@ -90,7 +90,11 @@ def test_train_with_an_unknown_head_fails_in_one_line_before_the_backbone(tmp_pa
     monkeypatch.setattr(adapt.commands.build.model, "build_backbone", lambda *a, **k: (_ for _ in ()).throw(AssertionError("built")))
     assert main(["train", f"out_dir={tmp_path}", "head.name=saladd"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["adapt: error: head.name: unknown name 'saladd' (did you mean 'salad'?); valid: cls, crisalad, gem, mean, netvlad, salad, vlad"]
+    # the valid names are the registry's, so that adding a head is its own file and its tests
+    from adapt.models.heads import HEADS
+
+    assert err == [f"adapt: error: head.name: unknown name 'saladd' (did you mean 'salad'?); valid: {', '.join(sorted(HEADS))}"]
+    assert {"cls", "crisalad", "gem", "mean", "netvlad", "salad", "vlad"} <= set(HEADS)
     assert not any(tmp_path.iterdir())
 
 

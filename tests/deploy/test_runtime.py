@@ -69,7 +69,7 @@ def test_read_export_accepts_a_complete_model_json(tmp_path):
     [
         ({"adapt_export": 2}, "adapt_export 2 is not an export layout"),
         ({"adapt_export": "1"}, "adapt_export '1'"),
-        ({"format": "tensorrt"}, "format 'tensorrt'; valid: onnx, openvino"),
+        ({"format": "tensorrt"}, f"format 'tensorrt'; valid: {', '.join(sorted(RUNTIMES))}"),
         ({"file": "../model.onnx"}, "incomplete or malformed"),
         ({"file": "/etc/passwd"}, "incomplete or malformed"),
         ({"descriptor": {}}, "incomplete or malformed \\(KeyError"),

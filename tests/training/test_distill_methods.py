@@ -73,7 +73,8 @@ def test_a_method_registered_in_one_class_trains_a_run(mirror, train_route, tmp_
 def test_an_unknown_method_fails_at_load_listing_the_valid_ones():
     with pytest.raises(ConfigError) as e:
         load_config(None, ["train.distill=dinoo"])
-    assert "train.distill: unknown name 'dinoo' (did you mean 'dino'?); valid: dino, dora, temporal_dino" in str(e.value)
+    # the valid names are the registry's: adding a method is its own file and its tests
+    assert f"train.distill: unknown name 'dinoo' (did you mean 'dino'?); valid: {', '.join(sorted(METHODS))}" in str(e.value)
 
 
 def test_registering_a_name_twice_or_no_method_fails():
@@ -81,7 +82,7 @@ def test_registering_a_name_twice_or_no_method_fails():
         register("dino")(type("Other", (DistillMethod,), {}))
     with pytest.raises(TypeError, match="no DistillMethod"):
         register("plain")(type("Plain", (), {}))
-    assert sorted(METHODS) == ["dino", "dora", "temporal_dino"] and METHODS["dino"].name == "dino"
+    assert {"dino", "dora", "temporal_dino"} <= set(METHODS) and all(METHODS[n].name == n for n in METHODS)
 
 
 def test_the_settings_defaults_are_the_configs():

@@ -22,6 +22,8 @@ class Runtime(ABC):
     file = ""  # the model file it writes into an export folder
     extra = "deploy"  # the extra (pyproject.toml, adapt.utils.extras) that installs requires
     requires: tuple[str, ...] = ()  # what converting an export and checking it import
+    # what the written file holds, for model.json: a runtime that stores fp16 weights says so
+    stored = "fp32 weights and graph"
     precision: str  # what a loaded model computes in: "f32", or "bf16" where OpenVINO chooses it
 
     @abstractmethod
