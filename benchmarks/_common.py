@@ -24,7 +24,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from adapt.utils.device import keep_freed_memory  # noqa: E402
+from adapt.utils.device import cpu_name, keep_freed_memory  # noqa: E402
 from adapt.utils.io import atomic_write_json, atomic_write_text  # noqa: E402
 
 # the allocator setting adapt's CLI makes at start-up, so the figures are those of `adapt ...`;
@@ -35,13 +35,9 @@ BENCH = ROOT / "reports" / "bench"
 
 
 def machine() -> dict:
-    cpu, flags = platform.processor() or "unknown", set()
+    cpu, flags = cpu_name(), set()
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-            elif line.startswith("flags"):
-                flags = set(line.split(":", 1)[1].split())
+        flags = next((set(line.split(":", 1)[1].split()) for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("flags")), set())
     except OSError:
         pass
     ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30

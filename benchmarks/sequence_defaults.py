@@ -34,10 +34,9 @@ import dataclasses
 
 import numpy as np
 from _common import ROOT, write
-from sequence import GENERIC, config, inserted_stream, scores_of
+from sequence import GENERIC, config, inserted_stream, measure, scores_of
 
 from adapt.commands.build import build_model, build_route, extract_options
-from adapt.evaluation.evaluate import confidence
 from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.sequence import SequenceSettings
@@ -55,11 +54,6 @@ def r1(scores: np.ndarray, positives) -> float:
     return recall_at_k(ranked, positives, (1,)).recalls[1]
 
 
-def top1_confidence(scores: np.ndarray, positives) -> dict:
-    ranked = np.argsort(-scores, axis=1, kind="stable")[:, :1]
-    return confidence(np.take_along_axis(scores, ranked, axis=1)[:, 0], recall_at_k(ranked, positives, (1,)), {}, "top-1")
-
-
 def agreement_rows(sims: dict, foreign: np.ndarray, d_db: np.ndarray, settings: SequenceSettings) -> tuple[dict, str]:
     """Per agreement: AUC-PR and R@99%P on CHOSEN_ON, the frames accepted and the frames to
     recover over the six insertions of ``foreign``'s stretches; and the chosen agreement."""
@@ -67,7 +61,11 @@ def agreement_rows(sims: dict, foreign: np.ndarray, d_db: np.ndarray, settings: 
     rows = {}
     for a in AGREEMENTS:
         candidate = dataclasses.replace(settings, agreement=a)
-        row = {c: top1_confidence(scores_of(sims[c][0], "filter", candidate), sims[c][1]) for c in CHOSEN_ON}
+        # measure's per-query arrays stay out of the JSON
+        row = {
+            c: {k: v for k, v in measure(scores_of(sims[c][0], "filter", candidate), sims[c][1]).items() if k not in ("correct", "top", "has")}
+            for c in CHOSEN_ON
+        }
         runs = []
         for c in CHOSEN_ON:
             s, p = sims[c]

@@ -151,9 +151,9 @@ WIDE_CHANCE = 0.5  # above it, a random guess is right more often than not: R@1 
 
 
 def chance_recall_at_1(positives, database: int) -> float:
-    """The mean share of the database that is a true match, over queries with one: R@1 at random."""
-    shares = [len(p) / database for p in positives if len(p)]
-    return float(np.mean(shares)) if shares else 0.0
+    """R@1 at random over the queries with a true match (``chance_recall`` at K = 1)."""
+    counts = [len(p) for p in positives if len(p)]
+    return float(chance_recall(counts, database, 1).mean()) if counts else 0.0
 
 
 @functools.cache

@@ -117,14 +117,14 @@ def check_mask_radius(traversals: Sequence[Traversal], pos_window: int, radius_m
         if t.positions is None or len(t) < 2:
             continue
         ids, pos = t.ids.astype(np.int64), np.asarray(t.positions, dtype=np.float64)
+        span = 0.0
         for start in range(0, len(t), chunk):
             far = np.abs(ids[start : start + chunk, None] - ids[None, :]) > pos_window
             dist = np.sqrt(((pos[start : start + chunk, None] - pos[None, :]) ** 2).sum(-1))
             if (far & ~(dist <= radius_m)).any():  # NaN distances (no position) are not masked
                 break
+            span = max(span, float(np.nanmax(dist, initial=0.0)))
         else:
-            finite = pos[np.isfinite(pos).all(1)]
-            span = float(np.sqrt(((finite[:, None] - finite[None, :]) ** 2).sum(-1)).max()) if len(finite) > 1 else 0.0
             raise ConfigError(
                 f"infonce.mask_radius_m: {radius_m:g} m (-1 takes data.radius_m) covers the train block of traversal '{t.name}', "
                 f"whose positions span {span:.3g} m, so every frame of it is masked from every other and InfoNCE has no negative; "
