@@ -75,22 +75,37 @@ def varied(png: Path) -> float:
     return float((tiles > 12).mean())
 
 
+def changed(a: Path, b: Path, top: int = 40) -> float:
+    """Fraction of pixels that differ between two screenshots, below the viewer's top bar
+    (its latency readout ticks while nothing else moves)."""
+    x, y = (np.asarray(Image.open(p).convert("L"), dtype=np.int16)[top:] for p in (a, b))
+    return float((np.abs(x - y) > 8).mean()) if x.shape == y.shape else 1.0
+
+
 def screenshot(
     rrd: Path,
     out: Path,
     width: int = 1800,
     height: int = 1100,
     settle: float = 6.0,
-    timeout: float = 70.0,
+    timeout: float = 120.0,
     min_varied: float = 0.08,
     blueprint: Path | None = None,
+    still: int = 3,
 ) -> float:
-    """Serve, open, wait for the canvas and then for varied pixels; save ``out``. Returns the
-    varied-tile fraction; raises when the views never fill in within ``timeout`` seconds."""
+    """Serve, open, wait for the canvas, then for varied pixels and then for ``still``
+    screenshots in a row, 2 s apart, that no longer change; save ``out``. Returns the
+    varied-tile fraction; raises when the views never fill in, or never stop changing,
+    within ``timeout`` seconds.
+
+    Varied pixels alone said "drawn" while photos were still arriving: a view's border,
+    title and colour bar vary as much as a photo. A view that stops changing has drawn all
+    it was sent."""
     from playwright.sync_api import sync_playwright
 
     out.parent.mkdir(parents=True, exist_ok=True)
     proc, url = serve(rrd, blueprint)
+    score, calm = 0.0, 0
     try:
         with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
             ctx = pw.chromium.launch_persistent_context(
@@ -101,22 +116,22 @@ def screenshot(
             page.wait_for_selector("canvas", state="attached", timeout=timeout * 1000)
             deadline = time.monotonic() + timeout
             time.sleep(settle)  # the wasm viewer fetches the recording after its own start-up
-            score = 0.0
+            last = Path(profile) / "last.png"
             while time.monotonic() < deadline:
                 page.screenshot(path=str(out), timeout=timeout * 1000)
                 score = varied(out)
-                if score >= min_varied:
-                    # one more frame after the first full draw: late-decoded images land too
-                    time.sleep(2.0)
-                    page.screenshot(path=str(out), timeout=timeout * 1000)
+                calm = calm + 1 if score >= min_varied and last.is_file() and changed(out, last) < 0.001 else 0
+                if calm >= still - 1:
                     ctx.close()
-                    return varied(out)
+                    return score
+                last.write_bytes(out.read_bytes())
                 time.sleep(2.0)
             ctx.close()
     finally:
         proc.kill()
         proc.wait()
-    raise RuntimeError(f"the viewer never drew the recording ({score:.0%} varied tiles); last screenshot in {out}")
+    what = "never drew the recording" if score < min_varied else "never stopped changing"
+    raise RuntimeError(f"the viewer {what} within {timeout:.0f} s ({score:.0%} varied tiles); last screenshot in {out}")
 
 
 def shrink(png: Path) -> None:
@@ -147,7 +162,7 @@ def main() -> int:
     p.add_argument("out", type=Path, nargs="?", default=Path("reports/inspect/inspect.png"), help="screenshot PNG")
     p.add_argument("--width", type=int, default=1800)
     p.add_argument("--height", type=int, default=1100)
-    p.add_argument("--timeout", type=float, default=70.0, help="seconds to wait for the views")
+    p.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for the views")
     p.add_argument("--runs", type=Path, nargs="+", help="record these run dirs and shoot each view (with --views)")
     p.add_argument("--views", type=Path, help="PNG path prefix for the per-view screenshots")
     args = p.parse_args()

@@ -57,9 +57,9 @@ def route_layout(frames: Frames) -> tuple[np.ndarray, np.ndarray, tuple]:
     return db_xy, q_xy, ("frame index", "", {0.0: "database", gap: "queries"})
 
 
-def run_markdown(run: Run, shown: int, thresholds: dict[str, tuple[str, OperatingPoint | None]] | None = None) -> str:
-    """The run's document: what was evaluated, its metrics, its score thresholds (``run_thresholds``)
-    and its config."""
+def run_markdown(run: Run, shown: int, thresholds: dict[str, tuple[str, OperatingPoint | None]] | None = None, note: str = "") -> str:
+    """The run's document: what was evaluated, its metrics, its score thresholds (``run_thresholds``),
+    a ``note`` on how the views are drawn, and its config."""
     m = run.metrics
     q = m["queries"][run.traversal]
     # the floats are the metrics (R@K, AUC-PR, R@100%P, ..., single-frame then seq); the rest are counts
@@ -75,5 +75,6 @@ def run_markdown(run: Run, shown: int, thresholds: dict[str, tuple[str, Operatin
         f"# {m.get('name', run.path.name)}\n\n`{run.traversal}` -> `{m.get('database')}` ({m.get('dataset')}, split "
         f"{m.get('split')}): {q.get('queries')} queries, {shown} shown; head `{m.get('head')}`, regime "
         f"`{m.get('regime', 'none (eval)')}`, weights `{m.get('weights')}`\n\n| metric | value |\n|---|---|\n{metrics}\n\n{limits}"
-        f"## config\n\n```yaml\n{yaml.safe_dump(to_dict(run.cfg), sort_keys=False)}```\n"
+        + (f"{note}\n\n" if note else "")
+        + f"## config\n\n```yaml\n{yaml.safe_dump(to_dict(run.cfg), sort_keys=False)}```\n"
     )

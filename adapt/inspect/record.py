@@ -70,9 +70,8 @@ def inspect(
         model = load_model(runs[0])
         geo = frames.database.latlon is not None and frames.query.latlon is not None
         map_kind = "dustbin" if model.head.assigns_patches else "attention"
-        blueprint = views.single_blueprint(
-            top_k, map_kind, geo, sizes[0], f"colours: p{HEAT_PERCENTILES[0]}-p{HEAT_PERCENTILES[1]} of the shown maps", (runs[0].sequence or {}).get("method")
-        )
+        method = (runs[0].sequence or {}).get("method")
+        blueprint = views.single_blueprint(top_k, map_kind, geo, sizes[0], method, score_ranges(runs[0], rows, method), len(rows))
     else:
         names = run_names(runs)
         blueprint = views.compare_blueprint(top_k, names, sizes)
@@ -112,6 +111,17 @@ def heat_range(*maps: np.ndarray | None) -> tuple[float, float]:
     return (lo, hi) if hi > lo else (lo, lo + 1e-6)
 
 
+def score_ranges(run: Run, rows, method: str | None) -> dict[str, tuple[float, float]]:
+    """The y range of each score plot: the shown queries' top-1 scores and the threshold."""
+    seq_correct = run.first("seq_top_correct").astype(bool) if method else None
+    points = run_thresholds(run, method, seq_correct)
+    columns = {"single_frame": "top_scores", "sequence": "seq_top_scores"}
+    return {
+        mode: views.score_range(rows[columns[mode]].map(lambda s: s[0]).to_numpy(float), None if point is None else point.threshold)
+        for mode, (_, point) in points.items()
+    }
+
+
 def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacity: float = 0.45) -> None:
     sim = similarity(run, model, frames)
     db_pos = frames.db_pos
@@ -136,7 +146,8 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
     for mode, (what, point) in points.items():
         views.log_score_styles(rec, mode, what, threshold_legend(point, run.cfg.eval.calibrate_precision))
         thresholds[mode] = None if point is None else point.threshold
-    views.log_markdown(rec, "run", run_markdown(run, len(rows), points))
+    heat = f"Patch maps: their colours span p{HEAT_PERCENTILES[0]}-p{HEAT_PERCENTILES[1]} of every shown map's values."
+    views.log_markdown(rec, "run", run_markdown(run, len(rows), points, heat))
     views.log_recall(rec, "recall", run.recalls)
     db_xy, q_xy, axes = route_layout(frames)
     q_xy = q_xy[frames.q_pos(run.rows.query_id)]
@@ -157,7 +168,7 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
     if kind == "dustbin":
         views.log_annotations(rec, model.head.clusters)
     for entity in maps:
-        views.log_colour_bar(rec, f"{entity}/{kind}", *value_range, maps[entity].grid, "of a patch's mass" if kind == "dustbin" else "CLS attention")
+        views.log_colour_bar(rec, f"{entity}/{kind}", *value_range, maps[entity].grid, "patch mass" if kind == "dustbin" else "CLS attention")
 
     size, crop = run.cfg.data.image_size, run.cfg.data.crop_ratio
     for n, i in enumerate(progress_bar(shown, desc="recording", unit="query")):

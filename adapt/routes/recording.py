@@ -58,7 +58,8 @@ def record_localization(
     t_header = "frame no. in recording" if numbered else "t in map (s)"
     rp = None if localizer is None else replay(localizer, result, query_files, streams or [None] * len(query_files), map_xy)
     method = None if rp is None or rp.along is None else rp.along.method
-    blueprint = views.localize_blueprint(top_k, positions, "time" if timed else "query", method, rp is not None)
+    extent = max(clock) if timed else len(result["queries"])
+    blueprint = views.localize_blueprint(top_k, positions, "time" if timed else "query", method, rp is not None, score_ranges(rp), extent)
     # renamed into place when complete: a viewer never opens half a recording
     with atomic_path(path) as tmp:
         rec = views.open_recording(f"localize_{result['route']}_{result['map']}", blueprint, tmp)
@@ -91,6 +92,17 @@ def record_localization(
                 views.log_map_top1(rec, [top1["x"], top1["y"]])
         views.close(rec)
     return Path(path)
+
+
+def score_ranges(rp: Replay | None) -> dict[str, tuple[float, float]] | None:
+    """The y range of each score plot: the top-1 scores it draws and the map's threshold."""
+    if rp is None:
+        return None
+    threshold = {mode: None if t is None else t["threshold"] for mode, t in rp.thresholds.items()}
+    ranges = {"single_frame": views.score_range(rp.similarity.max(1), threshold["single_frame"])}
+    if rp.along is not None:
+        ranges["sequence"] = views.score_range(rp.along.scores[np.asarray(rp.streamed, dtype=bool)].max(1), threshold["sequence"])
+    return ranges
 
 
 def log_matching(rec, rp: Replay) -> None:

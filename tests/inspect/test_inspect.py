@@ -15,7 +15,7 @@ import pytest
 import timm
 import torch
 from PIL import Image
-from rerun.blueprint.components import LoopMode, PlayState
+from rerun.blueprint.components import Corner2D, LoopMode, PlayState
 from rerun.chunk import RrdReader
 from rerun.components import Colormap
 
@@ -233,7 +233,9 @@ def test_photos_keep_their_aspect_and_maps_their_colour_range(runs, tmp_path):
     assert {c[0] for c in column(chunks, "/query/dustbin", "DepthImage:colormap")} == {Colormap.Inferno.value}
     assert column(chunks, "/query/dustbin/colorbar", "DepthImage:depth_range")[0] == [[lo, hi]]
     ends = column(chunks, "/query/dustbin/colorbar_labels", "Points2D:labels")[0]
-    assert ends[0] == f"{lo:.3g}" and ends[1].startswith(f"{hi:.3g}")
+    assert ends == [f"{lo:.3g}", "patch mass", f"{hi:.3g}"]
+    # how the colour range was chosen is said once, in the run's document, not in a title it overflows
+    assert "p2-p98 of every shown map" in column(chunks, "/run", "TextDocument:text")[0][0]
     # the route plot has metric axes, and its top-1 lines are faint, thin and beneath the points
     assert column(chunks, "/route/axes/titles", "Points2D:labels")[0] == ["x (m)", "y (m)"]
     assert column(chunks, "/route/top1", "LineStrips2D:draw_order")[0][0] < column(chunks, "/route/queries", "Points2D:draw_order")[0][0]
@@ -390,9 +392,15 @@ def test_the_similarity_matrix_has_a_colour_bar_on_its_range(runs, tmp_path):
     # the matrix holds every saved score: its range spans them
     assert lo <= min(scores) + 1e-5 and max(scores) - 1e-5 <= hi
     assert column(chunks, "/similarity/colorbar", "DepthImage:colormap")[0] == [Colormap.Inferno.value]
-    assert column(chunks, "/similarity/colorbar_labels", "Points2D:labels")[0] == [f"{lo:.3g}", f"{hi:.3g} cosine similarity"]
-    height = column(chunks, "/similarity/matrix", "Image:format")[0][0]["height"]
-    assert column(chunks, "/similarity/colorbar", "Transform3D:translation")[0][0][1] > height  # under the matrix
+    assert column(chunks, "/similarity/colorbar_labels", "Points2D:labels")[0] == [f"{lo:.3g}", "cosine similarity", f"{hi:.3g}"]
+    fmt = column(chunks, "/similarity/matrix", "Image:format")[0][0]
+    assert column(chunks, "/similarity/colorbar", "Transform3D:translation")[0][0][1] > fmt["height"]  # under the matrix
+    # the view's bounds reach past the labels, which are drawn under their points: a short view
+    # (one shown alone) cut them off when the bounds ended at the bar
+    (label_y,) = {y for _, y in column(chunks, "/similarity/colorbar_labels", "Points2D:positions")[0]}
+    room = column(chunks, "/similarity/colorbar_room", "Points2D:positions")[0]
+    assert min(y for _, y in room) > label_y and min(x for x, _ in room) < 0 < fmt["width"] < max(x for x, _ in room)
+    assert all(c & 0xFF == 0 for c in column(chunks, "/similarity/colorbar_room", "Points2D:colors")[0])  # unseen
 
 
 def test_the_sequence_trajectory_thresholds_and_verdicts(runs, tmp_path):
@@ -418,6 +426,19 @@ def test_the_sequence_trajectory_thresholds_and_verdicts(runs, tmp_path):
     legend = style(chunks, "/scores/single_frame/threshold", "SeriesLines:names")[0]
     assert legend == f"threshold {single:.4g}: 99% precision on this run's own queries"
     assert "## score thresholds" in column(chunks, "/run", "TextDocument:text")[0][0]
+    # each score plot opens on every line and its threshold, its legend in room left above them,
+    # and on the whole query timeline (the viewer kept its fit to the first queries it loaded)
+    shown = blueprint_views(out)
+    for name, scores, threshold in (
+        ("single-frame", [r["top_scores"][0] for r in mine], single),
+        ("windowed", [r["seq_top_scores"][0] for r in mine], sequence),
+    ):
+        view = shown[f"{name} top-1 score"]
+        ((lo, hi),) = view["ScalarAxis:range"]
+        top = max(*scores, threshold)
+        assert lo < min(scores) and top + 0.5 * (top - min(scores)) < hi, name
+        assert view["PlotLegend:corner"] == [Corner2D.LeftTop.value]
+        assert view["TimeAxis:view_range"] == [{"start": 0, "end": len(mine) - 1}]
     # per query, whether the single-frame and the sequence match were right
     assert [v[0] for _, v in timed(chunks, "/table/correct_at_1", "Scalars:scalars")] == [0.0] + [1.0] * (len(mine) - 1)
     assert [v[0] for _, v in timed(chunks, "/table/seq_correct_at_1", "Scalars:scalars")] == [float(r["seq_top_correct"][0]) for r in order]
@@ -443,10 +464,10 @@ def test_the_filter_shows_its_belief_over_the_map_against_time(runs, tmp_path):
     assert column(chunks, "/belief/matrix", "Image:format")[0][0]["height"] == n
     lo, hi = column(chunks, "/belief/colorbar", "DepthImage:depth_range")[0][0]
     assert np.log10(views.BELIEF_FLOOR) <= lo < hi <= 0
-    assert column(chunks, "/belief/colorbar_labels", "Points2D:labels")[0][1].endswith("log10 belief")
+    assert column(chunks, "/belief/colorbar_labels", "Points2D:labels")[0][1] == "log10 belief"
     assert rows(chunks, "/belief/current") == n and "/similarity/drive" not in chunks  # the filter has no drive
     shown = blueprint_views(out)
-    assert shown["filter belief over the map (rows: queries in time)"]["ViewBlueprint:space_origin"] == ["/belief"]
+    assert shown["filter belief"]["ViewBlueprint:space_origin"] == ["/belief"]
     assert shown["filter top-1 score"]["ViewBlueprint:space_origin"] == ["/scores/sequence"]
 
 
@@ -508,7 +529,22 @@ def test_web_viewer_draws_the_recording(runs, tmp_path):
     rrd = tmp_path / "salad.rrd"
     assert main(["inspect", str(runs["salad"]), "--out", str(rrd)]) == 0
     png = tmp_path / "inspect.png"
-    assert shot.screenshot(rrd, png, timeout=60) >= 0.08 and png.stat().st_size > 10_000
+    # drawn, and then unchanged over two shots 2 s apart: the photos have arrived
+    assert shot.screenshot(rrd, png, timeout=60, still=2) >= 0.08 and png.stat().st_size > 10_000
+
+
+def test_a_screenshot_is_still_when_only_the_top_bar_changes(tmp_path):
+    shot = _screenshot_module()
+    frame = np.random.default_rng(0).integers(0, 255, (120, 160), dtype=np.uint8)
+    paths = [tmp_path / f"{n}.png" for n in "abcd"]
+    ticking = frame.copy()
+    ticking[:30] = 255 - ticking[:30]  # the viewer's latency readout
+    arrived = frame.copy()
+    arrived[60:90, 40:120] = 0  # a photo decoded in one view
+    for p, a in zip(paths, (frame, frame, ticking, arrived)):
+        Image.fromarray(a).save(p)
+    assert shot.changed(paths[0], paths[1]) == 0 and shot.changed(paths[0], paths[2]) == 0
+    assert shot.changed(paths[0], paths[3]) == pytest.approx(30 * 80 / (80 * 160), rel=0.05)
 
 
 def test_a_query_whose_name_is_not_utf8_is_shown_from_its_file(tmp_path):

@@ -33,6 +33,7 @@ from adapt.visualization.rerun_views.blueprints import (
     localize_blueprint,
     one_view_blueprints,
     plain_contents,
+    score_range,
     single_blueprint,
 )
 from adapt.visualization.rerun_views.images import (
@@ -138,6 +139,7 @@ __all__ = [
     "one_view_blueprints",
     "open_recording",
     "plain_contents",
+    "score_range",
     "serve",
     "set_clock",
     "single_blueprint",

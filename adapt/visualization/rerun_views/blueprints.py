@@ -5,7 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import rerun.blueprint as rrb
+from rerun.encodings import TimeRange, TimeRangeBoundary
 
 from adapt.visualization.rerun_views.stream import entity_part
 from adapt.visualization.rerun_views.style import SEQ_TABLE, TABLE
@@ -42,43 +44,101 @@ def _time_panel(timeline: str) -> rrb.TimePanel:
     return rrb.TimePanel(state="collapsed", timeline=timeline, play_state="paused", loop_mode="all")
 
 
-def _score_views(sequence: str | None) -> rrb.Vertical:
-    views = [rrb.TimeSeriesView(origin="/scores/single_frame", name="single-frame top-1 score")]
+# the score plots' y range reaches this share of the data's span above it: the legend (score and
+# threshold names) sits there, in the top-left corner, over no line
+LEGEND_ROOM = 0.8
+
+
+def score_range(values, threshold: float | None = None) -> tuple[float, float]:
+    """A score plot's y range: every finite value and the threshold line, a margin below and
+    the legend's room above. Without it the viewer fits the axis to what has loaded so far
+    and keeps that fit, cutting off the lines that load later."""
+    v = np.asarray(values, dtype=float).ravel()
+    if threshold is not None:
+        v = np.append(v, threshold)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return 0.0, 1.0
+    lo, hi = float(v.min()), float(v.max())
+    # cosine scores near 1 differ in the 4th digit: a flat series still gets a visible span
+    span = max(hi - lo, 1e-6 * max(1.0, abs(hi)))
+    return lo - 0.08 * span, hi + LEGEND_ROOM * span
+
+
+def _time_axis(timeline: str, steps: int | None) -> rrb.TimeAxis | None:
+    """The whole timeline in view (``steps`` queries, or seconds on the 'time' timeline)."""
+    if not steps:
+        return None
+    if timeline == "time":
+        ends = TimeRangeBoundary.absolute(seconds=0.0), TimeRangeBoundary.absolute(seconds=float(steps))
+    else:
+        ends = TimeRangeBoundary.absolute(seq=0), TimeRangeBoundary.absolute(seq=int(steps) - 1)
+    return rrb.TimeAxis(view_range=TimeRange(*ends))
+
+
+def _score_views(sequence: str | None, ranges: dict[str, tuple[float, float]] | None, axis: rrb.TimeAxis | None) -> rrb.Vertical:
+    """``ranges``: each plot's y range (``score_range``), by "single_frame" and "sequence"."""
+    ranges = ranges or {}
+
+    def plot(mode: str, name: str) -> rrb.TimeSeriesView:
+        y = rrb.ScalarAxis(range=ranges[mode]) if mode in ranges else None
+        return rrb.TimeSeriesView(origin=f"/scores/{mode}", name=name, axis_x=axis, axis_y=y, plot_legend=rrb.PlotLegend(rrb.components.Corner2D.LeftTop))
+
+    views = [plot("single_frame", "single-frame top-1 score")]
     if sequence:
-        views.append(rrb.TimeSeriesView(origin="/scores/sequence", name=f"{sequence} top-1 score"))
+        views.append(plot("sequence", f"{sequence} top-1 score"))
     return rrb.Vertical(*views)
 
 
 def _matching_views(sequence: str | None) -> list[rrb.View]:
     """The similarity matrix with the sequence matches' trajectory; the filter's belief beside it."""
-    name = "similarity (rows: queries)" + (f", {sequence} trajectory" if sequence else "")
+    # short: a view's title is cut at its width; the colour bars say what the rows and colours are
+    name = "similarity" + (f", {sequence} path" if sequence else "")
     found = [rrb.Spatial2DView(origin="/similarity", name=name)]
     if sequence == "filter":
-        found.append(rrb.Spatial2DView(origin="/belief", name="filter belief over the map (rows: queries in time)"))
+        found.append(rrb.Spatial2DView(origin="/belief", name="filter belief"))
     return found
 
 
-def _verdict_view(sequence: str | None) -> rrb.TimeSeriesView:
-    return rrb.TimeSeriesView(origin="/scalars/correct", name="right at 1: single-frame" + (f" | {sequence}" if sequence else ""))
+def _verdict_view(sequence: str | None, axis: rrb.TimeAxis | None = None) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(
+        origin="/scalars/correct",
+        name="right at 1",
+        axis_x=axis,
+        axis_y=rrb.ScalarAxis(range=(-0.1, 1.1 + LEGEND_ROOM)),
+        plot_legend=rrb.PlotLegend(rrb.components.Corner2D.LeftTop),
+    )
 
 
-def single_blueprint(top_k: int, map_kind: str, geo: bool, size: tuple[int, int], heat_note: str, sequence: str | None = None) -> rrb.Blueprint:
+def single_blueprint(
+    top_k: int,
+    map_kind: str,
+    geo: bool,
+    size: tuple[int, int],
+    sequence: str | None = None,
+    score_ranges: dict[str, tuple[float, float]] | None = None,
+    shown: int | None = None,
+) -> rrb.Blueprint:
     """Photos and patch maps on top, the K retrievals below, then the query table, route,
     matrix, scores and charts. ``map_kind`` is 'dustbin' (SALAD family) or 'attention';
-    ``size`` is the photos' (h, w); ``heat_note`` says how the heat maps' colour range was
-    chosen; ``sequence`` names the method the run matched along the route with (None: none)."""
+    ``size`` is the photos' (h, w); ``sequence`` names the method the run matched along the
+    route with (None: none); ``score_ranges`` the score plots' y ranges (``score_range``) and
+    ``shown`` the queries on the timeline, so the plots open on all of it."""
     salad = map_kind == "dustbin"
     photos = rrb.Horizontal(
         *([_photo_view("/query", "query", size, plain_contents("/query"))] if salad else []),
         _photo_view("/query", "query + clusters" if salad else "query", size),
-        _heat_view("/query", f"query {map_kind} ({heat_note})", map_kind),
+        _heat_view("/query", f"query {map_kind}", map_kind),
         _photo_view("/top1", "top-1 + clusters" if salad else "top-1", size),
         _heat_view("/top1", f"top-1 {map_kind}", map_kind),
         _photo_view("/truth", "nearest true match", size),
-        *([rrb.Spatial2DView(origin="/legend/clusters", name="cluster legend (cluster id under each colour)")] if salad else []),
+        *([rrb.Spatial2DView(origin="/legend/clusters", name="cluster ids")] if salad else []),
     )
+    axis = _time_axis("query", shown)
     ranks = rrb.Horizontal(*[_photo_view(f"/retrieved/{r}", f"#{r + 1}", size) for r in range(top_k)])
-    charts = rrb.Vertical(_verdict_view(sequence), *[rrb.TimeSeriesView(origin=f"/scalars/{s}", name=s) for s in ("first_positive_rank", "margin")])
+    charts = rrb.Vertical(
+        _verdict_view(sequence, axis), *[rrb.TimeSeriesView(origin=f"/scalars/{s}", name=s, axis_x=axis) for s in ("first_positive_rank", "margin")]
+    )
     info = rrb.Tabs(
         rrb.TextDocumentView(origin="/run", name="run"),
         rrb.BarChartView(origin="/recall", name="Recall@K"),
@@ -87,7 +147,11 @@ def single_blueprint(top_k: int, map_kind: str, geo: bool, size: tuple[int, int]
     )
     columns = TABLE + (SEQ_TABLE if sequence else ())
     bottom = rrb.Horizontal(
-        _table_view(columns), rrb.Spatial2DView(origin="/route", name="route (green: correct@1)"), *_matching_views(sequence), _score_views(sequence), info
+        _table_view(columns),
+        rrb.Spatial2DView(origin="/route", name="route (green: correct@1)"),
+        *_matching_views(sequence),
+        _score_views(sequence, score_ranges, axis),
+        info,
     )
     return _blueprint(rrb.Vertical(photos, ranks, bottom, row_shares=[2.2, 1.3, 2.0]), "query")
 
@@ -110,10 +174,19 @@ def compare_blueprint(top_k: int, names: list[str], sizes: list[tuple[int, int]]
     return _blueprint(rrb.Vertical(top, *rows, row_shares=[1.6, 1.2, 1.2]), "query")
 
 
-def localize_blueprint(top_k: int, positions: bool, timeline: str, sequence: str | None = None, matching: bool = False) -> rrb.Blueprint:
+def localize_blueprint(
+    top_k: int,
+    positions: bool,
+    timeline: str,
+    sequence: str | None = None,
+    matching: bool = False,
+    score_ranges: dict[str, tuple[float, float]] | None = None,
+    extent: float | None = None,
+) -> rrb.Blueprint:
     """``timeline`` is 'time' when the query frames have timestamps, else 'query';
     ``matching``: the similarity matrix, scores and verdicts below the photos, ``sequence``
-    the method the frames were matched along the route with."""
+    the method the frames were matched along the route with, ``score_ranges`` the score
+    plots' y ranges and ``extent`` the timeline's length (queries, or seconds)."""
 
     def photo(origin: str, name: str) -> rrb.Spatial2DView:
         return rrb.Spatial2DView(origin=origin, contents=f"{origin}/image/**", name=name)
@@ -126,7 +199,8 @@ def localize_blueprint(top_k: int, positions: bool, timeline: str, sequence: str
     ranks = rrb.Horizontal(*[photo(f"/retrieved/{r}", f"#{r + 1}") for r in range(top_k)])
     rows = [rrb.Horizontal(*top), ranks]
     if matching:
-        rows.append(rrb.Horizontal(*_matching_views(sequence), _score_views(sequence), _verdict_view(sequence)))
+        axis = _time_axis(timeline, extent)
+        rows.append(rrb.Horizontal(*_matching_views(sequence), _score_views(sequence, score_ranges, axis), _verdict_view(sequence, axis)))
     return rrb.Blueprint(rrb.Vertical(*rows, row_shares=[2.0, 1.2, 1.6][: len(rows)]), _time_panel(timeline))
 
 

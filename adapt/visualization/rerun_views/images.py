@@ -97,8 +97,15 @@ def log_colour_bar(rec, entity: str, lo: float, hi: float, grid: tuple[int, int]
         rr.DepthImage(bar, meter=1.0, colormap=HEAT, depth_range=[lo, hi]),
         static=True,
     )
-    ends = rr.Points2D([[0, h + 0.85 * unit], [w, h + 0.85 * unit]], radii=-0.1, colors=[INK], labels=[f"{lo:.3g}", f"{hi:.3g} {what}"], show_labels=True)
+    # the name in the middle, the ends' values at the ends: a name after the top value ran off
+    # a narrow view's right edge
+    y = h + 0.85 * unit
+    ends = rr.Points2D([[0, y], [w / 2, y], [w, y]], radii=-0.1, colors=[INK], labels=[f"{lo:.3g}", what, f"{hi:.3g}"], show_labels=True)
     rec.log(f"{entity}/colorbar_labels", ends, static=True)
+    # unseen corners below and beside the labels: a view fits its bounds to the data, not to the
+    # text drawn under a point, and cut the labels off where the view is short
+    room = rr.Points2D([[-0.15 * w, y + 0.9 * unit], [1.15 * w, y + 0.9 * unit]], radii=-0.1, colors=[(0, 0, 0, 0)])
+    rec.log(f"{entity}/colorbar_room", room, static=True)
 
 
 def heat_rgb(values: np.ndarray) -> tuple[np.ndarray, float, float]:
