@@ -11,11 +11,11 @@ Rows: single-frame, the windowed matcher at L in {1, 3, 5, 10, 20} and the filte
 patch-normalised 64 x 32 grayscale pixels (8 x 8 patches) with the windowed matcher.
 Columns: R@1, R@5, AUC-PR and recall at 100 % precision of the top-1 answers over their score.
 Then, per hard condition, ΔR@1 of the default method against single frames with the paired
-interval of ``adapt.evaluation.stats`` (one run a side: the queries' variation only), and a
-stream with another route's frames (another dataset's queries against this map) inserted
-mid-way: how many of them the default accepts at the threshold that reaches 99 % precision on
-the route's own frames, and how many route frames after them its top-1 takes to be what the
-uninterrupted stream's is again.
+interval of ``adapt.evaluation.stats`` (one run a side: the queries' variation only) beside R@1
+at chance; and streams with another route's frames (another dataset's queries against this
+map) inserted at three places: how many of them the default accepts at the threshold that
+reaches 99 % precision on the route's own frames, how many route frames after each it takes to
+be right again, and what a matcher reset at the return takes (the floor).
 
 Last, the confidence signal, chosen on the validation world (data/study/val, never reported
 as a result): AUC-PR and R@99%P of the top-1 answers ranked by their raw score, or by their
@@ -40,7 +40,7 @@ from adapt.evaluation.extract import extract_descriptors
 from adapt.evaluation.precision_recall import margin_scores, pr_curve
 from adapt.evaluation.recall import recall_at_k
 from adapt.evaluation.sequence import SequenceSettings, build_matcher
-from adapt.evaluation.stats import paired_effect
+from adapt.evaluation.stats import chance_band, chance_recall, paired_effect
 from adapt.utils.paths import shared_data
 
 LENGTHS = (1, 3, 5, 10, 20)
@@ -105,23 +105,56 @@ def rows_for(sims, positives, default: SequenceSettings, default_method: str) ->
     return rows
 
 
+# route frames in a row that must be right (wherever the uninterrupted stream is) to count as
+# recovered: the issue's L for the default's window
+RECOVERED = 10
+
+
+def recovered_after(correct: np.ndarray, reference: np.ndarray) -> int:
+    """Route frames until ``correct`` (top-1 right, from the return on) is right wherever
+    ``reference`` (the uninterrupted stream's) is, for RECOVERED frames in a row; the frames
+    left when it never is. A frame that the uninterrupted stream gets wrong too is no cost
+    of the insertion."""
+    ok = correct | ~reference
+    return next((k for k in range(len(ok)) if ok[k : k + RECOVERED].all()), len(ok))
+
+
 def inserted_stream(sims: np.ndarray, foreign: np.ndarray, positives, method: str, settings: SequenceSettings, at: int) -> dict:
     """``foreign`` (F, N): another route's frames against this map, inserted at query ``at``.
     How many of them the default accepts at the 99 %-precision threshold of the route's own
-    frames, and how many route frames after them its top-1 takes to equal the top-1 of the
-    stream without them."""
+    frames; how many route frames after them it takes to be right again (``recovered_after``),
+    and to have the uninterrupted stream's very top-1; and, the floor of either, how many a
+    matcher reset at the return takes (a robot that knew it had been away)."""
     n = len(foreign)
     stream = np.concatenate([sims[:at], foreign, sims[at:]])
     scores = scores_of(stream, method, settings)
     clean = scores_of(sims, method, settings)
     own = np.r_[0:at, at + n : len(stream)]
-    m = measure(scores[own], positives)
+    m, ref = measure(scores[own], positives), measure(clean, positives)
     point = pr_curve(m["top"], m["correct"], m["has"]).threshold_for_precision(0.99)
     threshold = point.threshold if point is not None else np.inf
     accepted = int((scores[at : at + n].max(1) >= threshold).sum())
     same = scores[own].argmax(1)[at:] == clean.argmax(1)[at:]
-    back = int(np.argmax(same)) if same.any() else len(same)
-    return {"accepted": accepted, "inserted": n, "back_after": back, "threshold": float(threshold)}
+    reset = measure(scores_of(sims[at:], method, settings), positives[at:])
+    return {
+        "accepted": accepted,
+        "inserted": n,
+        "right_after": recovered_after(m["correct"][at:], ref["correct"][at:]),
+        "same_after": int(np.argmax(same)) if same.any() else len(same),
+        "reset_right_after": recovered_after(reset["correct"], ref["correct"][at:]),
+        "threshold": float(threshold),
+    }
+
+
+def insertions(sims: np.ndarray, other: np.ndarray, d_db: np.ndarray, positives, method: str, settings: SequenceSettings) -> list[dict]:
+    """``inserted_stream`` at a quarter, half and three quarters of the stream, each with ten
+    frames from another stretch of the other route (its start, a third and two thirds in)."""
+    out = []
+    for k, at in enumerate((len(sims) // 4, len(sims) // 2, 3 * len(sims) // 4)):
+        start = min(k * len(other) // 3, max(len(other) - 10, 0))
+        foreign = (other[start : start + 10] @ d_db.T).astype(np.float64)
+        out.append(inserted_stream(sims, foreign, positives, method, settings, at))
+    return out
 
 
 def signals(sims: np.ndarray, db_ids: np.ndarray, positives, window: int, default_opts) -> dict[str, dict]:
@@ -186,7 +219,9 @@ def main() -> None:
                 rows["default"]["correct"][rows["default"]["has"]][None].astype(float),
                 rows["single-frame"]["correct"][rows["single-frame"]["has"]][None].astype(float),
             )
-            deltas.append((dname, fname, e))
+            has = np.array([len(p) > 0 for p in positives])
+            chance = chance_band(chance_recall([len(p) for p, h in zip(positives, has) if h], len(db), 1))
+            deltas.append((dname, fname, e, rows["default"]["R@1"], rows["single-frame"]["R@1"], chance))
             data[f"{dname} / {fname}"] = {k: {m: v for m, v in r.items() if m not in ("correct", "top", "has")} for k, r in rows.items()}
             # another route's frames inside the stream: another dataset's queries against this map
             streams.append((dname, fname, sims, positives, d_db, d_q))
@@ -201,9 +236,7 @@ def main() -> None:
     for dname, fname, sims, positives, d_db, _ in streams:
         other = next((d_q for d, f, *_, d_q in streams if d != dname and f == fname), None)
         if other is not None:
-            others[(dname, fname)] = inserted_stream(
-                sims, (other[:10] @ d_db.T).astype(np.float64), positives, defaults.method, default_opts.settings, len(sims) // 2
-            )
+            others[(dname, fname)] = insertions(sims, other, d_db, positives, defaults.method, default_opts.settings)
     signal_rows = validation_signals(args.size, default_opts)
     lines = ["| data | features | matching | R@1 | R@5 | AUC-PR | R@100%P |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for dname, fname, name, r in table:
@@ -212,26 +245,36 @@ def main() -> None:
     lines += [
         "",
         f"The default (`eval.sequence`: {method}, v {defaults.v_min:g}-{defaults.v_max:g}) against single frames, "
-        "ΔR@1 with the 95 % interval over the queries (one run a side):",
+        "ΔR@1 with the 95 % interval over the queries (one run a side: features off the shelf have no training "
+        "seed, so the queries are the only source of variance), beside R@1 at chance (random retrieval: its mean "
+        "and the upper end of its 95 % range):",
         "",
-        "| data | features | ΔR@1 [95% CI] | effective queries |",
-        "| --- | --- | --- | --- |",
+        "| data | features | default R@1 | single-frame R@1 | chance R@1 (upper) | ΔR@1 [95% CI] | effective queries |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for dname, fname, e in deltas:
+    for dname, fname, e, seq_r1, single_r1, (chance, upper) in deltas:
         lo, hi = e.ci()
-        lines.append(f"| {dname} | {fname} | {e.delta:+.3f} [{lo:+.3f}, {hi:+.3f}] | {e.effective_queries:.0f} of {e.queries} |")
+        lines.append(
+            f"| {dname} | {fname} | {seq_r1:.3f} | {single_r1:.3f} | {chance:.3f} ({upper:.3f}) | {e.delta:+.3f} [{lo:+.3f}, {hi:+.3f}] "
+            f"| {e.effective_queries:.0f} of {e.queries} |"
+        )
     window = f"L = {defaults.length}" if defaults.method == "windowed" else "the filter keeps a belief, no window of L frames"
     lines += [
         "",
-        "Ten frames of another route (another dataset's queries against this map) inserted mid-stream: frames "
-        "the default accepted at the threshold of 99 % precision on the route's own frames, and route frames after "
-        f"them until its top-1 was the uninterrupted stream's again ({window}; the issue's target: within L frames):",
+        "Another route's frames inside the stream (another dataset's queries against this map), ten at a time at a "
+        "quarter, half and three quarters of the stream, each from another stretch of that route. *Accepted*: of "
+        "the 30, those the default scored at or above the threshold of 99 % precision on the route's own frames. "
+        f"Per insertion, route frames after the return until the matches are *right again* (right wherever the "
+        f"uninterrupted stream is right, {RECOVERED} frames in a row), until the top-1 is *the same* as the "
+        "uninterrupted stream's, and until a matcher *reset at the return* is right again (a robot that knew it had "
+        f"been away; the floor of the first). {window}; the issue's target: right again within L = {RECOVERED} frames.",
         "",
-        "| data | features | accepted of 10 | frames to recover |",
-        "| --- | --- | --- | --- |",
+        "| data | features | accepted of 30 | right again | same top-1 | reset at the return |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
-    for (dname, fname), s in others.items():
-        lines.append(f"| {dname} | {fname} | {s['accepted']} | {s['back_after']} |")
+    for (dname, fname), runs in others.items():
+        cells = [", ".join(str(r[key]) for r in runs) for key in ("right_after", "same_after", "reset_right_after")]
+        lines.append(f"| {dname} | {fname} | {sum(r['accepted'] for r in runs)} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "Confidence signals on the validation world (data/study/val, generic features; chosen here, never on "

@@ -10,8 +10,8 @@ without contrast; the filter at temperatures 0.3 to 8 under the same normalisati
 more relocalisation under the whole row. Columns: R@1, and on day_offset ten frames of another
 street (the target world's, data/study/target) inserted mid-stream: how many the matcher
 accepts at the 99 %-precision threshold of the route's own frames and how many route frames
-its top-1 then takes to be the uninterrupted stream's again (as benchmarks/sequence.py counts
-them). The default is the row of the best mean R@1 over day_offset and late_afternoon (night
+it then takes to be right again wherever the uninterrupted stream is (as benchmarks/sequence.py
+counts them). The default is the row of the best mean R@1 over day_offset and late_afternoon (night
 is at chance for every row) among the rows under whole-row contrast: the one normalisation
 that keeps the ranking of a single row, so that windowed L = 1 stays single-frame matching
 exactly, as the issue asks. benchmarks/sequence.py then reports it on other data, where
@@ -74,7 +74,8 @@ def agreement_rows(sims: dict, foreign: np.ndarray, d_db: np.ndarray, settings: 
         row["inserted"] = {
             "accepted": sum(r["accepted"] for r in runs),
             "inserted": sum(r["inserted"] for r in runs),
-            "back_after": [r["back_after"] for r in runs],
+            "right_after": [r["right_after"] for r in runs],
+            "same_after": [r["same_after"] for r in runs],
         }
         rows[f"{a:g}"] = row
     plain = np.mean([rows["0"][c]["AUC-PR"] for c in CHOSEN_ON])
@@ -131,21 +132,23 @@ def main() -> None:
         rows[name] = row
     monotone = [n for n, r in rows.items() if r["settings"]["method"] != "single" and r["settings"]["contrast"] and r["settings"]["contrast_window"] == 0]
     chosen = max(monotone, key=lambda n: np.mean([rows[n][c] for c in CHOSEN_ON]))
-    lines = ["| matching | " + " | ".join(CONDITIONS) + " | inserted on day_offset: accepted of 10 | frames to recover |"]
+    lines = ["| matching | " + " | ".join(CONDITIONS) + " | inserted on day_offset: accepted of 10 | frames to be right again |"]
     lines.append("| --- |" + " --- |" * (len(CONDITIONS) + 2))
     for name, r in rows.items():
         mark = " **(chosen)**" if name == chosen else ""
         cells = " | ".join(f"{r[c]:.3f}" for c in CONDITIONS)
-        lines.append(f"| {name}{mark} | {cells} | {r['inserted']['accepted']} | {r['inserted']['back_after']} |")
+        lines.append(f"| {name}{mark} | {cells} | {r['inserted']['accepted']} | {r['inserted']['right_after']} |")
     chosen_settings = SequenceSettings(**{k: v for k, v in rows[chosen]["settings"].items() if k != "method"})
     agreements, agreement = agreement_rows(sims, foreign["day_offset"][0], d_db, chosen_settings)
-    a_lines = ["| agreement | " + " | ".join(f"{c} AUC-PR | {c} R@99%P" for c in CHOSEN_ON) + " | six insertions: accepted of 60 | frames to recover, each |"]
+    a_lines = [
+        "| agreement | " + " | ".join(f"{c} AUC-PR | {c} R@99%P" for c in CHOSEN_ON) + " | six insertions: accepted of 60 | frames to be right again, each |"
+    ]
     a_lines.append("| --- |" + " --- |" * (2 * len(CHOSEN_ON) + 2))
     for name, r in agreements.items():
         mark = " **(chosen)**" if name == agreement else ""
         label = "0 (plain posterior)" if name == "0" else name
         cells = " | ".join(f"{r[c]['AUC-PR']:.3f} | {r[c]['R@99%P']:.3f}" for c in CHOSEN_ON)
-        a_lines.append(f"| {label}{mark} | {cells} | {r['inserted']['accepted']} | {', '.join(map(str, r['inserted']['back_after']))} |")
+        a_lines.append(f"| {label}{mark} | {cells} | {r['inserted']['accepted']} | {', '.join(map(str, r['inserted']['right_after']))} |")
     body = (
         "Validation world (seed 501), generic ViT-S/16 + GeM off the shelf, whole traversals against day; R@1. "
         f"Chosen: the best mean R@1 over {' and '.join(CHOSEN_ON)} among the rows under whole-row contrast.\n\n" + "\n".join(lines) + "\n\n"
