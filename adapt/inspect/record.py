@@ -168,7 +168,7 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
     if kind == "dustbin":
         views.log_annotations(rec, model.head.clusters)
     for entity in maps:
-        views.log_colour_bar(rec, f"{entity}/{kind}", *value_range, maps[entity].grid, "patch mass" if kind == "dustbin" else "CLS attention")
+        views.log_colour_bar(rec, f"{entity}/{kind}", *value_range, maps[entity].grid)
 
     size, crop = run.cfg.data.image_size, run.cfg.data.crop_ratio
     for n, i in enumerate(progress_bar(shown, desc="recording", unit="query")):

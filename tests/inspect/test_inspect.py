@@ -233,7 +233,7 @@ def test_photos_keep_their_aspect_and_maps_their_colour_range(runs, tmp_path):
     assert {c[0] for c in column(chunks, "/query/dustbin", "DepthImage:colormap")} == {Colormap.Inferno.value}
     assert column(chunks, "/query/dustbin/colorbar", "DepthImage:depth_range")[0] == [[lo, hi]]
     ends = column(chunks, "/query/dustbin/colorbar_labels", "Points2D:labels")[0]
-    assert ends == [f"{lo:.3g}", "patch mass", f"{hi:.3g}"]
+    assert ends == [f"{lo:.3g}", f"{hi:.3g}"]
     # how the colour range was chosen is said once, in the run's document, not in a title it overflows
     assert "p2-p98 of every shown map" in column(chunks, "/run", "TextDocument:text")[0][0]
     # the route plot has metric axes, and its top-1 lines are faint, thin and beneath the points
@@ -392,7 +392,7 @@ def test_the_similarity_matrix_has_a_colour_bar_on_its_range(runs, tmp_path):
     # the matrix holds every saved score: its range spans them
     assert lo <= min(scores) + 1e-5 and max(scores) - 1e-5 <= hi
     assert column(chunks, "/similarity/colorbar", "DepthImage:colormap")[0] == [Colormap.Inferno.value]
-    assert column(chunks, "/similarity/colorbar_labels", "Points2D:labels")[0] == [f"{lo:.3g}", "cosine similarity", f"{hi:.3g}"]
+    assert column(chunks, "/similarity/colorbar_labels", "Points2D:labels")[0] == [f"{lo:.3g}", f"{hi:.3g}"]
     fmt = column(chunks, "/similarity/matrix", "Image:format")[0][0]
     assert column(chunks, "/similarity/colorbar", "Transform3D:translation")[0][0][1] > fmt["height"]  # under the matrix
     # the view's bounds reach past the labels, which are drawn under their points: a short view
@@ -464,10 +464,10 @@ def test_the_filter_shows_its_belief_over_the_map_against_time(runs, tmp_path):
     assert column(chunks, "/belief/matrix", "Image:format")[0][0]["height"] == n
     lo, hi = column(chunks, "/belief/colorbar", "DepthImage:depth_range")[0][0]
     assert np.log10(views.BELIEF_FLOOR) <= lo < hi <= 0
-    assert column(chunks, "/belief/colorbar_labels", "Points2D:labels")[0][1] == "log10 belief"
+    assert column(chunks, "/belief/colorbar_labels", "Points2D:labels")[0] == [f"{lo:.3g}", f"{hi:.3g}"]
     assert rows(chunks, "/belief/current") == n and "/similarity/drive" not in chunks  # the filter has no drive
     shown = blueprint_views(out)
-    assert shown["filter belief"]["ViewBlueprint:space_origin"] == ["/belief"]
+    assert shown["filter belief (log10)"]["ViewBlueprint:space_origin"] == ["/belief"]
     assert shown["filter top-1 score"]["ViewBlueprint:space_origin"] == ["/scores/sequence"]
 
 

@@ -167,7 +167,7 @@ def test_localize_recording_shows_matching_along_the_route_thresholds_and_verdic
     last = timed(chunks, "/matches", "TextDocument:text")[-1][1][0]
     assert "- single-frame top-1: 000000.jpg (0.800), wrong" in last and "- windowed top-1: 000005.jpg" in last and "- top-1 confident: yes" in last
     shown = blueprint_views(out)
-    assert shown["similarity, windowed path"]["ViewBlueprint:space_origin"] == ["/similarity"]
+    assert shown["cosine similarity, windowed path"]["ViewBlueprint:space_origin"] == ["/similarity"]
     assert shown["windowed top-1 score"]["ViewBlueprint:space_origin"] == ["/scores/sequence"]
 
 

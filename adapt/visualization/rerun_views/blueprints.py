@@ -92,11 +92,12 @@ def _score_views(sequence: str | None, ranges: dict[str, tuple[float, float]] | 
 
 def _matching_views(sequence: str | None) -> list[rrb.View]:
     """The similarity matrix with the sequence matches' trajectory; the filter's belief beside it."""
-    # short: a view's title is cut at its width; the colour bars say what the rows and colours are
-    name = "similarity" + (f", {sequence} path" if sequence else "")
+    # short: a view's title is cut at its width. It names what the colours are (the colour bar
+    # gives their range); rows are queries, columns map frames
+    name = "cosine similarity" + (f", {sequence} path" if sequence else "")
     found = [rrb.Spatial2DView(origin="/similarity", name=name)]
     if sequence == "filter":
-        found.append(rrb.Spatial2DView(origin="/belief", name="filter belief"))
+        found.append(rrb.Spatial2DView(origin="/belief", name="filter belief (log10)"))
     return found
 
 
@@ -125,12 +126,13 @@ def single_blueprint(
     route with (None: none); ``score_ranges`` the score plots' y ranges (``score_range``) and
     ``shown`` the queries on the timeline, so the plots open on all of it."""
     salad = map_kind == "dustbin"
+    heat = "dustbin mass" if salad else "CLS attention"
     photos = rrb.Horizontal(
         *([_photo_view("/query", "query", size, plain_contents("/query"))] if salad else []),
         _photo_view("/query", "query + clusters" if salad else "query", size),
-        _heat_view("/query", f"query {map_kind}", map_kind),
+        _heat_view("/query", f"query {heat}", map_kind),
         _photo_view("/top1", "top-1 + clusters" if salad else "top-1", size),
-        _heat_view("/top1", f"top-1 {map_kind}", map_kind),
+        _heat_view("/top1", f"top-1 {heat}", map_kind),
         _photo_view("/truth", "nearest true match", size),
         *([rrb.Spatial2DView(origin="/legend/clusters", name="cluster ids")] if salad else []),
     )

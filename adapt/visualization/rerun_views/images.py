@@ -85,9 +85,11 @@ def log_patch_maps(
             )
 
 
-def log_colour_bar(rec, entity: str, lo: float, hi: float, grid: tuple[int, int], what: str, unit: float = 1.0) -> None:
-    """A bar under a heat map of ``grid`` (h, w) cells that says which value each colour is;
-    ``unit`` sizes it, in cells (1 under a patch grid, more under a large matrix)."""
+def log_colour_bar(rec, entity: str, lo: float, hi: float, grid: tuple[int, int], unit: float = 1.0) -> None:
+    """A bar under a heat map of ``grid`` (h, w) cells that says which value each colour is,
+    its two ends labelled (the view's title names the quantity: a name between the ends ran
+    into them under a small map); ``unit`` sizes it, in cells (1 under a patch grid, more
+    under a large matrix)."""
     h, w = grid
     steps = 64
     bar = np.linspace(lo, hi, steps, dtype=np.float32)[None, :]
@@ -97,10 +99,8 @@ def log_colour_bar(rec, entity: str, lo: float, hi: float, grid: tuple[int, int]
         rr.DepthImage(bar, meter=1.0, colormap=HEAT, depth_range=[lo, hi]),
         static=True,
     )
-    # the name in the middle, the ends' values at the ends: a name after the top value ran off
-    # a narrow view's right edge
     y = h + 0.85 * unit
-    ends = rr.Points2D([[0, y], [w / 2, y], [w, y]], radii=-0.1, colors=[INK], labels=[f"{lo:.3g}", what, f"{hi:.3g}"], show_labels=True)
+    ends = rr.Points2D([[0, y], [w, y]], radii=-0.1, colors=[INK], labels=[f"{lo:.3g}", f"{hi:.3g}"], show_labels=True)
     rec.log(f"{entity}/colorbar_labels", ends, static=True)
     # unseen corners below and beside the labels: a view fits its bounds to the data, not to the
     # text drawn under a point, and cut the labels off where the view is short

@@ -130,20 +130,20 @@ def matrix_step(shape) -> int:
     return max(1, math.ceil(max(shape) / MAX_MATRIX_SIDE))
 
 
-def log_matrix(rec, entity: str, values: np.ndarray, what: str) -> None:
+def log_matrix(rec, entity: str, values: np.ndarray) -> None:
     """A (queries, map frames) matrix as a heat image, strided to at most MAX_MATRIX_SIDE a
     side, with a colour bar under it saying ``what`` its values are."""
     step = matrix_step(values.shape)
     rgb, lo, hi = heat_rgb(values[::step, ::step])
     rec.log(f"{entity}/matrix", rr.Image(rgb), static=True)
     # a patch map's bar is a third of a cell high: under a matrix of hundreds of rows, a few rows
-    log_colour_bar(rec, entity, lo, hi, rgb.shape[:2], what, unit=max(rgb.shape[:2]) / 20)
+    log_colour_bar(rec, entity, lo, hi, rgb.shape[:2], unit=max(rgb.shape[:2]) / 20)
 
 
 def log_similarity(rec, sim: np.ndarray, truth_cells: np.ndarray) -> None:
     """Rows are queries, columns database frames; ``truth_cells`` (P, 2) = (row, col) of
     every ground-truth pair, drawn as a translucent green band over the matrix."""
-    log_matrix(rec, "similarity", sim, "cosine similarity")
+    log_matrix(rec, "similarity", sim)
     step = matrix_step(sim.shape)
     band = np.zeros((*sim[::step, ::step].shape, 4), dtype=np.uint8)
     if len(truth_cells):

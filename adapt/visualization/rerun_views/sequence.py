@@ -43,7 +43,7 @@ def log_drive(rec, row: int, cols: np.ndarray, shape, correct: bool | None) -> N
 
 def log_belief(rec, belief: np.ndarray, top1: np.ndarray, starts: list[int]) -> None:
     """The filter's (queries, map frames) posterior, row after row, and its most likely frames."""
-    log_matrix(rec, "belief", np.log10(np.maximum(belief, BELIEF_FLOOR)), "log10 belief")
+    log_matrix(rec, "belief", np.log10(np.maximum(belief, BELIEF_FLOOR)))
     log_trajectory(rec, "belief", top1, starts, belief.shape)
 
 
