@@ -79,8 +79,12 @@ study: $(VENV)/.installed data/study/target/world.json data/study/val/world.json
 	$(BIN)/python experiments/study_report.py --start $$start
 	@echo "study report: reports/study/README.md"
 
+# two pytest processes (pytest-xdist), each test file in one of them (its module fixtures train
+# once), one torch thread each and in every process they start: two processes of two threads
+# fought over the 2 cores (640 s serial, 550 s so; 426 s with one thread each, AMD EPYC Zen 5),
+# and a test that compares an in-process run with a subprocess's needs both on one thread count
 test: $(VENV)/.installed-dev browser
-	$(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # the unit tests alone (the `slow` marker holds the end-to-end ones): a couple of minutes
 test-fast: $(VENV)/.installed-dev

@@ -520,7 +520,7 @@ def _screenshot_module():
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(240)
 def test_web_viewer_draws_the_recording(runs, tmp_path):
     shot = _screenshot_module()
     why = shot.unavailable()
@@ -530,7 +530,8 @@ def test_web_viewer_draws_the_recording(runs, tmp_path):
     assert main(["inspect", str(runs["salad"]), "--out", str(rrd)]) == 0
     png = tmp_path / "inspect.png"
     # drawn, and then unchanged over two shots 2 s apart: the photos have arrived
-    assert shot.screenshot(rrd, png, timeout=60, still=2) >= 0.08 and png.stat().st_size > 10_000
+    # beside the suite's other process, software rendering took up to 57 s to draw and settle
+    assert shot.screenshot(rrd, png, timeout=150, still=2) >= 0.08 and png.stat().st_size > 10_000
 
 
 def test_a_screenshot_is_still_when_only_the_top_bar_changes(tmp_path):
