@@ -152,7 +152,7 @@ def _check_names(cfg: Config) -> None:
     from adapt.data.formats import FORMATS
     from adapt.models.heads import HEADS
     from adapt.training.distill import METHODS
-    from adapt.training.monitor import MONITOR_HEADS
+    from adapt.training.monitor import monitor_heads
 
     if cfg.head.name not in HEADS:
         raise unknown_name("head.name", cfg.head.name, HEADS)
@@ -160,9 +160,10 @@ def _check_names(cfg: Config) -> None:
         raise unknown_name("train.distill", cfg.train.distill, METHODS)
     if cfg.data.format not in FORMATS:
         raise unknown_name("data.format", cfg.data.format, FORMATS)
+    offered = monitor_heads()
     for name in cfg.pretrain.monitor_heads:
-        if name not in MONITOR_HEADS:
-            raise unknown_name("pretrain.monitor_heads", name, MONITOR_HEADS)
+        if name not in offered:
+            raise unknown_name("pretrain.monitor_heads", name, offered)
 
 
 def _check_consistent(cfg: Config) -> None:

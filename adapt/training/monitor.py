@@ -12,10 +12,14 @@ from torch import nn
 from adapt.data.traversal import Route, Traversal
 from adapt.evaluation.evaluate import SearchOptions, evaluate
 from adapt.evaluation.extract import ExtractOptions
+from adapt.models.heads import HEADS
 from adapt.models.vpr import VPRModel
 
-# parameter-free heads the pretraining monitor may read features with (GeM with p fixed)
-MONITOR_HEADS = ("cls", "gem", "mean")
+
+def monitor_heads() -> tuple[str, ...]:
+    """The heads the pretraining monitor may read features with: those with untrained settings
+    (GeM with p fixed), so that a head registered with them is offered without an edit here."""
+    return tuple(sorted(name for name, head in HEADS.items() if head.untrained_settings is not None))
 
 
 class RecallMonitor:

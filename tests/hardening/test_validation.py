@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from adapt.cli import main
 from adapt.config import Config, default_name, load_config
 from adapt.errors import ConfigError
-from adapt.training.monitor import MONITOR_HEADS
+from adapt.training.monitor import monitor_heads
 from adapt.utils.fields import validate
 
 
@@ -101,7 +101,7 @@ def test_invalid_values_are_one_line_config_errors(key, tp, checks, default, dat
 @given(data=st.data())
 def test_valid_values_load_unchanged(key, tp, checks, default, data):
     # registry names are valid only as one of the registry's names (checked at load)
-    drawn = st.lists(st.sampled_from(MONITOR_HEADS), min_size=1, max_size=3).map(tuple) if key in REGISTERED else values(tp)
+    drawn = st.lists(st.sampled_from(monitor_heads()), min_size=1, max_size=3).map(tuple) if key in REGISTERED else values(tp)
     value = data.draw(drawn.filter(lambda v: finite(v) and passes(checks, v) and consistent(key, v)), label=key)
     cfg = load_config(None, [f"{key}={spelled(value)}"])
     got = functools.reduce(getattr, key.split("."), cfg)

@@ -13,7 +13,7 @@ from adapt.evaluation.sequence import SequenceSettings
 from adapt.evaluation.target import EvalTarget
 from adapt.models.backbone import ViTBackbone
 from adapt.models.heads import HEADS
-from adapt.training.monitor import MONITOR_HEADS, NetworkMonitor, RecallMonitor
+from adapt.training.monitor import NetworkMonitor, RecallMonitor, monitor_heads
 from adapt.utils.device import resolve_device
 from adapt.utils.paths import cache_dir
 
@@ -78,9 +78,9 @@ def build_monitor(cfg: Config, backbone: ViTBackbone, device):
     check_patch_multiple("pretrain.monitor_size", p.monitor_size, backbone, cfg.model)
     heads = {}
     for name in p.monitor_heads:
-        if name not in MONITOR_HEADS:
-            raise ConfigError(f"pretrain.monitor_heads: '{name}' is not a parameter-free head; valid: {', '.join(MONITOR_HEADS)}")
-        heads[name] = HEADS[name](backbone.embed_dim, p=3.0, learn_p=False) if name == "gem" else HEADS[name](backbone.embed_dim)
+        if name not in monitor_heads():
+            raise ConfigError(f"pretrain.monitor_heads: '{name}' is not a parameter-free head; valid: {', '.join(monitor_heads())}")
+        heads[name] = HEADS[name](backbone.embed_dim, **HEADS[name].untrained_settings)
     route, database, queries = build_val_world(cfg)
     extract = extract_options(cfg, device, p.monitor_size, monitor=True)
     return RecallMonitor(backbone, heads, route, database, queries, extract, ks=(1, 5))

@@ -17,6 +17,7 @@ class CLSHead(Head):
     """The backbone's CLS token as the descriptor."""
 
     trainable = False
+    untrained_settings = {}
 
     def __init__(self, dim: int):
         super().__init__()
@@ -52,6 +53,8 @@ class GeMHead(Head):
     ViT tokens are signed, so they are clamped at ``eps`` before the power as in the usual
     GeM-on-ViT practice; p -> 1 approaches mean pooling of the positive part, p -> inf max pooling.
     """
+
+    untrained_settings = {"p": 3.0, "learn_p": False}
 
     def __init__(self, dim: int, p: float = 3.0, learn_p: bool = True, eps: float = 1e-6):
         super().__init__()

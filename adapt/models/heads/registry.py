@@ -20,6 +20,9 @@ class Head(nn.Module):
     name = ""  # the registry's name, set by register
     trainable = True  # whether it has parameters an optimiser should see
     assigns_patches = False  # whether patch_assignment gives each patch's cluster masses
+    # the settings with which the head has no trained parameters, so that it reads a backbone's
+    # features alone (the pretraining monitor's heads); None: it needs training or fitting
+    untrained_settings: dict | None = None
 
     @classmethod
     def few_patches(cls, args, patches: int) -> str | None:
