@@ -4,19 +4,26 @@ VENV := .venv
 BIN := $(VENV)/bin
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: install dev browser demo pretrain study test bench gpu-check gpu-pretrain architecture clean
+.PHONY: install dev browser demo pretrain study test bench gpu-check gpu-pretrain architecture lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
-# demo, pretrain and study draw plots: the [plots] extra; test takes [dev], which holds every extra
-$(VENV)/.installed: pyproject.toml setup.py | $(BIN)/python
-	$(BIN)/pip install -e ".[plots]"
+# demo, pretrain and study draw plots: the [plots] extra; test takes [dev], which holds every extra.
+# constraints.txt holds the exact versions the committed reports were made with (`make lock`
+# writes it): pyproject's ranges alone let a new timm or numpy release move their digits
+$(VENV)/.installed: pyproject.toml setup.py constraints.txt | $(BIN)/python
+	$(BIN)/pip install -c constraints.txt -e ".[plots]"
 	touch $@
 
 $(VENV)/.installed-dev: $(VENV)/.installed
-	$(BIN)/pip install -e ".[dev]"
+	$(BIN)/pip install -c constraints.txt -e ".[dev]"
 	touch $@
+
+# after a dependency changes in pyproject.toml: pin what the dev install resolved to
+lock: $(VENV)/.installed-dev
+	{ echo "# written by make lock: the versions of every package \`make dev\` installs (Python $$($(BIN)/python -c 'import platform; print(platform.python_version())'))"; \
+	  $(BIN)/pip freeze --exclude-editable | grep -v '^#'; } > constraints.txt.tmp && mv constraints.txt.tmp constraints.txt
 
 install: $(VENV)/.installed
 
