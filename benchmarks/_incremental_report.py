@@ -27,6 +27,26 @@ RULE = (
 )
 
 
+def chance_of(metrics: Path) -> dict[str, list[float]]:
+    """Per query traversal of a version's metrics.json: R@1 at chance on its test blocks,
+    [mean, upper end of the 95 % range] (``adapt.evaluation.stats.chance_band``)."""
+    import json
+
+    queries = json.loads(metrics.read_text())["queries"]
+    return {c: [q["chance"]["R@1"], q["chance"]["R@1 band"]] for c, q in queries.items() if "chance" in q}
+
+
+def chance_row(result: dict) -> dict[str, list[float]]:
+    """R@1 at chance per condition over every step and arm of ``result`` (the test blocks and
+    their ground truth do not change along the stream); {} where the result has none (runs
+    before it was recorded)."""
+    out = {}
+    for step in result["steps"]:
+        for arm in step["arms"].values():
+            out.update(arm.get("chance") or {})
+    return out
+
+
 def first_hits(per_query: Path) -> dict[str, list[float]]:
     """Per query traversal, whether each query frame with a positive is right at rank 1, in
     route order: what the gate computes (adapt.routes.gate.first_hits), read from the
@@ -254,6 +274,10 @@ def render(result: dict, analysis: dict, choice: dict | None) -> str:
         "| step | drives | arm | " + " | ".join(conds) + " | steps (cumulative) | wall s | gate (incremental: against the previous step) |",
         "| --- | --- | --- | " + " | ".join("---" for _ in conds) + " | --- | --- | --- |",
     ]
+    chance = chance_row(result)
+    if chance:
+        cells = [f"{chance[c][0]:.3f} (up to {chance[c][1]:.3f})" if c in chance else "" for c in conds]
+        lines.append("| | | R@1 at chance (random retrieval: mean, upper end of its 95 % range) | " + " | ".join(cells) + " | | | |")
     for i, (step, row) in enumerate(zip(result["steps"], analysis["steps"]), 1):
         for arm in ARMS:
             if row["shared"] and arm == "full":
@@ -269,6 +293,18 @@ def render(result: dict, analysis: dict, choice: dict | None) -> str:
             lines.append(
                 f"| {i} | {', '.join(step['drives'])} | {label} | " + " | ".join(cells) + f" | {a['steps']} ({a['steps_total']}) | {wall} | {_gate_text(a)} |"
             )
+    at_chance = [
+        c
+        for c in conds
+        if c in chance and all(e.r1_a <= chance[c][1] for row in analysis["steps"] for arm in ARMS for d, e in row["r1"][arm].items() if d == c)
+    ]
+    if at_chance:
+        lines += [
+            "",
+            f"On {', '.join(at_chance)}, every version's R@1 lies within the range of chance: no arm has learned anything "
+            "measurable there, so the differences and the forgetting below say nothing of adaptation on "
+            f"{'it' if len(at_chance) == 1 else 'them'}.",
+        ]
     lines += [
         "",
         f"ΔR@1 incremental - full per condition, 95 % interval; target: at least -{CLOSE:g} (met: the whole interval at or "

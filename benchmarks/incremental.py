@@ -50,7 +50,7 @@ from pathlib import Path
 
 import yaml
 from _common import BENCH, ROOT, machine, write
-from _incremental_report import RULE, analyse, choose, first_hits, numbers, render, serialisable_choice, stored_choice
+from _incremental_report import RULE, analyse, chance_of, choose, first_hits, numbers, render, serialisable_choice, stored_choice
 
 from adapt.config import load_config
 from adapt.utils.io import atomic_write_json
@@ -141,6 +141,7 @@ class Route:
         info = json.loads((folder / "version.json").read_text())
         cfg = yaml.safe_load((folder / "config.yaml").read_text())
         hits = first_hits(folder / "per_query.jsonl")
+        chance = chance_of(folder / "metrics.json")
         # the gate measured the same model on the same queries: both must agree
         for c, r1 in (info.get("metrics") or {}).items():
             if c in hits and abs(sum(hits[c]) / len(hits[c]) - r1) > 1e-9:
@@ -154,6 +155,7 @@ class Route:
             "replay": list(cfg["train"].get("replay") or []),
             "gate": info.get("gate"),
             "hits": hits,
+            "chance": chance,
             "wall_s": wall,
         }
 
@@ -218,6 +220,7 @@ def stream(run: Runner, work: Path, world: Path, plan: Plan, replay: float, cont
                 "gates": [r["gate"] for r in runs],
                 "wall_s": [r["wall_s"] for r in runs],
                 "hits": {c: [r["hits"][c] for r in runs] for c in runs[0]["hits"]},
+                "chance": runs[0]["chance"],  # the test blocks' ground truth: one for every seed
             }
         merged.append({**{k2: v for k2, v in step.items() if k2 != "arms"}, "arms": arms})
     return merged
@@ -300,6 +303,17 @@ def choose_defaults(run: Runner, work: Path, plan: Plan, command: str) -> dict:
     )
 
 
+def add_chance(result: dict, work: Path) -> None:
+    """R@1 at chance into a result recorded before it was, from the versions' metrics.json in
+    the run's kept work folder (``--keep``); the first seed's, as every seed has the same."""
+    seed = result["seeds"][0]
+    for step in result["steps"]:
+        for arm, a in step["arms"].items():
+            if "chance" not in a:
+                root = work / f"{'full' if arm == 'full' and not step.get('shared') else 'incremental'}_s{seed}"
+                a["chance"] = chance_of(root / "r" / "models" / a["versions"][0] / "metrics.json")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--choose", action="store_true", help="first choose replay_fraction / continue_fraction on the validation world (seed 501)")
@@ -307,7 +321,11 @@ def main() -> None:
     p.add_argument("--frames", type=int, help="frames a traversal (default 160; --quick 40)")
     p.add_argument("--steps-per-epoch", type=int, default=0, help="train.steps_per_epoch (default 0: one pass a epoch; cpu_small.yaml's own is 16)")
     p.add_argument("--quick", action="store_true", help="a smoke run of a minute or two, written to the work folder")
-    p.add_argument("--keep", type=Path, help="work folder to keep (routes, worlds, commands.log); default: a temporary one")
+    p.add_argument(
+        "--keep",
+        type=Path,
+        help="work folder to keep (routes, worlds, commands.log); default: a temporary one; with --rerender, the kept folder of that run (R@1 at chance from its versions, where the .json predates it)",
+    )
     p.add_argument("--rerender", type=Path, metavar="JSON", help="train nothing: rewrite the report from the .json of an earlier run")
     p.add_argument("--out", type=Path, help="folder of incremental.md / .json (default: reports/bench; --quick: the work folder)")
     args = p.parse_args()
@@ -315,6 +333,8 @@ def main() -> None:
     if args.rerender:
         data = json.loads(args.rerender.read_text())
         result = {k: v for k, v in data.items() if k not in ("analysis", "choice", "machine")}
+        if args.keep:
+            add_chance(result, args.keep)
         analysis = analyse(result)
         body = render(result, analysis, stored_choice(data["choice"]) if data.get("choice") else None)
         write("incremental", TITLE, body, {**data, "analysis": numbers(analysis)}, folder=args.out or args.rerender.parent)

@@ -102,3 +102,19 @@ def test_the_choice_keeps_the_schema_values_unless_beaten_beyond_noise():
 def test_a_single_query_has_no_interval():
     e = report.r1_effect([[1.0]])
     assert e.delta == 1.0 and report.at_least(e, -0.02) == "inconclusive" and report._ci(e) == "1.000 (n = 1)"
+
+
+def test_chance_is_a_row_and_a_condition_at_chance_is_said_to_be(tmp_path):
+    result = fake()
+    body = report.render(result, report.analyse(result), None)
+    assert "at chance" not in body  # a result recorded before chance was: no row, no claim
+    # night's R@1 (0.5 here) within chance's range, day_offset's and late_afternoon's above it
+    for step in result["steps"]:
+        for a in step["arms"].values():
+            a["chance"] = {"day_offset": [0.1, 0.2], "night": [0.3, 0.6], "late_afternoon": [0.1, 0.2]}
+    body = report.render(result, report.analyse(result), None)
+    assert "| R@1 at chance (random retrieval: mean, upper end of its 95 % range) | 0.100 (up to 0.200) | 0.300 (up to 0.600) |" in body
+    assert "On night, every version's R@1 lies within the range of chance" in body
+    # read from a version's metrics.json as adapt writes it
+    (tmp_path / "metrics.json").write_text('{"queries": {"night": {"R@1": 0.1, "chance": {"R@1": 0.088885, "R@1 band": 0.152427}}}}')
+    assert report.chance_of(tmp_path / "metrics.json") == {"night": [0.088885, 0.152427]}
