@@ -10,7 +10,9 @@ import shutil
 
 import numpy as np
 import pytest
+import timm
 import torch
+from safetensors.torch import save_file
 
 import adapt.routes.gate
 from adapt.cli import main
@@ -338,6 +340,27 @@ def test_a_route_of_todays_layout_reads_as_v001_and_migrates(grown, capsys):
     assert not (store.dir / "model").exists() and (store.dir / "maps" / "v001" / "drive0" / "map.json").is_file()
     assert done.version == "v002" and versions.names(store) == ["v000", "v001", "v002"]
     assert versions.get(store, "v002").info()["parent"] == "v000" and versions.get(store, "v001").info()["migrated"]
+
+
+def test_start_weights_moved_since_the_last_version_are_one_line_and_nothing_is_lost(tmp_path):
+    # a continuation rebuilds the model from the route's config, start weights included, before
+    # it loads state.pt: a moved file is said, and once it is back the route goes on
+    vit = timm.create_model("vit_small_patch16_224", pretrained=False, num_classes=0, depth=2, img_size=32, dynamic_img_size=True)
+    start = tmp_path / "start.safetensors"
+    save_file({k: v.contiguous() for k, v in vit.state_dict().items()}, start)
+    store = RouteStore(tmp_path / "routes", "r")
+    ingest(store, [recording(tmp_path, 0), recording(tmp_path, 1)])
+    weights = f"model.weights={start}"
+    first = adapt_route(store, None, [*(o for o in FIRST if not o.startswith("model.weights=")), weights], promote=True)
+    ingest(store, [recording(tmp_path, 2)])
+    start.rename(tmp_path / "moved.safetensors")
+    again = [*(o for o in TINY if not o.startswith("model.weights=")), weights]
+    with pytest.raises(DataError, match=re.escape(f"model.weights: checkpoint file not found: {start}")) as e:
+        adapt_route(store, None, again, promote=True)
+    assert "\n" not in str(e.value) and versions.active_name(store) == first.version
+    (tmp_path / "moved.safetensors").rename(start)
+    second = adapt_route(store, None, again, promote=True)
+    assert second.trained and second.version == "v002" and not any((store.dir / "runs").iterdir())
 
 
 def test_continuation_state_is_loaded_into_student_teacher_and_centre(grown):
