@@ -171,7 +171,6 @@ def _finish_run(store: RouteStore, run_dir: Path, name: str, info: dict, verdict
     last = run_dir / "checkpoints" / "last.pt"
     if last.is_file():
         save_continuation(run_dir / "state.pt", load_checkpoint(last, ("student", "teacher", "center")))
-    store.discard(run_dir / "checkpoints")
     parent = info.get("parent", versions.BASE)
     steps = _steps(run_dir)
     before = versions.get(store, parent).info().get("steps_total", 0) if parent in versions.names(store) else 0
@@ -189,6 +188,9 @@ def _finish_run(store: RouteStore, run_dir: Path, name: str, info: dict, verdict
         "gate": verdict,
     }
     versions.write_info(run_dir, record)
+    # last: a kill before this leaves the resume state, so --resume finds the training done
+    # instead of training the run again from its first step
+    store.discard(run_dir / "checkpoints")
 
 
 def _record_parent_metrics(store: RouteStore, against: str, verdict: dict) -> None:

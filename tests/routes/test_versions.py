@@ -218,6 +218,25 @@ def test_a_killed_continuation_never_becomes_active_and_resume_finishes_it(grown
         adapt_route(store, None, [], resume=True)
 
 
+def test_a_kill_while_the_run_becomes_a_version_is_resumed_without_training_again(grown, monkeypatch, capsys):
+    # killed in _finish_run, before version.json: the resume state is still there
+    store = grown
+    monkeypatch.setattr(adapt.routes.gate, "first_hits", hits({"drive1": [1, 0] * 5, "drive2": [1, 0] * 5}))
+    monkeypatch.setattr(versions, "write_info", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
+    with pytest.raises(KeyboardInterrupt):
+        adapt_route(store, None, TINY)
+    (run_dir,) = [p for p in store.runs_dir.iterdir() if p.is_dir()]
+    assert (run_dir / "checkpoints" / "last.pt").is_file() and (run_dir / "state.pt").is_file()
+    monkeypatch.undo()
+    monkeypatch.setattr(adapt.routes.gate, "first_hits", hits({"drive1": [1, 0] * 5, "drive2": [1, 0] * 5}))
+    capsys.readouterr()
+    done = adapt_route(store, None, [], resume=True, promote=True)
+    assert "no step ran in this session" in capsys.readouterr().out  # it trained 2 steps before the kill, none now
+    info = versions.get(store, "v002").info()
+    assert done.version == done.active == "v002" and info["steps"] == 2 and info["steps_total"] == versions.get(store, "v001").info()["steps"] + 2
+    assert not (versions.get(store, "v002").dir / "checkpoints").exists() and not any(store.runs_dir.iterdir())
+
+
 def killed_in(monkeypatch, module, name: str, version: str = "v002"):
     """``module.name`` raising KeyboardInterrupt once ``version`` is published, as a kill there
     would stop the command (``publish`` first renames, then raises)."""
