@@ -351,7 +351,7 @@ class SequenceConfig:
     # mass spread uniformly over the map each step so that it recovers after frames off the
     # route; 5.0 on the validation world (R@1 0.60 / 0.71 / 0.80 / 0.83 / 0.84 at 0.3 / 1 / 3 /
     # 5 / 8 on day_offset, 0.91 / 0.90 on late_afternoon at 5 / 8); more relocalise recovered
-    # sooner from another street's frames (19 against 58 frames at 0.1) but lost R@1 (0.68)
+    # sooner from another street's frames (right again after 19 against 44 frames at 0.1) but lost R@1 (0.68)
     temperature: float = rule(5.0, positive())
     relocalise: float = rule(0.01, between(0, 1, hi_open=True))
     # filter: the temperature of the agreement of the frame just taken with the belief's top
