@@ -347,6 +347,11 @@ class SequenceConfig:
     # from 0.38 to 0.02
     contrast: bool = True
     contrast_window: int = rule(0, either(0, at_least(2)))
+    # what contrast makes of a whole row: z (its z-scores) | rank (each map frame's rank as a
+    # normal quantile: the same values whatever the spread of the row's cosines, which for weak
+    # features crowd near 1 above a long tail of low ones and squeeze the top z-scores to ~1).
+    # z is what benchmarks/sequence_defaults.py chose among; rank is not among its candidates yet
+    scores: Literal["z", "rank"] = "z"
     # filter: likelihood exp(similarity / temperature) (of z-scores under contrast), and the
     # mass spread uniformly over the map each step so that it recovers after frames off the
     # route; 5.0 on the validation world (R@1 0.60 / 0.71 / 0.80 / 0.83 / 0.84 at 0.3 / 1 / 3 /

@@ -52,6 +52,7 @@ def sequence_options(cfg: Config) -> SequenceOptions:
         reverse=q.reverse,
         contrast=q.contrast,
         contrast_window=q.contrast_window,
+        scores=q.scores,
         temperature=q.temperature,
         relocalise=q.relocalise,
         agreement=q.agreement,

@@ -44,6 +44,10 @@ class SequenceSettings:
     reverse: bool = False  # also drive the route backwards at the same speeds
     contrast: bool = True  # normalise each similarity row by its mean and spread (SeqSLAM's enhancement)
     contrast_window: int = 0  # map frames of a local window; 0 (or >= N): the whole row, a z-score
+    # what contrast makes of a whole row: "z" its z-scores; "rank" each map frame's rank in it as
+    # a standard normal quantile, the same N values whatever the row's spread. Cosines of weak
+    # features crowd near 1 with a long tail of low ones, which squeezes the top z-scores to ~1
+    scores: str = "z"
     # filter: likelihood exp(s / temperature); contrast-normalised rows are z-scores, on which
     # 0.05 made every frame's likelihood outweigh the belief (synthetic 1000-frame maps: R@1
     # 0.01 against single-frame 0.05; 0.77 at temperature 1), and 5 did best on the validation world
@@ -72,6 +76,10 @@ class SequenceSettings:
             raise ValueError(f"relocalise {self.relocalise} must lie in [0, 1)")
         if not 0 <= self.agreement < math.inf:
             raise ValueError(f"agreement {self.agreement} must be >= 0 and finite")
+        if self.scores not in SCORES:
+            raise ValueError(f"scores {self.scores!r} is no score; valid: {', '.join(SCORES)}")
+        if self.scores == "rank" and self.contrast_window != 0:
+            raise ValueError(f"scores 'rank' ranks the whole row; contrast_window {self.contrast_window} must be 0")
 
     def sampled_velocities(self) -> np.ndarray:
         """(V,) the distinct signed velocities of the windowed method: ``velocities`` evenly
@@ -82,6 +90,46 @@ class SequenceSettings:
         else:
             forward = np.linspace(self.v_min, self.v_max, self.velocities)
         return np.unique(np.concatenate([forward, -forward])) if self.reverse else forward
+
+
+SCORES = ("z", "rank")
+
+# Acklam's rational approximation of the standard normal quantile (relative error < 1.2e-9)
+_A = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02, 1.383577518672690e02, -3.066479806614716e01, 2.506628277459239e00)
+_B = (-5.447609879822406e01, 1.615858368580409e02, -1.556989798598866e02, 6.680131188771972e01, -1.328068155288572e01, 1.0)
+_C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00, -2.549732539343734e00, 4.374664141464968e00, 2.938163982698783e00)
+_D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00, 3.754408661907416e00, 1.0)
+_TAIL = 0.02425
+
+
+def normal_quantile(p: np.ndarray) -> np.ndarray:
+    """The standard normal quantile of every p in (0, 1), numpy only (a robot's runtime has no
+    scipy)."""
+    p = np.asarray(p, dtype=float)
+    out = np.empty_like(p)
+    low, high = p < _TAIL, p > 1 - _TAIL
+    mid = ~(low | high)
+    q = p[mid] - 0.5
+    r = q * q
+    out[mid] = np.polyval(_A, r) * q / np.polyval(_B, r)
+    for side, sign, tail in ((low, 1.0, p[low]), (high, -1.0, 1 - p[high])):
+        t = np.sqrt(-2 * np.log(tail))
+        out[side] = sign * np.polyval(_C, t) / np.polyval(_D, t)
+    return out
+
+
+def rank_scores(row: np.ndarray) -> np.ndarray:
+    """(N,) each map frame's rank in ``row`` (0 the lowest; ties share their mean rank, so
+    equal similarities stay equal) as the normal quantile of (rank + 0.5) / N: monotone, so
+    the row's ranking stays."""
+    n = row.size
+    order = np.argsort(row, kind="stable")
+    values = row[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(values)) + 1]
+    ends = np.r_[starts[1:], n]
+    ranks = np.empty(n)
+    ranks[order] = np.repeat((starts + ends - 1) / 2, ends - starts)
+    return normal_quantile((ranks + 0.5) / n)
 
 
 def local_contrast(row: np.ndarray, window: int) -> np.ndarray:
@@ -143,7 +191,9 @@ class Matcher(ABC):
         bad = ~np.isfinite(row)
         if bad.any():
             raise ValueError(f"similarity is not finite at map frame {int(bad.argmax())} ({row[bad.argmax()]})")
-        return local_contrast(row, self.settings.contrast_window) if self.settings.contrast else row
+        if not self.settings.contrast:
+            return row
+        return rank_scores(row) if self.settings.scores == "rank" else local_contrast(row, self.settings.contrast_window)
 
 
 MATCHERS: dict[str, type[Matcher]] = {}
@@ -176,4 +226,4 @@ def build_matcher(name: str, map_size: int, **settings) -> Matcher:
 for _module in pkgutil.iter_modules(__path__):
     importlib.import_module(f"{__name__}.{_module.name}")
 
-__all__ = ["FLAT", "MATCHERS", "Matcher", "SequenceSettings", "build_matcher", "local_contrast", "register"]
+__all__ = ["FLAT", "MATCHERS", "SCORES", "Matcher", "SequenceSettings", "build_matcher", "local_contrast", "normal_quantile", "rank_scores", "register"]

@@ -1,6 +1,7 @@
 """The Bayes filter matcher against a naive loop, and on hand-made drives."""
 
 import math
+from statistics import NormalDist
 
 import numpy as np
 import pytest
@@ -18,7 +19,12 @@ def naive_filter(similarities, s: SequenceSettings):
         shifts |= {-x for x in shifts}
     belief, out = None, []
     for t in range(q):
-        row = naive_contrast(similarities[t], s.contrast_window) if s.contrast else similarities[t]
+        if not s.contrast:
+            row = similarities[t]
+        elif s.scores == "rank":  # below it, plus half of the others equal to it, as a normal quantile
+            row = [NormalDist().inv_cdf(((similarities[t] < v).sum() + ((similarities[t] == v).sum() - 1) / 2 + 0.5) / n) for v in similarities[t]]
+        else:
+            row = naive_contrast(similarities[t], s.contrast_window)
         if belief is None:
             prior = [1 / n] * n
         else:
@@ -50,6 +56,7 @@ def naive_filter(similarities, s: SequenceSettings):
         {"v_min": 1.5, "v_max": 3, "relocalise": 0.3, "contrast_window": 5},
         {"agreement": 0.3},
         {"agreement": 2.0, "contrast": False, "reverse": True},
+        {"scores": "rank", "agreement": 0.3},
     ],
 )
 def test_matches_naive(settings):

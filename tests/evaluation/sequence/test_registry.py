@@ -51,6 +51,8 @@ def test_registering_a_name_twice_fails():
         ({"relocalise": -0.01}, r"relocalise -0.01 must lie in \[0, 1\)"),
         ({"agreement": -1.0}, r"agreement -1.0 must be >= 0 and finite"),
         ({"agreement": float("inf")}, r"agreement inf must be >= 0 and finite"),
+        ({"scores": "zscore"}, "scores 'zscore' is no score; valid: z, rank"),
+        ({"scores": "rank", "contrast_window": 10}, "scores 'rank' ranks the whole row; contrast_window 10 must be 0"),
     ],
 )
 def test_bad_settings_fail_naming_the_field(settings, message):
