@@ -101,7 +101,8 @@ def _matching_views(sequence: str | None) -> list[rrb.View]:
     return found
 
 
-def _verdict_view(sequence: str | None, axis: rrb.TimeAxis | None = None) -> rrb.TimeSeriesView:
+def _verdict_view(axis: rrb.TimeAxis | None) -> rrb.TimeSeriesView:
+    # the legend names the series (single-frame right, <method> right), so the title stays short
     return rrb.TimeSeriesView(
         origin="/scalars/correct",
         name="right at 1",
@@ -138,9 +139,7 @@ def single_blueprint(
     )
     axis = _time_axis("query", shown)
     ranks = rrb.Horizontal(*[_photo_view(f"/retrieved/{r}", f"#{r + 1}", size) for r in range(top_k)])
-    charts = rrb.Vertical(
-        _verdict_view(sequence, axis), *[rrb.TimeSeriesView(origin=f"/scalars/{s}", name=s, axis_x=axis) for s in ("first_positive_rank", "margin")]
-    )
+    charts = rrb.Vertical(_verdict_view(axis), *[rrb.TimeSeriesView(origin=f"/scalars/{s}", name=s, axis_x=axis) for s in ("first_positive_rank", "margin")])
     info = rrb.Tabs(
         rrb.TextDocumentView(origin="/run", name="run"),
         rrb.BarChartView(origin="/recall", name="Recall@K"),
@@ -202,7 +201,7 @@ def localize_blueprint(
     rows = [rrb.Horizontal(*top), ranks]
     if matching:
         axis = _time_axis(timeline, extent)
-        rows.append(rrb.Horizontal(*_matching_views(sequence), _score_views(sequence, score_ranges, axis), _verdict_view(sequence, axis)))
+        rows.append(rrb.Horizontal(*_matching_views(sequence), _score_views(sequence, score_ranges, axis), _verdict_view(axis)))
     return rrb.Blueprint(rrb.Vertical(*rows, row_shares=[2.0, 1.2, 1.6][: len(rows)]), _time_panel(timeline))
 
 
