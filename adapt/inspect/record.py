@@ -71,7 +71,9 @@ def inspect(
         geo = frames.database.latlon is not None and frames.query.latlon is not None
         map_kind = "dustbin" if model.head.assigns_patches else "attention"
         method = (runs[0].sequence or {}).get("method")
-        blueprint = views.single_blueprint(top_k, map_kind, geo, sizes[0], method, score_ranges(runs[0], rows, method), len(rows))
+        # the thresholds once: the blueprint's score axes must hold them, and the views draw them
+        points = run_thresholds(runs[0], method, runs[0].first("seq_top_correct").astype(bool) if method else None)
+        blueprint = views.single_blueprint(top_k, map_kind, geo, sizes[0], method, score_ranges(rows, points), len(rows))
     else:
         names = run_names(runs)
         blueprint = views.compare_blueprint(top_k, names, sizes)
@@ -81,7 +83,7 @@ def inspect(
     with atomic_path(path) as tmp:
         if len(runs) == 1:
             rec = views.open_recording(runs[0].path.name, blueprint, tmp)
-            record_single(rec, runs[0], rows, frames, model, top_k, opacity)
+            record_single(rec, runs[0], rows, frames, model, top_k, points, opacity)
         else:
             rec = views.open_recording(f"{names[0]}_vs_{names[1]}", blueprint, tmp)
             record_compare(rec, runs, names, rows.query_id, frames, top_k)
@@ -111,10 +113,9 @@ def heat_range(*maps: np.ndarray | None) -> tuple[float, float]:
     return (lo, hi) if hi > lo else (lo, lo + 1e-6)
 
 
-def score_ranges(run: Run, rows, method: str | None) -> dict[str, tuple[float, float]]:
-    """The y range of each score plot: the shown queries' top-1 scores and the threshold."""
-    seq_correct = run.first("seq_top_correct").astype(bool) if method else None
-    points = run_thresholds(run, method, seq_correct)
+def score_ranges(rows, points: dict) -> dict[str, tuple[float, float]]:
+    """The y range of each score plot: the shown queries' top-1 scores and the threshold
+    (``points``: ``run_thresholds``)."""
     columns = {"single_frame": "top_scores", "sequence": "seq_top_scores"}
     return {
         mode: views.score_range(rows[columns[mode]].map(lambda s: s[0]).to_numpy(float), None if point is None else point.threshold)
@@ -122,7 +123,8 @@ def score_ranges(run: Run, rows, method: str | None) -> dict[str, tuple[float, f
     }
 
 
-def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacity: float = 0.45) -> None:
+def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, points: dict, opacity: float = 0.45) -> None:
+    """``points``: the score thresholds (``run_thresholds``)."""
     sim = similarity(run, model, frames)
     db_pos = frames.db_pos
     positives = [db_pos(p) for p in run.rows.positive_ids]
@@ -141,7 +143,6 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
         views.log_trajectory(rec, "similarity", along.top1, along.starts, sim.shape)
         if method == "filter":
             views.log_belief(rec, along.scores, along.top1, along.starts)
-    points = run_thresholds(run, method, seq_correct)
     thresholds = {}
     for mode, (what, point) in points.items():
         views.log_score_styles(rec, mode, what, threshold_legend(point, run.cfg.eval.calibrate_precision))
@@ -178,7 +179,7 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
             photo, window = native_image(files[entity][n], size, crop)
             if entity == "query":
                 label = verdict_label(row.query_id, correct[i], method, None if seq_correct is None else seq_correct[i])
-                shape = photo.shape[:2]  # placeholders, where a photo is missing, take the query's size
+                shape = photo.shape[:2]  # a missing photo's grey stand-in takes the query's size
             else:
                 label = rank_label(run, row, frames, 0)
             views.log_photo(rec, entity, photo, label, None if entity == "query" else bool(correct[i]), window)
@@ -190,7 +191,7 @@ def record_single(rec, run: Run, rows, frames: Frames, model, top_k: int, opacit
         rank = int(row.first_positive_rank) or (int((sim[i] > best).sum()) + 1 if best is not None else None)
         truth = nearest_positive(row, frames)
         if truth is None:
-            views.log_placeholder(rec, "truth", shape, "no true match in the database")
+            views.log_missing_photo(rec, "truth", shape, "no true match in the database")
         else:
             score = sim[i, db_pos(truth)[0]]
             label = f"true f{truth} {score:.3f} ({offset_label(frames, row.query_id, truth)}; best true rank {rank})"
@@ -251,18 +252,18 @@ def record_compare(rec, runs: list[Run], names: list[str], shown_ids, frames: Fr
             log_ranking(rec, f"{views.entity_part(name)}/retrieved", run, r.loc[q], frames, top_k, photo.shape[:2])
         truth = nearest_positive(row_a, frames)
         if truth is None:
-            views.log_placeholder(rec, "truth", photo.shape[:2], "no true match in the database")
+            views.log_missing_photo(rec, "truth", photo.shape[:2], "no true match in the database")
         else:
             image = native_image(frames.database.frames[frames.db_pos(truth)[0]], size, crop)[0]
             views.log_photo(rec, "truth", image, f"true f{truth} ({offset_label(frames, q, truth)})", True)
 
 
 def log_ranking(rec, entity: str, run: Run, row, frames: Frames, top_k: int, size: tuple[int, int]) -> None:
-    """The top-K photos; ``size`` (h, w) that of the placeholder standing in for a rank the
+    """The top-K photos; ``size`` (h, w) that of the grey stand-in for a rank the
     search left empty (FAISS pads a database smaller than K)."""
     for r, db_id in enumerate(row.top_ids[:top_k]):
         if db_id < 0:
-            views.log_placeholder(rec, f"{entity}/{r}", size, f"#{r + 1}: the database has fewer frames")
+            views.log_missing_photo(rec, f"{entity}/{r}", size, f"#{r + 1}: the database has fewer frames")
             continue
         image = native_image(frames.database.frames[frames.db_pos(db_id)[0]], run.cfg.data.image_size, run.cfg.data.crop_ratio)[0]
         views.log_photo(rec, f"{entity}/{r}", image, rank_label(run, row, frames, r), bool(row.top_correct[r]))

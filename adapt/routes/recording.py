@@ -82,7 +82,7 @@ def record_localization(
                 t = "" if m["t"] is None else f"{m['t']:.0f}" if numbered else f"{m['t'] - map_t0:.2f}"
                 lines.append(f"| {r + 1} | {m['frame']} | {source} | {m['score']:.4f} | {t} |")
             for r in range(len(q["matches"]), top_k):
-                views.log_placeholder(rec, f"retrieved/{r}", size, f"#{r + 1}: the search returned fewer")
+                views.log_missing_photo(rec, f"retrieved/{r}", size, f"#{r + 1}: the search returned fewer")
             if rp is not None:
                 lines += log_matching_at(rec, rp, i, q)
             # on the query timeline, unlike the static run documents
@@ -101,7 +101,7 @@ def score_ranges(rp: Replay | None) -> dict[str, tuple[float, float]] | None:
     threshold = {mode: None if t is None else t["threshold"] for mode, t in rp.thresholds.items()}
     ranges = {"single_frame": views.score_range(rp.similarity.max(1), threshold["single_frame"])}
     if rp.along is not None:
-        ranges["sequence"] = views.score_range(rp.along.scores[np.asarray(rp.streamed, dtype=bool)].max(1), threshold["sequence"])
+        ranges["sequence"] = views.score_range(rp.along.scores[rp.streamed].max(1), threshold["sequence"])
     return ranges
 
 
