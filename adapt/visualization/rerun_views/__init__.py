@@ -8,7 +8,7 @@ and the score thresholds, ``blueprints`` the layouts.
 Timelines: ``query`` orders the shown queries failures first (0 = the first failure, where a
 paused viewer opens), ``frame`` is the query frame id (route order); compare mode shows only
 disagreements, on ``query`` = frame id. Localisations add ``time``, seconds from the first
-query frame's timestamp. Every photo panel has data at every logged query (a placeholder
+query frame's timestamp. Every photo panel has data at every logged query (a grey stand-in
 where it has no photo), so none is blank where the viewer opens.
 
 Entity paths:
@@ -41,9 +41,9 @@ from adapt.visualization.rerun_views.images import (
     log_annotations,
     log_colour_bar,
     log_legend,
+    log_missing_photo,
     log_patch_maps,
     log_photo,
-    log_placeholder,
 )
 from adapt.visualization.rerun_views.plots import (
     MAX_MATRIX_SIDE,
@@ -120,9 +120,9 @@ __all__ = [
     "log_map_top1",
     "log_markdown",
     "log_matrix",
+    "log_missing_photo",
     "log_patch_maps",
     "log_photo",
-    "log_placeholder",
     "log_query_row",
     "log_recall",
     "log_route",

@@ -62,7 +62,7 @@ def log_photo(
         rec.log(f"{entity}/image/border", border)
 
 
-def log_placeholder(rec, entity: str, size: tuple[int, int], label: str) -> None:
+def log_missing_photo(rec, entity: str, size: tuple[int, int], label: str) -> None:
     """A grey frame saying why a photo panel has no photo at this query: an entity without
     data here would show the last query's photo, or none at all ("No data available")."""
     log_photo(rec, entity, np.full((*size, 3), 235, dtype=np.uint8), label)
