@@ -9,6 +9,7 @@ condition the per-query rank-1 outcomes, (seeds, queries) lists of 0/1 in route 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +31,6 @@ RULE = (
 def chance_of(metrics: Path) -> dict[str, list[float]]:
     """Per query traversal of a version's metrics.json: R@1 at chance on its test blocks,
     [mean, upper end of the 95 % range] (``adapt.evaluation.stats.chance_band``)."""
-    import json
-
     queries = json.loads(metrics.read_text())["queries"]
     return {c: [q["chance"]["R@1"], q["chance"]["R@1 band"]] for c, q in queries.items() if "chance" in q}
 
