@@ -219,8 +219,7 @@ def main() -> None:
                 rows["default"]["correct"][rows["default"]["has"]][None].astype(float),
                 rows["single-frame"]["correct"][rows["single-frame"]["has"]][None].astype(float),
             )
-            has = np.array([len(p) > 0 for p in positives])
-            chance = chance_band(chance_recall([len(p) for p, h in zip(positives, has) if h], len(db), 1))
+            chance = chance_band(chance_recall([len(p) for p in positives if len(p)], len(db), 1))
             deltas.append((dname, fname, e, rows["default"]["R@1"], rows["single-frame"]["R@1"], chance))
             data[f"{dname} / {fname}"] = {k: {m: v for m, v in r.items() if m not in ("correct", "top", "has")} for k, r in rows.items()}
             # another route's frames inside the stream: another dataset's queries against this map
@@ -258,7 +257,7 @@ def main() -> None:
             f"| {dname} | {fname} | {seq_r1:.3f} | {single_r1:.3f} | {chance:.3f} ({upper:.3f}) | {e.delta:+.3f} [{lo:+.3f}, {hi:+.3f}] "
             f"| {e.effective_queries:.0f} of {e.queries} |"
         )
-    window = f"L = {defaults.length}" if defaults.method == "windowed" else "the filter keeps a belief, no window of L frames"
+    window = f"L = {defaults.length}" if defaults.method == "windowed" else "The filter keeps a belief, no window of L frames"
     lines += [
         "",
         "Another route's frames inside the stream (another dataset's queries against this map), ten at a time at a "
